@@ -1,0 +1,30 @@
+# hybrid-wbc — `make demo` and `make test` are all a fresh machine needs.
+PYTHON ?= python3.11
+VENV   := .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: install demo test lint bench clean
+
+install: $(STAMP)
+
+# Reinstall only when the dependency description changes.
+$(STAMP): pyproject.toml constraints.txt
+	@test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --disable-pip-version-check -q -c constraints.txt -e ".[dev]"
+	@touch $(STAMP)
+
+demo: install
+	MUJOCO_GL=egl $(VENV)/bin/hwbc demo
+
+test: install
+	MUJOCO_GL=egl $(PY) -m pytest
+
+lint: install
+	$(VENV)/bin/ruff check .
+
+bench: install
+	$(PY) benchmarks/controllers.py --robot go2
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,168 @@
+"""``hwbc`` command line: list robots, stand, run a controller, compare controllers."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+__all__ = ["main", "perturbations_from_args"]
+
+
+def _perturbation_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(add_help=False)
+    g = p.add_argument_group("perturbations (shared by every command that runs a robot)")
+    g.add_argument("--push-force", type=float, default=0.0, metavar="N", help="push force on the base [N] (default 0: none)")
+    g.add_argument("--push-time", type=float, default=2.0, metavar="S", help="push start time [s] (default 2)")
+    g.add_argument("--push-duration", type=float, default=0.2, metavar="S", help="push duration [s] (default 0.2)")
+    g.add_argument("--push-direction", choices=("x", "y"), default="y", help="push axis in the heading frame (default y)")
+    g.add_argument("--payload", type=float, default=0.0, metavar="KG", help="mass added to the base [kg]")
+    g.add_argument("--friction", type=float, default=1.0, metavar="SCALE", help="friction scale (default 1)")
+    g.add_argument("--latency-ms", type=float, default=0.0, metavar="MS", help="actuator latency [ms]")
+    g.add_argument("--obs-noise", type=float, default=0.0, metavar="SCALE", help="observation noise scale (1 = default levels)")
+    return p
+
+
+def _output_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(add_help=False)
+    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated time [s] (default 10)")
+    p.add_argument("--video", type=Path, metavar="OUT.mp4", help="render an MP4 with a camera tracking the base")
+    p.add_argument("--json", type=Path, metavar="OUT.json", help="write the result file (schema in README)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (observation noise)")
+    p.add_argument("--dt", type=float, default=0.002, metavar="S", help="physics timestep [s] (default 0.002)")
+    return p
+
+
+def perturbations_from_args(args: argparse.Namespace):
+    """:class:`robots.sim.Perturbations` from the shared command-line options."""
+    from robots.sim import Perturbations, Push
+
+    pushes = ()
+    if args.push_force:
+        force = (args.push_force, 0.0, 0.0) if args.push_direction == "x" else (0.0, args.push_force, 0.0)
+        pushes = (Push(args.push_time, args.push_duration, force),)
+    return Perturbations(
+        pushes=pushes,
+        payload_kg=args.payload,
+        friction_scale=args.friction,
+        latency_s=args.latency_ms * 1e-3,
+        obs_noise=args.obs_noise,
+    )
+
+
+def _cmd_robots(args: argparse.Namespace) -> int:
+    from robots import available_robots, load_robot
+
+    rows = [load_robot(n).summary() for n in available_robots()]
+    if args.json:
+        print(json.dumps(rows, indent=2))
+        return 0
+    print(f"{'robot':6s} {'DoF':>4s} {'mass [kg]':>10s} {'base z [m]':>10s}  contact frames")
+    for r in rows:
+        print(f"{r['name']:6s} {r['dof']:4d} {r['mass_kg']:10.2f} {r['nominal_base_height_m']:10.3f}  {', '.join(r['contact_frames'])}")
+        print(f"{'':6s} {r['description']}")
+    return 0
+
+
+def _print_result(result: dict) -> None:
+    m = result["metrics"]
+    status = f"FELL at t = {result['fall_time_s']:.2f} s" if result["fell"] else "stayed up"
+    print(f"{result['robot']} / {result['controller']}: {status} over {result['simulated_s']:.2f} s "
+          f"(real-time factor {result['realtime_factor']:.1f}x)")
+    for k, v in m.items():
+        if v is not None:
+            print(f"  {k:20s} {v:.4g}" if isinstance(v, float) else f"  {k:20s} {v}")
+
+
+def _finish(result: dict, args: argparse.Namespace) -> int:
+    _print_result(result)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({k: v for k, v in result.items() if not k.startswith("_")}, indent=2))
+        print(f"wrote {args.json}")
+    if args.video:
+        print(f"wrote {args.video}")
+    return 0
+
+
+def _cmd_stand(args: argparse.Namespace) -> int:
+    from hwbc.runner import EpisodeSpec, run_episode
+
+    spec = EpisodeSpec(robot=args.robot, controller="stand", duration_s=args.duration,
+                       perturbations=perturbations_from_args(args), seed=args.seed, dt=args.dt)
+    return _finish(run_episode(spec, video=args.video), args)
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from hwbc.runner import EpisodeSpec, run_episode
+    from robots.sim import constant_command
+
+    options = {}
+    if args.gait:
+        options["gait"] = args.gait
+    if getattr(args, "policy", None):
+        options["policy"] = args.policy
+    spec = EpisodeSpec(
+        robot=args.robot, controller=args.controller, duration_s=args.duration,
+        command=constant_command(args.vx, args.vy, args.yaw_rate), perturbations=perturbations_from_args(args),
+        seed=args.seed, controller_options=options, dt=args.dt,
+    )
+    return _finish(run_episode(spec, video=args.video), args)
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from hwbc.demo import demo
+
+    return demo()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from hwbc.runner import available_controllers
+    from robots import available_robots
+
+    robots = ", ".join(available_robots())
+    parser = argparse.ArgumentParser(prog="hwbc", description="hybrid-wbc: classical MPC+WBC and residual RL for legged robots in MuJoCo")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("robots", help="list the robots (DoF, mass, contact frames)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=_cmd_robots)
+
+    shared = [_output_parser(), _perturbation_parser()]
+    p = sub.add_parser("stand", parents=shared, help="hold the nominal pose (PD + gravity compensation)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("robot", help=f"robot name ({robots})")
+    p.set_defaults(func=_cmd_stand, duration=5.0)
+
+    p = sub.add_parser("run", parents=shared, help="run a controller on a velocity command",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("robot", help=f"robot name ({robots})")
+    p.add_argument("--controller", default="classical", help=f"controller ({', '.join(available_controllers())})")
+    p.add_argument("--vx", type=float, default=0.0, help="forward velocity command [m/s]")
+    p.add_argument("--vy", type=float, default=0.0, help="lateral velocity command [m/s]")
+    p.add_argument("--yaw-rate", type=float, default=0.0, help="yaw-rate command [rad/s]")
+    p.add_argument("--gait", default=None, help="gait name (default: the robot's walking gait)")
+    p.add_argument("--policy", default=None, help="residual policy checkpoint/export (hybrid controller)")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("demo", help="the main job: a short demonstration run (what `make demo` runs)")
+    p.set_defaults(func=_cmd_demo)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"hwbc: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,117 @@
+"""One episode = one robot, one controller, one command schedule, perturbations and a seed -> a result dict.
+
+The result dict is the schema every run command writes (``hwbc stand/run/compare --json``); see README.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robots import Robot, load_robot
+from robots.metrics import compute_metrics
+from robots.sim import CommandSchedule, Perturbations, Simulator, constant_command
+
+__all__ = ["CONTROLLERS", "EpisodeSpec", "make_controller", "run_episode", "available_controllers"]
+
+
+def _stand(robot: Robot, **_: object):
+    from wbc import StandController
+
+    return StandController(robot)
+
+
+def _classical(robot: Robot, gait: str | None = None, **_: object):
+    from wbc import ClassicalController
+
+    return ClassicalController(robot, gait=gait)
+
+
+#: controller name -> factory(robot, **options)
+CONTROLLERS: dict[str, Callable] = {"stand": _stand, "classical": _classical}
+
+
+def available_controllers() -> list[str]:
+    return sorted(CONTROLLERS)
+
+
+def make_controller(name: str, robot: Robot, **options: object):
+    """Build a registered controller; an unknown name raises a ValueError listing the controllers."""
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; available controllers: {', '.join(available_controllers())}")
+    return CONTROLLERS[name](robot, **options)
+
+
+@dataclass
+class EpisodeSpec:
+    """Everything that defines one episode.
+
+    Attributes:
+        robot: registered robot name. controller: registered controller name.
+        duration_s: simulated time [s]. command: schedule ``t -> (vx, vy, yaw_rate)``.
+        perturbations: see :class:`robots.sim.Perturbations`. seed: noise seed.
+        controller_options: passed to the controller factory (e.g. ``gait``, ``policy``).
+        dt: physics timestep [s].
+    """
+
+    robot: str
+    controller: str = "stand"
+    duration_s: float = 5.0
+    command: CommandSchedule = field(default_factory=constant_command)
+    command_desc: object = None
+    perturbations: Perturbations = field(default_factory=Perturbations)
+    seed: int = 0
+    controller_options: dict = field(default_factory=dict)
+    dt: float = 0.002
+
+
+def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: bool = False) -> dict:
+    """Simulate one episode and return its result dict (and the log under ``"_log"`` if asked)."""
+    if not spec.duration_s > 0.0:
+        raise ValueError(f"duration must be positive, got {spec.duration_s}")
+    robot = load_robot(spec.robot, dt=spec.dt)
+    controller = make_controller(spec.controller, robot, **spec.controller_options)
+    sim = Simulator(robot, controller, spec.perturbations, spec.command, seed=spec.seed)
+    recorder = None
+    if video:
+        from robots.render import VideoRecorder
+
+        recorder = VideoRecorder(robot, sim.model, video)
+    t0 = time.perf_counter()
+    log = sim.run(
+        spec.duration_s,
+        on_frame=recorder,
+        frame_every=recorder.frame_every(robot.dt) if recorder else 0,
+    )
+    wall = time.perf_counter() - t0
+    if recorder:
+        recorder.write()
+    info = controller.info() if hasattr(controller, "info") else {}
+    simulated = float(log.n * robot.dt)
+    result = {
+        "robot": robot.config.name,
+        "controller": getattr(controller, "name", spec.controller),
+        "duration_s": spec.duration_s,
+        "simulated_s": simulated,
+        "fell": bool(sim.fell),
+        "fall_time_s": sim.fall_time_s,
+        "seed": spec.seed,
+        "dt": robot.dt,
+        "control_dt": controller.control_dt,
+        "command": spec.command_desc if spec.command_desc is not None else np.asarray(spec.command(0.0)).tolist(),
+        "perturbations": spec.perturbations.to_dict(),
+        "metrics": compute_metrics(log, qp_failures=info.get("qp_failures")),
+        "invalid_commands": sim.invalid_commands,
+        "controller_info": {k: v for k, v in info.items() if isinstance(v, int | float | str | bool)},
+        "wall_time_s": wall,
+        "realtime_factor": simulated / wall if wall > 0 else None,
+    }
+    if video:
+        result["video"] = str(video)
+    if return_log:
+        result["_log"] = log
+    return result

@@ -1,0 +1,28 @@
+import os
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+from robots import load_robot  # noqa: E402
+
+
+@pytest.fixture(scope="session")
+def go2():
+    return load_robot("go2")
+
+
+@pytest.fixture(scope="session")
+def g1():
+    return load_robot("g1")
+
+
+@pytest.fixture(params=["go2", "g1"], scope="session")
+def robot(request):
+    return load_robot(request.param)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)

@@ -1,0 +1,71 @@
+"""Standing controller: joint PD to the nominal pose plus static gravity compensation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from robots import JointCommand, Robot
+from robots.sim import RobotState
+
+__all__ = ["StandController", "gravity_compensation"]
+
+
+def gravity_compensation(robot: Robot, q: np.ndarray, data: pin.Data | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Joint torques that hold configuration ``q`` statically on all contact points.
+
+    The contact forces are the minimum-norm forces that balance the floating base rows of the
+    gravity vector (``J_c,base^T f = g_base``); the joints then supply ``g_joints - J_c,joints^T f``.
+
+    Returns:
+        tau (nj,) [N m] and f_world (nc, 3) [N] (LOCAL_WORLD_ALIGNED contact forces).
+    """
+    model = robot.model
+    data = data or model.createData()
+    g = pin.computeGeneralizedGravity(model, data, q)
+    pin.computeJointJacobians(model, data, q)
+    pin.updateFramePlacements(model, data)
+    Jc = np.vstack(
+        [
+            pin.getFrameJacobian(model, data, f, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)[:3]
+            for f in robot.contact_frame_ids
+        ]
+    )  # (3 nc, nv)
+    f = np.linalg.lstsq(Jc[:, :6].T, g[:6], rcond=None)[0]
+    tau = g[6:] - Jc[:, 6:].T @ f
+    return tau, f.reshape(-1, 3)
+
+
+class StandController:
+    """Holds the nominal joint pose with the default PD gains and gravity-compensation feed-forward.
+
+    Args:
+        robot: the robot.
+        control_dt: control period [s].
+        kp, kd: (nj,) gains; default the robot's.
+    """
+
+    name = "stand"
+
+    def __init__(self, robot: Robot, control_dt: float = 0.002, kp: np.ndarray | None = None, kd: np.ndarray | None = None) -> None:
+        if not control_dt > 0.0:
+            raise ValueError(f"control_dt must be positive, got {control_dt}")
+        self.robot = robot
+        self.control_dt = control_dt
+        self.kp = robot.kp_default if kp is None else np.asarray(kp, float)
+        self.kd = robot.kd_default if kd is None else np.asarray(kd, float)
+        self._data = robot.model.createData()
+        self.q_target = robot.q_joints_nominal
+
+    def reset(self, state: RobotState) -> None:
+        self.q_target = self.robot.q_joints_nominal
+
+    def compute(self, state: RobotState, t: float) -> JointCommand:
+        q = state.q_pin()
+        q[7:] = self.q_target  # compensate gravity at the target pose: smoother than at the noisy measured one
+        tau_ff, _ = gravity_compensation(self.robot, q, self._data)
+        nj = self.robot.nj
+        return JointCommand(self.q_target.copy(), np.zeros(nj), tau_ff, self.kp.copy(), self.kd.copy())
+
+    def info(self) -> dict:
+        return {}
