@@ -16,14 +16,20 @@ __all__ = ["main", "perturbations_from_args"]
 def _perturbation_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(add_help=False)
     g = p.add_argument_group("perturbations (shared by every command that runs a robot)")
-    g.add_argument("--push-force", type=float, default=0.0, metavar="N", help="push force on the base [N] (default 0: none)")
+    g.add_argument(
+        "--push-force", type=float, default=0.0, metavar="N", help="push force on the base [N] (default 0: none)"
+    )
     g.add_argument("--push-time", type=float, default=2.0, metavar="S", help="push start time [s] (default 2)")
     g.add_argument("--push-duration", type=float, default=0.2, metavar="S", help="push duration [s] (default 0.2)")
-    g.add_argument("--push-direction", choices=("x", "y"), default="y", help="push axis in the heading frame (default y)")
+    g.add_argument(
+        "--push-direction", choices=("x", "y"), default="y", help="push axis in the heading frame (default y)"
+    )
     g.add_argument("--payload", type=float, default=0.0, metavar="KG", help="mass added to the base [kg]")
     g.add_argument("--friction", type=float, default=1.0, metavar="SCALE", help="friction scale (default 1)")
     g.add_argument("--latency-ms", type=float, default=0.0, metavar="MS", help="actuator latency [ms]")
-    g.add_argument("--obs-noise", type=float, default=0.0, metavar="SCALE", help="observation noise scale (1 = default levels)")
+    g.add_argument(
+        "--obs-noise", type=float, default=0.0, metavar="SCALE", help="observation noise scale (1 = default levels)"
+    )
     return p
 
 
@@ -63,7 +69,8 @@ def _cmd_robots(args: argparse.Namespace) -> int:
         return 0
     print(f"{'robot':6s} {'DoF':>4s} {'mass [kg]':>10s} {'base z [m]':>10s}  contact frames")
     for r in rows:
-        print(f"{r['name']:6s} {r['dof']:4d} {r['mass_kg']:10.2f} {r['nominal_base_height_m']:10.3f}  {', '.join(r['contact_frames'])}")
+        frames = ", ".join(r["contact_frames"])
+        print(f"{r['name']:6s} {r['dof']:4d} {r['mass_kg']:10.2f} {r['nominal_base_height_m']:10.3f}  {frames}")
         print(f"{'':6s} {r['description']}")
     return 0
 
@@ -71,8 +78,10 @@ def _cmd_robots(args: argparse.Namespace) -> int:
 def _print_result(result: dict) -> None:
     m = result["metrics"]
     status = f"FELL at t = {result['fall_time_s']:.2f} s" if result["fell"] else "stayed up"
-    print(f"{result['robot']} / {result['controller']}: {status} over {result['simulated_s']:.2f} s "
-          f"(real-time factor {result['realtime_factor']:.1f}x)")
+    print(
+        f"{result['robot']} / {result['controller']}: {status} over {result['simulated_s']:.2f} s "
+        f"(real-time factor {result['realtime_factor']:.1f}x)"
+    )
     for k, v in m.items():
         if v is not None:
             print(f"  {k:20s} {v:.4g}" if isinstance(v, float) else f"  {k:20s} {v}")
@@ -92,8 +101,14 @@ def _finish(result: dict, args: argparse.Namespace) -> int:
 def _cmd_stand(args: argparse.Namespace) -> int:
     from hwbc.runner import EpisodeSpec, run_episode
 
-    spec = EpisodeSpec(robot=args.robot, controller="stand", duration_s=args.duration,
-                       perturbations=perturbations_from_args(args), seed=args.seed, dt=args.dt)
+    spec = EpisodeSpec(
+        robot=args.robot,
+        controller="stand",
+        duration_s=args.duration,
+        perturbations=perturbations_from_args(args),
+        seed=args.seed,
+        dt=args.dt,
+    )
     return _finish(run_episode(spec, video=args.video), args)
 
 
@@ -107,9 +122,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if getattr(args, "policy", None):
         options["policy"] = args.policy
     spec = EpisodeSpec(
-        robot=args.robot, controller=args.controller, duration_s=args.duration,
-        command=constant_command(args.vx, args.vy, args.yaw_rate), perturbations=perturbations_from_args(args),
-        seed=args.seed, controller_options=options, dt=args.dt,
+        robot=args.robot,
+        controller=args.controller,
+        duration_s=args.duration,
+        command=constant_command(args.vx, args.vy, args.yaw_rate),
+        perturbations=perturbations_from_args(args),
+        seed=args.seed,
+        controller_options=options,
+        dt=args.dt,
     )
     return _finish(run_episode(spec, video=args.video), args)
 
@@ -125,7 +145,9 @@ def build_parser() -> argparse.ArgumentParser:
     from robots import available_robots
 
     robots = ", ".join(available_robots())
-    parser = argparse.ArgumentParser(prog="hwbc", description="hybrid-wbc: classical MPC+WBC and residual RL for legged robots in MuJoCo")
+    parser = argparse.ArgumentParser(
+        prog="hwbc", description="hybrid-wbc: classical MPC+WBC and residual RL for legged robots in MuJoCo"
+    )
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("robots", help="list the robots (DoF, mass, contact frames)")
@@ -133,13 +155,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_cmd_robots)
 
     shared = [_output_parser(), _perturbation_parser()]
-    p = sub.add_parser("stand", parents=shared, help="hold the nominal pose (PD + gravity compensation)",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser(
+        "stand",
+        parents=shared,
+        help="hold the nominal pose (PD + gravity compensation)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("robot", help=f"robot name ({robots})")
     p.set_defaults(func=_cmd_stand, duration=5.0)
 
-    p = sub.add_parser("run", parents=shared, help="run a controller on a velocity command",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p = sub.add_parser(
+        "run",
+        parents=shared,
+        help="run a controller on a velocity command",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("robot", help=f"robot name ({robots})")
     p.add_argument("--controller", default="classical", help=f"controller ({', '.join(available_controllers())})")
     p.add_argument("--vx", type=float, default=0.0, help="forward velocity command [m/s]")

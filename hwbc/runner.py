@@ -16,7 +16,7 @@ from robots import Robot, load_robot
 from robots.metrics import compute_metrics
 from robots.sim import CommandSchedule, Perturbations, Simulator, constant_command
 
-__all__ = ["CONTROLLERS", "EpisodeSpec", "make_controller", "run_episode", "available_controllers"]
+__all__ = ["CONTROLLERS", "EpisodeSpec", "available_controllers", "make_controller", "run_episode"]
 
 
 def _stand(robot: Robot, **_: object):

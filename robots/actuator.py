@@ -31,7 +31,9 @@ class JointCommand:
     def pd(cls, q_des: np.ndarray, kp: np.ndarray, kd: np.ndarray) -> JointCommand:
         """Pure PD toward q_des with zero velocity and feed-forward."""
         n = len(q_des)
-        return cls(np.asarray(q_des, float).copy(), np.zeros(n), np.zeros(n), np.asarray(kp, float), np.asarray(kd, float))
+        return cls(
+            np.asarray(q_des, float).copy(), np.zeros(n), np.zeros(n), np.asarray(kp, float), np.asarray(kd, float)
+        )
 
     def validate(self, nj: int) -> None:
         """Raise ValueError if a field has the wrong shape or is not finite."""

@@ -11,9 +11,7 @@ import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-__all__ = ["RobotConfig", "ContactPoint", "ROBOTS", "get_config", "available_robots", "erd_share_dir"]
+__all__ = ["ROBOTS", "ContactPoint", "RobotConfig", "available_robots", "erd_share_dir", "get_config"]
 
 
 def erd_share_dir() -> Path:
@@ -231,5 +229,3 @@ def get_config(name: str) -> RobotConfig:
     if key not in ROBOTS:
         raise ValueError(f"unknown robot {name!r}; available robots: {', '.join(available_robots())}")
     return ROBOTS[key]
-
-

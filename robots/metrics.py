@@ -6,7 +6,7 @@ import numpy as np
 
 from robots.sim import RunLog
 
-__all__ = ["compute_metrics", "METRIC_NAMES", "moving_average"]
+__all__ = ["METRIC_NAMES", "compute_metrics", "moving_average"]
 
 G = 9.81
 

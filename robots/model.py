@@ -183,14 +183,27 @@ class Robot:
             spec.add_sensor(name=name, type=stype, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="imu")
 
         spec.add_texture(
-            name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-            rgb1=[0.2, 0.3, 0.4], rgb2=[0.1, 0.2, 0.3], width=300, height=300, mark=mujoco.mjtMark.mjMARK_EDGE,
+            name="grid",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+            rgb1=[0.2, 0.3, 0.4],
+            rgb2=[0.1, 0.2, 0.3],
+            width=300,
+            height=300,
+            mark=mujoco.mjtMark.mjMARK_EDGE,
             markrgb=[0.8, 0.8, 0.8],
         )
-        spec.add_material(name="grid", texrepeat=[1, 1], reflectance=0.1).textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = "grid"
+        spec.add_material(name="grid", texrepeat=[1, 1], reflectance=0.1).textures[
+            mujoco.mjtTextureRole.mjTEXROLE_RGB
+        ] = "grid"
         spec.worldbody.add_geom(
-            name=_FLOOR_NAME, type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05], material="grid",
-            contype=_FOOT_BITS | _BODY_BITS, conaffinity=_FOOT_BITS, condim=3,
+            name=_FLOOR_NAME,
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[0, 0, 0.05],
+            material="grid",
+            contype=_FOOT_BITS | _BODY_BITS,
+            conaffinity=_FOOT_BITS,
+            condim=3,
             friction=[cfg.friction, 0.005, 0.0001],
         )
         spec.worldbody.add_light(pos=[0, 0, 3], dir=[0, 0, -1], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
@@ -203,8 +216,11 @@ class Robot:
         tau_max = dict(zip(self.joint_names, self.limits.tau_max, strict=True))
         for name in self.joint_names:
             spec.add_actuator(
-                name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-                ctrllimited=True, ctrlrange=[-tau_max[name], tau_max[name]],
+                name=name,
+                target=name,
+                trntype=mujoco.mjtTrn.mjTRN_JOINT,
+                ctrllimited=True,
+                ctrlrange=[-tau_max[name], tau_max[name]],
             )
         return spec
 
@@ -217,13 +233,9 @@ class Robot:
         #: MuJoCo qpos / qvel address of each joint, in Pinocchio joint order.
         self.mj_qpos_idx = np.array([m.jnt_qposadr[i] for i in jids])
         self.mj_qvel_idx = np.array([m.jnt_dofadr[i] for i in jids])
-        self.mj_ctrl_idx = np.array(
-            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in self.joint_names]
-        )
+        self.mj_ctrl_idx = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in self.joint_names])
         self.mj_base_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, self.config.base_link)
-        self.mj_contact_site = np.array(
-            [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in self.contact_names]
-        )
+        self.mj_contact_site = np.array([mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, n) for n in self.contact_names])
         self.mj_contact_geom = np.array(
             [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_geom") for n in self.contact_names]
         )

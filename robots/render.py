@@ -7,10 +7,10 @@ from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
+import mujoco
+import numpy as np
 
-from robots.model import Robot  # noqa: E402
+from robots.model import Robot
 
 __all__ = ["VideoRecorder", "tracking_camera"]
 
@@ -34,7 +34,9 @@ class VideoRecorder:
         path: output file. fps: frame rate. width, height: pixels.
     """
 
-    def __init__(self, robot: Robot, model: mujoco.MjModel, path: str | Path, fps: int = 30, width: int = 640, height: int = 480) -> None:
+    def __init__(
+        self, robot: Robot, model: mujoco.MjModel, path: str | Path, fps: int = 30, width: int = 640, height: int = 480
+    ) -> None:
         self.path = Path(path)
         self.fps = fps
         self.renderer = mujoco.Renderer(model, height=height, width=width)

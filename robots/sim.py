@@ -20,13 +20,13 @@ from robots.actuator import JointCommand, apply_actuator_law
 from robots.model import Robot, quat_wxyz_to_xyzw
 
 __all__ = [
+    "CommandSchedule",
     "Controller",
     "Perturbations",
     "Push",
     "RobotState",
     "RunLog",
     "Simulator",
-    "CommandSchedule",
     "constant_command",
 ]
 
@@ -162,7 +162,14 @@ class RobotState:
     def is_finite(self) -> bool:
         return all(
             np.all(np.isfinite(x))
-            for x in (self.p_base_world, self.quat_base_wxyz, self.v_base_world, self.w_base_body, self.q_joints, self.qd_joints)
+            for x in (
+                self.p_base_world,
+                self.quat_base_wxyz,
+                self.v_base_world,
+                self.w_base_body,
+                self.q_joints,
+                self.qd_joints,
+            )
         )
 
 
@@ -344,7 +351,13 @@ class Simulator:
             buffer.append(cmd)
             applied = buffer[0]
             if pert.kp_scale != 1.0 or pert.kd_scale != 1.0:
-                applied = JointCommand(applied.q_des, applied.qd_des, applied.tau_ff, applied.kp * pert.kp_scale, applied.kd * pert.kd_scale)
+                applied = JointCommand(
+                    applied.q_des,
+                    applied.qd_des,
+                    applied.tau_ff,
+                    applied.kp * pert.kp_scale,
+                    applied.kd * pert.kd_scale,
+                )
             q = d.qpos[r.mj_qpos_idx]
             qd = d.qvel[r.mj_qvel_idx]
             tau = apply_actuator_law(applied, q, qd, tau_max, pert.motor_strength)

@@ -2,10 +2,10 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-from robots import load_robot  # noqa: E402
+from robots import load_robot
 
 
 @pytest.fixture(scope="session")

@@ -13,7 +13,9 @@ from wbc import StandController, gravity_compensation
 
 
 def test_actuator_law_clips_and_never_returns_nan():
-    cmd = JointCommand(np.array([1.0, 0.0, np.nan]), np.zeros(3), np.array([0.0, 100.0, 0.0]), np.full(3, 10.0), np.ones(3))
+    cmd = JointCommand(
+        np.array([1.0, 0.0, np.nan]), np.zeros(3), np.array([0.0, 100.0, 0.0]), np.full(3, 10.0), np.ones(3)
+    )
     tau = apply_actuator_law(cmd, np.zeros(3), np.array([0.0, 1.0, 0.0]), np.full(3, 5.0))
     np.testing.assert_allclose(tau, [5.0, 5.0, 0.0])
     with pytest.raises(ValueError, match="not finite"):
@@ -110,8 +112,17 @@ def test_cli_stand_writes_result_schema(tmp_path, capsys):
     for key in ("robot", "controller", "duration_s", "fell", "fall_time_s", "metrics"):
         assert key in result
     assert result["robot"] == "go2" and result["fell"] is False and result["fall_time_s"] is None
-    for key in ("lin_vel_rmse", "yaw_rate_rmse", "base_height_mean", "torque_rms", "cost_of_transport",
-                "foot_slip", "control_ms_median", "control_ms_p99", "qp_failures"):
+    for key in (
+        "lin_vel_rmse",
+        "yaw_rate_rmse",
+        "base_height_mean",
+        "torque_rms",
+        "cost_of_transport",
+        "foot_slip",
+        "control_ms_median",
+        "control_ms_p99",
+        "qp_failures",
+    ):
         assert key in result["metrics"]
     assert result["metrics"]["cost_of_transport"] is None  # standing still: no distance
 

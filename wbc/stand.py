@@ -47,7 +47,9 @@ class StandController:
 
     name = "stand"
 
-    def __init__(self, robot: Robot, control_dt: float = 0.002, kp: np.ndarray | None = None, kd: np.ndarray | None = None) -> None:
+    def __init__(
+        self, robot: Robot, control_dt: float = 0.002, kp: np.ndarray | None = None, kd: np.ndarray | None = None
+    ) -> None:
         if not control_dt > 0.0:
             raise ValueError(f"control_dt must be positive, got {control_dt}")
         self.robot = robot
