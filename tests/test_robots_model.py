@@ -139,3 +139,27 @@ def test_config_validation():
     assert cfg.gain_for(cfg.kp, "FL_calf_joint") > 0
     with pytest.raises(ValueError, match="available robots"):
         get_config("a1")
+
+
+def test_nominal_pose_is_reproduced_by_mink_ik(robot):
+    """mink (on the MuJoCo model) and the Pinocchio nominal pose agree: IK for the nominal base height
+    and foot placement, started away from it, lands on contacts at the same places."""
+    q_start = robot.q_nominal.copy()
+    q_start[7:] += 0.05
+    from robots.ik import solve_stance_ik
+
+    result = solve_stance_ik(robot, float(robot.q_nominal[2]), q_init=q_start)
+    assert result.converged, (result.foot_error, result.base_error)
+    np.testing.assert_allclose(robot.contact_positions(result.q), robot.contact_positions(robot.q_nominal), atol=1e-4)
+
+
+def test_mink_ik_lowers_the_base(robot):
+    """A crouched keyframe: base 3 cm lower, same footholds; the legs fold, the feet stay put."""
+    from robots.ik import solve_stance_ik
+
+    h = float(robot.q_nominal[2]) - 0.03
+    result = solve_stance_ik(robot, h)
+    assert result.converged
+    assert result.q[2] == pytest.approx(h, abs=1e-4)
+    p = robot.contact_positions(result.q)
+    np.testing.assert_allclose(p, robot.contact_positions(robot.q_nominal), atol=1e-3)
