@@ -1,0 +1,810 @@
+"""Convex MPC on the single-rigid-body model (Di Carlo et al., IROS 2018; MIT Cheetah 3).
+
+State (13,), world frame, named by :class:`StateIndex`::
+
+    x = [roll, pitch, yaw (ZYX Euler of the base) [rad],
+         p_com_world (3) [m], w_world (3) [rad/s], v_com_world (3) [m/s], g [m/s^2]]
+
+The last entry is the gravity magnitude (+9.81) carried as a state so that the dynamics are linear,
+``v_dot = sum f / m - g e_z``. Inputs are the ground-reaction forces of the contact points, world
+frame [N]. Linearisation (as in the paper): small roll/pitch (``Theta_dot = R_z(yaw)^T w``), no
+``w x I w`` term, inertia ``R_z(yaw) I_body R_z(yaw)^T`` at the current yaw, so ``A`` is constant
+over the horizon; the lever arms may change per step, so ``B_k`` may.
+
+The QP is condensed over the forces of the contacts in stance at each step only (swing contacts'
+variables are eliminated, MIT's ``var_elim``):
+
+    min_u  0.5 u^T H u + g^T u     s.t.  G u <= h   (friction pyramid),  lb <= u <= ub  (f_z bounds)
+
+with ``X = A_qp x0 + B_qp u``, ``H = 2 (B_qp^T S B_qp + alpha I)``, ``g = 2 B_qp^T S (A_qp x0 - X_ref)``.
+:func:`build_mpc_qp` builds it; :class:`ConvexMPC` solves it (ProxQP dense, one cached solver per
+problem size, warm-started) or any qpsolvers backend by name.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import OrderedDict
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from typing import TYPE_CHECKING, NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import expm
+
+if TYPE_CHECKING:
+    from robots import Robot
+
+__all__ = [
+    "STATE_DIM",
+    "ConvexMPC",
+    "MPCConfig",
+    "MPCQP",
+    "MPCSolution",
+    "QPResult",
+    "SRBModel",
+    "StateIndex",
+    "build_mpc_qp",
+    "continuous_dynamics",
+    "discretize",
+    "kkt_residuals",
+    "reference_trajectory",
+    "solve_qp",
+    "srb_state",
+]
+
+STATE_DIM = 13
+_MAX_CACHED_SOLVERS = 32
+
+
+class StateIndex:
+    """Slices of the 13-state vector."""
+
+    RPY = slice(0, 3)
+    POS = slice(3, 6)
+    ANG_VEL = slice(6, 9)
+    LIN_VEL = slice(9, 12)
+    GRAVITY = 12
+    YAW = 2
+
+
+# --------------------------------------------------------------------------- model
+
+
+@dataclass(frozen=True, eq=False)
+class SRBModel:
+    """Single rigid body: mass [kg], inertia about the CoM in the base frame (3, 3) [kg m^2], gravity [m/s^2]."""
+
+    mass: float
+    I_body: np.ndarray
+    gravity: float = 9.81
+    I_body_inv: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        I_body = np.asarray(self.I_body, dtype=float)
+        if not self.mass > 0.0:
+            raise ValueError(f"mass must be positive, got {self.mass}")
+        if I_body.shape != (3, 3) or not np.allclose(I_body, I_body.T) or np.linalg.eigvalsh(I_body).min() <= 0:
+            raise ValueError("I_body must be a symmetric positive-definite (3, 3) matrix")
+        if not self.gravity > 0.0:
+            raise ValueError(f"gravity must be positive, got {self.gravity}")
+        object.__setattr__(self, "I_body", I_body)
+        object.__setattr__(self, "I_body_inv", np.linalg.inv(I_body))
+
+    @classmethod
+    def from_robot(cls, robot: Robot, q: np.ndarray | None = None, gravity: float = 9.81) -> SRBModel:
+        """Total mass and composite (centroidal) inertia from Pinocchio at ``q`` (default ``robot.q_nominal``).
+
+        ``ccrba`` gives the centroidal inertia in world-aligned axes; it is rotated into the base frame
+        so that the MPC can rotate it by the current yaw.
+        """
+        q = robot.q_nominal if q is None else np.asarray(q, dtype=float)
+        data = robot.model.createData()
+        pin.ccrba(robot.model, data, q, np.zeros(robot.model.nv))
+        R_base = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+        I_world = np.array(data.Ig.inertia)
+        I_body = R_base.T @ I_world @ R_base
+        return cls(float(data.Ig.mass), 0.5 * (I_body + I_body.T), gravity)
+
+
+def _rot_z(yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _skew(r: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) cross-product matrices of (..., 3) vectors."""
+    S = np.zeros(r.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -r[..., 2], r[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = r[..., 2], -r[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -r[..., 1], r[..., 0]
+    return S
+
+
+def continuous_dynamics(model: SRBModel, yaw: float, r_contact_com: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-time ``x_dot = A x + B u`` of the linearised single rigid body.
+
+    Args:
+        model: mass and body inertia.
+        yaw: yaw about which A and the world inertia are linearised [rad].
+        r_contact_com: (nc, 3) lever arms ``p_contact - p_com``, world frame [m].
+
+    Returns:
+        A (13, 13), B (13, 3 nc) with u the stacked contact forces [N], world frame.
+    """
+    Rz = _rot_z(yaw)
+    A = np.zeros((STATE_DIM, STATE_DIM))
+    A[0:3, 6:9] = Rz.T
+    A[3:6, 9:12] = np.eye(3)
+    A[11, StateIndex.GRAVITY] = -1.0
+    I_world_inv = np.linalg.inv(Rz @ model.I_body @ Rz.T)
+    nc = r_contact_com.shape[0]
+    B = np.zeros((STATE_DIM, 3 * nc))
+    B[6:9] = (I_world_inv @ _skew(r_contact_com)).transpose(1, 0, 2).reshape(3, 3 * nc)
+    B[9:12] = np.tile(np.eye(3) / model.mass, nc)
+    return A, B
+
+
+def discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation: ``expm([[A, B], [0, 0]] dt) = [[A_d, B_d], [0, I]]``."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A
+    M[:n, n:] = B
+    E = expm(M * dt)
+    return E[:n, :n], E[:n, n:]
+
+
+# --------------------------------------------------------------------------- config
+
+
+_MIT_WEIGHTS = (0.25, 0.25, 10.0, 2.0, 2.0, 50.0, 0.0, 0.0, 0.3, 0.2, 0.2, 0.1)
+
+
+@dataclass(frozen=True)
+class MPCConfig:
+    """Convex MPC parameters.
+
+    Attributes:
+        horizon: number of steps N (>= 1; >= 10 recommended).
+        dt: step duration [s] (MIT: 0.026).
+        mu: friction coefficient of the pyramid.
+        f_min, f_max: bounds on the normal force of each *contact point* in stance [N].
+        state_weights: 12 diagonal weights on (roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz)
+            errors (MIT's defaults); the gravity state is not weighted.
+        alpha: weight on the squared forces [1/N^2 relative to the state weights] (MIT: 4e-5).
+        regularize_to_gravity: regularise the forces towards the moment-free split of the weight over
+            the stance contacts rather than towards zero (MIT).
+        backend: ``"proxqp"`` (cached ProxQP dense solver, warm-started) or the name of any
+            installed qpsolvers backend (``qpsolvers.available_solvers``).
+        eps_abs: absolute tolerance given to the solver.
+        max_iter: iteration limit for ProxQP.
+        warm_start: start ProxQP from the previous solution shifted by one step.
+    """
+
+    horizon: int = 10
+    dt: float = 0.025
+    mu: float = 0.4
+    f_min: float = 0.0
+    f_max: float = 150.0
+    state_weights: tuple[float, ...] = _MIT_WEIGHTS
+    alpha: float = 4e-5
+    regularize_to_gravity: bool = True
+    backend: str = "proxqp"
+    eps_abs: float = 1e-6
+    max_iter: int = 1000
+    warm_start: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.horizon, int) or self.horizon < 1:
+            raise ValueError(f"horizon must be a positive int, got {self.horizon!r}")
+        if not self.dt > 0.0:
+            raise ValueError(f"dt must be positive, got {self.dt}")
+        if not self.mu > 0.0:
+            raise ValueError(f"mu must be positive, got {self.mu}")
+        if not 0.0 <= self.f_min <= self.f_max or not self.f_max > 0.0:
+            raise ValueError(f"need 0 <= f_min <= f_max and f_max > 0, got f_min={self.f_min}, f_max={self.f_max}")
+        if len(self.state_weights) != 12 or any(w < 0.0 for w in self.state_weights):
+            raise ValueError(f"state_weights must be 12 non-negative numbers, got {self.state_weights}")
+        if not self.alpha > 0.0:
+            raise ValueError(f"alpha must be positive (it makes the QP strictly convex), got {self.alpha}")
+        if not self.eps_abs > 0.0 or self.max_iter < 1:
+            raise ValueError("eps_abs must be positive and max_iter >= 1")
+        _check_backend(self.backend)
+
+    @classmethod
+    def for_robot(cls, robot: Robot, foot_load_ratio: float | None = None, **overrides) -> MPCConfig:
+        """Config whose per-contact ``f_max`` is scaled to the robot.
+
+        ``f_max = foot_load_ratio * m g / (contact points per foot)``: one foot can carry
+        ``foot_load_ratio`` body weights. Default ratio 1.0 with four or more feet (Go2: 158 N), 1.5
+        with fewer (a biped's single support carries the whole weight plus margin; G1: 123 N per sole
+        corner). Keyword ``overrides`` set any other field (an explicit ``f_max`` wins).
+        """
+        n_feet = len(robot.config.feet)
+        if foot_load_ratio is None:
+            foot_load_ratio = 1.0 if n_feet >= 4 else 1.5
+        per_foot = len(robot.contact_names) / n_feet
+        overrides.setdefault("f_max", foot_load_ratio * robot.mass * 9.81 / per_foot)
+        return cls(**overrides)
+
+
+def _check_backend(name: str) -> None:
+    if name == "proxqp":
+        return
+    import qpsolvers
+
+    if name not in qpsolvers.available_solvers:
+        raise ValueError(
+            f"unknown QP backend {name!r}; use 'proxqp' (cached ProxQP dense) or an installed qpsolvers "
+            f"backend: {sorted(qpsolvers.available_solvers)}"
+        )
+
+
+# --------------------------------------------------------------------------- reference and state
+
+
+def reference_trajectory(
+    x0: np.ndarray,
+    v_cmd_body_xy: np.ndarray,
+    yaw_rate: float,
+    height: float,
+    horizon: int,
+    dt: float,
+    gravity: float = 9.81,
+) -> np.ndarray:
+    """(horizon, 13) reference states x_1 .. x_N integrated from x0 under a velocity command.
+
+    Args:
+        x0: (13,) current state.
+        v_cmd_body_xy: (2,) commanded CoM velocity in the yaw-aligned base frame [m/s].
+        yaw_rate: commanded yaw rate [rad/s].
+        height: commanded CoM height [m], world z.
+        horizon: N.
+        dt: step [s].
+        gravity: value of the gravity state [m/s^2].
+
+    Roll and pitch references are 0; the xy position starts at the measured one; each step's
+    displacement uses the mid-step yaw (exact for a constant yaw rate up to O(dt^3)).
+    """
+    k = np.arange(1, horizon + 1)
+    yaw0 = float(x0[StateIndex.YAW])
+    yaw = yaw0 + yaw_rate * dt * k  # (N,)
+    vx, vy = float(v_cmd_body_xy[0]), float(v_cmd_body_xy[1])
+    yaw_mid = yaw - 0.5 * yaw_rate * dt
+    dx = dt * (np.cos(yaw_mid) * vx - np.sin(yaw_mid) * vy)
+    dy = dt * (np.sin(yaw_mid) * vx + np.cos(yaw_mid) * vy)
+    X = np.zeros((horizon, STATE_DIM))
+    X[:, 2] = yaw
+    X[:, 3] = x0[3] + np.cumsum(dx)
+    X[:, 4] = x0[4] + np.cumsum(dy)
+    X[:, 5] = height
+    X[:, 8] = yaw_rate
+    X[:, 9] = np.cos(yaw) * vx - np.sin(yaw) * vy
+    X[:, 10] = np.sin(yaw) * vx + np.cos(yaw) * vy
+    X[:, StateIndex.GRAVITY] = gravity
+    return X
+
+
+def srb_state(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, gravity: float = 9.81) -> np.ndarray:
+    """(13,) MPC state from a Pinocchio free-flyer configuration q (nq,) and LOCAL velocity v (nv,).
+
+    Euler angles are ZYX (``R = R_z(yaw) R_y(pitch) R_x(roll)``) of the base; ``w_world = R w_base_body``;
+    CoM position and velocity from ``pin.centerOfMass`` (world frame). Uses ``data`` as scratch.
+    """
+    pin.centerOfMass(model, data, q, v)
+    R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+    x = np.empty(STATE_DIM)
+    x[StateIndex.RPY] = pin.rpy.matrixToRpy(R)
+    x[StateIndex.POS] = data.com[0]
+    x[StateIndex.ANG_VEL] = R @ v[3:6]
+    x[StateIndex.LIN_VEL] = data.vcom[0]
+    x[StateIndex.GRAVITY] = gravity
+    return x
+
+
+# --------------------------------------------------------------------------- QP
+
+
+class MPCQP(NamedTuple):
+    """A built condensed MPC problem: ``min 0.5 u^T H u + g^T u  s.t.  G u <= h,  lb <= u <= ub``.
+
+    ``u`` stacks the (f_x, f_y, f_z) world-frame forces [N] of the stance contact-steps in row-major
+    (step, contact) order; ``stance_steps[j], stance_contacts[j]`` name variable triple ``j``.
+    """
+
+    H: np.ndarray  # (n, n)
+    g: np.ndarray  # (n,)
+    G: np.ndarray  # (4 n / 3, n) friction pyramid
+    h: np.ndarray  # (4 n / 3,)
+    lb: np.ndarray  # (n,)
+    ub: np.ndarray  # (n,)
+    cost_const: float  # objective of u = 0, so that 0.5 u^T H u + g^T u + cost_const is the MPC cost
+    A_qp: np.ndarray  # (N 13, 13) stacked A_d^k, k = 1..N
+    B_qp: np.ndarray  # (N 13, n) condensed input map
+    x0: np.ndarray  # (13,)
+    x_ref: np.ndarray  # (N, 13)
+    stance: np.ndarray  # (N, nc) bool
+    stance_steps: np.ndarray  # (n / 3,) int
+    stance_contacts: np.ndarray  # (n / 3,) int
+    bounds_feasible: bool  # False if some stance contact has f_min > f_max
+
+    @property
+    def n_variables(self) -> int:
+        return self.H.shape[0]
+
+    def predicted_states(self, u: np.ndarray) -> np.ndarray:
+        """(N, 13) states x_1 .. x_N for forces u (n,)."""
+        X = self.A_qp @ self.x0
+        if u.size:
+            X = X + self.B_qp @ u
+        return X.reshape(-1, STATE_DIM)
+
+    def objective(self, u: np.ndarray) -> float:
+        """MPC cost of u (tracking plus force regularisation), including the constant term."""
+        return float(0.5 * u @ self.H @ u + self.g @ u + self.cost_const)
+
+    def forces_world(self, u: np.ndarray) -> np.ndarray:
+        """(N, nc, 3) forces [N]: u scattered to its stance contact-steps, zeros elsewhere."""
+        F = np.zeros(self.stance.shape + (3,))
+        F[self.stance_steps, self.stance_contacts] = u.reshape(-1, 3)
+        return F
+
+
+@lru_cache(maxsize=64)
+def _friction_block(n_pairs: int, mu: float) -> np.ndarray:
+    F = np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu]])
+    G = np.kron(np.eye(n_pairs), F)
+    G.setflags(write=False)
+    return G
+
+
+@lru_cache(maxsize=8)
+def _zoh_yaw0(dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A_d, Phi) at yaw 0 from one expm of [[A, I], [0, 0]] dt, with Phi = int_0^dt e^{A s} ds."""
+    A = np.zeros((STATE_DIM, STATE_DIM))
+    A[0:3, 6:9] = np.eye(3)
+    A[3:6, 9:12] = np.eye(3)
+    A[11, StateIndex.GRAVITY] = -1.0
+    A_d, Phi = discretize(A, np.eye(STATE_DIM), dt)
+    A_d.setflags(write=False)
+    Phi.setflags(write=False)
+    return A_d, Phi
+
+
+def _zoh_at_yaw(dt: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact ZOH (A_d, Phi) at ``yaw``.
+
+    ``A(yaw) = T^-1 A(0) T`` with ``T = diag(I, I, R_z^T, I, 1)``, so ``expm(A(yaw) dt) = T^-1 expm(A(0) dt) T``
+    (and likewise Phi): one expm per dt, a 3x3 rotation of the w rows and columns per solve. Since
+    B_k is constant within a step, ``B_d,k = Phi B_k`` equals the top-right block of
+    ``expm([[A, B_k], [0, 0]] dt)`` for every k.
+    """
+    Rz = _rot_z(yaw)
+    out = []
+    for M0 in _zoh_yaw0(dt):
+        M = M0.copy()
+        M[:, 6:9] = M[:, 6:9] @ Rz.T
+        M[6:9, :] = Rz @ M[6:9, :]
+        out.append(M)
+    return out[0], out[1]
+
+
+def _gravity_force_reference(r: np.ndarray, steps: np.ndarray, horizon: int, weight: float) -> np.ndarray:
+    """(3 n_pairs,) vertical forces that carry ``weight`` [N] with zero moment about the CoM, per step.
+
+    The least-norm correction of an even share ``weight / n_stance`` such that ``sum f_z = weight`` and
+    ``sum r x f = 0`` (least squares where no such split exists, e.g. two diagonal feet off the CoM).
+    """
+    n_pairs = steps.size
+    n_stance = np.bincount(steps, minlength=horizon)
+    fz0 = weight / n_stance[steps]  # (n_pairs,)
+    # Rows of M_k f_z: total force, moment x (r_y f_z), moment y (-r_x f_z), per step.
+    M = np.zeros((horizon, 3, n_pairs))
+    cols = np.arange(n_pairs)
+    M[steps, 0, cols] = 1.0
+    M[steps, 1, cols] = r[:, 1]
+    M[steps, 2, cols] = -r[:, 0]
+    b = np.zeros((horizon, 3))
+    b[:, 0] = weight
+    resid = b - M @ fz0  # (N, 3)
+    MMt = M @ M.transpose(0, 2, 1)
+    # A tiny Tikhonov term keeps rank-deficient steps (one or collinear contacts) solvable; it moves
+    # the result by ~1e-9 relative, well below any solver tolerance.
+    MMt += 1e-9 * (1.0 + np.trace(MMt, axis1=1, axis2=2))[:, None, None] * np.eye(3)
+    lam = np.linalg.solve(MMt, resid[..., None])[..., 0]
+    fz = fz0 + np.einsum("kij,ki->j", M, lam)
+    u_ref = np.zeros((n_pairs, 3))
+    u_ref[:, 2] = fz
+    return u_ref.ravel()
+
+
+def build_mpc_qp(
+    model: SRBModel,
+    config: MPCConfig,
+    x0: np.ndarray,
+    x_ref: np.ndarray,
+    contact_plan: np.ndarray,
+    p_contact_world: np.ndarray,
+    f_min: np.ndarray | float | None = None,
+    f_max: np.ndarray | float | None = None,
+) -> MPCQP:
+    """Build the condensed QP of one MPC solve.
+
+    Args:
+        model: single rigid body.
+        config: horizon, dt, weights, friction and bounds.
+        x0: (13,) current state.
+        x_ref: (N, 13) reference for x_1 .. x_N (see :func:`reference_trajectory`).
+        contact_plan: (N, nc) bool, True where contact c is in stance during step k.
+        p_contact_world: (nc, 3) or (N, nc, 3) contact positions during each step [m], world frame:
+            current positions for stance contacts, planned footholds for contacts that touch down
+            within the horizon (rows of swing contact-steps are ignored).
+        f_min, f_max: optional per-contact normal-force bounds [N], scalar or (nc,), overriding the
+            config (e.g. a ramp on touchdown); ``f_min > f_max`` makes the QP infeasible, which
+            :meth:`ConvexMPC.solve` reports.
+
+    The force regulariser is ``alpha |u - u_ref|^2`` with ``u_ref`` the gravity-carrying, moment-free
+    vertical split (``config.regularize_to_gravity``; MIT's ``alpha |u|^2`` otherwise, which biases the
+    forces below the weight and makes the predicted body sag).
+
+    Lever arms are ``r_kc = p_contact_kc - c_k`` with ``c_k`` the CoM at the start of step k: the
+    measured one for k = 0, the reference ``x_ref[k - 1]`` after (Di Carlo's choice (iv)).
+    """
+    N, dt = config.horizon, config.dt
+    x0 = np.asarray(x0, dtype=float)
+    x_ref = np.asarray(x_ref, dtype=float)
+    stance = np.asarray(contact_plan, dtype=bool)
+    nc = stance.shape[1]
+    if x0.shape != (STATE_DIM,) or x_ref.shape != (N, STATE_DIM) or stance.shape != (N, nc):
+        raise ValueError(
+            f"expected x0 (13,), x_ref ({N}, 13), contact_plan ({N}, nc); got {x0.shape}, {x_ref.shape}, "
+            f"{stance.shape}"
+        )
+    p_contact = np.broadcast_to(np.asarray(p_contact_world, dtype=float), (N, nc, 3))
+
+    yaw = float(x0[StateIndex.YAW])
+    A_d, Phi = _zoh_at_yaw(dt, yaw)
+    P = np.empty((N + 1, STATE_DIM, STATE_DIM))  # A_d^0 .. A_d^N
+    P[0] = np.eye(STATE_DIM)
+    for k in range(N):
+        P[k + 1] = A_d @ P[k]
+    A_qp = P[1:].reshape(N * STATE_DIM, STATE_DIM)
+
+    steps, contacts = np.nonzero(stance)  # row-major (step, contact): pairs sorted by step
+    n_pairs = steps.size
+    n = 3 * n_pairs
+
+    c_start = np.vstack([x0[StateIndex.POS], x_ref[:-1, StateIndex.POS]])  # (N, 3)
+    r = p_contact[steps, contacts] - c_start[steps]  # (n_pairs, 3)
+    Rz = _rot_z(yaw)
+    I_world_inv = Rz @ model.I_body_inv @ Rz.T
+    Bc_w = I_world_inv @ _skew(r)  # (n_pairs, 3, 3): rows w_dot of B
+    Bd = Phi[:, 6:9] @ Bc_w + Phi[:, 9:12][None] / model.mass  # (n_pairs, 13, 3)
+
+    # W[(m, row), (j, col)] = (A_d^m B_d,j)[row, col] in one GEMM; block (step i, pair j) of B_qp is
+    # A_d^(i - k_j) B_d,j for i >= k_j, so pairs of step k take W's first N - k block rows.
+    W = P[:N].reshape(N * STATE_DIM, STATE_DIM) @ Bd.transpose(1, 0, 2).reshape(STATE_DIM, n)
+    B_qp = np.zeros((N * STATE_DIM, n))
+    bounds = np.searchsorted(steps, np.arange(N + 1))
+    for k in range(N):
+        c0, c1 = 3 * bounds[k], 3 * bounds[k + 1]
+        if c1 > c0:
+            B_qp[k * STATE_DIM :, c0:c1] = W[: (N - k) * STATE_DIM, c0:c1]
+
+    s = np.tile(np.append(np.asarray(config.state_weights, dtype=float), 0.0), N)  # (N 13,)
+    e = A_qp @ x0 - x_ref.ravel()  # free-response tracking error
+    SB = s[:, None] * B_qp
+    H = 2.0 * (B_qp.T @ SB)
+    H[np.diag_indices(n)] += 2.0 * config.alpha
+    g = 2.0 * (SB.T @ e)
+    cost_const = float(e @ (s * e))
+    if config.regularize_to_gravity and n:
+        u_ref = _gravity_force_reference(r, steps, N, model.mass * float(x0[StateIndex.GRAVITY]))
+        g -= 2.0 * config.alpha * u_ref
+        cost_const += config.alpha * float(u_ref @ u_ref)
+
+    f_lo = np.broadcast_to(np.asarray(config.f_min if f_min is None else f_min, dtype=float), (nc,))
+    f_hi = np.broadcast_to(np.asarray(config.f_max if f_max is None else f_max, dtype=float), (nc,))
+    lo, hi = f_lo[contacts], f_hi[contacts]
+    # |f_x|, |f_y| <= mu f_max are implied by the pyramid; as box bounds they keep every bound finite.
+    lb = np.column_stack([-config.mu * hi, -config.mu * hi, lo]).ravel()
+    ub = np.column_stack([config.mu * hi, config.mu * hi, hi]).ravel()
+    G = _friction_block(n_pairs, float(config.mu))
+    return MPCQP(
+        H=H, g=g, G=G, h=np.zeros(G.shape[0]), lb=lb, ub=ub, cost_const=cost_const, A_qp=A_qp, B_qp=B_qp,
+        x0=x0, x_ref=x_ref, stance=stance, stance_steps=steps, stance_contacts=contacts,
+        bounds_feasible=bool(np.all(lo <= hi)),
+    )
+
+
+# --------------------------------------------------------------------------- solve
+
+
+class QPResult(NamedTuple):
+    """Raw solver output: primal x (n,), duals z (m,) of G x <= h and z_box (n,) of the bounds."""
+
+    x: np.ndarray
+    z: np.ndarray
+    z_box: np.ndarray
+    success: bool
+    status: str
+    iterations: int
+    solve_time_s: float
+
+
+def kkt_residuals(qp: MPCQP, x: np.ndarray, z: np.ndarray, z_box: np.ndarray) -> tuple[float, float, float]:
+    """(primal, dual, complementarity) infinity-norm residuals of the KKT conditions.
+
+    Convention (ProxQP's and qpsolvers'): ``H x + g + G^T z + z_box = 0``, ``z >= 0`` on ``G x <= h``,
+    ``z_box > 0`` at an upper bound and ``< 0`` at a lower bound.
+    """
+    if x.size == 0:
+        return 0.0, 0.0, 0.0
+    primal = max(
+        float(np.max(qp.G @ x - qp.h, initial=0.0)), float(np.max(qp.lb - x, initial=0.0)),
+        float(np.max(x - qp.ub, initial=0.0)),
+    )
+    dual = float(np.max(np.abs(qp.H @ x + qp.g + qp.G.T @ z + z_box)))
+    comp = max(
+        float(np.max(np.abs(z * (qp.G @ x - qp.h)), initial=0.0)),
+        float(np.max(np.abs(np.maximum(z_box, 0.0) * (qp.ub - x)), initial=0.0)),
+        float(np.max(np.abs(np.minimum(z_box, 0.0) * (x - qp.lb)), initial=0.0)),
+        float(np.max(-z, initial=0.0)),
+    )
+    return primal, dual, comp
+
+
+class _ProxQPCache:
+    """One ProxQP dense solver per problem size (n, m), kept alive between solves (LRU, bounded)."""
+
+    def __init__(self, eps_abs: float, max_iter: int) -> None:
+        from proxsuite import proxqp
+
+        self._proxqp = proxqp
+        self.eps_abs = eps_abs
+        self.max_iter = max_iter
+        self._solvers: OrderedDict[tuple[int, int], object] = OrderedDict()
+
+    def solve(self, qp: MPCQP, x_init: np.ndarray | None) -> QPResult:
+        proxqp = self._proxqp
+        n, m = qp.n_variables, qp.G.shape[0]
+        key = (n, m)
+        l_in = np.full(m, -np.inf)
+        solver = self._solvers.get(key)
+        if solver is None:
+            solver = proxqp.dense.QP(n, 0, m, True)
+            solver.settings.eps_abs = self.eps_abs
+            solver.settings.eps_rel = 0.0
+            solver.settings.max_iter = self.max_iter
+            solver.settings.verbose = False
+            solver.init(qp.H, qp.g, None, None, qp.G, l_in, qp.h, qp.lb, qp.ub)
+            self._solvers[key] = solver
+            if len(self._solvers) > _MAX_CACHED_SOLVERS:
+                self._solvers.popitem(last=False)
+        else:
+            solver.update(qp.H, qp.g, None, None, qp.G, l_in, qp.h, qp.lb, qp.ub)
+            self._solvers.move_to_end(key)
+        t0 = time.perf_counter()
+        if x_init is not None:
+            solver.settings.initial_guess = proxqp.InitialGuess.WARM_START
+            solver.solve(x_init, None, None)
+        else:
+            solver.settings.initial_guess = proxqp.InitialGuess.NO_INITIAL_GUESS
+            solver.solve()
+        elapsed = time.perf_counter() - t0
+        res = solver.results
+        status = res.info.status
+        ok = status == proxqp.PROXQP_SOLVED
+        z_all = np.array(res.z)
+        return QPResult(
+            x=np.array(res.x), z=z_all[:m], z_box=z_all[m:], success=bool(ok), status=str(status).split(".")[-1],
+            iterations=int(res.info.iter), solve_time_s=elapsed,
+        )
+
+
+def solve_qp(qp: MPCQP, backend: str, eps_abs: float = 1e-8, x_init: np.ndarray | None = None, **settings) -> QPResult:
+    """Solve a built :class:`MPCQP` with a qpsolvers backend by name (a fresh solve, no caching).
+
+    ``settings`` are passed to the backend (e.g. ``eps_rel`` for OSQP); ``eps_abs`` is mapped to each
+    backend's absolute tolerance where it has one.
+
+    Raises:
+        ValueError: unknown backend (the message lists the installed ones).
+    """
+    import qpsolvers
+
+    _check_backend(backend if backend != "proxqp" else "proxqp")
+    n, m = qp.n_variables, qp.G.shape[0]
+    opts = dict(_tolerance_settings(backend, eps_abs))
+    opts.update(settings)
+    problem = qpsolvers.Problem(qp.H, qp.g, qp.G, qp.h, None, None, qp.lb, qp.ub)
+    t0 = time.perf_counter()
+    try:
+        sol = qpsolvers.solve_problem(problem, solver=backend, initvals=x_init, **opts)
+    except Exception as exc:  # a backend's own error must not escape a control loop
+        return QPResult(np.zeros(n), np.zeros(m), np.zeros(n), False, f"error: {exc}", 0, time.perf_counter() - t0)
+    elapsed = time.perf_counter() - t0
+    ok = bool(sol.found) and sol.x is not None and bool(np.all(np.isfinite(sol.x)))
+    x = np.asarray(sol.x, dtype=float) if ok else np.zeros(n)
+    z = np.asarray(sol.z, dtype=float) if sol.z is not None else np.zeros(m)
+    z_box = np.asarray(sol.z_box, dtype=float) if sol.z_box is not None else np.zeros(n)
+    iters = _iterations(sol.extras)
+    return QPResult(x, z, z_box, ok, "solved" if ok else "not_found", iters, elapsed)
+
+
+def _tolerance_settings(backend: str, eps_abs: float) -> dict:
+    if backend == "osqp":
+        return {"eps_abs": eps_abs, "eps_rel": 0.0, "polish": True, "max_iter": 100000}
+    if backend == "proxqp":
+        return {"eps_abs": eps_abs, "eps_rel": 0.0}
+    if backend == "clarabel":
+        return {"tol_gap_abs": eps_abs, "tol_gap_rel": 0.0, "tol_feas": eps_abs}
+    return {}
+
+
+def _iterations(extras: dict) -> int:
+    info = extras.get("info") if isinstance(extras, dict) else None
+    for obj in (info, extras):
+        for attr in ("iter", "iterations", "nb_iter"):
+            val = getattr(obj, attr, None) if not isinstance(obj, dict) else obj.get(attr)
+            if isinstance(val, int | np.integer):
+                return int(val)
+    return 0
+
+
+@dataclass
+class MPCSolution:
+    """Result of one MPC solve.
+
+    Attributes:
+        forces_world: (N, nc, 3) contact forces over the horizon [N], world frame; zeros for swing.
+        f_world_now: (nc, 3) forces to apply now (``forces_world[0]``).
+        x_pred: (N, 13) predicted states x_1 .. x_N under ``forces_world``.
+        success: the QP was solved to tolerance; if False the forces are the previous solution
+            shifted by one step (or zeros) and are finite.
+        status: solver status or the reason for failure.
+        solve_time_s: time in the QP solver [s]; build_time_s: time building the QP [s].
+        iterations: solver iterations.
+        primal_residual, dual_residual: infinity-norm KKT residuals of the returned forces.
+        objective: MPC cost of the returned forces.
+        n_variables: QP size (3 x number of stance contact-steps).
+        backend: solver used.
+    """
+
+    forces_world: np.ndarray
+    f_world_now: np.ndarray
+    x_pred: np.ndarray
+    success: bool
+    status: str
+    solve_time_s: float
+    build_time_s: float
+    iterations: int
+    primal_residual: float
+    dual_residual: float
+    objective: float
+    n_variables: int
+    backend: str
+    qp: MPCQP | None = field(default=None, repr=False)
+
+
+class ConvexMPC:
+    """Convex single-rigid-body MPC with a warm-started ProxQP (or qpsolvers) back end.
+
+    Call :meth:`solve` once per MPC step (every ``config.dt``): the warm start shifts the previous
+    solution by one step.
+
+    Args:
+        model: single rigid body (``SRBModel.from_robot(robot)``).
+        config: MPC parameters (``MPCConfig.for_robot(robot)`` scales f_max to the robot).
+        n_contacts: number of contact points nc.
+    """
+
+    def __init__(self, model: SRBModel, config: MPCConfig, n_contacts: int) -> None:
+        if n_contacts < 1:
+            raise ValueError(f"n_contacts must be >= 1, got {n_contacts}")
+        self.model = model
+        self.config = config
+        self.n_contacts = int(n_contacts)
+        self._proxqp = _ProxQPCache(config.eps_abs, config.max_iter) if config.backend == "proxqp" else None
+        self._prev_forces: np.ndarray | None = None  # (N, nc, 3) last successful solution
+
+    def reset(self) -> None:
+        """Forget the previous solution (warm start and fallback)."""
+        self._prev_forces = None
+
+    def with_backend(self, backend: str, **config_changes) -> ConvexMPC:
+        """A new MPC on the same model with another backend (and other config fields changed)."""
+        return ConvexMPC(self.model, replace(self.config, backend=backend, **config_changes), self.n_contacts)
+
+    def build(
+        self,
+        x0: np.ndarray,
+        x_ref: np.ndarray,
+        contact_plan: np.ndarray,
+        p_contact_world: np.ndarray,
+        f_min: np.ndarray | float | None = None,
+        f_max: np.ndarray | float | None = None,
+    ) -> MPCQP:
+        """:func:`build_mpc_qp` with this MPC's model and config."""
+        contact_plan = np.asarray(contact_plan, dtype=bool)
+        if contact_plan.ndim != 2 or contact_plan.shape[1] != self.n_contacts:
+            raise ValueError(f"contact_plan must be (N, {self.n_contacts}), got {contact_plan.shape}")
+        return build_mpc_qp(self.model, self.config, x0, x_ref, contact_plan, p_contact_world, f_min, f_max)
+
+    def solve(
+        self,
+        x0: np.ndarray,
+        x_ref: np.ndarray,
+        contact_plan: np.ndarray,
+        p_contact_world: np.ndarray,
+        f_min: np.ndarray | float | None = None,
+        f_max: np.ndarray | float | None = None,
+    ) -> MPCSolution:
+        """Build and solve one MPC problem; never raises on an infeasible or failed solve.
+
+        Args: as :func:`build_mpc_qp`. Returns: :class:`MPCSolution`.
+        """
+        t0 = time.perf_counter()
+        qp = self.build(x0, x_ref, contact_plan, p_contact_world, f_min, f_max)
+        return self.solve_qp(qp, build_time_s=time.perf_counter() - t0)
+
+    def _shifted_previous(self, qp: MPCQP) -> np.ndarray | None:
+        """Previous forces shifted one step, gathered on the new stance pattern; None if unavailable."""
+        prev = self._prev_forces
+        if prev is None or prev.shape != qp.stance.shape + (3,):
+            return None
+        shifted = np.concatenate([prev[1:], prev[-1:]])
+        guess = shifted[qp.stance_steps, qp.stance_contacts]  # (n_pairs, 3)
+        # A contact-step that was in swing gets an even share of the weight.
+        missing = ~np.any(guess != 0.0, axis=1)
+        if np.any(missing):
+            n_stance = qp.stance.sum(axis=1)[qp.stance_steps[missing]]
+            guess[missing] = [0.0, 0.0, 0.0]
+            guess[missing, 2] = self.model.mass * self.model.gravity / np.maximum(n_stance, 1)
+        return guess.ravel()
+
+    def solve_qp(self, qp: MPCQP, build_time_s: float = 0.0) -> MPCSolution:
+        """Solve a built problem with the configured backend and wrap it as an :class:`MPCSolution`."""
+        n = qp.n_variables
+        backend = self.config.backend
+        if n == 0:
+            result = QPResult(np.zeros(0), np.zeros(0), np.zeros(0), False, "no_stance_contacts", 0, 0.0)
+        elif not qp.bounds_feasible:
+            result = QPResult(np.zeros(n), np.zeros(0), np.zeros(n), False, "infeasible_bounds", 0, 0.0)
+        else:
+            x_init = self._shifted_previous(qp) if self.config.warm_start else None
+            if self._proxqp is not None:
+                try:
+                    result = self._proxqp.solve(qp, x_init)
+                except Exception as exc:  # a solver error must not escape a control loop
+                    result = QPResult(np.zeros(n), np.zeros(0), np.zeros(n), False, f"error: {exc}", 0, 0.0)
+            else:
+                result = solve_qp(qp, backend, self.config.eps_abs, x_init)
+        success = result.success and bool(np.all(np.isfinite(result.x)))
+        if success:
+            u = result.x
+            forces = qp.forces_world(u)
+            self._prev_forces = forces
+            primal, dual, _ = kkt_residuals(qp, u, result.z, result.z_box)
+        else:
+            forces = self._fallback_forces(qp)
+            u = forces[qp.stance_steps, qp.stance_contacts].ravel()
+            # Residuals of the fallback with zero duals: finite, and large when it is far from optimal.
+            primal, dual, _ = kkt_residuals(qp, u, np.zeros(qp.G.shape[0]), np.zeros(n))
+        x_pred = qp.predicted_states(u)
+        return MPCSolution(
+            forces_world=forces, f_world_now=forces[0].copy(), x_pred=x_pred, success=success, status=result.status,
+            solve_time_s=result.solve_time_s, build_time_s=build_time_s, iterations=result.iterations,
+            primal_residual=primal, dual_residual=dual, objective=qp.objective(u), n_variables=n, backend=backend,
+            qp=qp,
+        )
+
+    def _fallback_forces(self, qp: MPCQP) -> np.ndarray:
+        prev = self._prev_forces
+        if prev is None or prev.shape != qp.stance.shape + (3,):
+            return np.zeros(qp.stance.shape + (3,))
+        # Keep only contacts still in stance, so a swing foot is never asked to push.
+        return np.concatenate([prev[1:], prev[-1:]]) * qp.stance[..., None]

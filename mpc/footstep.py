@@ -1,0 +1,176 @@
+"""Raibert-heuristic footholds on flat ground, in the world frame.
+
+A foot's *reference point* is the mean of its contact points (Go2: the foot-ball centre; G1: the
+middle of the four sole corners). Footholds are planned for that point, one per foot, and mapped to
+the contact points with :func:`footholds_to_contacts` (for the MPC's lever arms).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "FootstepConfig",
+    "foot_offsets_base",
+    "foothold_height",
+    "footholds_to_contacts",
+    "contact_offsets_foot",
+    "hip_positions_world",
+    "raibert_footholds",
+]
+
+
+@dataclass(frozen=True)
+class FootstepConfig:
+    """Raibert foothold parameters.
+
+    Attributes:
+        k_velocity: gain on the velocity error ``v - v_cmd`` [s] (MIT: 0.03).
+        max_offset: largest horizontal distance of a foothold from its projected hip [m].
+        gravity: [m/s^2], for the capture-point term.
+    """
+
+    k_velocity: float = 0.03
+    max_offset: float = 0.25
+    gravity: float = 9.81
+
+    def __post_init__(self) -> None:
+        if self.k_velocity < 0.0:
+            raise ValueError(f"k_velocity must be >= 0, got {self.k_velocity}")
+        if not self.max_offset > 0.0:
+            raise ValueError(f"max_offset must be positive, got {self.max_offset}")
+        if not self.gravity > 0.0:
+            raise ValueError(f"gravity must be positive, got {self.gravity}")
+
+
+def _rot_z(yaw: float | np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotation(s) about world z by yaw [rad]."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    z, o = np.zeros_like(c), np.ones_like(c)
+    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
+
+
+def raibert_footholds(
+    p_hip_world: np.ndarray,
+    p_com_world: np.ndarray,
+    v_com_world: np.ndarray,
+    v_cmd_world: np.ndarray,
+    yaw_rate_cmd: float,
+    t_stance: float,
+    t_to_touchdown: float | np.ndarray,
+    z_foothold: float | np.ndarray,
+    config: FootstepConfig = FootstepConfig(),
+) -> np.ndarray:
+    """Footholds of all feet (vectorised), world frame.
+
+    The hip is first carried to its touchdown position by the command (yaw rotation about the CoM
+    by ``yaw_rate_cmd * t_to_touchdown``, then translation by ``v_cmd * t_to_touchdown``); then
+
+        p = p_hip_td + v T_stance / 2 + k (v - v_cmd) + (h / 2g) (v x w_cmd)
+
+    with ``w_cmd = (0, 0, yaw_rate_cmd)`` and ``h`` the CoM height above the foothold. The capture-
+    point term uses ``h / (2 g)`` [s^2] as in MIT's Cheetah code, which makes it a length; the
+    horizontal offset from ``p_hip_td`` is clamped to ``config.max_offset``.
+
+    Args:
+        p_hip_world: (n_feet, 3) hip (or nominal stance point) positions now [m].
+        p_com_world: (3,) CoM position [m].
+        v_com_world: (3,) CoM velocity [m/s]; z ignored.
+        v_cmd_world: (3,) commanded CoM velocity [m/s]; z ignored.
+        yaw_rate_cmd: commanded yaw rate [rad/s].
+        t_stance: stance duration of the gait [s].
+        t_to_touchdown: time until each foot's touchdown [s], scalar or (n_feet,).
+        z_foothold: height given to the footholds [m] (ground height plus foot radius for ball
+            feet), scalar or (n_feet,).
+        config: gains and clamp.
+
+    Returns:
+        (n_feet, 3) footholds [m], world frame.
+    """
+    p_hip_world = np.asarray(p_hip_world, dtype=float)
+    n_feet = p_hip_world.shape[0]
+    v = np.array([v_com_world[0], v_com_world[1], 0.0])
+    v_cmd = np.array([v_cmd_world[0], v_cmd_world[1], 0.0])
+    t_td = np.broadcast_to(np.asarray(t_to_touchdown, dtype=float), (n_feet,))
+    z = np.broadcast_to(np.asarray(z_foothold, dtype=float), (n_feet,))
+
+    r_hip = p_hip_world - p_com_world  # (n_feet, 3)
+    r_hip_td = np.einsum("nij,nj->ni", _rot_z(yaw_rate_cmd * t_td), r_hip)
+    p_hip_td = p_com_world + r_hip_td + t_td[:, None] * v_cmd
+
+    height = np.maximum(p_com_world[2] - z, 0.0)  # (n_feet,)
+    w_cmd = np.array([0.0, 0.0, yaw_rate_cmd])
+    offset = (
+        0.5 * t_stance * v
+        + config.k_velocity * (v - v_cmd)
+        + (0.5 * height / config.gravity)[:, None] * np.cross(v, w_cmd)
+    )  # (n_feet, 3) when height varies, else broadcast
+    offset = np.broadcast_to(offset, (n_feet, 3)).copy()
+    offset[:, 2] = 0.0
+    norm = np.linalg.norm(offset[:, :2], axis=1)
+    scale = np.minimum(1.0, config.max_offset / np.maximum(norm, 1e-12))
+    p_foothold = p_hip_td + scale[:, None] * offset
+    p_foothold[:, 2] = z
+    return p_foothold
+
+
+def hip_positions_world(p_base_world: np.ndarray, yaw: float, p_hip_base: np.ndarray) -> np.ndarray:
+    """(n_feet, 3) world positions of hip points fixed in the yaw-aligned base frame.
+
+    Args:
+        p_base_world: (3,) base position [m].
+        yaw: base yaw [rad]; roll and pitch are ignored so the points stay above the feet on a tilt.
+        p_hip_base: (n_feet, 3) points in the base frame, e.g. :func:`foot_offsets_base` [m].
+    """
+    return np.asarray(p_base_world) + np.asarray(p_hip_base) @ _rot_z(yaw).T
+
+
+def foot_offsets_base(robot) -> np.ndarray:
+    """(n_feet, 3) nominal stance point of each foot in the base frame [m].
+
+    Mean of each foot's contact points at ``robot.q_nominal`` (whose base orientation is the
+    identity): the natural "hip" for :func:`raibert_footholds`, wider than the hip joints of the Go2.
+    """
+    p_contact_world = robot.contact_positions(robot.q_nominal)
+    n_feet = len(robot.config.feet)
+    idx = np.asarray(robot.contact_foot_index)
+    p_foot = np.array([p_contact_world[idx == i].mean(axis=0) for i in range(n_feet)])
+    return p_foot - robot.q_nominal[:3]
+
+
+def contact_offsets_foot(robot) -> np.ndarray:
+    """(nc, 3) each contact point relative to its foot's reference point, at the nominal pose [m].
+
+    In the yaw-aligned frame of the base (zeros for one-point feet such as the Go2's).
+    """
+    p_contact_world = robot.contact_positions(robot.q_nominal)
+    idx = np.asarray(robot.contact_foot_index)
+    p_foot = foot_offsets_base(robot) + robot.q_nominal[:3]
+    return p_contact_world - p_foot[idx]
+
+
+def footholds_to_contacts(
+    p_foothold_world: np.ndarray, yaw: float | np.ndarray, contact_foot_index: np.ndarray, p_contact_foot: np.ndarray
+) -> np.ndarray:
+    """Contact-point positions [m] of feet placed at the footholds, with the foot yawed by ``yaw``.
+
+    Args:
+        p_foothold_world: (n_feet, 3) or (..., n_feet, 3) foot reference points [m].
+        yaw: foot yaw [rad], scalar or broadcastable to the leading dimensions.
+        contact_foot_index: (nc,) foot of each contact point.
+        p_contact_foot: (nc, 3) from :func:`contact_offsets_foot`.
+
+    Returns:
+        (nc, 3) or (..., nc, 3) world positions.
+    """
+    p_foothold_world = np.asarray(p_foothold_world, dtype=float)
+    R = _rot_z(np.asarray(yaw, dtype=float))  # (..., 3, 3)
+    offsets = np.einsum("...ij,cj->...ci", R, p_contact_foot)
+    return p_foothold_world[..., contact_foot_index, :] + offsets
+
+
+def foothold_height(robot, ground_height: float = 0.0) -> float:
+    """Height [m] of a foot's reference point when it stands on ground at ``ground_height``."""
+    return ground_height + (robot.config.foot_radius if robot.config.foot_geom == "sphere" else 0.0)

@@ -1,0 +1,356 @@
+"""The classical controller: gait scheduler + footsteps + swing trajectories + convex MPC + QP WBC.
+
+Rates: the MPC is solved every ``mpc_every`` WBC periods (Go2: 25 ms, 40 Hz); the WBC, footsteps and
+swing references run every ``control_dt`` (Go2: 4 ms, 250 Hz). The state comes from the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import pinocchio as pin
+
+from mpc import (
+    ConvexMPC,
+    FootstepConfig,
+    GaitScheduler,
+    MPCConfig,
+    SRBModel,
+    SwingConfig,
+    SwingTrajectory,
+    foot_offsets_base,
+    footholds_to_contacts,
+    contact_offsets_foot,
+    foothold_height,
+    get_gait,
+    hip_positions_world,
+    raibert_footholds,
+    reference_trajectory,
+    srb_state,
+)
+from robots import JointCommand, Robot
+from robots.sim import RobotState
+from wbc.stand import gravity_compensation
+from wbc.whole_body import WBCConfig, WBCReference, WholeBodyController
+
+__all__ = ["ClassicalConfig", "ClassicalController", "default_classical_config"]
+
+
+@dataclass(frozen=True)
+class ClassicalConfig:
+    """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
+
+    Attributes:
+        gait: gait name (see ``mpc.GAITS``).
+        control_dt: WBC period [s]. mpc_every: WBC periods between MPC solves.
+        base_height: commanded base height [m] (None: nominal).
+        kp_stance, kd_stance / kp_swing, kd_swing: joint PD gains of legs in stance / in swing
+            around the WBC's consistent (q_des, qd_des); ``None`` means the robot's defaults.
+        max_position_error: the integrated xy reference never leads the base by more [m].
+        max_yaw_error: same for the yaw reference [rad].
+        stand_when_idle: with a zero command, feet that touch down stay down (all-feet stance).
+        mpc, wbc, footstep, swing: component configs.
+    """
+
+    gait: str = "trot"
+    control_dt: float = 0.004
+    mpc_every: int = 6
+    base_height: float | None = None
+    kp_stance: float | None = 5.0
+    kd_stance: float | None = 1.0
+    kp_swing: float | None = 30.0
+    kd_swing: float | None = 1.0
+    max_position_error: float = 0.1
+    max_yaw_error: float = 0.2
+    stand_when_idle: bool = True
+    idle_command_eps: float = 1e-3
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    wbc: WBCConfig = field(default_factory=WBCConfig)
+    footstep: FootstepConfig = field(default_factory=FootstepConfig)
+    swing: SwingConfig = field(default_factory=SwingConfig)
+
+    def __post_init__(self) -> None:
+        if not self.control_dt > 0.0:
+            raise ValueError(f"control_dt must be positive, got {self.control_dt}")
+        if self.mpc_every < 1:
+            raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
+
+
+def default_classical_config(robot: Robot, gait: str | None = None, **overrides: object) -> ClassicalConfig:
+    """The tuned config of a robot (Go2: trot; G1: walk), with fields overridden by keyword."""
+    name = robot.config.name
+    control_dt = 0.004
+    if name == "g1":
+        cfg = ClassicalConfig(
+            gait=gait or "walk",
+            control_dt=control_dt,
+            mpc_every=6,
+            mpc=MPCConfig.for_robot(robot, horizon=10, dt=0.025, mu=0.4),
+            wbc=WBCConfig(dt=control_dt),
+            swing=SwingConfig(lift_height=0.06),
+            kp_stance=None,
+            kd_stance=None,
+            kp_swing=None,
+            kd_swing=None,
+        )
+    else:
+        cfg = ClassicalConfig(
+            gait=gait or "trot",
+            control_dt=control_dt,
+            mpc_every=6,
+            mpc=MPCConfig.for_robot(robot, horizon=10, dt=0.025, mu=0.4),
+            wbc=WBCConfig(dt=control_dt),
+            swing=SwingConfig(lift_height=0.08),
+        )
+    return replace(cfg, **overrides) if overrides else cfg
+
+
+class ClassicalController:
+    """Convex MPC + QP whole-body controller for any registered robot.
+
+    Implements the harness' Controller protocol (``reset``, ``compute``, ``info``). The velocity
+    command is read from ``state.command`` = (vx, vy, yaw_rate) in the heading frame.
+
+    Args:
+        robot: the robot. gait: gait name (default: the robot's walking gait). config: overrides the
+            robot's default config entirely.
+    """
+
+    name = "classical"
+
+    def __init__(self, robot: Robot, gait: str | None = None, config: ClassicalConfig | None = None) -> None:
+        self.robot = robot
+        self.config = cfg = config or default_classical_config(robot, gait)
+        self.control_dt = cfg.control_dt
+        n_feet = len(robot.config.feet)
+        self.gait = get_gait(cfg.gait, n_feet)
+        self.scheduler = GaitScheduler(self.gait)
+        self.srb = SRBModel.from_robot(robot)
+        self.mpc = ConvexMPC(self.srb, cfg.mpc, len(robot.contact_names))
+        self.wbc = WholeBodyController(robot, cfg.wbc)
+        self._data = robot.model.createData()
+        self._idx = np.asarray(robot.contact_foot_index)
+        self._p_foot_base = foot_offsets_base(robot)  # (n_feet, 3) nominal foot reference points
+        self._p_contact_foot = contact_offsets_foot(robot)  # (nc, 3)
+        self._z_foothold = foothold_height(robot)
+        # The swing task tracks a frame per foot (contact point for ball feet, foot frame for soles):
+        # its offset from the foot reference point, in the yaw frame at the nominal pose.
+        pin.framesForwardKinematics(robot.model, self._data, robot.q_nominal)
+        p_swing_nominal = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
+        self._swing_offset = p_swing_nominal - (self._p_foot_base + robot.q_nominal[:3])
+        pin.centerOfMass(robot.model, self._data, robot.q_nominal)
+        self._com_offset_z = float(self._data.com[0][2] - robot.q_nominal[2])
+        self.base_height = cfg.base_height if cfg.base_height is not None else float(robot.q_nominal[2])
+        nj = robot.nj
+        is_leg = np.zeros(nj, dtype=bool)
+        self._leg_joint_foot = -np.ones(nj, dtype=int)
+        for foot, link in enumerate(robot.config.foot_links):
+            for j in _joints_supporting(robot, link):
+                is_leg[j] = True
+                self._leg_joint_foot[j] = foot
+        self._is_leg = is_leg
+        self.reset_counters()
+
+    # ------------------------------------------------------------------ protocol
+    def reset_counters(self) -> None:
+        self.wbc_failures = 0
+        self.mpc_failures = 0
+        self.n_calls = 0
+        self.mpc_solves = 0
+
+    def reset(self, state: RobotState) -> None:
+        self.reset_counters()
+        self.mpc.reset()
+        self.wbc.reset()
+        self._t0 = state.t
+        self._gait_t0 = state.t
+        self._p_ref_xy = state.p_base_world[:2].copy()
+        self._yaw_ref = state.yaw
+        n_feet = len(self.robot.config.feet)
+        self._swing: list[SwingTrajectory | None] = [None] * n_feet
+        self._holding = np.zeros(n_feet, dtype=bool)
+        self._prev_contact = np.ones(n_feet, dtype=bool)
+        self._f_mpc = None
+        self._last_cmd: JointCommand | None = None
+        self._k = 0
+
+    def info(self) -> dict:
+        return {
+            "qp_failures": self.wbc_failures + self.mpc_failures,
+            "wbc_failures": self.wbc_failures,
+            "mpc_failures": self.mpc_failures,
+            "mpc_solves": self.mpc_solves,
+            "control_calls": self.n_calls,
+            "gait": self.gait.name,
+        }
+
+    def gait_features(self, t: float) -> dict[str, np.ndarray]:
+        """Per-foot gait phase (sin, cos) and the planned contact flags at time t (for RL observations)."""
+        tg = t - self._gait_t0
+        phase = self.scheduler.phase(tg)
+        return {
+            "phase_sin": np.sin(2 * np.pi * phase),
+            "phase_cos": np.cos(2 * np.pi * phase),
+            "contact_plan": self._contact_now(tg).astype(float),
+        }
+
+    # ------------------------------------------------------------------ control
+    def _contact_now(self, tg: float) -> np.ndarray:
+        return self.scheduler.contact_state(tg) | self._holding
+
+    def compute(self, state: RobotState, t: float) -> JointCommand:
+        self.n_calls += 1
+        robot, cfg = self.robot, self.config
+        if not state.is_finite():
+            self.wbc_failures += 1
+            return self._fallback(state)
+        q, v = state.q_pin(), state.v_pin()
+        cmd = np.asarray(state.command, dtype=float)
+        idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
+        tg = t - self._gait_t0
+        contact = self.scheduler.contact_state(tg)
+        if idle:
+            # Feet that are down stay down; a foot in swing finishes its swing first.
+            self._holding |= contact
+        elif self._holding.any():
+            self._holding[:] = False
+            self._gait_t0 = t  # restart the gait cycle from its start
+            tg = 0.0
+            contact = self.scheduler.contact_state(tg)
+        contact = contact | self._holding
+
+        yaw = state.yaw
+        c, s = np.cos(yaw), np.sin(yaw)
+        v_cmd_world = np.array([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1], 0.0])
+        # Reference pose integrated from the command, kept within a bound of the measured pose.
+        self._p_ref_xy += v_cmd_world[:2] * self.control_dt
+        err = self._p_ref_xy - state.p_base_world[:2]
+        n = np.linalg.norm(err)
+        if n > cfg.max_position_error:
+            self._p_ref_xy = state.p_base_world[:2] + err * (cfg.max_position_error / n)
+        self._yaw_ref += cmd[2] * self.control_dt
+        dyaw = (self._yaw_ref - yaw + np.pi) % (2 * np.pi) - np.pi
+        self._yaw_ref = yaw + float(np.clip(dyaw, -cfg.max_yaw_error, cfg.max_yaw_error))
+
+        x0 = srb_state(robot.model, self._data, q, v)
+        p_com, v_com = x0[3:6], x0[9:12]
+        # Footholds of every foot for its next touchdown.
+        t_td = self.scheduler.time_to_touchdown(tg)
+        p_hip = hip_positions_world(state.p_base_world, yaw, self._p_foot_base)
+        footholds = raibert_footholds(
+            p_hip, p_com, v_com, v_cmd_world, cmd[2], self.gait.stance_duration, t_td, self._z_foothold, cfg.footstep
+        )
+        pin.framesForwardKinematics(robot.model, self._data, q)
+        p_contact_now = np.array([self._data.oMf[f].translation for f in robot.contact_frame_ids])
+        p_swing_now = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
+
+        # MPC at its own rate.
+        if self._k % cfg.mpc_every == 0 or self._f_mpc is None:
+            self._solve_mpc(x0, cmd, yaw, tg, contact, footholds, p_contact_now, self._p_ref_xy - state.p_base_world[:2])
+        self._k += 1
+
+        # Swing trajectories: start at lift-off, re-target to the latest foothold.
+        R_yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        target_swing = footholds + self._swing_offset @ R_yaw.T
+        n_feet = len(contact)
+        p_sw = p_swing_now.copy()
+        v_sw = np.zeros((n_feet, 3))
+        a_sw = np.zeros((n_feet, 3))
+        t_lift = self.scheduler.time_since_liftoff(tg)
+        for i in range(n_feet):
+            if contact[i]:
+                self._swing[i] = None
+                continue
+            if self._swing[i] is None:
+                self._swing[i] = SwingTrajectory(
+                    p_swing_now[i], target_swing[i], self.gait.swing_duration, cfg.swing
+                )
+            traj = self._swing[i]
+            traj.retarget(float(t_lift[i]), target_swing[i])
+            ref = traj.evaluate(float(t_lift[i]))
+            p_sw[i], v_sw[i], a_sw[i] = ref.p_world, ref.v_world, ref.a_world
+        self._prev_contact = contact
+
+        stance_pts = contact[self._idx]
+        f_ref = self._f_mpc * stance_pts[:, None]
+        R_ref = pin.rpy.rpyToMatrix(0.0, 0.0, self._yaw_ref)
+        ref = WBCReference(
+            stance=stance_pts,
+            p_base_world=np.array([self._p_ref_xy[0], self._p_ref_xy[1], self.base_height]),
+            v_base_world=v_cmd_world,
+            R_base_world=R_ref,
+            w_base_world=np.array([0.0, 0.0, cmd[2]]),
+            q_joints=robot.q_joints_nominal,
+            p_swing_world=p_sw,
+            v_swing_world=v_sw,
+            a_swing_world=a_sw,
+            f_world=f_ref,
+        )
+        sol = self.wbc.solve(q, v, ref)
+        if not sol.success:
+            self.wbc_failures += 1
+        kp, kd = self._gains(contact)
+        out = JointCommand(sol.q_des, sol.qd_des, sol.tau, kp, kd)
+        self._last_cmd = out
+        return out
+
+    def _solve_mpc(self, x0, cmd, yaw, tg, contact, footholds, p_contact_now, xy_error) -> None:
+        robot, cfg = self.robot, self.config
+        N, dt = cfg.mpc.horizon, cfg.mpc.dt
+        x_ref = reference_trajectory(
+            x0, cmd[:2], float(cmd[2]), self.base_height + self._com_offset_z, N, dt
+        )
+        # The reference path starts at the integrated reference position, not at the measured one.
+        x_ref[:, 3:5] += xy_error
+        plan_feet = self.scheduler.contact_plan(tg, dt, N) | self._holding[None, :]
+        plan = plan_feet[:, self._idx]  # (N, nc)
+        # Lever arms: a point in stance now stays where it is until it lifts off; afterwards (and for
+        # points in swing now) it is at its foot's next foothold.
+        p_next = footholds_to_contacts(footholds, yaw, self._idx, self._p_contact_foot)  # (nc, 3)
+        lifted = np.logical_or.accumulate(~plan, axis=0)  # (N, nc) has been in swing by step k
+        in_stance_now = contact[self._idx]
+        keep = (~lifted) & in_stance_now[None, :]
+        p_plan = np.where(keep[..., None], p_contact_now[None], p_next[None])
+        sol = self.mpc.solve(x0, x_ref, plan, p_plan)
+        self.mpc_solves += 1
+        if sol.success:
+            self._f_mpc = sol.f_world_now
+        else:
+            self.mpc_failures += 1
+            if self._f_mpc is None or not np.all(np.isfinite(sol.f_world_now)):
+                _, f = gravity_compensation(robot, robot.q_nominal)
+                self._f_mpc = f
+            elif np.any(sol.f_world_now != 0.0):
+                self._f_mpc = sol.f_world_now
+
+    def _gains(self, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        robot, cfg = self.robot, self.config
+        kp, kd = robot.kp_default.copy(), robot.kd_default.copy()
+        legs = self._is_leg
+        foot = self._leg_joint_foot
+        in_stance = np.zeros(robot.nj, dtype=bool)
+        in_stance[legs] = contact[foot[legs]]
+        for mask, p, d in ((legs & in_stance, cfg.kp_stance, cfg.kd_stance), (legs & ~in_stance, cfg.kp_swing, cfg.kd_swing)):
+            if p is not None:
+                kp[mask] = p
+            if d is not None:
+                kd[mask] = d
+        return kp, kd
+
+    def _fallback(self, state: RobotState) -> JointCommand:
+        """Damped stand: PD to the nominal pose with static gravity compensation."""
+        robot = self.robot
+        tau, _ = gravity_compensation(robot, robot.q_nominal, self._data)
+        return JointCommand(robot.q_joints_nominal, np.zeros(robot.nj), tau, robot.kp_default, 2.0 * robot.kd_default)
+
+
+def _joints_supporting(robot: Robot, link: str) -> list[int]:
+    """Joint indices (joint order) on the kinematic chain from the base to ``link``."""
+    model = robot.model
+    j = model.frames[model.getFrameId(link)].parentJoint
+    out = []
+    while j > 1:
+        out.append(j - 2)
+        j = model.parents[j]
+    return out

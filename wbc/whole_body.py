@@ -1,0 +1,460 @@
+"""Torque-level QP whole-body controller (TSID / legged_control kind), one formulation for every robot.
+
+Decision vector ``x = [a (nv), f (3 ns)]``: generalised accelerations (Pinocchio free-flyer LOCAL
+convention, ``a[:3]`` base linear in the body frame) and the world-frame forces of the ns stance
+contact points. Hard constraints: the 6 floating-base rows of the dynamics, zero acceleration of the
+held contacts, friction pyramids with ``f_z >= f_min``, joint torque limits. Weighted tasks: base (or
+CoM) position, base orientation, swing feet, contact forces toward a reference, posture, small
+regularisation. Torques are recovered as ``tau = (M a + h - Jc^T f)[6:]``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+import pinocchio as pin
+
+from wbc.constraints import (
+    Constraint,
+    ContactAcceleration,
+    ContactSet,
+    FloatingBaseDynamics,
+    FrictionPyramid,
+    TorqueLimits,
+)
+from wbc.qp import QPProblem, QPResult, QPSolver, build_qp, make_solver
+from wbc.tasks import (
+    ComTask,
+    ContactForceTask,
+    FrameTask,
+    PostureTask,
+    RegularizationTask,
+    Task,
+    WBCState,
+)
+
+if TYPE_CHECKING:
+    from robots import Robot
+
+__all__ = ["WBCConfig", "WBCReference", "WBCSolution", "WholeBodyController"]
+
+
+@dataclass(frozen=True)
+class WBCConfig:
+    """Weights, gains and limits of the whole-body controller (validated at construction).
+
+    Attributes:
+        dt: controller period [s], used for the joint set-points ``q_des``, ``qd_des``.
+        position_task: ``"base"`` (base-frame origin) or ``"com"`` (centre of mass) tracks ``p_base_world``.
+        kp_base, kd_base: base/CoM position PD gains [1/s^2], [1/s]; w_base: weight.
+        kp_base_rot, kd_base_rot: base orientation PD gains; w_base_rot: weight.
+        kp_swing, kd_swing: swing-foot PD gains (position and, for surface feet, orientation); w_swing.
+        w_force: weight of the contact-force reference task [per N^2].
+        kp_posture, kd_posture, w_posture: posture task; posture_joint_weights (nj,) or None (all 1).
+        w_acc_reg, w_force_reg: regularisation of a and f (keeps the QP strictly convex).
+        mu: friction coefficient of the pyramid; f_min, f_max: normal force bounds per point [N].
+        contact_kd: velocity Baumgarte gain of the held contacts [1/s] (0: pure ``J a + Jdot v = 0``).
+        tau_limit_scale: fraction of the URDF torque limits the QP may use.
+        solver: :func:`wbc.qp.make_solver` name (``"proxqp"``, ``"daqp"``, ``"osqp"``, ...).
+        feasibility_tol: largest constraint violation accepted from a backend before reporting failure.
+    """
+
+    dt: float = 0.002
+    position_task: Literal["base", "com"] = "base"
+    kp_base: float = 100.0
+    kd_base: float = 20.0
+    w_base: float = 1.0
+    kp_base_rot: float = 100.0
+    kd_base_rot: float = 20.0
+    w_base_rot: float = 1.0
+    kp_swing: float = 400.0
+    kd_swing: float = 40.0
+    w_swing: float = 10.0
+    w_force: float = 1e-3
+    kp_posture: float = 25.0
+    kd_posture: float = 10.0
+    w_posture: float = 1e-3
+    posture_joint_weights: tuple[float, ...] | None = None
+    w_acc_reg: float = 1e-6
+    w_force_reg: float = 1e-8
+    mu: float = 0.5
+    f_min: float = 1.0
+    f_max: float = np.inf
+    contact_kd: float = 0.0
+    tau_limit_scale: float = 1.0
+    solver: str = "proxqp"
+    feasibility_tol: float = 1e-5
+
+    def __post_init__(self) -> None:
+        if not self.dt > 0.0:
+            raise ValueError(f"dt must be > 0, got {self.dt}")
+        if self.position_task not in ("base", "com"):
+            raise ValueError(f"position_task must be 'base' or 'com', got {self.position_task!r}")
+        for name in ("kp_base", "kd_base", "w_base", "kp_base_rot", "kd_base_rot", "w_base_rot", "kp_swing",
+                     "kd_swing", "w_swing", "w_force", "kp_posture", "kd_posture", "w_posture", "w_acc_reg",
+                     "w_force_reg", "contact_kd", "tau_limit_scale"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.w_acc_reg > 0.0 or not self.w_force_reg > 0.0:
+            raise ValueError("w_acc_reg and w_force_reg must be > 0 (strict convexity)")
+        if not self.mu > 0.0:
+            raise ValueError(f"mu must be > 0, got {self.mu}")
+        if not 0.0 <= self.f_min <= self.f_max:
+            raise ValueError(f"need 0 <= f_min <= f_max, got {self.f_min}, {self.f_max}")
+
+
+@dataclass
+class WBCReference:
+    """What the planner (MPC) asks of the WBC at one instant. World frame, SI units.
+
+    Attributes:
+        stance: (nc,) bool, contact points in stance (robot.contact_names order).
+        p_base_world, v_base_world, a_base_world: (3,) base origin (or CoM, per ``position_task``)
+            position [m], velocity [m/s], feed-forward acceleration [m/s^2].
+        R_base_world: (3, 3) world_R_base target; w_base_world, dw_base_world: (3,) base angular
+            velocity [rad/s] and acceleration [rad/s^2] in the world frame.
+        p_swing_world, v_swing_world, a_swing_world: (nfeet, 3) swing-frame targets per foot (used only
+            for feet with no stance point); the swing frame is the contact point for one-point feet
+            (Go2) and the foot frame for multi-point feet (G1 ankle_roll_link).
+        R_swing_world: (nfeet, 3, 3) world_R_foot targets of multi-point feet (ignored for one-point
+            feet); None: a flat sole with the yaw of ``R_base_world``.
+        f_world: (nc, 3) reference contact forces [N] (swing rows ignored).
+        q_joints: (nj,) posture target [rad].
+    """
+
+    stance: np.ndarray
+    p_base_world: np.ndarray
+    R_base_world: np.ndarray
+    q_joints: np.ndarray
+    p_swing_world: np.ndarray
+    f_world: np.ndarray
+    v_base_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    a_base_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    w_base_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    dw_base_world: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    v_swing_world: np.ndarray | None = None
+    a_swing_world: np.ndarray | None = None
+    R_swing_world: np.ndarray | None = None
+
+    @classmethod
+    def standing(
+        cls, robot: Robot, q: np.ndarray | None = None, stance: np.ndarray | None = None,
+        position_task: Literal["base", "com"] = "base",
+    ) -> WBCReference:
+        """Hold the pose q (default ``robot.q_nominal``) on the stance points (default: all), with reference
+        forces that balance gravity at rest (min-norm over the stance points) and swing targets at the
+        current swing frames."""
+        q = robot.q_nominal if q is None else q
+        model, data = robot.model, robot.model.createData()
+        pin.framesForwardKinematics(model, data, q)
+        nc = len(robot.contact_frame_ids)
+        stance = np.ones(nc, dtype=bool) if stance is None else np.asarray(stance, dtype=bool)
+        if position_task == "com":
+            p = pin.centerOfMass(model, data, q).copy()
+        else:
+            p = q[:3].copy()
+        swing_frames = _swing_frame_ids(robot)
+        # Forces that balance gravity at rest (min-norm over the contacts), so the reference is consistent
+        # with zero acceleration: standing exactly at q then needs no compromise between tasks.
+        h_base = pin.rnea(model, data, q, np.zeros(model.nv), np.zeros(model.nv))[:6]
+        pin.computeJointJacobians(model, data, q)
+        ids = [f for f, s in zip(robot.contact_frame_ids, stance, strict=True) if s]
+        f_world = np.zeros((nc, 3))
+        if ids:
+            Jb = np.vstack([pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED)[:3, :6] for f in ids])
+            f_world[stance] = np.linalg.lstsq(Jb.T, h_base, rcond=None)[0].reshape(-1, 3)
+        return cls(
+            stance=stance,
+            p_base_world=p,
+            R_base_world=pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix(),
+            q_joints=q[7:].copy(),
+            p_swing_world=np.array([data.oMf[f].translation for f in swing_frames]),
+            R_swing_world=np.array([data.oMf[f].rotation for f in swing_frames]),
+            f_world=f_world,
+        )
+
+
+@dataclass
+class WBCSolution:
+    """Result of one WBC solve.
+
+    Attributes:
+        a: (nv,) generalised accelerations (free-flyer LOCAL convention).
+        f_world: (nc, 3) contact forces [N], world frame, zeros for swing points.
+        tau: (nj,) joint torques [N m], always finite and within the torque limits.
+        q_des, qd_des: (nj,) joint set-points one period ahead for the joint PD [rad], [rad/s].
+        success: the QP was solved and its solution checked; False means a fallback is returned.
+        status: human-readable status (backend status or the reason of failure).
+        solve_time: build + QP wall time [s]; qp_time: QP backend only [s].
+        iterations: backend iterations (-1 unknown); primal_residual, dual_residual: KKT infinity norms.
+        problem, qp: the QP and its raw result (None for input failures), for inspection and tests.
+    """
+
+    a: np.ndarray
+    f_world: np.ndarray
+    tau: np.ndarray
+    q_des: np.ndarray
+    qd_des: np.ndarray
+    success: bool
+    status: str
+    solve_time: float
+    qp_time: float = 0.0
+    iterations: int = -1
+    primal_residual: float = np.inf
+    dual_residual: float = np.inf
+    problem: QPProblem | None = None
+    qp: QPResult | None = None
+
+
+def _swing_frame_ids(robot: Robot) -> tuple[int, ...]:
+    counts = np.bincount(robot.contact_foot_index, minlength=len(robot.foot_frame_ids))
+    ids = []
+    for foot, fid in enumerate(robot.foot_frame_ids):
+        if counts[foot] == 1:
+            ids.append(robot.contact_frame_ids[int(np.flatnonzero(robot.contact_foot_index == foot)[0])])
+        else:
+            ids.append(fid)
+    return tuple(ids)
+
+
+class WholeBodyController:
+    """Torque QP whole-body controller for a :class:`robots.Robot`.
+
+    Build once, call :meth:`solve` every control period. It owns its pinocchio.Data and QP solver
+    (ProxQP kept warm per problem size by default).
+
+    Attributes:
+        swing_frame_ids: (nfeet,) frame tracked by each foot's swing task (see :class:`WBCReference`).
+        tau_max: (nj,) torque limits used [N m] (URDF limits times ``config.tau_limit_scale``).
+    """
+
+    def __init__(self, robot: Robot, config: WBCConfig | None = None, solver: QPSolver | str | None = None) -> None:
+        self.robot = robot
+        self.config = cfg = WBCConfig() if config is None else config
+        model = robot.model
+        self.nv, self.nq, self.nj = model.nv, model.nq, model.nv - 6
+        self.nc = len(robot.contact_frame_ids)
+        self.state = WBCState(model)
+        self.solver = make_solver(cfg.solver) if solver is None else (
+            make_solver(solver) if isinstance(solver, str) else solver
+        )
+        self.tau_max = np.asarray(robot.limits.tau_max, dtype=float) * cfg.tau_limit_scale
+        self.base_frame_id = model.getFrameId(robot.config.base_link)
+        self.swing_frame_ids = _swing_frame_ids(robot)
+        counts = np.bincount(robot.contact_foot_index, minlength=len(robot.foot_frame_ids))
+        self._swing_is_surface = counts > 1
+
+        if cfg.position_task == "com":
+            self.position_task: Task = ComTask(cfg.kp_base, cfg.kd_base, cfg.w_base)
+        else:
+            self.position_task = FrameTask(self.base_frame_id, "position", cfg.kp_base, cfg.kd_base, cfg.w_base)
+        self.orientation_task = FrameTask(self.base_frame_id, "orientation", cfg.kp_base_rot, cfg.kd_base_rot,
+                                          cfg.w_base_rot)
+        self.swing_tasks = [
+            FrameTask(fid, "pose" if surf else "position", cfg.kp_swing, cfg.kd_swing, cfg.w_swing)
+            for fid, surf in zip(self.swing_frame_ids, self._swing_is_surface, strict=True)
+        ]
+        jw = None if cfg.posture_joint_weights is None else np.asarray(cfg.posture_joint_weights)
+        self.posture_task = PostureTask(self.nv, cfg.kp_posture, cfg.kd_posture, cfg.w_posture, jw)
+        self.force_task = ContactForceTask(cfg.w_force, self.nc)
+        self.regularization = [
+            RegularizationTask(cfg.w_acc_reg, "a", self.nv),
+            RegularizationTask(cfg.w_force_reg, "f", self.nv),
+        ]
+        self.constraints: list[Constraint] = [
+            FloatingBaseDynamics(),
+            ContactAcceleration(cfg.contact_kd),
+            FrictionPyramid(cfg.mu, cfg.f_min, cfg.f_max),
+            TorqueLimits(self.tau_max),
+        ]
+        nfeet = len(self.swing_frame_ids)
+        # (field, shape, may be None), stance first.
+        self._reference_fields: tuple[tuple[str, tuple[int, ...], bool], ...] = (
+            ("stance", (self.nc,), False), ("p_base_world", (3,), False), ("v_base_world", (3,), False),
+            ("a_base_world", (3,), False), ("R_base_world", (3, 3), False), ("w_base_world", (3,), False),
+            ("dw_base_world", (3,), False), ("q_joints", (self.nj,), False), ("p_swing_world", (nfeet, 3), False),
+            ("v_swing_world", (nfeet, 3), True), ("a_swing_world", (nfeet, 3), True),
+            ("R_swing_world", (nfeet, 3, 3), True), ("f_world", (self.nc, 3), False),
+        )
+        self._contact_sets: dict[bytes, ContactSet] = {}
+        self._previous: WBCSolution | None = None
+
+    # ------------------------------------------------------------------ public
+    def contact_set(self, stance: np.ndarray) -> ContactSet:
+        """The (cached) :class:`ContactSet` of a stance mask (nc,) bool."""
+        stance = np.asarray(stance, dtype=bool)
+        key = stance.tobytes()
+        cs = self._contact_sets.get(key)
+        if cs is None:
+            r = self.robot
+            cs = ContactSet(stance, r.contact_frame_ids, r.contact_foot_index, r.foot_frame_ids, self.nv)
+            self._contact_sets[key] = cs
+        return cs
+
+    def build(self, q: np.ndarray, v: np.ndarray, reference: WBCReference) -> tuple[QPProblem, ContactSet]:
+        """Update the model at (q, v), set the task targets from ``reference``, assemble the QP."""
+        state = self.state
+        state.update(q, v)
+        contacts = self.contact_set(reference.stance)
+        contacts.update(state)
+        ref = reference
+        self.position_task.set_target(ref.p_base_world, ref.v_base_world, ref.a_base_world)
+        self.orientation_task.set_target(R_world=ref.R_base_world, w_world=ref.w_base_world,
+                                         dw_world=ref.dw_base_world)
+        tasks: list[Task] = [self.position_task, self.orientation_task]
+        zeros = np.zeros(3)
+        for foot in contacts.swing_feet:
+            task = self.swing_tasks[foot]
+            R = None
+            if self._swing_is_surface[foot]:
+                R = ref.R_swing_world[foot] if ref.R_swing_world is not None else _yaw_only(ref.R_base_world)
+            task.set_target(
+                ref.p_swing_world[foot],
+                zeros if ref.v_swing_world is None else ref.v_swing_world[foot],
+                zeros if ref.a_swing_world is None else ref.a_swing_world[foot],
+                R, zeros, zeros,
+            )
+            tasks.append(task)
+        self.posture_task.set_target(ref.q_joints)
+        self.force_task.set_target(ref.f_world)
+        tasks += [self.posture_task, self.force_task, *self.regularization]
+        return build_qp(tasks, self.constraints, state, contacts), contacts
+
+    def solve(self, q: np.ndarray, v: np.ndarray, reference: WBCReference) -> WBCSolution:
+        """One WBC step at state (q (nq,), v (nv,)) toward ``reference``. Never raises on bad numbers:
+        NaN/inf inputs, an infeasible QP or a backend failure give ``success=False`` and a finite fallback."""
+        t0 = time.perf_counter()
+        bad = self._check_inputs(q, v, reference)
+        if bad:
+            return self._fallback(q, v, f"invalid input: {bad}", t0)
+        try:
+            problem, contacts = self.build(q, v, reference)
+        except (ValueError, IndexError, RuntimeError) as exc:
+            return self._fallback(q, v, f"QP build failed: {exc}", t0)
+        if not _finite(problem.H, problem.g, problem.A_eq, problem.b_eq, problem.C):
+            return self._fallback(q, v, "QP build produced non-finite terms", t0, problem)
+        result = self.solver.solve(problem)
+        # Checked here, whatever the backend says: a solution that breaks the hard constraints is a failure.
+        viol = problem.max_violation(result.x)
+        if not result.success or viol > self.config.feasibility_tol:
+            status = result.status if not result.success else f"constraint violation {viol:.2e}"
+            return self._fallback(q, v, f"QP failed ({self.solver.name}): {status}", t0, problem, result)
+        sol = self._from_x(q, v, result.x, contacts, result.status)
+        sol.solve_time = time.perf_counter() - t0
+        sol.qp_time, sol.iterations = result.solve_time, result.iterations
+        sol.primal_residual, sol.dual_residual = result.primal_residual, result.dual_residual
+        sol.problem, sol.qp = problem, result
+        self._previous = sol
+        return sol
+
+    def reset(self) -> None:
+        """Forget the previous solution (fallback) and, for ProxQP, the warm starts."""
+        self._previous = None
+        reset = getattr(self.solver, "reset", None)
+        if callable(reset):
+            reset()
+
+    # ------------------------------------------------------------------ internals
+    def _from_x(self, q: np.ndarray, v: np.ndarray, x: np.ndarray, contacts: ContactSet, status: str) -> WBCSolution:
+        nv, state = self.nv, self.state
+        a, f = x[:nv], x[nv:]
+        tau = state.M[6:] @ a + state.h[6:] - contacts.Jc[:, 6:].T @ f
+        # The backend meets the limits to its tolerance only; the command must meet them exactly.
+        tau = np.minimum(np.maximum(tau, -self.tau_max), self.tau_max)
+        f_world = np.zeros((self.nc, 3))
+        f_world[contacts.stance_idx] = f.reshape(-1, 3)
+        dt = self.config.dt
+        qd, a_j = v[6:], a[6:]
+        return WBCSolution(
+            a=a.copy(), f_world=f_world, tau=tau,
+            q_des=q[7:] + qd * dt + 0.5 * a_j * dt * dt, qd_des=qd + a_j * dt,
+            success=True, status=status, solve_time=0.0,
+        )
+
+    def _check_inputs(self, q: np.ndarray, v: np.ndarray, ref: WBCReference) -> str:
+        """Empty string when the inputs are usable, else the reason (shape or NaN/inf, with the field name)."""
+        q, v = np.asarray(q), np.asarray(v)
+        if q.shape != (self.nq,) or v.shape != (self.nv,):
+            return f"q must be ({self.nq},) and v ({self.nv},), got {q.shape} and {v.shape}"
+        if not _finite(q, v):
+            return "state q or v contains NaN or inf"
+        total = 0.0
+        for name, shape, optional in self._reference_fields:
+            value = getattr(ref, name)
+            if value is None:
+                if optional:
+                    continue
+                return f"reference.{name} is missing"
+            if not isinstance(value, np.ndarray):
+                value = np.asarray(value)
+            if value.shape != shape:
+                return f"reference.{name} must have shape {shape}, got {value.shape}"
+            if name != "stance":
+                total += value.sum()
+        if not math.isfinite(total):
+            bad = [n for n, _, _ in self._reference_fields[1:] if getattr(ref, n) is not None
+                   and not _finite(np.asarray(getattr(ref, n), dtype=float))]
+            return f"reference {', '.join(bad) or 'fields'} contain NaN or inf"
+        return ""
+
+    def _fallback(
+        self, q: np.ndarray, v: np.ndarray, status: str, t0: float,
+        problem: QPProblem | None = None, result: QPResult | None = None,
+    ) -> WBCSolution:
+        """Previous solution's torques, else zero-acceleration static torques, clipped; joint set-points
+        hold the current joint positions (or the previous set-points when the state is unusable)."""
+        q, v = np.asarray(q, dtype=float), np.asarray(v, dtype=float)
+        state_ok = q.shape == (self.nq,) and v.shape == (self.nv,) and _finite(q, v)
+        prev = self._previous
+        if prev is not None:
+            tau, f_world = prev.tau.copy(), prev.f_world.copy()
+        elif state_ok:
+            tau, f_world = self._static_torques(q)
+        else:
+            tau, f_world = np.zeros(self.nj), np.zeros((self.nc, 3))
+        tau = np.clip(np.nan_to_num(tau, nan=0.0, posinf=0.0, neginf=0.0), -self.tau_max, self.tau_max)
+        if state_ok:
+            q_des, qd_des = q[7:].copy(), np.zeros(self.nj)
+        elif prev is not None:
+            q_des, qd_des = prev.q_des.copy(), np.zeros(self.nj)
+        else:
+            q_des, qd_des = self.robot.q_nominal[7:].copy(), np.zeros(self.nj)
+        sol = WBCSolution(
+            a=np.zeros(self.nv), f_world=f_world, tau=tau, q_des=q_des, qd_des=qd_des,
+            success=False, status=status, solve_time=time.perf_counter() - t0, problem=problem, qp=result,
+        )
+        if result is not None:
+            sol.qp_time, sol.iterations = result.solve_time, result.iterations
+            sol.primal_residual, sol.dual_residual = result.primal_residual, result.dual_residual
+        return sol
+
+    def _static_torques(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Zero-velocity, zero-acceleration torques with all contacts carrying the base wrench (min-norm f)."""
+        state = self.state
+        state.update(q, np.zeros(self.nv))
+        contacts = self.contact_set(np.ones(self.nc, dtype=bool))
+        contacts.update(state)
+        Jc = contacts.Jc
+        f, *_ = np.linalg.lstsq(Jc[:, :6].T, state.h[:6], rcond=None)
+        tau = state.h[6:] - Jc[:, 6:].T @ f
+        f_world = f.reshape(-1, 3)
+        return tau, f_world
+
+
+def _finite(*arrays: np.ndarray) -> bool:  # arrays: numpy arrays (ndarray.sum is the cheap call)
+    """True when every entry is finite (one sum per array: any NaN/inf makes it non-finite)."""
+    for a in arrays:
+        if not math.isfinite(a.sum()):
+            return False
+    return True
+
+
+def _yaw_only(R: np.ndarray) -> np.ndarray:
+    """world_R with the yaw of R and zero roll/pitch (a flat sole under the base heading)."""
+    yaw = np.arctan2(R[1, 0], R[0, 0])
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
