@@ -247,7 +247,9 @@ class ClassicalController:
 
         # MPC at its own rate.
         if self._k % cfg.mpc_every == 0 or self._f_mpc is None:
-            self._solve_mpc(x0, cmd, yaw, tg, contact, footholds, p_contact_now, self._p_ref_xy - state.p_base_world[:2])
+            self._solve_mpc(
+                x0, cmd, yaw, tg, contact, footholds, p_contact_now, self._p_ref_xy - state.p_base_world[:2]
+            )
         self._k += 1
 
         # Swing trajectories: start at lift-off, re-target to the latest foothold.
@@ -263,9 +265,7 @@ class ClassicalController:
                 self._swing[i] = None
                 continue
             if self._swing[i] is None:
-                self._swing[i] = SwingTrajectory(
-                    p_swing_now[i], target_swing[i], self.gait.swing_duration, cfg.swing
-                )
+                self._swing[i] = SwingTrajectory(p_swing_now[i], target_swing[i], self.gait.swing_duration, cfg.swing)
             traj = self._swing[i]
             traj.retarget(float(t_lift[i]), target_swing[i])
             ref = traj.evaluate(float(t_lift[i]))
@@ -298,9 +298,7 @@ class ClassicalController:
     def _solve_mpc(self, x0, cmd, yaw, tg, contact, footholds, p_contact_now, xy_error) -> None:
         robot, cfg = self.robot, self.config
         N, dt = cfg.mpc.horizon, cfg.mpc.dt
-        x_ref = reference_trajectory(
-            x0, cmd[:2], float(cmd[2]), self.base_height + self._com_offset_z, N, dt
-        )
+        x_ref = reference_trajectory(x0, cmd[:2], float(cmd[2]), self.base_height + self._com_offset_z, N, dt)
         # The reference path starts at the integrated reference position, not at the measured one.
         x_ref[:, 3:5] += xy_error
         plan_feet = self.scheduler.contact_plan(tg, dt, N) | self._holding[None, :]
@@ -331,7 +329,10 @@ class ClassicalController:
         foot = self._leg_joint_foot
         in_stance = np.zeros(robot.nj, dtype=bool)
         in_stance[legs] = contact[foot[legs]]
-        for mask, p, d in ((legs & in_stance, cfg.kp_stance, cfg.kd_stance), (legs & ~in_stance, cfg.kp_swing, cfg.kd_swing)):
+        for mask, p, d in (
+            (legs & in_stance, cfg.kp_stance, cfg.kd_stance),
+            (legs & ~in_stance, cfg.kp_swing, cfg.kd_swing),
+        ):
             if p is not None:
                 kp[mask] = p
             if d is not None:

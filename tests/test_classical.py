@@ -1,0 +1,74 @@
+"""The classical controller (gait + footsteps + swing + convex MPC + QP WBC) in closed loop on Go2."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from robots.metrics import compute_metrics
+from robots.sim import Simulator, constant_command
+from wbc import ClassicalController, default_classical_config
+
+
+def run(robot, duration, command=(0.0, 0.0, 0.0), config=None, **kw):
+    controller = ClassicalController(robot, config=config)
+    sim = Simulator(robot, controller, command=constant_command(*command), **kw)
+    log = sim.run(duration)
+    return sim, controller, log, compute_metrics(log, skip_s=1.5, qp_failures=controller.info()["qp_failures"])
+
+
+@pytest.mark.slow
+def test_go2_trots_forward_and_tracks(go2):
+    sim, controller, log, m = run(go2, 4.0, (0.5, 0.0, 0.0))
+    assert not sim.fell
+    assert m["vx_rmse"] < 0.1
+    assert log.p_base_world[-1, 0] > 1.2  # about 0.5 m/s over the last seconds
+    assert abs(log.p_base_world[-1, 2] - go2.q_nominal[2]) < 0.03
+    assert controller.info()["qp_failures"] <= 2
+    assert np.all(np.abs(log.tau) <= go2.limits.tau_max + 1e-9)
+
+
+@pytest.mark.slow
+def test_go2_turns(go2):
+    sim, _, log, m = run(go2, 4.0, (0.0, 0.0, 0.8))
+    assert not sim.fell
+    assert m["yaw_rate_rmse"] < 0.15
+    assert np.unwrap(log.yaw)[-1] > 2.0
+
+
+def test_go2_stands_still_at_zero_command(go2):
+    sim, controller, log, m = run(go2, 2.0)
+    assert not sim.fell
+    drift = np.linalg.norm(log.p_base_world[-1, :2] - log.p_base_world[0, :2])
+    assert drift < 0.02
+    assert controller.info()["qp_failures"] == 0
+    assert log.point_contact[-100:].all()  # every foot down once idle
+
+
+def test_infeasible_wbc_is_counted_and_the_command_stays_finite(go2):
+    """A 2 kN minimum normal force per foot needs far more torque than the motors have: every WBC
+    solve is infeasible, each failure is counted, and what reaches the motors is finite and in limits."""
+    base = default_classical_config(go2)
+    config = replace(base, wbc=replace(base.wbc, f_min=2000.0))
+    sim, controller, log, m = run(go2, 0.1, config=config)
+    info = controller.info()
+    assert info["wbc_failures"] == info["control_calls"] > 0
+    assert m["qp_failures"] >= info["wbc_failures"]
+    assert np.all(np.isfinite(log.tau)) and np.all(np.abs(log.tau) <= go2.limits.tau_max + 1e-9)
+    assert sim.invalid_commands == 0
+
+
+def test_nan_state_falls_back_to_a_damped_stand(go2):
+    controller = ClassicalController(go2)
+    sim = Simulator(go2, controller)
+    state = sim.observe()
+    controller.reset(state)
+    state.qd_joints[0] = np.nan
+    cmd = controller.compute(state, 0.0)
+    cmd.validate(go2.nj)
+    assert controller.info()["wbc_failures"] == 1
+
+
+def test_unknown_gait_lists_available(go2):
+    with pytest.raises(ValueError, match="available gaits"):
+        ClassicalController(go2, gait="gallop9")
