@@ -37,7 +37,7 @@ def test_go2_turns(go2):
 
 
 def test_go2_stands_still_at_zero_command(go2):
-    sim, controller, log, m = run(go2, 2.0)
+    sim, controller, log, _ = run(go2, 2.0)
     assert not sim.fell
     drift = np.linalg.norm(log.p_base_world[-1, :2] - log.p_base_world[0, :2])
     assert drift < 0.02
