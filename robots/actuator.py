@@ -37,6 +37,15 @@ class JointCommand:
 
     def validate(self, nj: int) -> None:
         """Raise ValueError if a field has the wrong shape or is not finite."""
+        fields = (self.q_des, self.qd_des, self.tau_ff, self.kp, self.kd)
+        total = 0.0
+        for value in fields:
+            if np.shape(value) != (nj,):
+                break
+            total += float(np.sum(value))
+        else:
+            if np.isfinite(total):  # a sum is finite only if every term is (fast path)
+                return
         for name in ("q_des", "qd_des", "tau_ff", "kp", "kd"):
             value = np.asarray(getattr(self, name))
             if value.shape != (nj,):

@@ -256,6 +256,9 @@ class Simulator:
         self.latency_steps = int(round(self.perturbations.latency_s / robot.dt))
         self._contact_geom_to_point = {int(g): i for i, g in enumerate(robot.mj_contact_geom)}
         self._floor = robot.mj_floor_geom
+        # geom id -> contact point index (-1: not a foot geom), for vectorised contact lookups.
+        self._point_of_geom = -np.ones(self.model.ngeom, dtype=int)
+        self._point_of_geom[robot.mj_contact_geom] = np.arange(len(robot.mj_contact_geom))
         self.invalid_commands = 0
         self.fell = False
         self.fall_time_s: float | None = None
@@ -412,15 +415,21 @@ class Simulator:
         log.qd_joints[i] = d.qvel[r.mj_qvel_idx]
         log.q_des[i] = cmd.q_des
         log.p_contact_world[i] = d.site_xpos[r.mj_contact_site]
-        pc = log.point_contact[i]
-        for k in range(d.ncon):
-            con = d.contact[k]
-            g1, g2 = int(con.geom1), int(con.geom2)
-            if g1 == self._floor and g2 in self._contact_geom_to_point:
-                pc[self._contact_geom_to_point[g2]] = True
-            elif g2 == self._floor and g1 in self._contact_geom_to_point:
-                pc[self._contact_geom_to_point[g1]] = True
+        pc = self._floor_contacts()
+        if pc is not None:
+            log.point_contact[i, pc] = True
         log.n += 1
+
+    def _floor_contacts(self) -> np.ndarray | None:
+        """Indices of the contact points touching the floor now (None if no contact at all)."""
+        n = self.data.ncon
+        if n == 0:
+            return None
+        geom = self.data.contact.geom[:n]
+        p1, p2 = self._point_of_geom[geom[:, 0]], self._point_of_geom[geom[:, 1]]
+        on_floor = (geom[:, 0] == self._floor) | (geom[:, 1] == self._floor)
+        pts = np.where(p1 >= 0, p1, p2)
+        return pts[on_floor & (pts >= 0)]
 
     def _fallen(self) -> bool:
         cfg = self.robot.config
