@@ -17,13 +17,13 @@ import numpy as np
 from wbc.tasks import WBCState
 
 __all__ = [
+    "Constraint",
+    "ContactAcceleration",
     "ContactSet",
     "EqualityTerm",
-    "InequalityTerm",
-    "Constraint",
     "FloatingBaseDynamics",
-    "ContactAcceleration",
     "FrictionPyramid",
+    "InequalityTerm",
     "TorqueLimits",
 ]
 
@@ -39,7 +39,7 @@ class InequalityTerm(NamedTuple):
     """Rows ``l <= C x <= u``: C (k, n), l (k,), u (k,); +-inf for a missing side."""
 
     C: np.ndarray
-    l: np.ndarray  # noqa: E741 -- the QP literature's name
+    l: np.ndarray
     u: np.ndarray
 
 

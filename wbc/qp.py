@@ -22,16 +22,16 @@ from wbc.constraints import Constraint, ContactSet, EqualityTerm, InequalityTerm
 from wbc.tasks import Task, WBCState
 
 __all__ = [
+    "KKTResiduals",
+    "ProxQPSolver",
     "QPProblem",
     "QPResult",
-    "KKTResiduals",
+    "QPSolver",
+    "QpsolversSolver",
+    "available_solvers",
     "build_qp",
     "kkt_residuals",
-    "QPSolver",
-    "ProxQPSolver",
-    "QpsolversSolver",
     "make_solver",
-    "available_solvers",
 ]
 
 
@@ -43,7 +43,7 @@ class QPProblem(NamedTuple):
     A_eq: np.ndarray
     b_eq: np.ndarray
     C: np.ndarray
-    l: np.ndarray  # noqa: E741 -- the QP literature's name
+    l: np.ndarray
     u: np.ndarray
 
     @property
@@ -82,7 +82,7 @@ def kkt_residuals(problem: QPProblem, x: np.ndarray, y: np.ndarray, z: np.ndarra
     Complementarity: ``max(z, 0) * (u - C x)`` and ``min(z, 0) * (C x - l)`` must vanish, and a
     multiplier pushing on an infinite bound counts as its magnitude.
     """
-    H, g, A, b, C, l, u = problem
+    H, g, A, _, C, l, u = problem
     dual = H @ x + g + A.T @ y + C.T @ z
     primal = problem.max_violation(x)
     Cx = C @ x
@@ -106,21 +106,23 @@ def build_qp(
     n = nv + nf
     rows: dict[str, list[np.ndarray]] = {"a": [], "f": []}
     rhs: dict[str, list[np.ndarray]] = {"a": [], "f": []}
+    weights: dict[str, list[float]] = {"a": [], "f": []}
     for task in tasks:
         if task.weight == 0.0 or (task.block == "f" and nf == 0):
             continue
         A, b = task.compute(state, contacts)
-        s = math.sqrt(task.weight)
-        rows[task.block].append(A * s)
-        rhs[task.block].append(b * s)
+        rows[task.block].append(A)
+        rhs[task.block].append(b)
+        weights[task.block] += [task.weight] * len(b)
     H = np.zeros((n, n))
     g = np.zeros(n)
     for block, sl in (("a", slice(0, nv)), ("f", slice(nv, n))):
         if rows[block]:
             A = np.concatenate(rows[block])
-            At = A.T
-            H[sl, sl] = At @ A
-            g[sl] = -(At @ np.concatenate(rhs[block]))
+            # One weighted product for all tasks of the block: fewer small numpy calls than scaling each.
+            WAt = A.T * np.array(weights[block])
+            H[sl, sl] = WAt @ A
+            g[sl] = -(WAt @ np.concatenate(rhs[block]))
     eqs: list[EqualityTerm] = []
     ins: list[InequalityTerm] = []
     for c in constraints:
@@ -132,9 +134,9 @@ def build_qp(
         A_eq, b_eq = np.zeros((0, n)), np.zeros(0)
     if ins:
         C = np.concatenate([i.C for i in ins])
-        l, u = np.concatenate([i.l for i in ins]), np.concatenate([i.u for i in ins])  # noqa: E741
+        l, u = np.concatenate([i.l for i in ins]), np.concatenate([i.u for i in ins])
     else:
-        C, l, u = np.zeros((0, n)), np.zeros(0), np.zeros(0)  # noqa: E741
+        C, l, u = np.zeros((0, n)), np.zeros(0), np.zeros(0)
     return QPProblem(H, g, A_eq, b_eq, C, l, u)
 
 
@@ -148,7 +150,8 @@ class QPResult:
         success: the backend reports an optimal solution and x is finite.
         status: backend status text.
         iterations: backend iteration count (-1 when the backend gives none).
-        primal_residual, dual_residual: infinity norms from :func:`kkt_residuals`.
+        primal_residual, dual_residual: infinity norms of primal infeasibility and stationarity
+            (ProxQP's own unscaled residuals; :func:`kkt_residuals` for the other backends).
         solve_time: wall time of the backend call [s].
     """
 
@@ -200,12 +203,14 @@ class ProxQPSolver(QPSolver):
     The first solve at a size calls ``init`` (with preconditioner); later solves at that size call
     ``update`` and warm-start from the previous result, which is what makes ProxQP fast here (a fresh
     init per solve costs about 6x more). A contact switch changes the size and selects another cached
-    solver, so switching back and forth between gaits keeps every size warm.
+    solver, so switching back and forth between gaits keeps every size warm. A warm solve that fails is
+    retried once from scratch before failure is reported. ``max_iter`` bounds the time an infeasible
+    problem costs (about 8 ms at Go2 size for 100 outer iterations, twice that with the retry).
     """
 
     name = "proxqp"
 
-    def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 0.0, max_iter: int = 1000) -> None:
+    def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 0.0, max_iter: int = 100) -> None:
         import proxsuite
 
         self._proxqp = proxsuite.proxqp
@@ -216,38 +221,44 @@ class ProxQPSolver(QPSolver):
         """Forget every cached solver (next solves start cold)."""
         self._cache.clear()
 
+    def _cold(self, problem: QPProblem):
+        proxqp = self._proxqp
+        qp = proxqp.dense.QP(*problem.dims)
+        s = qp.settings
+        s.eps_abs, s.eps_rel, s.max_iter = self.eps_abs, self.eps_rel, self.max_iter
+        s.verbose = False
+        qp.init(*problem)
+        qp.solve()
+        # Only after a first solve: warm-starting from a previous result before one crashes proxsuite 0.8.
+        s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        return qp
+
     def solve(self, problem: QPProblem) -> QPResult:
         dims = problem.dims
-        H, g, A, b, C, l, u = problem
-        proxqp = self._proxqp
+        solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
         t0 = time.perf_counter()
         try:
             qp = self._cache.get(dims)
-            if qp is None:
-                qp = proxqp.dense.QP(*dims)
-                s = qp.settings
-                s.eps_abs, s.eps_rel, s.max_iter = self.eps_abs, self.eps_rel, self.max_iter
-                s.verbose = False
-                qp.init(H, g, A, b, C, l, u)
+            if qp is not None:
+                qp.update(*problem, update_preconditioner=False)
                 qp.solve()
-                # Only now: warm-starting from a previous result before the first solve crashes proxsuite 0.8.
-                s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
-                self._cache[dims] = qp
-            else:
-                qp.update(H, g, A, b, C, l, u, update_preconditioner=False)
-                qp.solve()
+            if qp is None or qp.results.info.status != solved:
+                # First solve at this size, or the warm start went astray (an active-set change far
+                # from the previous solution can stall ProxQP): solve from scratch.
+                qp = self._cold(problem)
         except (RuntimeError, ValueError) as exc:
             self._cache.pop(dims, None)
             return _finished(problem, None, None, None, False, f"proxqp error: {exc}", -1, time.perf_counter() - t0)
         t = time.perf_counter() - t0
         res = qp.results
-        status = res.info.status
-        ok = status == proxqp.QPSolverOutput.PROXQP_SOLVED
-        if not ok:
-            # A failed run leaves a bad iterate behind: do not warm-start the next solve from it.
-            self._cache.pop(dims, None)
         info = res.info
-        return _finished(problem, res.x.copy(), res.y.copy(), res.z.copy(), ok, status.name, int(info.iter), t,
+        ok = info.status == solved
+        if ok:
+            self._cache[dims] = qp
+        else:
+            # Do not warm-start the next solve from a failed iterate.
+            self._cache.pop(dims, None)
+        return _finished(problem, res.x.copy(), res.y.copy(), res.z.copy(), ok, info.status.name, int(info.iter), t,
                          (info.pri_res, info.dua_res))
 
 
@@ -288,7 +299,7 @@ class QpsolversSolver(QPSolver):
         t0 = time.perf_counter()
         try:
             sol = qps.solve_problem(qp, solver=self.name, **self.settings)
-        except Exception as exc:  # noqa: BLE001 -- backends raise their own types; report, never raise
+        except Exception as exc:
             return _finished(problem, None, None, None, False, f"{self.name} error: {exc}", -1,
                              time.perf_counter() - t0)
         t = time.perf_counter() - t0

@@ -23,13 +23,13 @@ if TYPE_CHECKING:
     from wbc.constraints import ContactSet
 
 __all__ = [
-    "WBCState",
-    "Task",
-    "FrameTask",
     "ComTask",
-    "PostureTask",
     "ContactForceTask",
+    "FrameTask",
+    "PostureTask",
     "RegularizationTask",
+    "Task",
+    "WBCState",
 ]
 
 _LWA = pin.LOCAL_WORLD_ALIGNED

@@ -53,11 +53,14 @@ class WBCConfig:
         kp_base, kd_base: base/CoM position PD gains [1/s^2], [1/s]; w_base: weight.
         kp_base_rot, kd_base_rot: base orientation PD gains; w_base_rot: weight.
         kp_swing, kd_swing: swing-foot PD gains (position and, for surface feet, orientation); w_swing.
-        w_force: weight of the contact-force reference task [per N^2].
+        w_force: weight of the contact-force reference task [per N^2]. Keep it well below w_posture: a
+            force reference inconsistent with the motion tasks is otherwise tracked by swinging the
+            joints the contacts do not pin (G1 arms and waist), which is unstable (seen at 1e-3).
         kp_posture, kd_posture, w_posture: posture task; posture_joint_weights (nj,) or None (all 1).
         w_acc_reg, w_force_reg: regularisation of a and f (keeps the QP strictly convex).
         mu: friction coefficient of the pyramid; f_min, f_max: normal force bounds per point [N].
-        contact_kd: velocity Baumgarte gain of the held contacts [1/s] (0: pure ``J a + Jdot v = 0``).
+        contact_kd: velocity Baumgarte gain of the held contacts [1/s] (0: pure ``J a + Jdot v = 0``);
+            without it a contact that slides keeps sliding, and the posture drifts until the robot falls.
         tau_limit_scale: fraction of the URDF torque limits the QP may use.
         solver: :func:`wbc.qp.make_solver` name (``"proxqp"``, ``"daqp"``, ``"osqp"``, ...).
         feasibility_tol: largest constraint violation accepted from a backend before reporting failure.
@@ -74,7 +77,7 @@ class WBCConfig:
     kp_swing: float = 400.0
     kd_swing: float = 40.0
     w_swing: float = 10.0
-    w_force: float = 1e-3
+    w_force: float = 1e-5
     kp_posture: float = 25.0
     kd_posture: float = 10.0
     w_posture: float = 1e-3
@@ -84,7 +87,7 @@ class WBCConfig:
     mu: float = 0.5
     f_min: float = 1.0
     f_max: float = np.inf
-    contact_kd: float = 0.0
+    contact_kd: float = 10.0
     tau_limit_scale: float = 1.0
     solver: str = "proxqp"
     feasibility_tol: float = 1e-5
@@ -333,9 +336,10 @@ class WholeBodyController:
             return self._fallback(q, v, f"invalid input: {bad}", t0)
         try:
             problem, contacts = self.build(q, v, reference)
-        except (ValueError, IndexError, RuntimeError) as exc:
+        except (ValueError, IndexError, TypeError, RuntimeError) as exc:
             return self._fallback(q, v, f"QP build failed: {exc}", t0)
-        if not _finite(problem.H, problem.g, problem.A_eq, problem.b_eq, problem.C):
+        # g collects every task's b and b_eq holds h and the drifts: NaN anywhere upstream shows here.
+        if not _finite(problem.g, problem.b_eq):
             return self._fallback(q, v, "QP build produced non-finite terms", t0, problem)
         result = self.solver.solve(problem)
         # Checked here, whatever the backend says: a solution that breaks the hard constraints is a failure.
