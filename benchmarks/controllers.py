@@ -10,6 +10,10 @@ WBC is timed on repeated solves of the nominal standing problem (warm-started), 
 from __future__ import annotations
 
 import argparse
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: no threaded BLAS/OpenMP
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import json
 import sys
 import time

@@ -1,6 +1,6 @@
 """Residual-RL environment throughput: env steps/s (50 Hz policy steps, 10 physics substeps each).
 
-python benchmarks/env_throughput.py [--robot go2] [--num-envs 8] [--steps 150] [--workers 1 2] [--json out.json]
+python benchmarks/env_throughput.py [--robot go2] [--num-envs 16] [--steps 150] [--workers 1 2] [--json out.json]
 
 Measured, each with 1 and 2 worker processes:
 
@@ -10,10 +10,13 @@ Measured, each with 1 and 2 worker processes:
 * ``physics_only``: the same substeps of ``mj_step`` with the actuator law on a fixed PD command:
   no controller, no observation, no reward, no policy (the ceiling).
 
-The JSON holds ``<mode>_steps_per_s`` (best worker count) and, per run, the parts per env step [us]:
-``physics_us``, ``controller_us`` (classical controller, residual and actuator law), ``obs_reward_us``,
-``policy_us`` (actor inference, amortised over the envs) and ``overhead_us`` (IPC, batching: the rest
-of the wall time, per env step and per worker).
+The JSON holds ``<mode>_steps_per_s`` (best worker count), ``<mode>_parts_us`` and, per run, the
+CPU time per env step [us], summed over the workers: ``physics_us`` (mj_step), ``classical_us``
+(classical controller and its state), ``actuator_us`` (residual, latency buffer, actuator law,
+pushes), ``obs_reward_us``, ``policy_us`` (actor inference in the main process, amortised over the
+envs) and ``overhead_us`` (worker time not spent in those parts: IPC, waiting, batching); ``wall_us``
+is the wall time per env step (1e6 / steps_per_s). ``hybrid_stand`` (when ClassicalController
+exists) is hybrid on ``wbc.StandController``: the environment's own cost without MPC/QP.
 """
 
 from __future__ import annotations
@@ -76,7 +79,7 @@ def bench_env(
     env.close()
     n = num_envs * done
     workers = max(1, num_workers)
-    per_env = {k.replace("_s", "_us"): v / n * 1e6 for k, v in parts.items()}
+    per_env = {k.removesuffix("_s") + "_us": v / n * 1e6 for k, v in parts.items()}
     # Worker time runs in parallel: per worker, the env-side parts take sum(parts)/workers of the wall.
     busy = sum(parts.values()) / workers
     return {
@@ -86,6 +89,7 @@ def bench_env(
         "timed_steps": done,
         "envs_per_worker": list(split_envs(num_envs, num_workers)),
         "steps_per_s": n / wall,
+        "wall_us": wall / n * 1e6,
         **per_env,
         "policy_us": t_policy / n * 1e6,
         "overhead_us": max(0.0, wall - busy - t_policy) / n * 1e6 * workers,
@@ -133,7 +137,7 @@ def bench_physics(robot_name: str, num_envs: int, num_workers: int, steps: int, 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", default="go2")
-    parser.add_argument("--num-envs", type=int, default=8)
+    parser.add_argument("--num-envs", type=int, default=16)
     parser.add_argument("--steps", type=int, default=150, help="timed env steps per run (at most)")
     parser.add_argument("--max-seconds", type=float, default=5.0, help="time box of one run [s]")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
@@ -145,7 +149,7 @@ def main() -> None:
     fallback = factory is stand_factory
     if fallback:
         print(
-            "NOTE: wbc.ClassicalController not found: hybrid uses wbc.StandController (50 Hz) as the classical controller"
+            "NOTE: wbc.ClassicalController not found: hybrid uses wbc.StandController (50 Hz) as classical controller"
         )
     else:
         print(f"hybrid uses {factory_name(factory)}; hybrid_stand uses wbc.StandController (50 Hz): the env's own cost")

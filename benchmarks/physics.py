@@ -6,6 +6,10 @@ python benchmarks/physics.py [--steps 4000] [--repeats 5] [--json out.json]
 from __future__ import annotations
 
 import argparse
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: no threaded BLAS/OpenMP
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import json
 import time
 

@@ -9,6 +9,9 @@ import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Small matrices: threaded BLAS/OpenMP only adds latency spikes to a control loop.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __all__ = ["main", "perturbations_from_args"]
 

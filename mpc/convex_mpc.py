@@ -16,9 +16,10 @@ variables are eliminated, MIT's ``var_elim``):
 
     min_u  0.5 u^T H u + g^T u     s.t.  G u <= h   (friction pyramid),  lb <= u <= ub  (f_z bounds)
 
-with ``X = A_qp x0 + B_qp u``, ``H = 2 (B_qp^T S B_qp + alpha I)``, ``g = 2 B_qp^T S (A_qp x0 - X_ref)``.
-:func:`build_mpc_qp` builds it; :class:`ConvexMPC` solves it (ProxQP dense, one cached solver per
-problem size, warm-started) or any qpsolvers backend by name.
+with ``X = A_qp x0 + B_qp u``, ``H = 2 (B_qp^T S B_qp + alpha I)``,
+``g = 2 B_qp^T S (A_qp x0 - X_ref) - 2 alpha u_ref`` (``u_ref``: the weight shared without moment,
+see :func:`build_mpc_qp`). :func:`build_mpc_qp` builds it; :class:`ConvexMPC` solves it (ProxQP dense,
+one cached solver per problem size, warm-started) or with any qpsolvers backend by name.
 """
 
 from __future__ import annotations
@@ -38,10 +39,12 @@ if TYPE_CHECKING:
     from robots import Robot
 
 __all__ = [
+    "BIPED_STATE_WEIGHTS",
+    "MIT_STATE_WEIGHTS",
+    "MPCQP",
     "STATE_DIM",
     "ConvexMPC",
     "MPCConfig",
-    "MPCQP",
     "MPCSolution",
     "QPResult",
     "SRBModel",
@@ -57,6 +60,7 @@ __all__ = [
 
 STATE_DIM = 13
 _MAX_CACHED_SOLVERS = 32
+_PROXQP_EPS_INFEASIBLE = 1e-12
 
 
 class StateIndex:
@@ -160,7 +164,10 @@ def discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.
 # --------------------------------------------------------------------------- config
 
 
-_MIT_WEIGHTS = (0.25, 0.25, 10.0, 2.0, 2.0, 50.0, 0.0, 0.0, 0.3, 0.2, 0.2, 0.1)
+#: MIT Cheetah's weights on (roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz) errors.
+MIT_STATE_WEIGHTS = (0.25, 0.25, 10.0, 2.0, 2.0, 50.0, 0.0, 0.0, 0.3, 0.2, 0.2, 0.1)
+#: Heavier orientation and horizontal-velocity weights for a biped on small feet (see ``for_robot``).
+BIPED_STATE_WEIGHTS = (10.0, 10.0, 10.0, 20.0, 20.0, 50.0, 1.0, 1.0, 0.3, 10.0, 10.0, 0.1)
 
 
 @dataclass(frozen=True)
@@ -179,7 +186,8 @@ class MPCConfig:
             the stance contacts rather than towards zero (MIT).
         backend: ``"proxqp"`` (cached ProxQP dense solver, warm-started) or the name of any
             installed qpsolvers backend (``qpsolvers.available_solvers``).
-        eps_abs: absolute tolerance given to the solver.
+        eps_abs: absolute tolerance given to the solver, on the QP scaled to a unit mean Hessian
+            diagonal (1e-6 leaves the forces within ~1e-5 N of the optimum).
         max_iter: iteration limit for ProxQP.
         warm_start: start ProxQP from the previous solution shifted by one step.
     """
@@ -189,7 +197,7 @@ class MPCConfig:
     mu: float = 0.4
     f_min: float = 0.0
     f_max: float = 150.0
-    state_weights: tuple[float, ...] = _MIT_WEIGHTS
+    state_weights: tuple[float, ...] = MIT_STATE_WEIGHTS
     alpha: float = 4e-5
     regularize_to_gravity: bool = True
     backend: str = "proxqp"
@@ -216,19 +224,25 @@ class MPCConfig:
 
     @classmethod
     def for_robot(cls, robot: Robot, foot_load_ratio: float | None = None, **overrides) -> MPCConfig:
-        """Config whose per-contact ``f_max`` is scaled to the robot.
+        """Config scaled to the robot; keyword ``overrides`` set any field and win over these defaults.
 
-        ``f_max = foot_load_ratio * m g / (contact points per foot)``: one foot can carry
-        ``foot_load_ratio`` body weights. Default ratio 1.0 with four or more feet (Go2: 158 N), 1.5
-        with fewer (a biped's single support carries the whole weight plus margin; G1: 123 N per sole
-        corner). Keyword ``overrides`` set any other field (an explicit ``f_max`` wins).
+        * ``f_max = foot_load_ratio * m g / (contact points per foot)``: one foot can carry
+          ``foot_load_ratio`` body weights. Default ratio 1.0 with four or more feet (Go2: 158 N), 1.5
+          with fewer (a biped's single support carries the whole weight plus margin; G1: 123 N per
+          sole corner).
+        * Bipeds also get :data:`BIPED_STATE_WEIGHTS` and a 10 x 0.04 s horizon: with MIT's quadruped
+          weights and 0.25 s, a tall robot on small feet lets a push grow into a fall (the horizon is
+          shorter than its pendulum time sqrt(h/g) = 0.27 s). Tuned on the single-rigid-body closed
+          loop of the tests, not on the full robot.
         """
         n_feet = len(robot.config.feet)
         if foot_load_ratio is None:
             foot_load_ratio = 1.0 if n_feet >= 4 else 1.5
         per_foot = len(robot.contact_names) / n_feet
-        overrides.setdefault("f_max", foot_load_ratio * robot.mass * 9.81 / per_foot)
-        return cls(**overrides)
+        defaults: dict = {"f_max": foot_load_ratio * robot.mass * 9.81 / per_foot}
+        if n_feet < 4:
+            defaults.update(state_weights=BIPED_STATE_WEIGHTS, horizon=10, dt=0.04)
+        return cls(**{**defaults, **overrides})
 
 
 def _check_backend(name: str) -> None:
@@ -460,8 +474,7 @@ def build_mpc_qp(
     nc = stance.shape[1]
     if x0.shape != (STATE_DIM,) or x_ref.shape != (N, STATE_DIM) or stance.shape != (N, nc):
         raise ValueError(
-            f"expected x0 (13,), x_ref ({N}, 13), contact_plan ({N}, nc); got {x0.shape}, {x_ref.shape}, "
-            f"{stance.shape}"
+            f"expected x0 (13,), x_ref ({N}, 13), contact_plan ({N}, nc); got {x0.shape}, {x_ref.shape}, {stance.shape}"
         )
     p_contact = np.broadcast_to(np.asarray(p_contact_world, dtype=float), (N, nc, 3))
 
@@ -496,11 +509,17 @@ def build_mpc_qp(
 
     s = np.tile(np.append(np.asarray(config.state_weights, dtype=float), 0.0), N)  # (N 13,)
     e = A_qp @ x0 - x_ref.ravel()  # free-response tracking error
-    SB = s[:, None] * B_qp
-    H = 2.0 * (B_qp.T @ SB)
+    # Only weighted rows count (MIT leaves w_x, w_y and g unweighted: 30% of the rows), and
+    # H = Bw^T Bw with Bw = sqrt(S) B_qp is a symmetric rank-k product (half a general GEMM).
+    rows = np.flatnonzero(s)
+    sqrt_s = np.sqrt(s[rows])
+    Bw = sqrt_s[:, None] * B_qp[rows]
+    ew = sqrt_s * e[rows]
+    H = Bw.T @ Bw
+    H *= 2.0
     H[np.diag_indices(n)] += 2.0 * config.alpha
-    g = 2.0 * (SB.T @ e)
-    cost_const = float(e @ (s * e))
+    g = 2.0 * (Bw.T @ ew)
+    cost_const = float(ew @ ew)
     if config.regularize_to_gravity and n:
         u_ref = _gravity_force_reference(r, steps, N, model.mass * float(x0[StateIndex.GRAVITY]))
         g -= 2.0 * config.alpha * u_ref
@@ -509,13 +528,26 @@ def build_mpc_qp(
     f_lo = np.broadcast_to(np.asarray(config.f_min if f_min is None else f_min, dtype=float), (nc,))
     f_hi = np.broadcast_to(np.asarray(config.f_max if f_max is None else f_max, dtype=float), (nc,))
     lo, hi = f_lo[contacts], f_hi[contacts]
-    # |f_x|, |f_y| <= mu f_max are implied by the pyramid; as box bounds they keep every bound finite.
-    lb = np.column_stack([-config.mu * hi, -config.mu * hi, lo]).ravel()
-    ub = np.column_stack([config.mu * hi, config.mu * hi, hi]).ravel()
+    # f_x, f_y are bounded by the pyramid only: finite (redundant) box bounds on them cost ProxQP ~20%.
+    inf = np.full(n_pairs, np.inf)
+    lb = np.column_stack([-inf, -inf, lo]).ravel()
+    ub = np.column_stack([inf, inf, hi]).ravel()
     G = _friction_block(n_pairs, float(config.mu))
     return MPCQP(
-        H=H, g=g, G=G, h=np.zeros(G.shape[0]), lb=lb, ub=ub, cost_const=cost_const, A_qp=A_qp, B_qp=B_qp,
-        x0=x0, x_ref=x_ref, stance=stance, stance_steps=steps, stance_contacts=contacts,
+        H=H,
+        g=g,
+        G=G,
+        h=np.zeros(G.shape[0]),
+        lb=lb,
+        ub=ub,
+        cost_const=cost_const,
+        A_qp=A_qp,
+        B_qp=B_qp,
+        x0=x0,
+        x_ref=x_ref,
+        stance=stance,
+        stance_steps=steps,
+        stance_contacts=contacts,
         bounds_feasible=bool(np.all(lo <= hi)),
     )
 
@@ -533,6 +565,8 @@ class QPResult(NamedTuple):
     status: str
     iterations: int
     solve_time_s: float
+    primal_residual: float | None = None  # solver-reported, unscaled; None: compute with kkt_residuals
+    dual_residual: float | None = None
 
 
 def kkt_residuals(qp: MPCQP, x: np.ndarray, z: np.ndarray, z_box: np.ndarray) -> tuple[float, float, float]:
@@ -544,17 +578,30 @@ def kkt_residuals(qp: MPCQP, x: np.ndarray, z: np.ndarray, z_box: np.ndarray) ->
     if x.size == 0:
         return 0.0, 0.0, 0.0
     primal = max(
-        float(np.max(qp.G @ x - qp.h, initial=0.0)), float(np.max(qp.lb - x, initial=0.0)),
+        float(np.max(qp.G @ x - qp.h, initial=0.0)),
+        float(np.max(qp.lb - x, initial=0.0)),
         float(np.max(x - qp.ub, initial=0.0)),
     )
     dual = float(np.max(np.abs(qp.H @ x + qp.g + qp.G.T @ z + z_box)))
+    up, lo = z_box > 0.0, z_box < 0.0  # bound multipliers; only these meet (possibly infinite) bounds
     comp = max(
         float(np.max(np.abs(z * (qp.G @ x - qp.h)), initial=0.0)),
-        float(np.max(np.abs(np.maximum(z_box, 0.0) * (qp.ub - x)), initial=0.0)),
-        float(np.max(np.abs(np.minimum(z_box, 0.0) * (x - qp.lb)), initial=0.0)),
+        float(np.max(z_box[up] * (qp.ub[up] - x[up]), initial=0.0)),
+        float(np.max(-z_box[lo] * (x[lo] - qp.lb[lo]), initial=0.0)),
         float(np.max(-z, initial=0.0)),
     )
     return primal, dual, comp
+
+
+def _objective_scale(qp: MPCQP) -> float:
+    """Factor that brings the mean Hessian diagonal to 1 before a solve.
+
+    The MPC Hessian is tiny (alpha ~ 4e-5 sets its smallest eigenvalues), so solvers' absolute
+    tolerances would otherwise leave the forces loose by ~eps / (2 alpha) newtons. Scaling the
+    objective does not move the minimiser; the duals are scaled back after the solve.
+    """
+    d = float(np.mean(np.diag(qp.H))) if qp.n_variables else 1.0
+    return 1.0 / d if d > 0.0 else 1.0
 
 
 class _ProxQPCache:
@@ -568,41 +615,70 @@ class _ProxQPCache:
         self.max_iter = max_iter
         self._solvers: OrderedDict[tuple[int, int], object] = OrderedDict()
 
+    def _new_solver(self, qp: MPCQP, H: np.ndarray, g: np.ndarray, l_in: np.ndarray):
+        n, m = qp.n_variables, qp.G.shape[0]
+        solver = self._proxqp.dense.QP(n, 0, m, True)
+        solver.settings.eps_abs = self.eps_abs
+        solver.settings.eps_rel = 0.0
+        solver.settings.max_iter = self.max_iter
+        solver.settings.verbose = False
+        # The MPC QP is feasible by construction once its bounds are (checked before the solve), and
+        # ProxQP's infeasibility test at its default 1e-4 has fired on such problems: make it strict.
+        solver.settings.eps_primal_inf = _PROXQP_EPS_INFEASIBLE
+        solver.settings.eps_dual_inf = _PROXQP_EPS_INFEASIBLE
+        solver.init(H, g, None, None, qp.G, l_in, qp.h, qp.lb, qp.ub)
+        return solver
+
     def solve(self, qp: MPCQP, x_init: np.ndarray | None) -> QPResult:
-        proxqp = self._proxqp
         n, m = qp.n_variables, qp.G.shape[0]
         key = (n, m)
         l_in = np.full(m, -np.inf)
+        scale = _objective_scale(qp)
+        H, g = scale * qp.H, scale * qp.g
         solver = self._solvers.get(key)
+        t0 = time.perf_counter()
         if solver is None:
-            solver = proxqp.dense.QP(n, 0, m, True)
-            solver.settings.eps_abs = self.eps_abs
-            solver.settings.eps_rel = 0.0
-            solver.settings.max_iter = self.max_iter
-            solver.settings.verbose = False
-            solver.init(qp.H, qp.g, None, None, qp.G, l_in, qp.h, qp.lb, qp.ub)
+            solver = self._new_solver(qp, H, g, l_in)
             self._solvers[key] = solver
             if len(self._solvers) > _MAX_CACHED_SOLVERS:
                 self._solvers.popitem(last=False)
         else:
-            solver.update(qp.H, qp.g, None, None, qp.G, l_in, qp.h, qp.lb, qp.ub)
+            # G depends only on (n, mu): same size, same matrix, so only H, g and the bounds change.
+            solver.update(H, g, None, None, None, None, None, qp.lb, qp.ub)
             self._solvers.move_to_end(key)
-        t0 = time.perf_counter()
+        ok = self._run(solver, x_init)
+        if not ok:
+            # A stale preconditioner or a poor warm start can make ProxQP stop early (it has even
+            # reported this always-feasible QP as primal infeasible): retry once from scratch.
+            solver = self._new_solver(qp, H, g, l_in)
+            self._solvers[key] = solver
+            ok = self._run(solver, None)
+        elapsed = time.perf_counter() - t0
+        res = solver.results
+        z_all = np.array(res.z) / scale
+        return QPResult(
+            x=np.array(res.x),
+            z=z_all[:m],
+            z_box=z_all[m:],
+            success=ok,
+            status=str(res.info.status).split(".")[-1],
+            iterations=int(res.info.iter),
+            solve_time_s=elapsed,
+            primal_residual=float(res.info.pri_res),
+            dual_residual=float(res.info.dua_res) / scale,
+        )
+
+    def _run(self, solver, x_init: np.ndarray | None) -> bool:
+        proxqp = self._proxqp
         if x_init is not None:
             solver.settings.initial_guess = proxqp.InitialGuess.WARM_START
             solver.solve(x_init, None, None)
         else:
-            solver.settings.initial_guess = proxqp.InitialGuess.NO_INITIAL_GUESS
+            # Not NO_INITIAL_GUESS: with box constraints, proxsuite 0.8 has reported feasible MPC
+            # problems as primal infeasible from that start.
+            solver.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
             solver.solve()
-        elapsed = time.perf_counter() - t0
-        res = solver.results
-        status = res.info.status
-        ok = status == proxqp.PROXQP_SOLVED
-        z_all = np.array(res.z)
-        return QPResult(
-            x=np.array(res.x), z=z_all[:m], z_box=z_all[m:], success=bool(ok), status=str(status).split(".")[-1],
-            iterations=int(res.info.iter), solve_time_s=elapsed,
-        )
+        return bool(solver.results.info.status == proxqp.PROXQP_SOLVED)
 
 
 def solve_qp(qp: MPCQP, backend: str, eps_abs: float = 1e-8, x_init: np.ndarray | None = None, **settings) -> QPResult:
@@ -616,11 +692,17 @@ def solve_qp(qp: MPCQP, backend: str, eps_abs: float = 1e-8, x_init: np.ndarray 
     """
     import qpsolvers
 
-    _check_backend(backend if backend != "proxqp" else "proxqp")
+    _check_backend(backend)
     n, m = qp.n_variables, qp.G.shape[0]
     opts = dict(_tolerance_settings(backend, eps_abs))
     opts.update(settings)
-    problem = qpsolvers.Problem(qp.H, qp.g, qp.G, qp.h, None, None, qp.lb, qp.ub)
+    scale = _objective_scale(qp)
+    H, G = scale * qp.H, np.array(qp.G)  # a writable G: some backends (daqp) reject read-only buffers
+    if backend in qpsolvers.sparse_solvers and backend not in qpsolvers.dense_solvers:
+        import scipy.sparse as sp
+
+        H, G = sp.csc_matrix(H), sp.csc_matrix(G)
+    problem = qpsolvers.Problem(H, scale * qp.g, G, qp.h, None, None, qp.lb, qp.ub)
     t0 = time.perf_counter()
     try:
         sol = qpsolvers.solve_problem(problem, solver=backend, initvals=x_init, **opts)
@@ -629,15 +711,15 @@ def solve_qp(qp: MPCQP, backend: str, eps_abs: float = 1e-8, x_init: np.ndarray 
     elapsed = time.perf_counter() - t0
     ok = bool(sol.found) and sol.x is not None and bool(np.all(np.isfinite(sol.x)))
     x = np.asarray(sol.x, dtype=float) if ok else np.zeros(n)
-    z = np.asarray(sol.z, dtype=float) if sol.z is not None else np.zeros(m)
-    z_box = np.asarray(sol.z_box, dtype=float) if sol.z_box is not None else np.zeros(n)
+    z = np.asarray(sol.z, dtype=float) / scale if sol.z is not None else np.zeros(m)
+    z_box = np.asarray(sol.z_box, dtype=float) / scale if sol.z_box is not None else np.zeros(n)
     iters = _iterations(sol.extras)
     return QPResult(x, z, z_box, ok, "solved" if ok else "not_found", iters, elapsed)
 
 
 def _tolerance_settings(backend: str, eps_abs: float) -> dict:
     if backend == "osqp":
-        return {"eps_abs": eps_abs, "eps_rel": 0.0, "polish": True, "max_iter": 100000}
+        return {"eps_abs": eps_abs, "eps_rel": 0.0, "polishing": True, "max_iter": 100000}
     if backend == "proxqp":
         return {"eps_abs": eps_abs, "eps_rel": 0.0}
     if backend == "clarabel":
@@ -666,12 +748,15 @@ class MPCSolution:
         success: the QP was solved to tolerance; if False the forces are the previous solution
             shifted by one step (or zeros) and are finite.
         status: solver status or the reason for failure.
-        solve_time_s: time in the QP solver [s]; build_time_s: time building the QP [s].
+        solve_time_s: time in the QP solver, ProxQP's update included [s]; build_time_s: time building
+            the QP [s].
         iterations: solver iterations.
         primal_residual, dual_residual: infinity-norm KKT residuals of the returned forces.
         objective: MPC cost of the returned forces.
         n_variables: QP size (3 x number of stance contact-steps).
         backend: solver used.
+        dt: MPC step [s].
+        qp: the problem that was solved, for inspection.
     """
 
     forces_world: np.ndarray
@@ -687,7 +772,13 @@ class MPCSolution:
     objective: float
     n_variables: int
     backend: str
+    dt: float
     qp: MPCQP | None = field(default=None, repr=False)
+
+    def force_at(self, t_since_solve_s: float) -> np.ndarray:
+        """(nc, 3) planned forces [N] at a time after the solve (held per step; last step after the horizon)."""
+        k = int(np.clip(t_since_solve_s // self.dt, 0, self.forces_world.shape[0] - 1))
+        return self.forces_world[k]
 
 
 class ConvexMPC:
@@ -788,7 +879,10 @@ class ConvexMPC:
             u = result.x
             forces = qp.forces_world(u)
             self._prev_forces = forces
-            primal, dual, _ = kkt_residuals(qp, u, result.z, result.z_box)
+            if result.primal_residual is not None and result.dual_residual is not None:
+                primal, dual = result.primal_residual, result.dual_residual
+            else:
+                primal, dual, _ = kkt_residuals(qp, u, result.z, result.z_box)
         else:
             forces = self._fallback_forces(qp)
             u = forces[qp.stance_steps, qp.stance_contacts].ravel()
@@ -796,9 +890,20 @@ class ConvexMPC:
             primal, dual, _ = kkt_residuals(qp, u, np.zeros(qp.G.shape[0]), np.zeros(n))
         x_pred = qp.predicted_states(u)
         return MPCSolution(
-            forces_world=forces, f_world_now=forces[0].copy(), x_pred=x_pred, success=success, status=result.status,
-            solve_time_s=result.solve_time_s, build_time_s=build_time_s, iterations=result.iterations,
-            primal_residual=primal, dual_residual=dual, objective=qp.objective(u), n_variables=n, backend=backend,
+            forces_world=forces,
+            f_world_now=forces[0].copy(),
+            x_pred=x_pred,
+            success=success,
+            status=result.status,
+            solve_time_s=result.solve_time_s,
+            build_time_s=build_time_s,
+            iterations=result.iterations,
+            primal_residual=primal,
+            dual_residual=dual,
+            objective=qp.objective(u),
+            n_variables=n,
+            backend=backend,
+            dt=self.config.dt,
             qp=qp,
         )
 

@@ -8,16 +8,21 @@ the contact points with :func:`footholds_to_contacts` (for the MPC's lever arms)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+if TYPE_CHECKING:
+    from robots import Robot
+
 __all__ = [
     "FootstepConfig",
+    "contact_offsets_foot",
     "foot_offsets_base",
     "foothold_height",
     "footholds_to_contacts",
-    "contact_offsets_foot",
     "hip_positions_world",
+    "lever_arm_positions",
     "raibert_footholds",
 ]
 
@@ -81,7 +86,8 @@ def raibert_footholds(
         v_cmd_world: (3,) commanded CoM velocity [m/s]; z ignored.
         yaw_rate_cmd: commanded yaw rate [rad/s].
         t_stance: stance duration of the gait [s].
-        t_to_touchdown: time until each foot's touchdown [s], scalar or (n_feet,).
+        t_to_touchdown: time until each foot's touchdown [s], scalar or (n_feet,) (e.g.
+            ``GaitScheduler.time_to_touchdown``; inf is read as 0).
         z_foothold: height given to the footholds [m] (ground height plus foot radius for ball
             feet), scalar or (n_feet,).
         config: gains and clamp.
@@ -94,6 +100,8 @@ def raibert_footholds(
     v = np.array([v_com_world[0], v_com_world[1], 0.0])
     v_cmd = np.array([v_cmd_world[0], v_cmd_world[1], 0.0])
     t_td = np.broadcast_to(np.asarray(t_to_touchdown, dtype=float), (n_feet,))
+    # A foot that never touches down (a standing gait: time_to_touchdown is inf) keeps the hip now.
+    t_td = np.where(np.isfinite(t_td), t_td, 0.0)
     z = np.broadcast_to(np.asarray(z_foothold, dtype=float), (n_feet,))
 
     r_hip = p_hip_world - p_com_world  # (n_feet, 3)
@@ -127,7 +135,7 @@ def hip_positions_world(p_base_world: np.ndarray, yaw: float, p_hip_base: np.nda
     return np.asarray(p_base_world) + np.asarray(p_hip_base) @ _rot_z(yaw).T
 
 
-def foot_offsets_base(robot) -> np.ndarray:
+def foot_offsets_base(robot: Robot) -> np.ndarray:
     """(n_feet, 3) nominal stance point of each foot in the base frame [m].
 
     Mean of each foot's contact points at ``robot.q_nominal`` (whose base orientation is the
@@ -140,7 +148,7 @@ def foot_offsets_base(robot) -> np.ndarray:
     return p_foot - robot.q_nominal[:3]
 
 
-def contact_offsets_foot(robot) -> np.ndarray:
+def contact_offsets_foot(robot: Robot) -> np.ndarray:
     """(nc, 3) each contact point relative to its foot's reference point, at the nominal pose [m].
 
     In the yaw-aligned frame of the base (zeros for one-point feet such as the Go2's).
@@ -171,6 +179,27 @@ def footholds_to_contacts(
     return p_foothold_world[..., contact_foot_index, :] + offsets
 
 
-def foothold_height(robot, ground_height: float = 0.0) -> float:
+def foothold_height(robot: Robot, ground_height: float = 0.0) -> float:
     """Height [m] of a foot's reference point when it stands on ground at ``ground_height``."""
     return ground_height + (robot.config.foot_radius if robot.config.foot_geom == "sphere" else 0.0)
+
+
+def lever_arm_positions(
+    p_contact_now_world: np.ndarray, p_contact_next_world: np.ndarray, contact_plan: np.ndarray
+) -> np.ndarray:
+    """(N, nc, 3) contact positions over the MPC horizon, for ``ConvexMPC.solve``'s lever arms.
+
+    A contact stays where it is now until its first touchdown within the horizon (a swing-to-stance
+    switch in ``contact_plan``), and is at its planned position from that step on.
+
+    Args:
+        p_contact_now_world: (nc, 3) current contact positions [m].
+        p_contact_next_world: (nc, 3) contact positions at the next touchdown [m], e.g.
+            ``footholds_to_contacts(raibert_footholds(...), ...)``.
+        contact_plan: (N, nc) bool stance flags.
+    """
+    plan = np.asarray(contact_plan, dtype=bool)
+    touchdown = np.zeros_like(plan)
+    touchdown[1:] = plan[1:] & ~plan[:-1]
+    after = np.cumsum(touchdown, axis=0) > 0  # (N, nc): at or after the first touchdown
+    return np.where(after[..., None], p_contact_next_world[None], p_contact_now_world[None])

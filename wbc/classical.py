@@ -25,6 +25,7 @@ from mpc import (
     footholds_to_contacts,
     get_gait,
     hip_positions_world,
+    lever_arm_positions,
     raibert_footholds,
     reference_trajectory,
     srb_state,
@@ -131,7 +132,12 @@ class ClassicalController:
         self.wbc = WholeBodyController(robot, cfg.wbc)
         self._data = robot.model.createData()
         self._idx = np.asarray(robot.contact_foot_index)
-        self._p_foot_base = foot_offsets_base(robot)  # (n_feet, 3) nominal foot reference points
+        pin.centerOfMass(robot.model, self._data, robot.q_nominal)
+        com_base = self._data.com[0] - robot.q_nominal[:3]
+        # Nominal footholds (hips) centred on the CoM: a diagonal pair placed off the CoM cannot
+        # balance gravity's moment about its own line, and the trot drifts.
+        self._p_foot_base = foot_offsets_base(robot)  # (n_feet, 3)
+        self._p_foot_base[:, :2] += com_base[:2] - self._p_foot_base[:, :2].mean(axis=0)
         self._p_contact_foot = contact_offsets_foot(robot)  # (nc, 3)
         self._z_foothold = foothold_height(robot)
         # The swing task tracks a frame per foot (contact point for ball feet, foot frame for soles):
@@ -306,10 +312,7 @@ class ClassicalController:
         # Lever arms: a point in stance now stays where it is until it lifts off; afterwards (and for
         # points in swing now) it is at its foot's next foothold.
         p_next = footholds_to_contacts(footholds, yaw, self._idx, self._p_contact_foot)  # (nc, 3)
-        lifted = np.logical_or.accumulate(~plan, axis=0)  # (N, nc) has been in swing by step k
-        in_stance_now = contact[self._idx]
-        keep = (~lifted) & in_stance_now[None, :]
-        p_plan = np.where(keep[..., None], p_contact_now[None], p_next[None])
+        p_plan = lever_arm_positions(p_contact_now, p_next, plan)
         sol = self.mpc.solve(x0, x_ref, plan, p_plan)
         self.mpc_solves += 1
         if sol.success:
