@@ -105,17 +105,19 @@ def raibert_footholds(
     z = np.broadcast_to(np.asarray(z_foothold, dtype=float), (n_feet,))
 
     r_hip = p_hip_world - p_com_world  # (n_feet, 3)
-    r_hip_td = np.einsum("nij,nj->ni", _rot_z(yaw_rate_cmd * t_td), r_hip)
+    # Rotation of each hip about world z by yaw_rate_cmd * t_td, written out (this runs every WBC tick).
+    c, s = np.cos(yaw_rate_cmd * t_td), np.sin(yaw_rate_cmd * t_td)
+    r_hip_td = np.empty_like(r_hip)
+    r_hip_td[:, 0] = c * r_hip[:, 0] - s * r_hip[:, 1]
+    r_hip_td[:, 1] = s * r_hip[:, 0] + c * r_hip[:, 1]
+    r_hip_td[:, 2] = r_hip[:, 2]
     p_hip_td = p_com_world + r_hip_td + t_td[:, None] * v_cmd
 
     height = np.maximum(p_com_world[2] - z, 0.0)  # (n_feet,)
-    w_cmd = np.array([0.0, 0.0, yaw_rate_cmd])
-    offset = (
-        0.5 * t_stance * v
-        + config.k_velocity * (v - v_cmd)
-        + (0.5 * height / config.gravity)[:, None] * np.cross(v, w_cmd)
-    )  # (n_feet, 3) when height varies, else broadcast
-    offset = np.broadcast_to(offset, (n_feet, 3)).copy()
+    v_cross_w = np.array([v[1] * yaw_rate_cmd, -v[0] * yaw_rate_cmd, 0.0])  # v x (0, 0, yaw_rate_cmd)
+    offset = np.empty((n_feet, 3))
+    offset[:] = 0.5 * t_stance * v + config.k_velocity * (v - v_cmd)
+    offset += (0.5 * height / config.gravity)[:, None] * v_cross_w
     offset[:, 2] = 0.0
     norm = np.linalg.norm(offset[:, :2], axis=1)
     scale = np.minimum(1.0, config.max_offset / np.maximum(norm, 1e-12))
@@ -132,7 +134,9 @@ def hip_positions_world(p_base_world: np.ndarray, yaw: float, p_hip_base: np.nda
         yaw: base yaw [rad]; roll and pitch are ignored so the points stay above the feet on a tilt.
         p_hip_base: (n_feet, 3) points in the base frame, e.g. :func:`foot_offsets_base` [m].
     """
-    return np.asarray(p_base_world) + np.asarray(p_hip_base) @ _rot_z(yaw).T
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return np.asarray(p_base_world) + np.asarray(p_hip_base) @ R.T
 
 
 def foot_offsets_base(robot: Robot) -> np.ndarray:
