@@ -1,0 +1,461 @@
+"""Configuration of the residual-RL environment and of PPO training, as frozen dataclasses.
+
+Everything is validated in ``__post_init__``; dictionaries appear only at the rsl_rl border
+(:meth:`TrainCfg.to_rsl_rl`) and in exported policy metadata (:func:`obs_terms_to_dicts`).
+
+Modes (see :data:`MODES`):
+
+* ``hybrid``: ``q_target = q_des_classical + action_scale * clip(a, -1, 1)``; the classical
+  ``qd_des``, ``tau_ff``, ``kp`` and ``kd`` are kept.
+* ``pure_rl``: ``q_target = q_nominal + action_scale * a`` with PD only (the unitree_rl_gym recipe).
+* ``classical``: the action is ignored; the classical command goes to the motors unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+__all__ = [
+    "CLASSICAL_OBS_SOURCES",
+    "CRITIC_OBS_SOURCES",
+    "MODES",
+    "POLICY_OBS_SOURCES",
+    "REWARD_TERMS",
+    "CommandCfg",
+    "DomainRandCfg",
+    "EnvCfg",
+    "ObsTermCfg",
+    "RewardCfg",
+    "TrainCfg",
+    "obs_terms_from_dicts",
+    "obs_terms_to_dicts",
+    "validate_mode",
+]
+
+MODES = ("hybrid", "pure_rl", "classical")
+
+#: Observation sources a policy may see (deployable: measured or known to the controller).
+POLICY_OBS_SOURCES = (
+    "ang_vel_body",
+    "projected_gravity",
+    "command",
+    "joint_pos_rel",
+    "joint_vel",
+    "last_action",
+    "classical_q_des_rel",
+    "gait_phase_sin",
+    "gait_phase_cos",
+    "contact_plan",
+)
+#: Sources that come from the classical controller (absent in ``pure_rl``, where it does not run).
+CLASSICAL_OBS_SOURCES = ("classical_q_des_rel", "gait_phase_sin", "gait_phase_cos", "contact_plan")
+#: Privileged sources, only for the critic (simulation ground truth and randomised parameters).
+CRITIC_OBS_SOURCES = (
+    *POLICY_OBS_SOURCES,
+    "lin_vel_body",
+    "base_height",
+    "foot_contact",
+    "contact_forces",
+    "friction",
+    "payload",
+    "push_force",
+    "actuator_gains",
+)
+
+#: Reward terms known to :mod:`rl_residual.rewards` (the weights of :class:`RewardCfg` name them).
+REWARD_TERMS = (
+    "track_lin_vel",
+    "track_ang_vel",
+    "lin_vel_z",
+    "ang_vel_xy",
+    "orientation",
+    "base_height",
+    "torques",
+    "action_rate",
+    "residual",
+    "foot_slip",
+    "termination",
+)
+
+
+def validate_mode(mode: str) -> str:
+    """Return ``mode`` if it is one of :data:`MODES`, else raise a ValueError listing them."""
+    if mode not in MODES:
+        raise ValueError(f"unknown mode {mode!r}; available modes: {', '.join(MODES)}")
+    return mode
+
+
+def _check_range(name: str, r: tuple[float, float], lo: float = -math.inf, hi: float = math.inf) -> None:
+    if len(r) != 2 or not r[0] <= r[1]:
+        raise ValueError(f"{name} must be a (low, high) pair with low <= high, got {r}")
+    if r[0] < lo or r[1] > hi:
+        raise ValueError(f"{name} must lie in [{lo}, {hi}], got {r}")
+
+
+@dataclass(frozen=True)
+class ObsTermCfg:
+    """One named observation term: ``clip(scale * (value + noise), -clip, clip)``, stacked over ``history``.
+
+    Attributes:
+        source: which quantity (one of :data:`CRITIC_OBS_SOURCES`); also the term's name.
+        noise_std: standard deviation of the Gaussian noise added to the raw value at noise level 1,
+            in the quantity's physical unit (rad, rad/s, ...). Only the policy group is noisy.
+        scale: multiplies the (noisy) value; a float or one factor per component.
+        clip: symmetric bound after scaling.
+        history: number of policy steps stacked, newest first (1 = current only).
+    """
+
+    source: str
+    noise_std: float = 0.0
+    scale: float | tuple[float, ...] = 1.0
+    clip: float = 100.0
+    history: int = 1
+
+    def __post_init__(self) -> None:
+        if self.source not in CRITIC_OBS_SOURCES:
+            raise ValueError(
+                f"unknown observation source {self.source!r}; available sources: {', '.join(CRITIC_OBS_SOURCES)}"
+            )
+        if self.noise_std < 0.0 or not self.clip > 0.0 or self.history < 1:
+            raise ValueError(f"observation term {self.source}: need noise_std >= 0, clip > 0, history >= 1")
+        if isinstance(self.scale, list):
+            object.__setattr__(self, "scale", tuple(float(s) for s in self.scale))
+
+    @property
+    def name(self) -> str:
+        return self.source
+
+
+def obs_terms_to_dicts(terms: tuple[ObsTermCfg, ...]) -> list[dict]:
+    """Plain dicts (JSON / policy metadata)."""
+    return [asdict(t) for t in terms]
+
+
+def obs_terms_from_dicts(items: list[dict]) -> tuple[ObsTermCfg, ...]:
+    """Inverse of :func:`obs_terms_to_dicts`."""
+    return tuple(
+        ObsTermCfg(**{**d, "scale": tuple(d["scale"]) if isinstance(d["scale"], list) else d["scale"]}) for d in items
+    )
+
+
+# unitree_rl_gym's noise levels and scales (ang_vel 0.25, dof_vel 0.05, commands 2/2/0.25).
+_HISTORY = 3
+DEFAULT_POLICY_TERMS: tuple[ObsTermCfg, ...] = (
+    ObsTermCfg("ang_vel_body", noise_std=0.2, scale=0.25, history=_HISTORY),
+    ObsTermCfg("projected_gravity", noise_std=0.05, history=_HISTORY),
+    ObsTermCfg("command", scale=(2.0, 2.0, 0.25), history=_HISTORY),
+    ObsTermCfg("joint_pos_rel", noise_std=0.01, history=_HISTORY),
+    ObsTermCfg("joint_vel", noise_std=1.5, scale=0.05, history=_HISTORY),
+    ObsTermCfg("last_action", history=_HISTORY),
+    ObsTermCfg("classical_q_des_rel", history=_HISTORY),
+    ObsTermCfg("gait_phase_sin", history=_HISTORY),
+    ObsTermCfg("gait_phase_cos", history=_HISTORY),
+    ObsTermCfg("contact_plan", history=_HISTORY),
+)
+# The critic sees the current, noiseless values of the policy terms plus privileged ones.
+DEFAULT_CRITIC_TERMS: tuple[ObsTermCfg, ...] = (
+    *(ObsTermCfg(t.source, scale=t.scale, clip=t.clip) for t in DEFAULT_POLICY_TERMS),
+    ObsTermCfg("lin_vel_body", scale=2.0),
+    ObsTermCfg("base_height"),
+    ObsTermCfg("foot_contact"),
+    ObsTermCfg("contact_forces"),  # already divided by m g
+    ObsTermCfg("friction"),
+    ObsTermCfg("payload"),
+    ObsTermCfg("push_force"),  # already divided by m g
+    ObsTermCfg("actuator_gains"),
+)
+
+
+@dataclass(frozen=True)
+class CommandCfg:
+    """Velocity command ranges, sampled once per episode (heading frame).
+
+    Attributes:
+        lin_vel_x, lin_vel_y: [m/s]. yaw_rate: [rad/s].
+        standing_prob: probability of a zero command (the robot must also learn to stand).
+    """
+
+    lin_vel_x: tuple[float, float] = (-0.5, 1.0)
+    lin_vel_y: tuple[float, float] = (-0.3, 0.3)
+    yaw_rate: tuple[float, float] = (-1.0, 1.0)
+    standing_prob: float = 0.1
+
+    def __post_init__(self) -> None:
+        _check_range("lin_vel_x", self.lin_vel_x)
+        _check_range("lin_vel_y", self.lin_vel_y)
+        _check_range("yaw_rate", self.yaw_rate)
+        if not 0.0 <= self.standing_prob <= 1.0:
+            raise ValueError(f"standing_prob must be in [0, 1], got {self.standing_prob}")
+
+    @classmethod
+    def fixed(cls, vx: float = 0.0, vy: float = 0.0, yaw_rate: float = 0.0) -> CommandCfg:
+        """Always the same command."""
+        return cls((vx, vx), (vy, vy), (yaw_rate, yaw_rate), standing_prob=0.0)
+
+
+@dataclass(frozen=True)
+class DomainRandCfg:
+    """Per-episode domain randomisation (uniform ranges).
+
+    Attributes:
+        friction: floor/foot sliding friction coefficient; ``None`` keeps the robot's nominal one.
+        payload_kg: mass added to the base [kg] (negative removes mass).
+        payload_com_m: half-width of the box, centred on the base CoM, in which the payload sits [m].
+        motor_strength, kp_scale, kd_scale: actuator torque and gain scales.
+        latency_s: command-to-actuator delay [s] (rounded to physics steps).
+        obs_noise: noise level multiplying every term's ``noise_std`` (and the classical controller's
+            :data:`robots.sim.OBS_NOISE_STD`).
+        push_interval_s: time between pushes [s]. push_duration_s: push length [s].
+        push_delta_v: base velocity change a push would cause on the whole robot [m/s] (force =
+            total mass * delta_v / duration, horizontal, random direction in the heading frame).
+    """
+
+    friction: tuple[float, float] | None = (0.3, 1.25)
+    payload_kg: tuple[float, float] = (-1.0, 3.0)
+    payload_com_m: tuple[float, float, float] = (0.05, 0.03, 0.02)
+    motor_strength: tuple[float, float] = (0.9, 1.1)
+    kp_scale: tuple[float, float] = (0.9, 1.1)
+    kd_scale: tuple[float, float] = (0.9, 1.1)
+    latency_s: tuple[float, float] = (0.0, 0.02)
+    obs_noise: tuple[float, float] = (0.5, 1.5)
+    push_interval_s: tuple[float, float] = (4.0, 8.0)
+    push_duration_s: tuple[float, float] = (0.05, 0.2)
+    push_delta_v: tuple[float, float] = (0.0, 0.8)
+    pushes: bool = True
+
+    def __post_init__(self) -> None:
+        if self.friction is not None:
+            _check_range("friction", self.friction, lo=1e-3)
+        _check_range("payload_kg", self.payload_kg)
+        _check_range("motor_strength", self.motor_strength, lo=1e-3)
+        _check_range("kp_scale", self.kp_scale, lo=0.0)
+        _check_range("kd_scale", self.kd_scale, lo=0.0)
+        _check_range("latency_s", self.latency_s, lo=0.0)
+        _check_range("obs_noise", self.obs_noise, lo=0.0)
+        _check_range("push_interval_s", self.push_interval_s, lo=1e-3)
+        _check_range("push_duration_s", self.push_duration_s, lo=1e-3)
+        _check_range("push_delta_v", self.push_delta_v, lo=0.0)
+        if len(self.payload_com_m) != 3 or min(self.payload_com_m) < 0.0:
+            raise ValueError(f"payload_com_m must be three non-negative half-widths, got {self.payload_com_m}")
+
+    @classmethod
+    def nominal(cls) -> DomainRandCfg:
+        """No randomisation at all: nominal physics, no noise, no pushes (tests, evaluation)."""
+        return cls(
+            friction=None,
+            payload_kg=(0.0, 0.0),
+            payload_com_m=(0.0, 0.0, 0.0),
+            motor_strength=(1.0, 1.0),
+            kp_scale=(1.0, 1.0),
+            kd_scale=(1.0, 1.0),
+            latency_s=(0.0, 0.0),
+            obs_noise=(0.0, 0.0),
+            pushes=False,
+        )
+
+
+_DEFAULT_WEIGHTS: tuple[tuple[str, float], ...] = (
+    ("track_lin_vel", 1.0),
+    ("track_ang_vel", 0.5),
+    ("lin_vel_z", -2.0),
+    ("ang_vel_xy", -0.05),
+    ("orientation", -1.0),
+    ("base_height", -10.0),
+    ("torques", -2e-4),
+    ("action_rate", -0.01),
+    ("residual", -0.1),
+    ("foot_slip", -0.25),
+    ("termination", -200.0),
+)
+
+
+@dataclass(frozen=True)
+class RewardCfg:
+    """Reward = sum over terms of ``weight * raw_term * policy_dt`` (legged_gym / Isaac Lab convention).
+
+    Attributes:
+        weights: (term name, weight) pairs; names from :data:`REWARD_TERMS`. A term with weight 0 is
+            still logged (as 0) so that runs stay comparable.
+        tracking_sigma: width of the exp kernels of velocity tracking [(m/s)^2].
+        base_height_target: [m]; ``None`` = the robot's nominal standing height.
+    """
+
+    weights: tuple[tuple[str, float], ...] = _DEFAULT_WEIGHTS
+    tracking_sigma: float = 0.25
+    base_height_target: float | None = None
+
+    def __post_init__(self) -> None:
+        names = [n for n, _ in self.weights]
+        unknown = sorted(set(names) - set(REWARD_TERMS))
+        if unknown:
+            raise ValueError(f"unknown reward terms {unknown}; available terms: {', '.join(REWARD_TERMS)}")
+        if len(set(names)) != len(names):
+            raise ValueError(f"reward terms listed twice: {names}")
+        if not self.tracking_sigma > 0.0:
+            raise ValueError(f"tracking_sigma must be positive, got {self.tracking_sigma}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(n for n, _ in self.weights)
+
+    def with_weights(self, **weights: float) -> RewardCfg:
+        """A copy with some weights changed (or added)."""
+        merged = dict(self.weights)
+        merged.update(weights)
+        return replace(self, weights=tuple(merged.items()))
+
+
+@dataclass(frozen=True)
+class EnvCfg:
+    """The residual-RL environment.
+
+    Attributes:
+        policy_dt: policy period [s] (50 Hz); a multiple of the physics dt.
+        episode_length_s: time limit [s] (a time-out, bootstrapped by PPO).
+        action_scale: [rad] per unit action (hybrid: residual scale; pure_rl: offset scale).
+        pure_rl_action_clip: bound on pure_rl actions (hybrid actions are always clipped to [-1, 1]).
+        pure_rl_kp, pure_rl_kd: PD gains of pure_rl; ``None`` = the robot's defaults.
+        init_joint_noise: half-width of the uniform noise on the initial joint angles [rad].
+        init_base_vel: half-width of the uniform initial base linear velocity [m/s].
+        policy_terms / critic_terms: observation terms of the two groups (``None`` = defaults; the
+            classical sources are dropped in ``pure_rl``, where no classical controller runs).
+        commands, domain_rand, rewards: see their classes.
+    """
+
+    policy_dt: float = 0.02
+    episode_length_s: float = 20.0
+    action_scale: float = 0.25
+    pure_rl_action_clip: float = 100.0
+    pure_rl_kp: float | None = None
+    pure_rl_kd: float | None = None
+    init_joint_noise: float = 0.05
+    init_base_vel: float = 0.1
+    policy_terms: tuple[ObsTermCfg, ...] = DEFAULT_POLICY_TERMS
+    critic_terms: tuple[ObsTermCfg, ...] = DEFAULT_CRITIC_TERMS
+    commands: CommandCfg = field(default_factory=CommandCfg)
+    domain_rand: DomainRandCfg = field(default_factory=DomainRandCfg)
+    rewards: RewardCfg = field(default_factory=RewardCfg)
+
+    def __post_init__(self) -> None:
+        if not self.policy_dt > 0.0 or not self.episode_length_s >= self.policy_dt:
+            raise ValueError(f"need policy_dt > 0 and episode_length_s >= policy_dt, got {self}")
+        if not self.action_scale > 0.0 or not self.pure_rl_action_clip > 0.0:
+            raise ValueError("action_scale and pure_rl_action_clip must be positive")
+        if self.init_joint_noise < 0.0 or self.init_base_vel < 0.0:
+            raise ValueError("initial-state noise must be >= 0")
+        for group, terms in (("policy", self.policy_terms), ("critic", self.critic_terms)):
+            names = [t.name for t in terms]
+            if not names:
+                raise ValueError(f"the {group} observation group has no terms")
+            if len(set(names)) != len(names):
+                raise ValueError(f"{group} observation terms listed twice: {names}")
+        privileged = sorted({t.source for t in self.policy_terms} - set(POLICY_OBS_SOURCES))
+        if privileged:
+            raise ValueError(f"privileged sources {privileged} cannot be policy observations (critic only)")
+
+    def terms_for(self, group: str, mode: str) -> tuple[ObsTermCfg, ...]:
+        """The terms of ``group`` ("policy" or "critic") in ``mode`` (classical sources dropped in pure_rl)."""
+        validate_mode(mode)
+        terms = {"policy": self.policy_terms, "critic": self.critic_terms}[group]
+        if mode == "pure_rl":
+            terms = tuple(t for t in terms if t.source not in CLASSICAL_OBS_SOURCES)
+        return terms
+
+    def to_dict(self) -> dict:
+        """Plain dict (dumped by the rsl_rl logger, written next to checkpoints)."""
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class TrainCfg:
+    """PPO (rsl_rl 5.x OnPolicyRunner) settings.
+
+    Attributes:
+        num_steps_per_env: rollout length per iteration. save_interval: iterations between checkpoints.
+        hidden_dims: actor and critic MLP sizes. activation: MLP activation.
+        init_std: initial action std in action units (a hybrid's residual std is
+            ``init_std * action_scale`` rad); ``None`` = 0.2 in hybrid (start near the classical
+            controller), 1.0 in pure_rl (unitree_rl_gym).
+        zero_init_residual: zero the last actor layer in hybrid so the initial mean residual is 0
+            (Residual Policy Learning, Silver et al. 2018): training starts *as* the classical controller.
+        obs_normalization: running mean/std normaliser on actor and critic inputs (exported with the actor).
+        The remaining fields are PPO's, with legged_gym's values.
+    """
+
+    num_steps_per_env: int = 24
+    save_interval: int = 50
+    hidden_dims: tuple[int, ...] = (512, 256, 128)
+    activation: str = "elu"
+    init_std: float | None = None
+    zero_init_residual: bool = True
+    obs_normalization: bool = True
+    learning_rate: float = 1e-3
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    clip_param: float = 0.2
+    entropy_coef: float = 0.01
+    value_loss_coef: float = 1.0
+    gamma: float = 0.99
+    lam: float = 0.95
+    desired_kl: float = 0.01
+    max_grad_norm: float = 1.0
+    schedule: str = "adaptive"
+    experiment_name: str = "residual"
+
+    def __post_init__(self) -> None:
+        if self.num_steps_per_env < 1 or self.save_interval < 1 or self.num_mini_batches < 1:
+            raise ValueError("num_steps_per_env, save_interval and num_mini_batches must be >= 1")
+        if not self.hidden_dims or min(self.hidden_dims) < 1:
+            raise ValueError(f"hidden_dims must be positive sizes, got {self.hidden_dims}")
+        if self.init_std is not None and not self.init_std > 0.0:
+            raise ValueError(f"init_std must be positive, got {self.init_std}")
+        if self.schedule not in ("adaptive", "fixed"):
+            raise ValueError(f"schedule must be 'adaptive' or 'fixed', got {self.schedule!r}")
+
+    def resolved_init_std(self, mode: str) -> float:
+        if self.init_std is not None:
+            return self.init_std
+        return 0.2 if validate_mode(mode) == "hybrid" else 1.0
+
+    def to_rsl_rl(self, mode: str) -> dict:
+        """The ``train_cfg`` dict of rsl_rl 5.x ``OnPolicyRunner`` (a fresh dict each call: rsl_rl mutates it)."""
+        model = {
+            "class_name": "MLPModel",
+            "hidden_dims": list(self.hidden_dims),
+            "activation": self.activation,
+            "obs_normalization": self.obs_normalization,
+        }
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "save_interval": self.save_interval,
+            # rsl_rl 5.x observation *sets* ("actor", "critic") -> env observation *groups*.
+            "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+            "run_name": f"{self.experiment_name}_{mode}",
+            "check_for_nan": True,
+            "logger": "tensorboard",
+            "algorithm": {
+                "class_name": "PPO",
+                "learning_rate": self.learning_rate,
+                "num_learning_epochs": self.num_learning_epochs,
+                "num_mini_batches": self.num_mini_batches,
+                "clip_param": self.clip_param,
+                "entropy_coef": self.entropy_coef,
+                "value_loss_coef": self.value_loss_coef,
+                "use_clipped_value_loss": True,
+                "gamma": self.gamma,
+                "lam": self.lam,
+                "desired_kl": self.desired_kl,
+                "max_grad_norm": self.max_grad_norm,
+                "schedule": self.schedule,
+            },
+            "actor": {
+                **model,
+                "distribution_cfg": {
+                    "class_name": "GaussianDistribution",
+                    "init_std": self.resolved_init_std(mode),
+                    "std_type": "scalar",
+                },
+            },
+            "critic": dict(model),
+        }

@@ -1,0 +1,594 @@
+"""One residual-RL environment: a MuJoCo scene, a classical controller, domain randomisation.
+
+This is the numpy core shared by the vectorised rsl_rl environment (:mod:`rl_residual.vec_env`,
+one core per simulated robot, stepped in worker processes) and the Gymnasium environment
+(:mod:`rl_residual.gym_env`). It does not auto-reset: the callers decide.
+
+Stepping follows the simulation harness (:class:`robots.sim.Simulator`) exactly: the classical
+controller is called every ``control_dt`` on a (noisy) :class:`RobotState`, its command goes
+through a latency buffer, the gain scales, and the shared actuator law
+:func:`robots.apply_actuator_law` at physics rate; pushes are base forces in the heading frame.
+With no randomisation and the ``classical`` mode this reproduces a harness run (tested).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+import warnings
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from rl_residual.config import EnvCfg, validate_mode
+from rl_residual.observations import (
+    GaitFeatures,
+    ObsContext,
+    ObservationGroup,
+    PrivilegedInfo,
+    compute_sources,
+    source_dims,
+)
+from rl_residual.rewards import RewardContext, compute_reward
+from robots import JointCommand, Robot, apply_actuator_law
+from robots.sim import OBS_NOISE_STD, Controller, RobotState
+
+__all__ = [
+    "ClassicalFactory",
+    "EpisodeParams",
+    "ResidualEnvCore",
+    "StepResult",
+    "compose_command",
+    "default_classical_factory",
+    "observe_state",
+    "stand_factory",
+]
+
+ClassicalFactory = Callable[[Robot], Controller]
+
+
+def stand_factory(robot: Robot) -> Controller:
+    """``wbc.StandController`` at 50 Hz (its command is constant, so a faster rate buys nothing)."""
+    from wbc import StandController
+
+    return StandController(robot, control_dt=0.02)
+
+
+def default_classical_factory() -> ClassicalFactory:
+    """``wbc.ClassicalController`` if that module exists yet, else :func:`stand_factory`."""
+    try:
+        from wbc import ClassicalController  # type: ignore[attr-defined]
+    except ImportError:
+        return stand_factory
+    return ClassicalController
+
+
+def factory_name(factory: ClassicalFactory) -> str:
+    return getattr(factory, "__qualname__", None) or type(factory).__name__
+
+
+def compose_command(
+    mode: str,
+    classical: JointCommand | None,
+    action: np.ndarray,
+    action_scale: float,
+    q_nominal: np.ndarray,
+    kp: np.ndarray,
+    kd: np.ndarray,
+    pure_rl_clip: float,
+) -> tuple[JointCommand, np.ndarray]:
+    """The joint command of one mode and the residual actually added to the classical target.
+
+    * hybrid: ``q_des = classical.q_des + action_scale * clip(a, -1, 1)``, other fields classical.
+    * pure_rl: ``q_des = q_nominal + action_scale * clip(a, -c, c)``, PD with ``kp``, ``kd``.
+    * classical: the classical command unchanged.
+
+    Returns:
+        (command, residual (nj,) [rad]; zeros outside hybrid).
+    """
+    if mode == "hybrid":
+        residual = action_scale * np.clip(action, -1.0, 1.0)
+        return JointCommand(
+            classical.q_des + residual, classical.qd_des, classical.tau_ff, classical.kp, classical.kd
+        ), residual
+    if mode == "pure_rl":
+        q_des = q_nominal + action_scale * np.clip(action, -pure_rl_clip, pure_rl_clip)
+        return JointCommand.pd(q_des, kp, kd), np.zeros_like(q_nominal)
+    return classical, np.zeros_like(q_nominal)
+
+
+def contact_point_of_geom(robot: Robot) -> dict[int, int]:
+    """MuJoCo geom id of each contact sphere -> contact point index."""
+    return {int(g): i for i, g in enumerate(robot.mj_contact_geom)}
+
+
+def observe_state(
+    robot: Robot,
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    command: np.ndarray,
+    geom_to_point: dict[int, int] | None = None,
+) -> RobotState:
+    """True :class:`RobotState` of ``data`` (the same quantities as :meth:`robots.sim.Simulator.observe`).
+
+    ``geom_to_point`` is :func:`contact_point_of_geom` (computed if not given; pass it when calling often).
+    """
+    qpos, qvel = data.qpos, data.qvel
+    quat = qpos[_BASE_QUAT].copy()
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, quat)
+    R = R.reshape(3, 3)
+    v_world = qvel[_BASE_LIN].copy()
+    w_body = qvel[_BASE_ANG].copy()
+    nc = len(robot.contact_names)
+    point_contact = np.zeros(nc, dtype=bool)
+    f_world = np.zeros((nc, 3))
+    wrench = np.zeros(6)
+    geom_to_point = contact_point_of_geom(robot) if geom_to_point is None else geom_to_point
+    floor = robot.mj_floor_geom
+    for i in range(data.ncon):
+        con = data.contact[i]
+        g1, g2 = int(con.geom1), int(con.geom2)
+        if g1 == floor and g2 in geom_to_point:
+            k, sign = geom_to_point[g2], 1.0
+        elif g2 == floor and g1 in geom_to_point:
+            k, sign = geom_to_point[g1], -1.0
+        else:
+            continue
+        mujoco.mj_contactForce(model, data, i, wrench)
+        f_world[k] += sign * con.frame.reshape(3, 3).T @ wrench[:3]
+        point_contact[k] = True
+    foot_contact = np.zeros(len(robot.config.feet), dtype=bool)
+    np.logical_or.at(foot_contact, robot.contact_foot_index, point_contact)
+    return RobotState(
+        t=float(data.time),
+        p_base_world=qpos[_BASE_POS].copy(),
+        quat_base_wxyz=quat,
+        R_world_base=R,
+        v_base_world=v_world,
+        w_base_world=R @ w_body,
+        v_base_body=R.T @ v_world,
+        w_base_body=w_body,
+        gravity_body=-R[2, :].copy(),
+        q_joints=qpos[robot.mj_qpos_idx].copy(),
+        qd_joints=qvel[robot.mj_qvel_idx].copy(),
+        foot_contact=foot_contact,
+        point_contact=point_contact,
+        f_contact_world=f_world,
+        command=np.asarray(command, dtype=float).copy(),
+    )
+
+
+# The free joint is the scene's first joint (robots.model adds it to the base); its qpos is
+# [p_world (3), quat wxyz (4)] and its qvel [v_world (3), w_body (3)] (robots.model conventions).
+_BASE_POS = slice(0, 3)
+_BASE_QUAT = slice(3, 7)
+_BASE_LIN = slice(0, 3)
+_BASE_ANG = slice(3, 6)
+
+
+def _yaw(quat_wxyz: np.ndarray) -> float:
+    w, x, y, z = quat_wxyz
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+@dataclass(frozen=True)
+class Push:
+    """A push on the base over physics steps ``[start, stop)``; force (3,) [N] in the heading frame."""
+
+    start: int
+    stop: int
+    force_heading: np.ndarray
+
+
+@dataclass
+class EpisodeParams:
+    """What one episode's randomisation drew (see :class:`rl_residual.config.DomainRandCfg`)."""
+
+    command: np.ndarray
+    friction: float
+    payload_kg: float
+    payload_com_body: np.ndarray
+    motor_strength: float
+    kp_scale: float
+    kd_scale: float
+    latency_steps: int
+    obs_noise: float
+    pushes: tuple[Push, ...] = ()
+
+
+@dataclass
+class StepResult:
+    """One policy step of one environment.
+
+    Attributes:
+        obs_policy, obs_critic: flat float32 group vectors.
+        reward: sum of ``terms``. terms: reward contributions by name.
+        terminated: fell (or the physics diverged). truncated: reached the time limit, or the
+            classical controller failed (raised or returned an invalid command).
+        info: ``qp_failures`` (this episode so far, if the controller reports them),
+            ``controller_errors`` (total) and, at the end of an episode, ``episode`` = {return,
+            length_s, fell}.
+    """
+
+    obs_policy: np.ndarray
+    obs_critic: np.ndarray
+    reward: float
+    terms: dict[str, float]
+    terminated: bool
+    truncated: bool
+    info: dict = field(default_factory=dict)
+
+
+class ResidualEnvCore:
+    """One environment.
+
+    Args:
+        robot: the robot (its MjModel is copied, the copy is randomised per episode).
+        mode: ``hybrid``, ``pure_rl`` or ``classical``.
+        cfg: environment config.
+        classical_factory: ``robot -> controller`` (not built in ``pure_rl``).
+        rng: this environment's random generator (randomisation, commands, noise).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        mode: str,
+        cfg: EnvCfg,
+        classical_factory: ClassicalFactory | None,
+        rng: np.random.Generator,
+    ) -> None:
+        self.robot = robot
+        self.mode = validate_mode(mode)
+        self.cfg = cfg
+        self.rng = rng
+        self.model = copy.copy(robot.mj_model)
+        self.data = mujoco.MjData(self.model)
+        self.decimation = int(round(cfg.policy_dt / robot.dt))
+        if self.decimation < 1 or abs(self.decimation * robot.dt - cfg.policy_dt) > 1e-9:
+            raise ValueError(f"policy_dt {cfg.policy_dt} s is not a multiple of the physics dt {robot.dt} s")
+        self.max_episode_steps = int(round(cfg.episode_length_s / cfg.policy_dt))
+        self.controller: Controller | None = None
+        self.ctrl_decimation = 1
+        if mode != "pure_rl":
+            factory = classical_factory or default_classical_factory()
+            self.controller = factory(robot)
+            if self.controller.control_dt < robot.dt - 1e-12:
+                raise ValueError(f"control_dt {self.controller.control_dt} is shorter than the physics dt {robot.dt}")
+            self.ctrl_decimation = max(1, int(round(self.controller.control_dt / robot.dt)))
+        self.nj = robot.nj
+        self.n_feet = len(robot.config.feet)
+        self.q_nominal = robot.q_joints_nominal
+        self.pd_kp = robot.kp_default if cfg.pure_rl_kp is None else np.full(self.nj, cfg.pure_rl_kp)
+        self.pd_kd = robot.kd_default if cfg.pure_rl_kd is None else np.full(self.nj, cfg.pure_rl_kd)
+        self.action_clip = 1.0 if mode == "hybrid" else cfg.pure_rl_action_clip
+        self.base_height_target = (
+            float(robot.q_nominal[2]) if cfg.rewards.base_height_target is None else cfg.rewards.base_height_target
+        )
+        base = robot.mj_base_body
+        self._base = base
+        self._mass0 = float(self.model.body_mass[base])
+        self._ipos0 = self.model.body_ipos[base].copy()
+        self._friction0 = self.model.geom_friction[:, 0].copy()
+        self._geom_to_point = contact_point_of_geom(robot)
+        dims = source_dims(robot)
+        self.policy_group = ObservationGroup("policy", cfg.terms_for("policy", mode), dims)
+        self.critic_group = ObservationGroup("critic", cfg.terms_for("critic", mode), dims)
+        self._sources = set(self.policy_group.sources) | set(self.critic_group.sources)
+        #: Seconds spent, summed over steps: mj_step / classical compute / residual + actuator law +
+        #: pushes / observations + reward (see :mod:`benchmarks.env_throughput`).
+        self.timing = {"physics_s": 0.0, "classical_s": 0.0, "actuator_s": 0.0, "obs_reward_s": 0.0}
+        self.params: EpisodeParams | None = None
+        #: Classical-controller exceptions or invalid commands since construction.
+        self.controller_errors = 0
+        self.episode_step = 0
+        self._last_obs: tuple[np.ndarray, np.ndarray] | None = None
+
+    # ------------------------------------------------------------------ randomisation
+    def sample_params(self) -> EpisodeParams:
+        """Draw one episode's command and randomisation from ``self.rng``."""
+        rng, dr, cc = self.rng, self.cfg.domain_rand, self.cfg.commands
+        u = rng.uniform
+        command = np.array([u(*cc.lin_vel_x), u(*cc.lin_vel_y), u(*cc.yaw_rate)])
+        if rng.uniform() < cc.standing_prob:
+            command[:] = 0.0
+        friction = self.robot.config.friction if dr.friction is None else u(*dr.friction)
+        payload = u(*dr.payload_kg)
+        com = self._ipos0 + u(-1.0, 1.0, 3) * np.asarray(dr.payload_com_m)
+        latency = int(round(u(*dr.latency_s) / self.robot.dt))
+        pushes: list[Push] = []
+        if dr.pushes:
+            mass = self.robot.mass + payload
+            t = u(*dr.push_interval_s)
+            while t < self.cfg.episode_length_s:
+                duration = u(*dr.push_duration_s)
+                angle = u(0.0, 2.0 * np.pi)
+                f = mass * u(*dr.push_delta_v) / duration
+                start = int(round(t / self.robot.dt))
+                stop = start + max(1, int(round(duration / self.robot.dt)))
+                pushes.append(Push(start, stop, np.array([f * np.cos(angle), f * np.sin(angle), 0.0])))
+                t += duration + u(*dr.push_interval_s)
+        return EpisodeParams(
+            command=command,
+            friction=float(friction),
+            payload_kg=float(payload),
+            payload_com_body=com,
+            motor_strength=float(u(*dr.motor_strength)),
+            kp_scale=float(u(*dr.kp_scale)),
+            kd_scale=float(u(*dr.kd_scale)),
+            latency_steps=latency,
+            obs_noise=float(u(*dr.obs_noise)),
+            pushes=tuple(pushes),
+        )
+
+    def _apply_params(self, p: EpisodeParams) -> None:
+        m, b = self.model, self._base
+        new_mass = self._mass0 + p.payload_kg
+        if new_mass <= 0.0:
+            raise ValueError(f"payload {p.payload_kg} kg would make the base mass non-positive ({self._mass0:.2f} kg)")
+        # The payload is a point mass at payload_com_body: shift the base CoM toward it.
+        m.body_ipos[b] = (self._mass0 * self._ipos0 + p.payload_kg * p.payload_com_body) / new_mass
+        m.body_mass[b] = new_mass
+        m.geom_friction[:, 0] = self._friction0 * (p.friction / self.robot.config.friction)
+
+    def privileged(self) -> PrivilegedInfo:
+        p = self.params
+        return PrivilegedInfo(
+            friction=p.friction,
+            payload_kg=p.payload_kg,
+            payload_com_body=p.payload_com_body - self._ipos0,
+            push_force_heading=self._push_force(self._phys_step),
+            gains=np.array([p.motor_strength, p.kp_scale, p.kd_scale]),
+        )
+
+    def _push_active(self, step: int) -> bool:
+        return any(push.start <= step < push.stop for push in self.params.pushes)
+
+    def _push_force(self, step: int) -> np.ndarray:
+        f = np.zeros(3)
+        for push in self.params.pushes:
+            if push.start <= step < push.stop:
+                f += push.force_heading
+        return f
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, params: EpisodeParams | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Start an episode (new randomisation unless ``params`` is given); returns (obs_policy, obs_critic)."""
+        self.params = self.sample_params() if params is None else params
+        self._apply_params(self.params)
+        d, r, rng = self.data, self.robot, self.rng
+        mujoco.mj_resetData(self.model, d)
+        q0 = r.q_nominal.copy()
+        if self.cfg.init_joint_noise > 0.0:
+            q0[7:] = np.clip(
+                q0[7:] + rng.uniform(-1.0, 1.0, self.nj) * self.cfg.init_joint_noise, r.limits.q_min, r.limits.q_max
+            )
+        v0 = np.zeros(r.nv)
+        if self.cfg.init_base_vel > 0.0:
+            v0[:3] = rng.uniform(-1.0, 1.0, 3) * self.cfg.init_base_vel
+        d.qpos[:], d.qvel[:] = r.pin_to_mj(q0, v0)
+        mujoco.mj_forward(self.model, d)
+        self._phys_step = 0
+        self.episode_step = 0
+        self.episode_return = 0.0
+        self.action = np.zeros(self.nj)
+        self.last_action = np.zeros(self.nj)
+        self.residual = np.zeros(self.nj)
+        state = self.observe()
+        self._classical: JointCommand | None = None
+        self._classical_step = -1
+        self._qp_failures0 = 0
+        self._controller_failed = False
+        if self.controller is not None:
+            self.controller.reset(state)
+            self._qp_failures0 = int(self.controller.info().get("qp_failures", 0) or 0)
+            # As the harness: the first command is computed on the initial state, before any step.
+            self._classical = self._classical_command()
+            self._classical_step = 0
+        self._buffer: deque[JointCommand] = deque(maxlen=self.params.latency_steps + 1)
+        values = compute_sources(self._context(state), self._sources)
+        obs = (
+            self.policy_group.reset(values, rng, self.params.obs_noise),
+            self.critic_group.reset(values),
+        )
+        self._last_obs = obs
+        return obs
+
+    def observe(self) -> RobotState:
+        """True state now, with this episode's command."""
+        return observe_state(self.robot, self.model, self.data, self.params.command, self._geom_to_point)
+
+    def _noisy(self, state: RobotState) -> RobotState:
+        """The harness's controller-side noise (:data:`robots.sim.OBS_NOISE_STD` times the level)."""
+        s = self.params.obs_noise
+        if s <= 0.0:
+            return state
+        n = self.rng.normal
+        state.q_joints = state.q_joints + n(0.0, s * OBS_NOISE_STD["q_joints"], state.q_joints.shape)
+        state.qd_joints = state.qd_joints + n(0.0, s * OBS_NOISE_STD["qd_joints"], state.qd_joints.shape)
+        state.w_base_body = state.w_base_body + n(0.0, s * OBS_NOISE_STD["w_base_body"], 3)
+        state.v_base_body = state.v_base_body + n(0.0, s * OBS_NOISE_STD["v_base_body"], 3)
+        state.gravity_body = state.gravity_body + n(0.0, s * OBS_NOISE_STD["gravity_body"], 3)
+        state.w_base_world = state.R_world_base @ state.w_base_body
+        state.v_base_world = state.R_world_base @ state.v_base_body
+        return state
+
+    def _classical_command(self) -> JointCommand:
+        t0 = time.perf_counter()
+        state = self._noisy(self.observe())
+        try:
+            cmd = self.controller.compute(state, state.t)
+            cmd.validate(self.nj)
+        except Exception as e:
+            # A controller bug (an exception or a bad command) must neither reach the motors nor stop
+            # a long training run: hold the nominal pose, count it, and end the episode as a time-out
+            # (not the policy's fault). The first traceback is reported once per environment.
+            if self.controller_errors == 0:
+                warnings.warn(f"classical controller failed ({type(e).__name__}: {e}); episode truncated", stacklevel=2)
+            self.controller_errors += 1
+            self._controller_failed = True
+            cmd = JointCommand.pd(self.q_nominal, self.robot.kp_default, self.robot.kd_default)
+        self.timing["classical_s"] += time.perf_counter() - t0
+        return cmd
+
+    def _context(self, state: RobotState) -> ObsContext:
+        gait = (
+            GaitFeatures.from_controller(self.controller, self.n_feet, state.t, self.robot.contact_foot_index)
+            if self.controller is not None
+            else GaitFeatures.zeros(self.n_feet)
+        )
+        return ObsContext(
+            state=state,
+            q_joints_nominal=self.q_nominal,
+            q_des_classical=None if self._classical is None else self._classical.q_des,
+            gait=gait,
+            last_action=self.action,
+            privileged=self.privileged(),
+            mass=self.robot.mass,
+        )
+
+    def step(self, action: np.ndarray) -> StepResult:
+        """Advance one policy step (``decimation`` physics steps) with ``action`` (nj,)."""
+        action = np.asarray(action, dtype=float).reshape(self.nj)
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"non-finite action {action}")
+        r, m, d, p = self.robot, self.model, self.data, self.params
+        self.last_action = self.action
+        self.action = np.clip(action, -self.action_clip, self.action_clip)
+        tau_max = r.limits.tau_max
+        base = self._base
+        torque_sq = 0.0
+        diverged = False
+        t_phys = t_ctrl = 0.0
+        classical_before = self.timing["classical_s"]
+        applied_cmd = None
+        for _ in range(self.decimation):
+            t0 = time.perf_counter()
+            if self._classical_due():
+                self._classical = self._classical_command()
+                self._classical_step = self._phys_step
+                applied_cmd = None
+            if applied_cmd is None:
+                # Recomposed only when the classical command changed: the action is held over the step.
+                applied_cmd = self._applied_command()
+            if not self._buffer:
+                self._buffer.extend([applied_cmd] * self._buffer.maxlen)
+            self._buffer.append(applied_cmd)
+            applied = self._buffer[0]
+            tau = apply_actuator_law(applied, d.qpos[r.mj_qpos_idx], d.qvel[r.mj_qvel_idx], tau_max, p.motor_strength)
+            d.ctrl[r.mj_ctrl_idx] = tau
+            torque_sq += float(tau @ tau)
+            d.xfrc_applied[base, :] = 0.0
+            if p.pushes and self._push_active(self._phys_step):
+                f = self._push_force(self._phys_step)
+                if f.any():
+                    c, s = np.cos(_yaw(d.qpos[_BASE_QUAT])), np.sin(_yaw(d.qpos[_BASE_QUAT]))
+                    d.xfrc_applied[base, :3] = (c * f[0] - s * f[1], s * f[0] + c * f[1], f[2])
+            t1 = time.perf_counter()
+            mujoco.mj_step(m, d)
+            t2 = time.perf_counter()
+            t_ctrl += t1 - t0
+            t_phys += t2 - t1
+            self._phys_step += 1
+            # A sum is finite only if every entry is: one cheap check per substep.
+            if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
+                diverged = True
+                break
+        t_classical_loop = self.timing["classical_s"] - classical_before
+        t0 = time.perf_counter()
+        self.episode_step += 1
+        info: dict = {"controller_errors": self.controller_errors}
+        if self.controller is not None:
+            info["qp_failures"] = int(self.controller.info().get("qp_failures", 0) or 0) - self._qp_failures0
+        if diverged:
+            obs_p, obs_c = self._last_obs
+            terminated = True
+            reward, terms = compute_reward_diverged(self.cfg)
+        else:
+            if self._classical_due():
+                # The classical command of this instant is computed now, before the observation, so
+                # the policy sees the q_des its residual will be added to (as ResidualPolicyController).
+                self._classical = self._classical_command()
+                self._classical_step = self._phys_step
+            state = self.observe()
+            terminated = self._fallen(state)
+            values = compute_sources(self._context(state), self._sources)
+            obs_p = self.policy_group.compute(values, self.rng, p.obs_noise)
+            obs_c = self.critic_group.compute(values)
+            ctx = RewardContext(
+                state=state,
+                action=self.action,
+                last_action=self.last_action,
+                residual=self.residual,
+                torque_sq=torque_sq / self.decimation,
+                contact_slip_sq=self._contact_slip_sq(),
+                point_contact=state.point_contact,
+                terminated=terminated,
+                base_height_target=self.base_height_target,
+                tracking_sigma=self.cfg.rewards.tracking_sigma,
+            )
+            reward, terms = compute_reward(ctx, self.cfg.rewards, self.cfg.policy_dt)
+        self._last_obs = (obs_p, obs_c)
+        truncated = (not terminated) and (self.episode_step >= self.max_episode_steps or self._controller_failed)
+        self.episode_return += reward
+        if terminated or truncated:
+            info["episode"] = {
+                "return": self.episode_return,
+                "length_s": self.episode_step * self.cfg.policy_dt,
+                "fell": float(terminated),
+            }
+        self.timing["physics_s"] += t_phys
+        self.timing["actuator_s"] += t_ctrl - t_classical_loop
+        t_classical_end = self.timing["classical_s"] - classical_before - t_classical_loop
+        self.timing["obs_reward_s"] += time.perf_counter() - t0 - t_classical_end
+        return StepResult(obs_p, obs_c, reward, terms, terminated, truncated, info)
+
+    def _classical_due(self) -> bool:
+        return (
+            self.controller is not None
+            and self._phys_step % self.ctrl_decimation == 0
+            and self._classical_step != self._phys_step
+        )
+
+    def _applied_command(self) -> JointCommand:
+        """The mode's command with this episode's gain scales (constant per episode, so applying them
+        before the latency buffer equals the harness applying them after it)."""
+        cmd, self.residual = compose_command(
+            self.mode,
+            self._classical,
+            self.action,
+            self.cfg.action_scale,
+            self.q_nominal,
+            self.pd_kp,
+            self.pd_kd,
+            self.cfg.pure_rl_action_clip,
+        )
+        p = self.params
+        if p.kp_scale != 1.0 or p.kd_scale != 1.0:
+            cmd = JointCommand(cmd.q_des, cmd.qd_des, cmd.tau_ff, cmd.kp * p.kp_scale, cmd.kd * p.kd_scale)
+        return cmd
+
+    def _fallen(self, state: RobotState) -> bool:
+        cfg = self.robot.config
+        return bool(state.p_base_world[2] < cfg.fall_height or state.R_world_base[2, 2] < np.cos(cfg.fall_tilt))
+
+    def _contact_slip_sq(self) -> np.ndarray:
+        """(nc,) squared horizontal world speed of each contact site."""
+        out = np.zeros(len(self.robot.contact_names))
+        v = np.zeros(6)
+        for i, site in enumerate(self.robot.mj_contact_site):
+            # mj_objectVelocity returns [angular, linear]; flg_local=0: world-aligned frame.
+            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, int(site), v, 0)
+            out[i] = v[3] ** 2 + v[4] ** 2
+        return out
+
+
+def compute_reward_diverged(cfg: EnvCfg) -> tuple[float, dict[str, float]]:
+    """Reward of a step whose physics diverged: only the termination term."""
+    terms = {name: (w * cfg.policy_dt if name == "termination" else 0.0) for name, w in cfg.rewards.weights}
+    return float(sum(terms.values())), terms

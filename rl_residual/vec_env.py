@@ -1,0 +1,410 @@
+"""rsl_rl 5.x ``VecEnv``: N residual-RL environments stepped in worker processes.
+
+Each worker owns a contiguous block of environments (:class:`rl_residual.core.ResidualEnvCore`,
+each with its own MjModel copy and classical controller) and steps them sequentially; the main
+process sends one action block per worker over a pipe, then gathers the results, so the workers
+run in parallel. ``num_workers=0`` steps every environment in-process (tests, debugging).
+
+Environment ``i`` draws from ``SeedSequence(seed).spawn(num_envs)[i]``: a rollout depends on the
+seed only, not on how the environments are split across workers.
+
+Contract (rsl_rl 5.x, ``rsl_rl/env/vec_env.py``): ``get_observations() -> TensorDict`` with groups
+``policy`` and ``critic`` (batch ``[num_envs]``); ``step(actions) -> (obs, rewards, dones, extras)``
+with ``extras["time_outs"]`` (bool, time-limit ends, bootstrapped by PPO) and ``extras["log"]``
+(``"/reward/<term>"`` per-step means and, when episodes end, ``"/episode/..."`` statistics).
+Environments that end are reset inside ``step`` and the returned observation is the new episode's.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import traceback
+from dataclasses import dataclass
+from multiprocessing.connection import Connection
+
+import numpy as np
+import torch
+from rsl_rl.env import VecEnv
+from tensordict import TensorDict
+
+from rl_residual.config import EnvCfg, validate_mode
+from rl_residual.core import ClassicalFactory, ResidualEnvCore, default_classical_factory, factory_name
+from robots import Robot, load_robot
+
+__all__ = ["ResidualVecEnv", "split_envs"]
+
+
+def split_envs(num_envs: int, num_workers: int) -> tuple[int, ...]:
+    """Environments per worker, as even as possible (``num_workers=0``: one in-process block)."""
+    if num_envs < 1:
+        raise ValueError(f"num_envs must be >= 1, got {num_envs}")
+    if num_workers < 0:
+        raise ValueError(f"num_workers must be >= 0, got {num_workers}")
+    n = max(1, min(num_workers, num_envs))
+    base, extra = divmod(num_envs, n)
+    return tuple(base + (1 if i < extra else 0) for i in range(n))
+
+
+@dataclass(frozen=True)
+class _BatchSpec:
+    robot: str
+    dt: float
+    mode: str
+    cfg: EnvCfg
+    factory: ClassicalFactory | None
+    seeds: tuple[np.random.SeedSequence, ...]
+
+
+class _EnvBatch:
+    """A block of environments with auto-reset; the same code runs in-process and in a worker."""
+
+    def __init__(self, spec: _BatchSpec) -> None:
+        robot = load_robot(spec.robot, dt=spec.dt)
+        self.cores = [
+            ResidualEnvCore(robot, spec.mode, spec.cfg, spec.factory, np.random.default_rng(s)) for s in spec.seeds
+        ]
+        self.term_names = spec.cfg.rewards.names
+
+    def reset(self) -> dict:
+        obs = [c.reset() for c in self.cores]
+        return {
+            "policy": np.stack([o[0] for o in obs]),
+            "critic": np.stack([o[1] for o in obs]),
+            "episode_step": np.zeros(len(self.cores), dtype=np.int64),
+        }
+
+    def step(self, actions: np.ndarray) -> dict:
+        n = len(self.cores)
+        out = {
+            "policy": np.empty((n, self.cores[0].policy_group.size), np.float32),
+            "critic": np.empty((n, self.cores[0].critic_group.size), np.float32),
+            "reward": np.empty(n, np.float32),
+            "terminated": np.empty(n, bool),
+            "truncated": np.empty(n, bool),
+            "terms": np.empty((n, len(self.term_names))),
+            "episode_step": np.empty(n, np.int64),
+            "controller_errors": 0,
+            "qp_failures": 0,
+            "episodes": [],
+        }
+        for i, core in enumerate(self.cores):
+            res = core.step(actions[i])
+            out["reward"][i] = res.reward
+            out["terminated"][i] = res.terminated
+            out["truncated"][i] = res.truncated
+            out["terms"][i] = [res.terms[k] for k in self.term_names]
+            if res.terminated or res.truncated:
+                out["episodes"].append(res.info["episode"])
+                out["qp_failures"] += res.info.get("qp_failures", 0)
+                obs_p, obs_c = core.reset()
+            else:
+                obs_p, obs_c = res.obs_policy, res.obs_critic
+            out["controller_errors"] += core.controller_errors
+            out["policy"][i] = obs_p
+            out["critic"][i] = obs_c
+            out["episode_step"][i] = core.episode_step
+        return out
+
+    def set_episode_steps(self, steps: np.ndarray) -> None:
+        for core, s in zip(self.cores, steps):
+            core.episode_step = int(s)
+
+    def timing(self) -> dict:
+        total: dict[str, float] = {}
+        for core in self.cores:
+            for k, v in core.timing.items():
+                total[k] = total.get(k, 0.0) + v
+        return total
+
+    def reset_timing(self) -> None:
+        for core in self.cores:
+            core.timing = dict.fromkeys(core.timing, 0.0)
+
+    def handle(self, cmd: str, payload: object) -> object:
+        if cmd == "step":
+            return self.step(payload)
+        if cmd == "reset":
+            return self.reset()
+        if cmd == "set_episode_steps":
+            return self.set_episode_steps(payload)
+        if cmd == "timing":
+            return self.timing()
+        if cmd == "reset_timing":
+            return self.reset_timing()
+        raise ValueError(f"unknown worker command {cmd!r}")
+
+
+def _worker_main(conn: Connection, spec: _BatchSpec) -> None:
+    try:
+        batch = _EnvBatch(spec)
+        conn.send(("ok", None))
+    except Exception:
+        conn.send(("error", traceback.format_exc()))
+        conn.close()
+        return
+    while True:
+        try:
+            cmd, payload = conn.recv()
+        except (EOFError, KeyboardInterrupt):
+            break
+        if cmd == "close":
+            break
+        try:
+            conn.send(("ok", batch.handle(cmd, payload)))
+        except Exception:
+            conn.send(("error", traceback.format_exc()))
+    conn.close()
+
+
+class ResidualVecEnv(VecEnv):
+    """``num_envs`` residual-RL environments of one robot and one mode, as an rsl_rl 5.x ``VecEnv``.
+
+    Args:
+        robot: a :class:`Robot` or a registered robot name.
+        num_envs: number of environments (``None``: ``num_workers * envs_per_worker``).
+        mode: ``hybrid``, ``pure_rl`` or ``classical`` (see :mod:`rl_residual.config`).
+        cfg: environment config (default :class:`EnvCfg`).
+        num_workers: worker processes (0 = in-process); environments are split as evenly as
+            possible (:attr:`envs_per_worker`).
+        classical_factory: ``robot -> controller`` (default: ``wbc.ClassicalController`` if it
+            exists, else ``wbc.StandController`` at 50 Hz). Must be picklable unless
+            ``start_method="fork"``.
+        seed: root seed of every environment's generator.
+        device: torch device of the returned tensors.
+        start_method: multiprocessing start method (``fork`` is fast and needs nothing picklable).
+        envs_per_worker: alternative to ``num_envs``: environments in each worker process.
+
+    Attributes:
+        num_envs, num_actions, max_episode_length, episode_length_buf, device, cfg: the VecEnv contract.
+        obs_layout: group name -> named term layout (see :meth:`ObservationGroup.layout`).
+        obs_dims: group name -> flat dimension. reward_terms: logged reward term names.
+    """
+
+    def __init__(
+        self,
+        robot: Robot | str,
+        num_envs: int | None,
+        mode: str = "hybrid",
+        cfg: EnvCfg | None = None,
+        num_workers: int = 0,
+        classical_factory: ClassicalFactory | None = None,
+        seed: int = 0,
+        device: str | torch.device = "cpu",
+        start_method: str = "fork",
+        envs_per_worker: int | None = None,
+    ) -> None:
+        if envs_per_worker is not None:
+            if envs_per_worker < 1:
+                raise ValueError(f"envs_per_worker must be >= 1, got {envs_per_worker}")
+            implied = max(1, num_workers) * envs_per_worker
+            if num_envs is not None and num_envs != implied:
+                raise ValueError(
+                    f"num_envs={num_envs} contradicts num_workers={num_workers} x envs_per_worker={envs_per_worker}"
+                )
+            num_envs = implied
+        if num_envs is None:
+            raise ValueError("give num_envs, or envs_per_worker (num_envs = num_workers x envs_per_worker)")
+        robot = load_robot(robot) if isinstance(robot, str) else robot
+        self.robot = robot
+        self.mode = validate_mode(mode)
+        self.env_cfg = cfg or EnvCfg()
+        if mode != "pure_rl" and classical_factory is None:
+            classical_factory = default_classical_factory()
+        self.classical_factory = classical_factory
+        self.classical_name = factory_name(classical_factory) if classical_factory else "none"
+        self.num_envs = int(num_envs)
+        self.num_actions = robot.nj
+        self.device = torch.device(device)
+        self.num_workers = int(num_workers)
+        self.envs_per_worker = split_envs(self.num_envs, self.num_workers)
+        seeds = np.random.SeedSequence(seed).spawn(self.num_envs)
+        specs, start = [], 0
+        for n in self.envs_per_worker:
+            specs.append(
+                _BatchSpec(
+                    robot.config.name, robot.dt, mode, self.env_cfg, classical_factory, tuple(seeds[start : start + n])
+                )
+            )
+            start += n
+        self._local: _EnvBatch | None = None
+        self._conns: list[Connection] = []
+        self._procs: list[mp.process.BaseProcess] = []
+        self._closed = False
+        # A probe core gives the layout without stepping (cheap: one MjData, one controller).
+        probe = ResidualEnvCore(robot, mode, self.env_cfg, classical_factory, np.random.default_rng(0))
+        self.obs_layout = {"policy": probe.policy_group.layout(), "critic": probe.critic_group.layout()}
+        self.obs_dims = {"policy": probe.policy_group.size, "critic": probe.critic_group.size}
+        self.max_episode_length = probe.max_episode_steps
+        self.step_dt = self.env_cfg.policy_dt
+        self.reward_terms = self.env_cfg.rewards.names
+        del probe
+        if self.num_workers == 0:
+            self._local = _EnvBatch(specs[0])
+        else:
+            ctx = mp.get_context(start_method)
+            for spec in specs:
+                parent, child = ctx.Pipe()
+                proc = ctx.Process(target=_worker_main, args=(child, spec), daemon=True)
+                proc.start()
+                child.close()
+                self._conns.append(parent)
+                self._procs.append(proc)
+            for conn in self._conns:
+                self._receive(conn)
+        self.cfg = {
+            "robot": robot.config.name,
+            "mode": mode,
+            "num_envs": self.num_envs,
+            "num_workers": self.num_workers,
+            "classical": self.classical_name,
+            "seed": seed,
+            **self.env_cfg.to_dict(),
+        }
+        self._episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        self._obs = self.reset()
+
+    # ------------------------------------------------------------------ workers
+    def _receive(self, conn: Connection) -> object:
+        try:
+            status, payload = conn.recv()
+        except EOFError as e:
+            raise RuntimeError("a residual-RL worker process died (see its stderr)") from e
+        if status == "error":
+            raise RuntimeError(f"residual-RL worker failed:\n{payload}")
+        return payload
+
+    def _call(self, cmd: str, payloads: list | None = None) -> list:
+        """Send ``cmd`` to every block (with its payload), then gather: the blocks run in parallel."""
+        payloads = payloads or [None] * len(self.envs_per_worker)
+        if self._local is not None:
+            return [self._local.handle(cmd, payloads[0])]
+        if self._closed:
+            raise RuntimeError("the environment is closed")
+        for conn, p in zip(self._conns, payloads):
+            conn.send((cmd, p))
+        return [self._receive(conn) for conn in self._conns]
+
+    def _split(self, array: np.ndarray) -> list[np.ndarray]:
+        bounds = np.cumsum((0, *self.envs_per_worker))
+        return [array[bounds[i] : bounds[i + 1]] for i in range(len(self.envs_per_worker))]
+
+    def close(self) -> None:
+        """Stop the worker processes (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        for conn in self._conns:
+            try:
+                conn.send(("close", None))
+                conn.close()
+            except (BrokenPipeError, OSError):
+                pass
+        for proc in self._procs:
+            proc.join(timeout=5.0)
+            if proc.is_alive():
+                proc.terminate()
+
+    def __enter__(self) -> ResidualVecEnv:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    # ------------------------------------------------------------------ VecEnv
+    @property
+    def episode_length_buf(self) -> torch.Tensor:
+        """(num_envs,) policy steps since each environment's last reset."""
+        return self._episode_length_buf
+
+    @episode_length_buf.setter
+    def episode_length_buf(self, value: torch.Tensor) -> None:
+        # rsl_rl writes random lengths here (init_at_random_ep_len): forward them to the environments.
+        value = torch.as_tensor(value, device=self.device).long().clamp(0, self.max_episode_length - 1)
+        self._episode_length_buf = value
+        self._call("set_episode_steps", self._split(value.cpu().numpy()))
+
+    def _to_obs(self, policy: np.ndarray, critic: np.ndarray) -> TensorDict:
+        return TensorDict(
+            {
+                "policy": torch.from_numpy(policy).to(self.device),
+                "critic": torch.from_numpy(critic).to(self.device),
+            },
+            batch_size=[self.num_envs],
+            device=self.device,
+        )
+
+    def reset(self) -> TensorDict:
+        """Reset every environment (new randomisation); returns the observations."""
+        outs = self._call("reset")
+        self._obs = self._to_obs(
+            np.concatenate([o["policy"] for o in outs]), np.concatenate([o["critic"] for o in outs])
+        )
+        self._episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        return self._obs
+
+    def get_observations(self) -> TensorDict:
+        """Current observations: groups ``policy`` (num_envs, obs_dims["policy"]) and ``critic``."""
+        return self._obs
+
+    def step(self, actions: torch.Tensor) -> tuple[TensorDict, torch.Tensor, torch.Tensor, dict]:
+        """Step every environment with ``actions`` (num_envs, num_actions); ended episodes are reset.
+
+        Returns:
+            obs (TensorDict), rewards (num_envs,) float32, dones (num_envs,) long, extras with
+            ``time_outs`` (num_envs,) bool and ``log`` (dict of floats).
+        """
+        a = actions.detach().to("cpu", torch.float64).numpy()
+        if a.shape != (self.num_envs, self.num_actions):
+            raise ValueError(f"actions must have shape ({self.num_envs}, {self.num_actions}), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError("actions contain NaN or inf")
+        outs = self._call("step", self._split(a))
+        cat = {
+            k: np.concatenate([o[k] for o in outs])
+            for k in ("policy", "critic", "reward", "terminated", "truncated", "terms", "episode_step")
+        }
+        self._obs = self._to_obs(cat["policy"], cat["critic"])
+        self._episode_length_buf = torch.from_numpy(cat["episode_step"]).to(self.device)
+        terminated = torch.from_numpy(cat["terminated"]).to(self.device)
+        truncated = torch.from_numpy(cat["truncated"]).to(self.device)
+        log = {f"/reward/{name}": float(v) for name, v in zip(self.reward_terms, cat["terms"].mean(axis=0))}
+        episodes = [e for o in outs for e in o["episodes"]]
+        if episodes:
+            log["/episode/return"] = float(np.mean([e["return"] for e in episodes]))
+            log["/episode/length_s"] = float(np.mean([e["length_s"] for e in episodes]))
+            log["/episode/fall_rate"] = float(np.mean([e["fell"] for e in episodes]))
+            log["/classical/qp_failures_per_episode"] = float(sum(o["qp_failures"] for o in outs)) / len(episodes)
+        log["/classical/errors_total"] = float(sum(o["controller_errors"] for o in outs))
+        extras = {"time_outs": truncated, "log": log, "reward_terms": torch.from_numpy(cat["terms"]).to(self.device)}
+        rewards = torch.from_numpy(cat["reward"]).to(self.device)
+        dones = (terminated | truncated).long()
+        return self._obs, rewards, dones, extras
+
+    def obs_term(self, obs: TensorDict, group: str, name: str, step: int = 0) -> torch.Tensor:
+        """Term ``name`` of ``obs[group]``, (num_envs, dim), ``step`` policy steps ago (0 = newest)."""
+        for slot in self.obs_layout[group]:
+            if slot["name"] == name:
+                if not 0 <= step < slot["history"]:
+                    raise ValueError(f"term {name} keeps {slot['history']} steps, asked for step {step}")
+                start = slot["start"] + step * slot["dim"]
+                return obs[group][:, start : start + slot["dim"]]
+        names = ", ".join(s["name"] for s in self.obs_layout[group])
+        raise KeyError(f"group {group!r} has no term {name!r}; terms: {names}")
+
+    # ------------------------------------------------------------------ diagnostics
+    def timing(self) -> dict[str, float]:
+        """Seconds spent in physics / controller+actuator law / observations+reward, summed over envs."""
+        total: dict[str, float] = {}
+        for t in self._call("timing"):
+            for k, v in t.items():
+                total[k] = total.get(k, 0.0) + v
+        return total
+
+    def reset_timing(self) -> None:
+        self._call("reset_timing")

@@ -1,0 +1,237 @@
+"""Residual-RL environments: the rsl_rl VecEnv contract, determinism, equivalence with the harness."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from rsl_rl.env import VecEnv
+
+import rl_residual
+from rl_residual import CommandCfg, DomainRandCfg, EnvCfg, ObsTermCfg, ResidualEnvCore, RewardCfg, stand_factory
+from rl_residual.config import REWARD_TERMS
+from rl_residual.core import observe_state
+from rl_residual.vec_env import ResidualVecEnv, split_envs
+from robots.sim import Simulator, constant_command
+
+#: No randomisation, no initial-state noise, zero command: the harness's nominal run.
+NOMINAL = EnvCfg(
+    domain_rand=DomainRandCfg.nominal(), commands=CommandCfg.fixed(), init_joint_noise=0.0, init_base_vel=0.0
+)
+
+
+@pytest.fixture(scope="module")
+def short_env(go2):
+    # 0.2 s episodes: a time-out every 10 steps.
+    env = ResidualVecEnv(go2, 3, "hybrid", EnvCfg(episode_length_s=0.2), num_workers=0, classical_factory=stand_factory)
+    yield env
+    env.close()
+
+
+def test_vec_env_contract(short_env):
+    env = short_env
+    assert isinstance(env, VecEnv)
+    assert env.num_actions == 12 and env.max_episode_length == 10
+    obs = env.get_observations()
+    assert set(obs.keys()) == {"policy", "critic"} and obs.batch_size == torch.Size([3])
+    for group in ("policy", "critic"):
+        assert obs[group].shape == (3, env.obs_dims[group]) and obs[group].dtype == torch.float32
+    # History >= 3 on the policy terms, named access.
+    assert all(t["history"] >= 3 for t in env.obs_layout["policy"])
+    gen = torch.Generator().manual_seed(0)
+    saw_timeout = False
+    for k in range(12):
+        actions = torch.rand(3, 12, generator=gen) * 2.0 - 1.0
+        obs, rewards, dones, extras = env.step(actions)
+        assert rewards.shape == (3,) and rewards.dtype == torch.float32
+        assert dones.shape == (3,) and extras["time_outs"].shape == (3,) and extras["time_outs"].dtype == torch.bool
+        for group in ("policy", "critic"):
+            assert torch.isfinite(obs[group]).all()
+        assert torch.isfinite(rewards).all()
+        assert {f"/reward/{n}" for n in REWARD_TERMS} <= set(extras["log"])
+        if k == 9:
+            # Step 10 of a 10-step episode: a time-out, auto-reset, the new episode's observation.
+            assert extras["time_outs"].all() and (dones == 1).all()
+            assert (env.episode_length_buf == 0).all()
+            assert "/episode/length_s" in extras["log"]
+            # The last action of a fresh episode is zero.
+            assert (env.obs_term(obs, "policy", "last_action") == 0).all()
+            saw_timeout = True
+    assert saw_timeout
+    assert (env.obs_term(obs, "policy", "last_action") == actions.clamp(-1, 1)).all()
+
+
+def test_reward_is_sum_of_terms(short_env):
+    _, rewards, _, extras = short_env.step(torch.full((3, 12), 0.3))
+    terms = extras["reward_terms"]
+    assert terms.shape == (3, len(short_env.reward_terms))
+    torch.testing.assert_close(rewards.double(), terms.sum(dim=1), atol=1e-6, rtol=0)
+    assert (terms[:, short_env.reward_terms.index("residual")] < 0).all()
+
+
+def test_same_seed_same_rollout_any_worker_count(go2):
+    def rollout(num_workers: int, seed: int) -> list[torch.Tensor]:
+        env = ResidualVecEnv(go2, 3, "hybrid", num_workers=num_workers, classical_factory=stand_factory, seed=seed)
+        gen = torch.Generator().manual_seed(1)
+        out = [env.get_observations()["critic"].clone()]
+        for _ in range(5):
+            obs, rew, _, _ = env.step(torch.rand(3, 12, generator=gen) - 0.5)
+            out += [obs["policy"].clone(), obs["critic"].clone(), rew.clone()]
+        env.close()
+        return out
+
+    a, b, c = rollout(0, 7), rollout(2, 7), rollout(0, 8)
+    assert all(torch.equal(x, y) for x, y in zip(a, b))
+    assert not torch.equal(a[0], c[0])
+
+
+def test_zero_residual_is_the_classical_controller(go2):
+    # With full randomisation (noise, pushes, latency): hybrid + zero action == classical mode.
+    cfg = EnvCfg(domain_rand=replace(DomainRandCfg(), push_interval_s=(0.05, 0.1)))
+    hybrid = ResidualVecEnv(go2, 2, "hybrid", cfg, classical_factory=stand_factory, seed=3)
+    classical = ResidualVecEnv(go2, 2, "classical", cfg, classical_factory=stand_factory, seed=3)
+    for _ in range(15):
+        oh, _, _, _ = hybrid.step(torch.zeros(2, 12))
+        oc, _, _, _ = classical.step(torch.rand(2, 12))  # ignored
+        for name in ("joint_pos_rel", "joint_vel", "lin_vel_body", "contact_forces", "push_force"):
+            assert torch.equal(hybrid.obs_term(oh, "critic", name), classical.obs_term(oc, "critic", name)), name
+    assert hybrid.obs_term(oh, "critic", "push_force").abs().sum() > 0  # the pushes did happen
+
+
+def test_core_reproduces_the_harness(go2):
+    # Classical mode without randomisation steps exactly like robots.sim.Simulator.
+    core = ResidualEnvCore(go2, "classical", NOMINAL, stand_factory, np.random.default_rng(0))
+    core.reset()
+    sim = Simulator(go2, stand_factory(go2), command=constant_command())
+    assert_states_equal(observe_state(go2, core.model, core.data, np.zeros(3)), sim.observe())
+    log = sim.run(0.5)
+    for k in range(24):
+        core.step(np.zeros(12))
+        i = core.decimation * (k + 1)
+        np.testing.assert_allclose(core.data.qpos[go2.mj_qpos_idx], log.q_joints[i], atol=1e-12)
+        np.testing.assert_allclose(core.data.qpos[:3], log.p_base_world[i], atol=1e-12)
+
+
+def assert_states_equal(a, b) -> None:
+    for name in (
+        "p_base_world",
+        "quat_base_wxyz",
+        "v_base_body",
+        "w_base_body",
+        "gravity_body",
+        "q_joints",
+        "qd_joints",
+        "foot_contact",
+        "point_contact",
+        "f_contact_world",
+    ):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=1e-12, err_msg=name)
+
+
+def test_domain_randomisation_in_ranges(go2):
+    dr = DomainRandCfg()
+    core = ResidualEnvCore(go2, "hybrid", EnvCfg(domain_rand=dr), stand_factory, np.random.default_rng(5))
+    base = go2.mj_base_body
+    seen_push = False
+    for _ in range(20):
+        _, obs_c = core.reset()
+        p = core.params
+        assert dr.friction[0] <= p.friction <= dr.friction[1]
+        assert dr.payload_kg[0] <= p.payload_kg <= dr.payload_kg[1]
+        assert 0 <= p.latency_steps * go2.dt <= dr.latency_s[1] + 1e-9
+        for lo_hi, v in ((dr.motor_strength, p.motor_strength), (dr.kp_scale, p.kp_scale), (dr.kd_scale, p.kd_scale)):
+            assert lo_hi[0] <= v <= lo_hi[1]
+        assert core.model.body_mass[base] == pytest.approx(go2.mj_model.body_mass[base] + p.payload_kg)
+        np.testing.assert_allclose(core.model.geom_friction[go2.mj_floor_geom, 0], p.friction)
+        assert obs_c[core.critic_group.slice_of("friction")] == pytest.approx(p.friction, rel=1e-6)
+        seen_push |= bool(p.pushes)
+        assert -0.5 <= p.command[0] <= 1.0
+    assert seen_push
+    assert go2.mj_model.body_mass[base] == pytest.approx(core._mass0)  # the robot's own model is untouched
+
+
+def test_observation_history_and_pure_rl_terms(go2):
+    core = ResidualEnvCore(go2, "pure_rl", NOMINAL, None, np.random.default_rng(0))
+    core.reset()
+    assert "classical_q_des_rel" not in core.policy_group.slots and core.controller is None
+    first = core.step(np.full(12, 0.5)).obs_policy
+    second = core.step(np.zeros(12)).obs_policy
+    s = core.policy_group.slots["joint_pos_rel"]
+    # Block 1 of the newer observation is block 0 of the older one.
+    np.testing.assert_array_equal(second[s.start + s.dim : s.start + 2 * s.dim], first[s.start : s.start + s.dim])
+
+
+class FlakyController:
+    """A classical controller that raises on its 7th call."""
+
+    name = "flaky"
+    control_dt = 0.02
+
+    def __init__(self, robot):
+        self.inner, self.calls = stand_factory(robot), 0
+
+    def reset(self, state):
+        self.inner.reset(state)
+
+    def compute(self, state, t):
+        self.calls += 1
+        if self.calls == 7:
+            raise RuntimeError("QP exploded")
+        return self.inner.compute(state, t)
+
+    def info(self):
+        return {}
+
+
+def test_classical_controller_failure_truncates_the_episode(go2):
+    core = ResidualEnvCore(go2, "hybrid", NOMINAL, FlakyController, np.random.default_rng(0))
+    core.reset()
+    with pytest.warns(UserWarning, match="QP exploded"):
+        results = [core.step(np.zeros(12)) for _ in range(6)]
+    assert [r.truncated for r in results] == [False] * 5 + [True]
+    assert not any(r.terminated for r in results) and core.controller_errors == 1
+
+
+def test_config_errors_list_valid_names():
+    with pytest.raises(ValueError, match="available modes"):
+        ResidualEnvCore(None, "residual", EnvCfg(), None, np.random.default_rng())
+    with pytest.raises(ValueError, match="available sources"):
+        ObsTermCfg("joint_torque")
+    with pytest.raises(ValueError, match="available terms"):
+        RewardCfg().with_weights(feet_air_time=1.0)
+    with pytest.raises(ValueError, match="critic only"):
+        EnvCfg(policy_terms=(ObsTermCfg("friction"),))
+    assert split_envs(5, 2) == (3, 2) and split_envs(3, 0) == (3,)
+
+
+def test_gym_env_passes_check_env():
+    assert "hwbc/Go2Hybrid-v0" in gym.registry and rl_residual.GYM_IDS["hwbc/Go2Hybrid-v0"] == ("go2", "hybrid")
+    env = gym.make("hwbc/Go2Hybrid-v0", classical_factory=stand_factory)
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and env.action_space.shape == (12,)
+    obs, reward, _, _, info = env.step(env.action_space.sample())
+    assert reward == pytest.approx(sum(info["reward_terms"].values()), abs=1e-12)
+    assert obs.shape == env.observation_space.shape
+    env.close()
+
+
+def test_throughput_benchmark_runs():
+    from benchmarks.env_throughput import bench_env
+
+    r = bench_env("go2", "hybrid", 2, 0, steps=3, max_seconds=1.0, factory=stand_factory)
+    assert r["steps_per_s"] > 0 and r["timed_steps"] >= 3 and r["physics_us"] > 0 and r["classical_us"] > 0
+
+
+def test_envs_per_worker_option(go2):
+    env = ResidualVecEnv(go2, None, "pure_rl", num_workers=2, envs_per_worker=2)
+    assert env.num_envs == 4 and env.envs_per_worker == (2, 2)
+    obs, *_ = env.step(torch.zeros(4, 12))
+    assert obs["policy"].shape[0] == 4
+    env.close()
+    with pytest.raises(ValueError, match="contradicts"):
+        ResidualVecEnv(go2, 5, "pure_rl", num_workers=2, envs_per_worker=2)
