@@ -137,6 +137,24 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return _finish(run_episode(spec, video=args.video), args)
 
 
+def _cmd_train(args: argparse.Namespace) -> int:
+    from rl_residual import train
+
+    result = train(
+        args.robot,
+        mode=args.mode,
+        iterations=args.iterations,
+        num_envs=args.num_envs,
+        num_workers=args.workers,
+        out_dir=args.out,
+        resume=args.resume,
+        seed=args.seed,
+    )
+    print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
+    print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from hwbc.demo import demo
 
@@ -179,8 +197,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vy", type=float, default=0.0, help="lateral velocity command [m/s]")
     p.add_argument("--yaw-rate", type=float, default=0.0, help="yaw-rate command [rad/s]")
     p.add_argument("--gait", default=None, help="gait name (default: the robot's walking gait)")
-    p.add_argument("--policy", default=None, help="residual policy checkpoint/export (hybrid controller)")
+    p.add_argument(
+        "--policy",
+        default=None,
+        help="policy (.onnx / TorchScript .pt / checkpoint) for hybrid or pure_rl; default: the shipped one",
+    )
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser(
+        "train",
+        help="train a residual (hybrid) or pure-RL policy with rsl_rl PPO",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("robot", help=f"robot name ({robots})")
+    p.add_argument("--mode", choices=("hybrid", "pure_rl"), default="hybrid", help="what the policy outputs")
+    p.add_argument("--iterations", type=int, default=500, help="PPO iterations")
+    p.add_argument("--num-envs", type=int, default=32, help="parallel environments")
+    p.add_argument("--workers", type=int, default=2, help="worker processes (0: in-process)")
+    p.add_argument("--out", type=Path, default=Path("runs/train"), help="run folder (checkpoints, TensorBoard, export)")
+    p.add_argument("--resume", type=Path, default=None, help="checkpoint to continue from")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser("demo", help="the main job: a short demonstration run (what `make demo` runs)")
     p.set_defaults(func=_cmd_demo)

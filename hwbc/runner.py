@@ -31,8 +31,37 @@ def _classical(robot: Robot, gait: str | None = None, **_: object):
     return ClassicalController(robot, gait=gait)
 
 
+#: Residual policies shipped in the repository, used when no ``--policy`` is given.
+POLICIES_DIR = Path(__file__).resolve().parent.parent / "policies"
+
+
+def default_policy(robot_name: str, mode: str = "hybrid") -> Path:
+    """The shipped policy of a robot (``policies/<robot>_<mode>/policy.onnx``)."""
+    return POLICIES_DIR / f"{robot_name}_{mode}" / "policy.onnx"
+
+
+def _policy_controller(mode: str):
+    def factory(robot: Robot, policy: str | Path | None = None, gait: str | None = None, **_: object):
+        from rl_residual import make_hybrid_controller
+
+        path = Path(policy) if policy else default_policy(robot.config.name, mode)
+        if not path.is_file():
+            hint = "" if policy else f" (no policy shipped for {robot.config.name}; train one with `hwbc train`)"
+            raise FileNotFoundError(f"policy file not found: {path}{hint}")
+        controller = make_hybrid_controller(robot, policy=path, gait=gait)
+        controller.name = mode
+        return controller
+
+    return factory
+
+
 #: controller name -> factory(robot, **options)
-CONTROLLERS: dict[str, Callable] = {"stand": _stand, "classical": _classical}
+CONTROLLERS: dict[str, Callable] = {
+    "stand": _stand,
+    "classical": _classical,
+    "hybrid": _policy_controller("hybrid"),
+    "pure_rl": _policy_controller("pure_rl"),
+}
 
 
 def available_controllers() -> list[str]:

@@ -45,6 +45,7 @@ __all__ = [
     "compose_command",
     "default_classical_factory",
     "observe_state",
+    "rl_classical_factory",
     "stand_factory",
 ]
 
@@ -58,13 +59,32 @@ def stand_factory(robot: Robot) -> Controller:
     return StandController(robot, control_dt=0.02)
 
 
+def rl_classical_factory(robot: Robot) -> Controller:
+    """``wbc.ClassicalController`` at the rates used under RL: WBC 100 Hz, MPC 33 Hz (dt 0.03 s).
+
+    The default controller runs its WBC at 250 Hz; in the training loop that costs ~10x the physics
+    (see ``benchmarks/env_throughput.py``). At 100 Hz the Go2 trot keeps the same tracking and push
+    recovery (measured with ``hwbc run``-style runs), and 100 Hz divides the 50 Hz policy rate.
+    """
+    from dataclasses import replace
+
+    from wbc import ClassicalController, default_classical_config
+
+    base = default_classical_config(robot)
+    control_dt, mpc_every = 0.01, 3
+    config = replace(
+        base,
+        control_dt=control_dt,
+        mpc_every=mpc_every,
+        wbc=replace(base.wbc, dt=control_dt),
+        mpc=replace(base.mpc, dt=control_dt * mpc_every),
+    )
+    return ClassicalController(robot, config=config)
+
+
 def default_classical_factory() -> ClassicalFactory:
-    """``wbc.ClassicalController`` if that module exists yet, else :func:`stand_factory`."""
-    try:
-        from wbc import ClassicalController  # type: ignore[attr-defined]
-    except ImportError:
-        return stand_factory
-    return ClassicalController
+    """The classical controller under the residual: :func:`rl_classical_factory`."""
+    return rl_classical_factory
 
 
 def factory_name(factory: ClassicalFactory) -> str:
