@@ -35,7 +35,7 @@ from rl_residual.observations import (
 )
 from rl_residual.rewards import RewardContext, compute_reward
 from robots import JointCommand, Robot, apply_actuator_law
-from robots.sim import OBS_NOISE_STD, Controller, RobotState
+from robots.sim import Controller, RobotState, add_observation_noise
 
 __all__ = [
     "ClassicalFactory",
@@ -424,19 +424,8 @@ class ResidualEnvCore:
         return observe_state(self.robot, self.model, self.data, self.params.command, self._geom_to_point)
 
     def _noisy(self, state: RobotState) -> RobotState:
-        """The harness's controller-side noise (:data:`robots.sim.OBS_NOISE_STD` times the level)."""
-        s = self.params.obs_noise
-        if s <= 0.0:
-            return state
-        n = self.rng.normal
-        state.q_joints = state.q_joints + n(0.0, s * OBS_NOISE_STD["q_joints"], state.q_joints.shape)
-        state.qd_joints = state.qd_joints + n(0.0, s * OBS_NOISE_STD["qd_joints"], state.qd_joints.shape)
-        state.w_base_body = state.w_base_body + n(0.0, s * OBS_NOISE_STD["w_base_body"], 3)
-        state.v_base_body = state.v_base_body + n(0.0, s * OBS_NOISE_STD["v_base_body"], 3)
-        state.gravity_body = state.gravity_body + n(0.0, s * OBS_NOISE_STD["gravity_body"], 3)
-        state.w_base_world = state.R_world_base @ state.w_base_body
-        state.v_base_world = state.R_world_base @ state.v_base_body
-        return state
+        """The harness's controller-side noise (:func:`robots.sim.add_observation_noise`)."""
+        return add_observation_noise(state, self.params.obs_noise, self.rng)
 
     def _classical_command(self) -> JointCommand:
         t0 = time.perf_counter()

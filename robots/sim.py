@@ -27,6 +27,7 @@ __all__ = [
     "RobotState",
     "RunLog",
     "Simulator",
+    "add_observation_noise",
     "constant_command",
 ]
 
@@ -173,6 +174,25 @@ class RobotState:
         )
 
 
+def add_observation_noise(state: RobotState, level: float, rng: np.random.Generator) -> RobotState:
+    """Gaussian noise of ``level * OBS_NOISE_STD`` on what a controller observes (in place; returned).
+
+    Joint positions and velocities, base angular and linear velocity (body frame; the world-frame
+    copies follow) and projected gravity get noise; the base pose does not.
+    """
+    if level <= 0.0:
+        return state
+    n = rng.normal
+    state.q_joints = state.q_joints + n(0.0, level * OBS_NOISE_STD["q_joints"], state.q_joints.shape)
+    state.qd_joints = state.qd_joints + n(0.0, level * OBS_NOISE_STD["qd_joints"], state.qd_joints.shape)
+    state.w_base_body = state.w_base_body + n(0.0, level * OBS_NOISE_STD["w_base_body"], 3)
+    state.v_base_body = state.v_base_body + n(0.0, level * OBS_NOISE_STD["v_base_body"], 3)
+    state.gravity_body = state.gravity_body + n(0.0, level * OBS_NOISE_STD["gravity_body"], 3)
+    state.w_base_world = state.R_world_base @ state.w_base_body
+    state.v_base_world = state.R_world_base @ state.v_base_body
+    return state
+
+
 @runtime_checkable
 class Controller(Protocol):
     """What the harness drives. ``compute`` is called every ``control_dt`` seconds."""
@@ -311,18 +331,7 @@ class Simulator:
         )
 
     def _noisy(self, state: RobotState) -> RobotState:
-        s = self.perturbations.obs_noise
-        if s <= 0.0:
-            return state
-        n = self.rng.normal
-        state.q_joints = state.q_joints + n(0.0, s * OBS_NOISE_STD["q_joints"], state.q_joints.shape)
-        state.qd_joints = state.qd_joints + n(0.0, s * OBS_NOISE_STD["qd_joints"], state.qd_joints.shape)
-        state.w_base_body = state.w_base_body + n(0.0, s * OBS_NOISE_STD["w_base_body"], 3)
-        state.v_base_body = state.v_base_body + n(0.0, s * OBS_NOISE_STD["v_base_body"], 3)
-        state.gravity_body = state.gravity_body + n(0.0, s * OBS_NOISE_STD["gravity_body"], 3)
-        state.w_base_world = state.R_world_base @ state.w_base_body
-        state.v_base_world = state.R_world_base @ state.v_base_body
-        return state
+        return add_observation_noise(state, self.perturbations.obs_noise, self.rng)
 
     # ------------------------------------------------------------------ stepping
     def run(
