@@ -124,6 +124,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         options["gait"] = args.gait
     if getattr(args, "policy", None):
         options["policy"] = args.policy
+    if getattr(args, "policy_spec", None):
+        options["spec"] = args.policy_spec
     spec = EpisodeSpec(
         robot=args.robot,
         controller=args.controller,
@@ -152,6 +154,32 @@ def _cmd_train(args: argparse.Namespace) -> int:
     )
     print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
     print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from hwbc.compare import compare
+
+    results = compare(
+        args.robot,
+        [c for c in args.controllers.split(",") if c],
+        "all" if args.scenarios == "all" else [s for s in args.scenarios.split(",") if s],
+        seeds=args.seeds,
+        out_dir=args.out,
+        policy=args.policy,
+        pure_rl_policy=args.pure_rl_policy,
+        pure_rl_policy_spec=args.policy_spec,
+        external_policy_path=args.external_policy,
+        video=args.video,
+        video_duration_s=args.video_duration,
+        workers=args.workers,
+        progress=not args.no_progress,
+        duration_s=args.duration,
+        dt=args.dt,
+    )
+    print((Path(args.out) / "results.md").read_text())
+    for f in results["files"]:
+        print(f"wrote {f}")
     return 0
 
 
@@ -200,8 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--policy",
         default=None,
-        help="policy (.onnx / TorchScript .pt / checkpoint) for hybrid or pure_rl; default: the shipped one",
+        help="policy (.onnx / TorchScript .pt / checkpoint) for hybrid, pure_rl or external; default: the shipped one",
     )
+    p.add_argument("--policy-spec", default=None, help="external-policy YAML (default for g1: unitree_g1)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(
@@ -218,6 +247,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", type=Path, default=None, help="checkpoint to continue from")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_train)
+
+    from hwbc.scenarios import available_scenarios
+
+    p = sub.add_parser(
+        "compare",
+        help="compare controllers over scenarios x seeds (results.json, results.md, plots, video)",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("robot", help=f"robot name ({robots})")
+    p.add_argument("--controllers", default="classical", help=f"comma-separated ({', '.join(available_controllers())})")
+    p.add_argument("--scenarios", default="all", help=f"comma-separated or 'all' ({', '.join(available_scenarios())})")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per scenario and controller (0 .. n-1)")
+    p.add_argument("--out", type=Path, default=Path("out/compare"), help="output folder")
+    p.add_argument("--duration", type=float, default=None, metavar="S", help="override every scenario's duration")
+    p.add_argument("--policy", default=None, help="hybrid policy (default: the shipped one)")
+    p.add_argument("--pure-rl-policy", default=None, help="pure_rl policy (default: the shipped one)")
+    p.add_argument("--policy-spec", default=None, help="external-policy YAML (None: unitree_g1 for the g1)")
+    p.add_argument("--external-policy", default=None, help="external policy file (overrides the YAML's policy_path)")
+    p.add_argument("--video", action="store_true", help="side-by-side MP4 of the controllers (first seed)")
+    p.add_argument("--video-duration", type=float, default=None, metavar="S", help="render only the first S seconds")
+    p.add_argument("--workers", type=int, default=None, help="worker processes (None: one per core)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--dt", type=float, default=0.002, metavar="S", help="physics timestep [s]")
+    p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("demo", help="the main job: a short demonstration run (what `make demo` runs)")
     p.set_defaults(func=_cmd_demo)

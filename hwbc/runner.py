@@ -55,12 +55,19 @@ def _policy_controller(mode: str):
     return factory
 
 
+def _external(robot: Robot, **options: object):
+    from hwbc.external_policy import external_factory  # lazy: torch only when an external policy runs
+
+    return external_factory(robot, **options)
+
+
 #: controller name -> factory(robot, **options)
 CONTROLLERS: dict[str, Callable] = {
     "stand": _stand,
     "classical": _classical,
     "hybrid": _policy_controller("hybrid"),
     "pure_rl": _policy_controller("pure_rl"),
+    "external": _external,
 }
 
 

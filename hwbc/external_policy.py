@@ -1,0 +1,509 @@
+"""External-policy adapter: a TorchScript or ONNX locomotion policy trained elsewhere, run as a Controller.
+
+A small YAML file describes the policy's contract (see ``hwbc/policies/unitree_g1.yaml``):
+
+* ``policy_path``: the exported policy (``.pt`` TorchScript or ``.onnx``). A relative path resolves against
+  the YAML file's folder; ``~`` and ``$VARS`` are expanded; the caller can override it.
+* ``control_dt`` [s] and ``gait_period_s`` [s] (the clock of the ``gait_phase`` term).
+* ``action``: the joints the policy drives, **by name and in the policy's output order**, with
+  ``default_angles`` [rad], ``scale`` (``q_target = default_angles + scale * action``), ``kp``/``kd``.
+* ``held``: how every other joint of the robot is held: PD (``kp``/``kd`` regex tables) toward ``pose``
+  (``zero``, ``nominal`` or a ``{joint: angle}`` map, missing joints at 0).
+* ``observation``: the observation terms **in order**, each ``{term: name, scale: s}`` with ``s`` a number
+  or one number per element. The terms are listed in :data:`OBSERVATION_TERMS`.
+
+The adapter resolves joint names to indices once, checks the observation size against the policy's input
+(an error names both sizes) and its action size against the driven joints.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import yaml
+
+from robots import JointCommand, Robot
+from robots.sim import RobotState
+
+__all__ = [
+    "OBSERVATION_TERMS",
+    "ExternalPolicyController",
+    "ExternalPolicySpec",
+    "ObsTerm",
+    "ObsTermSpec",
+    "ObservationContext",
+    "ObservationSizeError",
+    "external_factory",
+    "load_policy_spec",
+    "make_external_controller",
+]
+
+_POLICY_DIR = Path(__file__).parent / "policies"
+
+
+class ObservationSizeError(ValueError):
+    """The YAML observation terms do not add up to the policy's input size."""
+
+
+# ---------------------------------------------------------------------------------------------- observation terms
+class ObservationContext(NamedTuple):
+    """What an observation term may read at one control step.
+
+    Attributes:
+        state: the (possibly noisy) robot state the harness gives the controller.
+        q_default: (na,) default angles of the driven joints [rad].
+        action_idx: (na,) indices of the driven joints in the robot's joint order.
+        last_action: (na,) the previous raw policy output (zeros after reset).
+        t_since_reset_s: time since :meth:`ExternalPolicyController.reset` [s].
+        gait_period_s: period of the gait clock [s].
+    """
+
+    state: RobotState
+    q_default: np.ndarray
+    action_idx: np.ndarray
+    last_action: np.ndarray
+    t_since_reset_s: float
+    gait_period_s: float
+
+
+class ObsTerm(NamedTuple):
+    """An observation term: ``size(n_actions) -> int`` and ``fn(ctx) -> (size,)`` (unscaled)."""
+
+    size: Callable[[int], int]
+    fn: Callable[[ObservationContext], np.ndarray]
+    doc: str
+
+
+def _gait_phase(ctx: ObservationContext) -> float:
+    # unitree_rl_gym: phase = (t mod period) / period with t the time since the start of the run.
+    return (ctx.t_since_reset_s % ctx.gait_period_s) / ctx.gait_period_s
+
+
+#: term name -> :class:`ObsTerm`. Frames: "body" is the base (pelvis / trunk) frame.
+OBSERVATION_TERMS: dict[str, ObsTerm] = {
+    "base_lin_vel": ObsTerm(lambda na: 3, lambda c: c.state.v_base_body, "base linear velocity, body frame [m/s]"),
+    "base_ang_vel": ObsTerm(lambda na: 3, lambda c: c.state.w_base_body, "base angular velocity, body frame [rad/s]"),
+    "projected_gravity": ObsTerm(
+        lambda na: 3, lambda c: c.state.gravity_body, "unit gravity direction in the body frame"
+    ),
+    "command": ObsTerm(lambda na: 3, lambda c: c.state.command, "(vx [m/s], vy [m/s], yaw rate [rad/s]), heading"),
+    "joint_pos_rel": ObsTerm(
+        lambda na: na,
+        lambda c: c.state.q_joints[c.action_idx] - c.q_default,
+        "driven joint angles minus default angles, policy order [rad]",
+    ),
+    "joint_vel": ObsTerm(
+        lambda na: na, lambda c: c.state.qd_joints[c.action_idx], "driven joint velocities, policy order [rad/s]"
+    ),
+    "last_action": ObsTerm(lambda na: na, lambda c: c.last_action, "previous raw policy output"),
+    "gait_phase_sin_cos": ObsTerm(
+        lambda na: 2,
+        lambda c: np.array([np.sin(2.0 * np.pi * _gait_phase(c)), np.cos(2.0 * np.pi * _gait_phase(c))]),
+        "sin, cos of 2 pi phase, phase = (t mod period) / period",
+    ),
+}
+
+
+# ---------------------------------------------------------------------------------------------- spec
+@dataclass(frozen=True)
+class ObsTermSpec:
+    """One observation term in the policy's input: ``scale * term(ctx)``; ``scale`` is (1,) or (size,)."""
+
+    term: str
+    scale: tuple[float, ...] = (1.0,)
+
+    def __post_init__(self) -> None:
+        if self.term not in OBSERVATION_TERMS:
+            raise ValueError(
+                f"unknown observation term {self.term!r}; available terms: {', '.join(sorted(OBSERVATION_TERMS))}"
+            )
+
+
+@dataclass(frozen=True)
+class ExternalPolicySpec:
+    """An external policy's contract (see the module docstring for the YAML layout).
+
+    Attributes:
+        name: controller name reported in results.
+        policy_path: the exported policy file (absolute after loading).
+        control_dt: policy period [s]. gait_period_s: gait clock period [s].
+        action_joints: joint names, in policy output order. action_scale: action -> radians.
+        default_angles, kp, kd: per action joint [rad], [N m/rad], [N m s/rad].
+        held_pose: ``"zero"``, ``"nominal"`` or joint -> angle [rad] for the joints the policy does not drive.
+        held_kp, held_kd: regex on joint name -> gain, first match wins, for the held joints.
+        observation: the terms in input order.
+        action_clip: clip the raw action to ``[-clip, clip]`` (None: no clipping).
+        observation_clip: clip the scaled observation (None: none).
+        recurrent: the policy keeps a hidden state, cleared at reset.
+    """
+
+    name: str
+    policy_path: Path
+    control_dt: float
+    gait_period_s: float
+    action_joints: tuple[str, ...]
+    action_scale: float
+    default_angles: tuple[float, ...]
+    kp: tuple[float, ...]
+    kd: tuple[float, ...]
+    held_pose: str | tuple[tuple[str, float], ...]
+    held_kp: tuple[tuple[str, float], ...]
+    held_kd: tuple[tuple[str, float], ...]
+    observation: tuple[ObsTermSpec, ...]
+    action_clip: float | None = None
+    observation_clip: float | None = None
+    recurrent: bool = False
+
+    def __post_init__(self) -> None:
+        na = len(self.action_joints)
+        for field_name in ("default_angles", "kp", "kd"):
+            if len(getattr(self, field_name)) != na:
+                raise ValueError(
+                    f"{self.name}: action.{field_name} has {len(getattr(self, field_name))} values "
+                    f"for {na} action joints"
+                )
+        if len(set(self.action_joints)) != na:
+            raise ValueError(f"{self.name}: action joints are not unique")
+        if not self.control_dt > 0.0 or not self.gait_period_s > 0.0:
+            raise ValueError(f"{self.name}: control_dt and gait_period_s must be positive")
+        if isinstance(self.held_pose, str) and self.held_pose not in ("zero", "nominal"):
+            raise ValueError(f"{self.name}: held.pose must be 'zero', 'nominal' or a joint -> angle map")
+        for t in self.observation:
+            size = OBSERVATION_TERMS[t.term].size(na)
+            if len(t.scale) not in (1, size):
+                raise ValueError(f"{self.name}: term {t.term!r} has {len(t.scale)} scales for {size} values")
+
+    @property
+    def observation_size(self) -> int:
+        """Length of the observation vector the terms build."""
+        na = len(self.action_joints)
+        return sum(OBSERVATION_TERMS[t.term].size(na) for t in self.observation)
+
+    def observation_layout(self) -> list[tuple[str, slice]]:
+        """(term, slice into the observation vector), in order: named access to the vector."""
+        na, start, out = len(self.action_joints), 0, []
+        for t in self.observation:
+            n = OBSERVATION_TERMS[t.term].size(na)
+            out.append((t.term, slice(start, start + n)))
+            start += n
+        return out
+
+
+def _gain_table(entries: object, what: str) -> tuple[tuple[str, float], ...]:
+    """``[{pattern: regex, value: x}, ...]`` or ``{regex: x}`` -> ((regex, x), ...)."""
+    if entries is None:
+        return ()
+    if isinstance(entries, dict):
+        return tuple((str(k), float(v)) for k, v in entries.items())
+    try:
+        return tuple((str(e["pattern"]), float(e["value"])) for e in entries)
+    except (TypeError, KeyError) as exc:
+        raise ValueError(f"{what} must be a list of {{pattern, value}} or a {{regex: value}} map") from exc
+
+
+def _resolve_policy_path(raw: str | os.PathLike, base_dir: Path) -> Path:
+    p = Path(os.path.expandvars(os.path.expanduser(str(raw))))
+    return p if p.is_absolute() else (base_dir / p).resolve()
+
+
+def load_policy_spec(path: str | os.PathLike, policy_path: str | os.PathLike | None = None) -> ExternalPolicySpec:
+    """Read an external-policy YAML.
+
+    Args:
+        path: the YAML file; a bare name (``"unitree_g1"``) is looked up in ``hwbc/policies/``.
+        policy_path: overrides the YAML's ``policy_path`` (relative to the current folder).
+    """
+    p = Path(path)
+    if not p.exists() and not p.suffix and (_POLICY_DIR / f"{p}.yaml").exists():
+        p = _POLICY_DIR / f"{p}.yaml"
+    if not p.exists():
+        raise FileNotFoundError(f"policy spec {str(path)!r} not found (bundled specs: {_bundled_specs()})")
+    raw = yaml.safe_load(p.read_text())
+    try:
+        action, held, obs = raw["action"], raw.get("held", {}) or {}, raw["observation"]
+        if policy_path is not None:
+            resolved = _resolve_policy_path(policy_path, Path.cwd())
+        else:
+            resolved = _resolve_policy_path(raw["policy_path"], p.parent)
+        pose = held.get("pose", "zero")
+        terms = []
+        for entry in obs:
+            entry = {"term": entry} if isinstance(entry, str) else entry
+            scale = entry.get("scale", 1.0)
+            terms.append(ObsTermSpec(str(entry["term"]), tuple(float(s) for s in np.atleast_1d(scale))))
+        return ExternalPolicySpec(
+            name=str(raw.get("name", p.stem)),
+            policy_path=resolved,
+            control_dt=float(raw["control_dt"]),
+            gait_period_s=float(raw.get("gait_period_s", 1.0)),
+            action_joints=tuple(str(j) for j in action["joints"]),
+            action_scale=float(action["scale"]),
+            default_angles=tuple(float(x) for x in action["default_angles"]),
+            kp=tuple(float(x) for x in action["kp"]),
+            kd=tuple(float(x) for x in action["kd"]),
+            held_pose=pose if isinstance(pose, str) else tuple((str(k), float(v)) for k, v in pose.items()),
+            held_kp=_gain_table(held.get("kp"), "held.kp"),
+            held_kd=_gain_table(held.get("kd"), "held.kd"),
+            observation=tuple(terms),
+            action_clip=None if action.get("clip") is None else float(action["clip"]),
+            observation_clip=None if raw.get("observation_clip") is None else float(raw["observation_clip"]),
+            recurrent=bool(raw.get("recurrent", False)),
+        )
+    except KeyError as exc:
+        raise ValueError(f"{p}: missing key {exc.args[0]!r} in the policy spec") from exc
+
+
+def _bundled_specs() -> str:
+    return ", ".join(sorted(f.stem for f in _POLICY_DIR.glob("*.yaml"))) or "none"
+
+
+# ---------------------------------------------------------------------------------------------- policy backends
+class _TorchScriptPolicy:
+    """A TorchScript module called with a (1, n_obs) float32 tensor, returning (1, n_act)."""
+
+    def __init__(self, path: Path) -> None:
+        import torch
+
+        self._torch = torch
+        with warnings.catch_warnings():
+            # torch >= 2.10 deprecates TorchScript loading, but TorchScript is what legged_gym-style
+            # pipelines (unitree_rl_gym included) export.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            self.module = torch.jit.load(str(path), map_location="cpu")
+        self.module.eval()
+
+    @property
+    def input_size(self) -> int | None:
+        """The policy's observation size, read from its first layer (None if it cannot be told)."""
+        params = dict(self.module.named_parameters())
+        # A recurrent policy sees the observation first through its RNN, whatever the module order.
+        for name, w in params.items():
+            if name.endswith("weight_ih_l0"):
+                return int(w.shape[1])
+        for w in params.values():
+            if w.ndim == 2:
+                return int(w.shape[1])
+        return None
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        with self._torch.no_grad():
+            out = self.module(self._torch.from_numpy(obs.astype(np.float32)).unsqueeze(0))
+        return out.numpy().reshape(-1).astype(float)
+
+    @property
+    def can_reset(self) -> bool:
+        """The module clears its hidden state with ``reset_memory()`` (rsl_rl's recurrent exporter)."""
+        return hasattr(self.module, "reset_memory")
+
+    def reset(self) -> None:
+        if self.can_reset:
+            self.module.reset_memory()
+
+
+class _OnnxPolicy:
+    """An ONNX model: the first input is the observation; further inputs are recurrent states fed back from
+    the outputs after the first, in order (the usual ``obs, h, c -> action, h', c'`` export)."""
+
+    def __init__(self, path: Path) -> None:
+        import onnxruntime as ort
+
+        options = ort.SessionOptions()
+        # One thread: episodes run in parallel processes, and results must not depend on threading.
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        inputs = self.session.get_inputs()
+        self._obs_name = inputs[0].name
+        self._state_inputs = [(i.name, [d if isinstance(d, int) else 1 for d in i.shape]) for i in inputs[1:]]
+        self._states: list[np.ndarray] = []
+        self.reset()
+
+    @property
+    def input_size(self) -> int | None:
+        last = self.session.get_inputs()[0].shape[-1]
+        return int(last) if isinstance(last, int) else None
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        feeds = {self._obs_name: obs.astype(np.float32)[None, :]}
+        feeds.update({name: s for (name, _), s in zip(self._state_inputs, self._states)})
+        outs = self.session.run(None, feeds)
+        if self._state_inputs:
+            self._states = [np.asarray(o, dtype=np.float32) for o in outs[1 : 1 + len(self._state_inputs)]]
+        return np.asarray(outs[0], dtype=float).reshape(-1)
+
+    @property
+    def can_reset(self) -> bool:
+        """Recurrent state, if any, is fed from outside: zeroing it is a reset."""
+        return bool(self._state_inputs)
+
+    def reset(self) -> None:
+        self._states = [np.zeros(shape, dtype=np.float32) for _, shape in self._state_inputs]
+
+
+def _load_policy(path: Path) -> _TorchScriptPolicy | _OnnxPolicy:
+    if not path.exists():
+        raise FileNotFoundError(
+            f"policy file {str(path)!r} not found; pass its path (policy_path= / --policy), e.g. unitree_rl_gym's "
+            "deploy/pre_train/g1/motion.pt for unitree_g1.yaml"
+        )
+    if path.suffix == ".onnx":
+        return _OnnxPolicy(path)
+    return _TorchScriptPolicy(path)
+
+
+# ---------------------------------------------------------------------------------------------- controller
+class ExternalPolicyController:
+    """Runs an external policy as a :class:`robots.sim.Controller`.
+
+    Every ``control_dt`` it builds the observation from the named terms, calls the policy and sends
+    ``q_des = default_angles + action_scale * action`` with the spec's PD gains on the driven joints; the
+    other joints get PD toward the held pose. No feed-forward torque (as in the policy's training).
+
+    Args:
+        robot: the robot (joint names are resolved against ``robot.joint_names``).
+        spec: the policy contract.
+    """
+
+    def __init__(self, robot: Robot, spec: ExternalPolicySpec) -> None:
+        self.robot = robot
+        self.spec = spec
+        self.name = "external"
+        self.policy_name = spec.name
+        self.control_dt = spec.control_dt
+        names = list(robot.joint_names)
+        missing = [j for j in spec.action_joints if j not in names]
+        if missing:
+            raise ValueError(f"{spec.name}: joints {missing} are not joints of {robot.config.name} ({names})")
+        self.action_idx = np.array([names.index(j) for j in spec.action_joints])  # (na,)
+        self.held_idx = np.array([i for i in range(robot.nj) if i not in set(self.action_idx.tolist())], dtype=int)
+        self.q_default = np.array(spec.default_angles)  # (na,)
+
+        # Full-robot PD command, built once: held joints never change.
+        self.q_des = self._held_pose()  # (nj,)
+        self.kp = np.zeros(robot.nj)
+        self.kd = np.zeros(robot.nj)
+        for i in self.held_idx:
+            self.kp[i] = robot.config.gain_for(spec.held_kp, names[i]) if spec.held_kp else robot.kp_default[i]
+            self.kd[i] = robot.config.gain_for(spec.held_kd, names[i]) if spec.held_kd else robot.kd_default[i]
+        self.kp[self.action_idx] = spec.kp
+        self.kd[self.action_idx] = spec.kd
+        self.q_des[self.action_idx] = self.q_default
+
+        self._scales = [np.asarray(t.scale, float) for t in spec.observation]
+        self._terms = [OBSERVATION_TERMS[t.term] for t in spec.observation]
+        self.policy = _load_policy(spec.policy_path)
+        if spec.recurrent and not self.policy.can_reset:
+            raise ValueError(
+                f"{spec.name}: the spec says recurrent but {spec.policy_path.name} has no way to clear its hidden "
+                "state (TorchScript: a reset_memory() method; ONNX: state inputs): episodes would leak into each other"
+            )
+        self._check_sizes()
+        self.last_action = np.zeros(len(self.action_idx))
+        self._t0 = 0.0
+        self.calls = 0
+
+    def _held_pose(self) -> np.ndarray:
+        pose = self.spec.held_pose
+        if pose == "nominal":
+            return self.robot.q_joints_nominal
+        if pose == "zero":
+            return np.zeros(self.robot.nj)
+        return self.robot.joint_vector(dict(pose))
+
+    def _check_sizes(self) -> None:
+        n_obs, na = self.spec.observation_size, len(self.action_idx)
+        terms = " + ".join(f"{t.term}({OBSERVATION_TERMS[t.term].size(na)})" for t in self.spec.observation)
+        expected = self.policy.input_size
+        if expected is not None and expected != n_obs:
+            raise ObservationSizeError(
+                f"{self.spec.name}: the YAML observation terms give {n_obs} values ({terms}) but the policy "
+                f"{self.spec.policy_path.name} expects {expected} inputs"
+            )
+        try:
+            out = self.policy(np.zeros(n_obs))
+            # TorchScript optimises its graph over the first calls (tens of ms each): warm it up here so
+            # the compute-time metrics measure the steady state.
+            for _ in range(2):
+                self.policy(np.zeros(n_obs))
+        except Exception as exc:  # the backend's own error says little about which side is wrong
+            raise ObservationSizeError(
+                f"{self.spec.name}: the policy {self.spec.policy_path.name} rejects an observation of {n_obs} values "
+                f"({terms}): {exc}"
+            ) from exc
+        finally:
+            self.policy.reset()
+        if out.shape != (na,):
+            raise ValueError(
+                f"{self.spec.name}: the policy returns {out.size} actions but the YAML lists {na} action joints"
+            )
+
+    # ------------------------------------------------------------------ Controller protocol
+    def reset(self, state: RobotState) -> None:
+        self.policy.reset()
+        self.last_action = np.zeros(len(self.action_idx))
+        self._t0 = float(state.t)
+        self.calls = 0
+
+    def observation(self, state: RobotState, t: float) -> np.ndarray:
+        """(n_obs,) the policy input for ``state`` at time ``t`` [s] (uses the last action)."""
+        ctx = ObservationContext(
+            state, self.q_default, self.action_idx, self.last_action, t - self._t0, self.spec.gait_period_s
+        )
+        obs = np.concatenate(
+            [s * np.asarray(term.fn(ctx), float) for term, s in zip(self._terms, self._scales, strict=True)]
+        )
+        if self.spec.observation_clip is not None:
+            obs = np.clip(obs, -self.spec.observation_clip, self.spec.observation_clip)
+        return obs
+
+    def compute(self, state: RobotState, t: float) -> JointCommand:
+        action = self.policy(self.observation(state, t))
+        if self.spec.action_clip is not None:
+            action = np.clip(action, -self.spec.action_clip, self.spec.action_clip)
+        self.last_action = action
+        self.calls += 1
+        q_des = self.q_des.copy()
+        q_des[self.action_idx] = self.q_default + self.spec.action_scale * action
+        nj = self.robot.nj
+        return JointCommand(q_des, np.zeros(nj), np.zeros(nj), self.kp.copy(), self.kd.copy())
+
+    def info(self) -> dict:
+        return {"policy": self.spec.name, "policy_calls": self.calls}
+
+
+def make_external_controller(
+    robot: Robot, spec_path: str | os.PathLike, policy_path: str | os.PathLike | None = None
+) -> ExternalPolicyController:
+    """Factory for the ``external`` controller: ``spec_path`` is the YAML (or a bundled name such as
+    ``"unitree_g1"``); ``policy_path`` overrides the policy file it names."""
+    return ExternalPolicyController(robot, load_policy_spec(spec_path, policy_path))
+
+
+def external_factory(
+    robot: Robot,
+    spec: str | os.PathLike | None = None,
+    policy_path: str | os.PathLike | None = None,
+    policy: str | os.PathLike | None = None,
+    **_: object,
+) -> ExternalPolicyController:
+    """Registry factory for ``external`` (``hwbc.runner.CONTROLLERS``), taking the harness options.
+
+    Args:
+        spec: the policy YAML or a bundled name; default for the G1: ``unitree_g1``.
+        policy_path: overrides the policy file the YAML names; ``policy`` (the CLI's ``--policy``) is
+            accepted as the same thing.
+    """
+    if spec is None:
+        if robot.config.name != "g1":
+            raise ValueError(
+                f"the external controller needs a policy spec YAML for {robot.config.name} "
+                f"(pure_rl_policy_spec=, --policy-spec; bundled specs: {_bundled_specs()})"
+            )
+        spec = "unitree_g1"
+    return make_external_controller(robot, spec, policy_path=policy_path if policy_path is not None else policy)
