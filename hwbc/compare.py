@@ -24,7 +24,7 @@ import numpy as np
 
 from hwbc.runner import CONTROLLERS, EpisodeSpec, run_episode
 from hwbc.scenarios import Scenario, scenarios_for
-from robots import Robot, load_robot
+from robots import load_robot
 from robots.metrics import METRIC_NAMES, heading_velocity, moving_average
 from robots.sim import Perturbations, RunLog
 
@@ -107,16 +107,6 @@ _COMMON_RATE_DT = 0.02  # [s] 50 Hz, the slowest control rate compared; rates ar
 _PUSH_RECOVERY_S = 1.0  # [s] a push counts as survived if no fall happens within this after it ends
 
 
-# ---------------------------------------------------------------------------------------------- controllers
-def _external(robot: Robot, **options: object):
-    from hwbc.external_policy import external_factory  # lazy: torch only when an external policy runs
-
-    return external_factory(robot, **options)
-
-
-# The lead registers "external" in hwbc.runner.CONTROLLERS; until then this makes it available (the
-# lead's entry, once there, wins). Runs in every worker too: they import this module.
-CONTROLLERS.setdefault("external", _external)
 
 
 # ---------------------------------------------------------------------------------------------- episodes
