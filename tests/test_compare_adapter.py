@@ -1,5 +1,6 @@
 """External-policy adapter: unitree_rl_gym's G1 observation, size checks, ONNX, and the policy walking."""
 
+import os
 from pathlib import Path
 
 import mujoco
@@ -16,7 +17,21 @@ from hwbc.external_policy import (
 )
 from robots.sim import Simulator, constant_command
 
-ANCHOR = Path("/work/shared/anchors/unitree_rl_gym")
+
+def _anchor_dir() -> Path:
+    """unitree_rl_gym's files: $HWBC_UNITREE_RL_GYM, else ../shared beside the checkout, else /work/shared."""
+    candidates = [
+        os.environ.get("HWBC_UNITREE_RL_GYM", ""),
+        Path(__file__).resolve().parents[2] / "shared" / "anchors" / "unitree_rl_gym",
+        "/work/shared/anchors/unitree_rl_gym",
+    ]
+    for c in candidates:
+        if c and (Path(c) / "g1_motion.pt").is_file():
+            return Path(c)
+    return Path(candidates[-1])
+
+
+ANCHOR = _anchor_dir()
 POLICY = ANCHOR / "g1_motion.pt"
 DEPLOY = ANCHOR / "g1_deploy_mujoco.yaml"
 SPEC = Path(__file__).parents[1] / "hwbc" / "policies" / "unitree_g1.yaml"
