@@ -1,0 +1,93 @@
+"""Training-curve summary of a run folder: a PNG and a markdown table from its TensorBoard events.
+
+    python -m rl_residual.summary RUN_DIR [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["summarize_run"]
+
+_CURVES = (
+    ("Train/mean_reward", "mean episode reward"),
+    ("Train/mean_episode_length", "mean episode length [steps]"),
+    ("/episode/fall_rate", "fall rate of finished episodes"),
+    ("/reward/track_lin_vel", "linear-velocity tracking term"),
+)
+
+
+def _scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    files = sorted(run_dir.glob("**/events.out.tfevents.*"))
+    if not files:
+        raise FileNotFoundError(f"no TensorBoard events under {run_dir}")
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for f in files:
+        acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
+        acc.Reload()
+        for tag in acc.Tags()["scalars"]:
+            ev = acc.Scalars(tag)
+            steps, values = np.array([e.step for e in ev]), np.array([e.value for e in ev])
+            if tag in out:
+                steps, values = np.concatenate([out[tag][0], steps]), np.concatenate([out[tag][1], values])
+            out[tag] = (steps, values)
+    return out
+
+
+def summarize_run(run_dir: str | Path, out_dir: str | Path | None = None, window: int = 20) -> dict:
+    """Write ``training_curve.png`` and ``training_summary.json`` for a run; return the summary.
+
+    The summary holds, for each curve, the mean over the first and last ``window`` iterations, and the
+    iteration count and wall time (from rsl_rl's per-iteration collection and learning times).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dir = Path(run_dir)
+    out_dir = Path(out_dir or run_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    s = _scalars(run_dir)
+    summary: dict = {"run": str(run_dir)}
+    fig, axes = plt.subplots(1, len(_CURVES), figsize=(4 * len(_CURVES), 3.2))
+    for ax, (tag, label) in zip(axes, _CURVES, strict=True):
+        if tag not in s:
+            ax.set_visible(False)
+            continue
+        steps, values = s[tag]
+        order = np.argsort(steps)
+        steps, values = steps[order], values[order]
+        ax.plot(steps, values, lw=1.0)
+        ax.set_title(label, fontsize=9)
+        ax.set_xlabel("iteration")
+        ax.grid(alpha=0.3)
+        summary[tag] = {"first": float(values[:window].mean()), "last": float(values[-window:].mean())}
+    if "Perf/collection_time" in s and "Perf/learning_time" in s:
+        summary["iterations"] = len(s["Perf/collection_time"][1])
+        summary["wall_time_s"] = float(s["Perf/collection_time"][1].sum() + s["Perf/learning_time"][1].sum())
+    if "Perf/total_fps" in s:
+        summary["env_steps_per_s_median"] = float(np.median(s["Perf/total_fps"][1]))
+    fig.tight_layout()
+    fig.savefig(out_dir / "training_curve.png", dpi=110)
+    plt.close(fig)
+    (out_dir / "training_summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run_dir")
+    parser.add_argument("--out", default=None, help="output folder (default: the run folder)")
+    args = parser.parse_args()
+    print(json.dumps(summarize_run(args.run_dir, args.out), indent=2))
+
+
+if __name__ == "__main__":
+    main()
