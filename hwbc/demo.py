@@ -1,28 +1,29 @@
-"""``make demo``: the main job (grows with the project; now: both robots stand 5 s, with metrics)."""
+"""``make demo``: the classical controller against the shipped hybrid policy on Go2, side by side.
+
+Runs the comparison on a short set of scenarios (one seed), prints the table and writes the plots
+under ``out/demo/``. Without a shipped hybrid policy it compares the classical controller alone.
+"""
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-from hwbc.runner import EpisodeSpec, run_episode
+from hwbc.compare import compare
+from hwbc.runner import default_policy
+
+SCENARIOS = ["nominal", "push", "payload", "low_friction", "latency", "sensor_noise"]
 
 
-def demo(out_dir: str | Path = "out/demo") -> int:
+def demo(out_dir: str | Path = "out/demo", seeds: int = 1, workers: int | None = 2) -> int:
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    failed = False
-    for robot in ("go2", "g1"):
-        result = run_episode(EpisodeSpec(robot=robot, controller="stand", duration_s=5.0))
-        (out / f"{robot}_stand.json").write_text(
-            json.dumps({k: v for k, v in result.items() if not k.startswith("_")}, indent=2)
-        )
-        m = result["metrics"]
-        print(
-            f"{robot:4s} stand 5 s: fell={result['fell']}  base height {m['base_height_mean']:.3f} m  "
-            f"drift {m['base_height_drift'] * 1e3:.2f} mm  torque RMS {m['torque_rms']:.2f} N m  "
-            f"real-time x{result['realtime_factor']:.1f}"
-        )
-        failed |= result["fell"]
-    print(f"results in {out}/")
-    return 1 if failed else 0
+    controllers = ["classical"]
+    if default_policy("go2", "hybrid").is_file():
+        controllers.append("hybrid")
+    else:
+        print(f"no shipped hybrid policy at {default_policy('go2', 'hybrid')}: comparing the classical controller only")
+    print(f"Go2: {', '.join(controllers)} on {', '.join(SCENARIOS)} ({seeds} seed(s)); results in {out}/")
+    results = compare("go2", controllers, SCENARIOS, seeds=seeds, out_dir=out, workers=workers)
+    print((out / "results.md").read_text())
+    for f in results["files"]:
+        print(f"wrote {f}")
+    return 0
