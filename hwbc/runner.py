@@ -31,6 +31,14 @@ def _classical(robot: Robot, gait: str | None = None, **_: object):
     return ClassicalController(robot, gait=gait)
 
 
+def _classical_rl_rate(robot: Robot, **_: object):
+    from rl_residual.core import rl_classical_factory
+
+    controller = rl_classical_factory(robot)
+    controller.name = "classical_100hz"
+    return controller
+
+
 #: Residual policies shipped in the repository, used when no ``--policy`` is given.
 POLICIES_DIR = Path(__file__).resolve().parent.parent / "policies"
 
@@ -65,6 +73,8 @@ def _external(robot: Robot, **options: object):
 CONTROLLERS: dict[str, Callable] = {
     "stand": _stand,
     "classical": _classical,
+    # The hybrid's base: the classical controller at the rates used under RL (WBC 100 Hz, MPC 33 Hz).
+    "classical_100hz": _classical_rl_rate,
     "hybrid": _policy_controller("hybrid"),
     "pure_rl": _policy_controller("pure_rl"),
     "external": _external,
