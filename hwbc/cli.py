@@ -157,12 +157,31 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _pure_rl_row(robot: str, controllers: list[str], args: argparse.Namespace) -> list[str]:
+    """The ``pure_rl`` row runs an external policy when ``--pure-rl-policy`` is a YAML spec, or when the
+    robot has no pure-RL policy of ours but has a bundled external one (G1: unitree_rl_gym's)."""
+    from hwbc.runner import default_policy
+
+    if "pure_rl" not in controllers:
+        return controllers
+    spec = args.pure_rl_policy if str(args.pure_rl_policy or "").endswith((".yaml", ".yml")) else None
+    own = args.pure_rl_policy if spec is None else None
+    if spec is not None:
+        args.policy_spec, args.pure_rl_policy = spec, None
+    elif own is None and not default_policy(robot, "pure_rl").is_file() and robot == "g1":
+        print("pure_rl: no G1 pure-RL policy of ours; running unitree_rl_gym's pretrained policy (external)")
+    else:
+        return controllers
+    return ["external" if c == "pure_rl" else c for c in controllers]
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from hwbc.compare import compare
 
+    controllers = _pure_rl_row(args.robot, [c for c in args.controllers.split(",") if c], args)
     results = compare(
         args.robot,
-        [c for c in args.controllers.split(",") if c],
+        controllers,
         "all" if args.scenarios == "all" else [s for s in args.scenarios.split(",") if s],
         seeds=args.seeds,
         out_dir=args.out,
@@ -262,7 +281,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("out/compare"), help="output folder")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="override every scenario's duration")
     p.add_argument("--policy", default=None, help="hybrid policy (default: the shipped one)")
-    p.add_argument("--pure-rl-policy", default=None, help="pure_rl policy (default: the shipped one)")
+    p.add_argument(
+        "--pure-rl-policy",
+        default=None,
+        help="pure_rl row: our policy file, or an external-policy SPEC.yaml (runs it through the adapter); "
+        "default: the shipped one (G1: unitree_rl_gym's pretrained policy)",
+    )
     p.add_argument("--policy-spec", default=None, help="external-policy YAML (None: unitree_g1 for the g1)")
     p.add_argument("--external-policy", default=None, help="external policy file (overrides the YAML's policy_path)")
     p.add_argument("--video", action="store_true", help="side-by-side MP4 of the controllers (first seed)")

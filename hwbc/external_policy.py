@@ -207,9 +207,22 @@ def _gain_table(entries: object, what: str) -> tuple[tuple[str, float], ...]:
         raise ValueError(f"{what} must be a list of {{pattern, value}} or a {{regex: value}} map") from exc
 
 
-def _resolve_policy_path(raw: str | os.PathLike, base_dir: Path) -> Path:
+def _anchor_dirs() -> list[Path]:
+    """Where unitree_rl_gym's files may sit when not next to the YAML: ``$HWBC_UNITREE_RL_GYM``, then
+    ``shared/anchors/unitree_rl_gym`` beside the checkout (this project's development layout)."""
+    dirs = [Path(os.environ["HWBC_UNITREE_RL_GYM"])] if os.environ.get("HWBC_UNITREE_RL_GYM") else []
+    dirs.append(Path(__file__).resolve().parents[2] / "shared" / "anchors" / "unitree_rl_gym")
+    return dirs
+
+
+def _resolve_policy_path(raw: str | os.PathLike, base_dir: Path, search_anchors: bool = False) -> Path:
     p = Path(os.path.expandvars(os.path.expanduser(str(raw))))
-    return p if p.is_absolute() else (base_dir / p).resolve()
+    resolved = p if p.is_absolute() else (base_dir / p).resolve()
+    if search_anchors and not resolved.exists() and not p.is_absolute():
+        for d in _anchor_dirs():
+            if (d / p).is_file():
+                return (d / p).resolve()
+    return resolved
 
 
 def load_policy_spec(path: str | os.PathLike, policy_path: str | os.PathLike | None = None) -> ExternalPolicySpec:
@@ -230,7 +243,7 @@ def load_policy_spec(path: str | os.PathLike, policy_path: str | os.PathLike | N
         if policy_path is not None:
             resolved = _resolve_policy_path(policy_path, Path.cwd())
         else:
-            resolved = _resolve_policy_path(raw["policy_path"], p.parent)
+            resolved = _resolve_policy_path(raw["policy_path"], p.parent, search_anchors=True)
         pose = held.get("pose", "zero")
         terms = []
         for entry in obs:

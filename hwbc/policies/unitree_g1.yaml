@@ -4,8 +4,9 @@
 # files deploy/pre_train/g1/motion.pt and deploy/deploy_mujoco/configs/g1.yaml. The values below are that
 # deploy config's; the observation layout is its deploy_mujoco.py's.
 #
-# The policy file is not shipped: pass its path (compare(..., external_policy_path=...), CLI --policy).
-# This default resolves next to this YAML (hwbc/policies/g1_motion.pt) if you put a copy there.
+# The policy file is not shipped: pass its path (compare(..., external_policy_path=...), CLI --policy /
+# --external-policy). This default resolves next to this YAML (hwbc/policies/g1_motion.pt), else in
+# $HWBC_UNITREE_RL_GYM, else in shared/anchors/unitree_rl_gym beside the checkout.
 name: unitree_g1_walk
 policy_path: g1_motion.pt
 recurrent: true            # LSTM, hidden state cleared at reset (reset_memory)
