@@ -430,6 +430,19 @@ def _gravity_force_reference(r: np.ndarray, steps: np.ndarray, horizon: int, wei
     MMt += 1e-9 * (1.0 + np.trace(MMt, axis1=1, axis2=2))[:, None, None] * np.eye(3)
     lam = np.linalg.solve(MMt, resid[..., None])[..., 0]
     fz = fz0 + np.einsum("kij,ki->j", M, lam)
+    # A step whose contacts all lie on one side of the CoM (a biped's single support off the CoM) has
+    # no moment-free vertical split: the least-squares one pulls on the far contacts and pushes
+    # several body weights on the near ones, and the MPC follows that reference up to f_max (it
+    # "jumps"). There the split is clipped to pushing forces and rescaled to carry the weight.
+    neg = fz < 0.0
+    if np.any(neg):
+        bad = np.zeros(horizon, dtype=bool)
+        bad[steps[neg]] = True
+        sel = bad[steps]
+        fz_c = np.maximum(fz, 0.0)
+        total = np.bincount(steps, weights=fz_c, minlength=horizon)
+        scale = np.where(total > 0.0, weight / np.maximum(total, 1e-12), 0.0)
+        fz = np.where(sel, np.where(total[steps] > 0.0, fz_c * scale[steps], fz0), fz)
     u_ref = np.zeros((n_pairs, 3))
     u_ref[:, 2] = fz
     return u_ref.ravel()

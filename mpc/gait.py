@@ -80,8 +80,9 @@ GAITS: dict[int, dict[str, Gait]] = _registry(
     # Lateral-sequence walk: FL, RR, FR, RL, one foot in swing at a time.
     Gait("walk", 1.0, 0.75, (0.0, 0.5, 0.25, 0.75)),
     Gait("stand", 0.8, 1.0, (0.0, 0.0)),
-    # Biped walk: duty > 0.5 gives two double-support phases of (duty - 0.5) * period each.
-    Gait("walk", 0.8, 0.6, (0.0, 0.5)),
+    # Biped walk: duty > 0.5 gives two double-support phases of (duty - 0.5) * period each. G1: steps of
+    # 0.35 s (0.28 s single support); with 0.4 s steps the lateral capture-point errors grew step to step.
+    Gait("walk", 0.7, 0.6, (0.0, 0.5)),
 )
 
 

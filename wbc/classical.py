@@ -7,6 +7,7 @@ swing references run every ``control_dt`` (Go2: 4 ms, 250 Hz). The state comes f
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import Literal
 
 import numpy as np
 import pinocchio as pin
@@ -51,6 +52,22 @@ class ClassicalConfig:
         max_position_error: the integrated xy reference never leads the base by more [m].
         max_yaw_error: same for the yaw reference [rad].
         stand_when_idle: with a zero command, feet that touch down stay down (all-feet stance).
+        foothold: ``"raibert"`` (``mpc.raibert_footholds``, every robot) or ``"capture_point"`` (bipeds: the
+            swing foot lands at an offset from the predicted divergent component of motion (DCM) of a
+            linear inverted pendulum pivoting on the stance foot, the offset that makes the gait with
+            step width ``2 |hip y|`` and step length ``v_cmd T_step`` periodic; deadbeat on the LIPM).
+        max_step_width, min_step_width, max_step_length: bounds of a capture-point step relative to the
+            stance foot, heading frame [m]. A 100 N lateral push needs a step in line with the stance foot
+            (min 0) and then a wide one; wider than ~0.45 m the G1's ankle roll (+-0.26 rad) cannot keep
+            the sole flat.
+        max_command_accel: rate limits of the (vx, vy, yaw_rate) command [m/s^2, m/s^2, rad/s^2]
+            (None: the command is used as given).
+        contact_detection: use the measured foot contacts around the scheduled touchdown: a swing foot that
+            touches the ground in the last ``1 - early_contact_fraction`` of its swing is held as a
+            stance foot at once (early touchdown), and a foot scheduled in stance that has not touched
+            down yet keeps swinging down at ``late_contact_speed`` for up to ``late_contact_window`` s.
+            Without it the swing task drags a foot that already stands on the ground (and the QP
+            trades the stance forces for it), or the contact task holds a foot in the air.
         mpc, wbc, footstep, swing: component configs.
     """
 
@@ -66,6 +83,15 @@ class ClassicalConfig:
     max_yaw_error: float = 0.2
     stand_when_idle: bool = True
     idle_command_eps: float = 1e-3
+    contact_detection: bool = False
+    early_contact_fraction: float = 0.5
+    late_contact_window: float = 0.1
+    late_contact_speed: float = 0.3
+    foothold: Literal["raibert", "capture_point"] = "raibert"
+    min_step_width: float = 0.0
+    max_step_width: float = 0.45
+    max_command_accel: tuple[float, float, float] | None = None
+    max_step_length: float = 0.35
     mpc: MPCConfig = field(default_factory=MPCConfig)
     wbc: WBCConfig = field(default_factory=WBCConfig)
     footstep: FootstepConfig = field(default_factory=FootstepConfig)
@@ -83,13 +109,30 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     name = robot.config.name
     control_dt = 0.004
     if name == "g1":
+        # Upper body (waist, arms) held to its posture 100x more than the legs: otherwise the WBC swings
+        # the arms and bends the torso to make up for infeasible base tasks in single support.
+        legs = ("hip", "knee", "ankle")
+        posture_w = tuple(1.0 if any(k in j for k in legs) else 100.0 for j in robot.joint_names)
         cfg = ClassicalConfig(
             gait=gait or "walk",
             control_dt=control_dt,
             mpc_every=6,
-            mpc=MPCConfig.for_robot(robot, horizon=10, dt=0.025, mu=0.4),
-            wbc=WBCConfig(dt=control_dt),
+            # Knees bent 6 cm below the nominal pose: near-straight stance legs hit the knee limit when
+            # the CoM sways over the foot.
+            base_height=float(robot.q_nominal[2]) - 0.064,
+            # for_robot's biped horizon (10 x 0.04 s); f_max per sole corner = the weight, so that two
+            # corners can carry a single support with the CoP at the sole's edge (1.5 m g / 4 cannot).
+            # Weights: upright body (roll/pitch 50), weak lateral position/velocity (the CoM must sway
+            # over the stance foot; the capture-point footholds regulate it), forward velocity tracked.
+            mpc=MPCConfig.for_robot(
+                robot, mu=0.4, f_max=robot.mass * 9.81,
+                state_weights=(50.0, 50.0, 10.0, 2.0, 2.0, 50.0, 1.0, 1.0, 0.3, 5.0, 2.0, 0.1),
+            ),
+            wbc=WBCConfig(dt=control_dt, posture_joint_weights=posture_w),
             swing=SwingConfig(lift_height=0.06),
+            foothold="capture_point",
+            contact_detection=True,
+            max_command_accel=(0.5, 0.5, 1.0),
             kp_stance=None,
             kd_stance=None,
             kp_swing=None,
@@ -177,6 +220,10 @@ class ClassicalController:
         self._swing: list[SwingTrajectory | None] = [None] * n_feet
         self._holding = np.zeros(n_feet, dtype=bool)
         self._prev_contact = np.ones(n_feet, dtype=bool)
+        self._contact_eff = np.ones(n_feet, dtype=bool)
+        self._early = np.zeros(n_feet, dtype=bool)
+        self._late = np.zeros(n_feet, dtype=bool)
+        self._cmd_filtered = np.zeros(3)
         self._f_mpc = None
         self._last_cmd: JointCommand | None = None
         self._k = 0
@@ -213,6 +260,14 @@ class ClassicalController:
             return self._fallback(state)
         q, v = state.q_pin(), state.v_pin()
         cmd = np.asarray(state.command, dtype=float)
+        if cfg.max_command_accel is not None:
+            # Rate-limited command (a biped cannot take a step change of velocity in one step).
+            step = np.asarray(cfg.max_command_accel, dtype=float) * self.control_dt
+            self._cmd_filtered = self._cmd_filtered + np.clip(cmd - self._cmd_filtered, -step, step)
+            if float(np.abs(cmd).max()) >= cfg.idle_command_eps:
+                cmd = self._cmd_filtered
+            else:
+                self._cmd_filtered = cmd.copy()
         idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)
@@ -225,6 +280,19 @@ class ClassicalController:
             tg = 0.0
             contact = self.scheduler.contact_state(tg)
         contact = contact | self._holding
+        late = np.zeros_like(contact)
+        if cfg.contact_detection and not idle:
+            touching = np.asarray(state.foot_contact, dtype=bool)
+            t_lift = self.scheduler.time_since_liftoff(tg)
+            early = ~contact & touching & (t_lift > cfg.early_contact_fraction * self.gait.swing_duration)
+            self._early |= early
+            self._early &= ~contact  # until the scheduled touchdown
+            t_since_td = self.scheduler.stance_phase(tg) * self.gait.stance_duration
+            late = contact & ~touching & ~self._prev_contact & (t_since_td < cfg.late_contact_window)
+            self._late = (self._late | late) & contact & ~touching & (t_since_td < cfg.late_contact_window)
+            late = self._late.copy()
+            contact = (contact | self._early) & ~late
+        self._contact_eff = contact
 
         yaw = state.yaw
         c, s = np.cos(yaw), np.sin(yaw)
@@ -249,6 +317,9 @@ class ClassicalController:
         )
         pin.framesForwardKinematics(robot.model, self._data, q)
         p_contact_now = np.array([self._data.oMf[f].translation for f in robot.contact_frame_ids])
+        if cfg.foothold == "capture_point":
+            footholds = self._capture_point_footholds(footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td,
+                                                      contact, p_contact_now)
         p_swing_now = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
 
         # MPC at its own rate.
@@ -267,6 +338,14 @@ class ClassicalController:
         a_sw = np.zeros((n_feet, 3))
         t_lift = self.scheduler.time_since_liftoff(tg)
         for i in range(n_feet):
+            if late[i] and self._swing[i] is not None:
+                # Late touchdown: keep going down from the foothold until the foot touches.
+                traj = self._swing[i]
+                end = traj.evaluate(traj.duration_s)
+                t_late = float(self.scheduler.stance_phase(tg)[i] * self.gait.stance_duration)
+                p_sw[i] = end.p_world - np.array([0.0, 0.0, cfg.late_contact_speed * t_late])
+                v_sw[i] = np.array([0.0, 0.0, -cfg.late_contact_speed])
+                continue
             if contact[i]:
                 self._swing[i] = None
                 continue
@@ -308,6 +387,7 @@ class ClassicalController:
         # The reference path starts at the integrated reference position, not at the measured one.
         x_ref[:, 3:5] += xy_error
         plan_feet = self.scheduler.contact_plan(tg, dt, N) | self._holding[None, :]
+        plan_feet[0] = self._contact_eff
         plan = plan_feet[:, self._idx]  # (N, nc)
         # Lever arms: a point in stance now stays where it is until it lifts off; afterwards (and for
         # points in swing now) it is at its foot's next foothold.
@@ -324,6 +404,47 @@ class ClassicalController:
                 self._f_mpc = f
             elif np.any(sol.f_world_now != 0.0):
                 self._f_mpc = sol.f_world_now
+
+    def _capture_point_footholds(self, footholds, p_com, v_com, v_cmd_world, yaw, yaw_rate, t_td, contact,
+                                 p_contact_now):
+        """Biped footholds of the swing feet from the LIPM's divergent component of motion (DCM).
+
+        With the stance foot at u_s, the DCM ``xi = c + c_dot / w`` (w = sqrt(g / h)) evolves as
+        ``xi(t) = u_s + (xi_0 - u_s) e^(w t)``; the swing foot lands at ``xi(t_touchdown) - b`` with the
+        offset ``b`` of the periodic gait: ``b_x = L / (e^(w T) - 1)`` for the step length ``L = v T``
+        and ``b_y = -side 2 d / (e^(w T) + 1)`` for a step width ``2 d`` (Englsberger et al. 2015), in
+        the heading frame the base will have at touchdown (turning).
+        """
+        cfg = self.config
+        n_feet = len(contact)
+        if n_feet != 2 or contact.all():
+            return footholds
+        out = footholds.copy()
+        h = max(float(p_com[2]) - self._z_foothold, 0.1)
+        w = np.sqrt(self.srb.gravity / h)
+        T = 0.5 * self.gait.period_s
+        eT = np.exp(w * T)
+        c, s = np.cos(yaw), np.sin(yaw)
+        R = np.array([[c, -s], [s, c]])
+        v_cmd_h = R.T @ v_cmd_world[:2]
+        xi = p_com[:2] + v_com[:2] / w
+        for i in range(n_feet):
+            st = 1 - i
+            if contact[i] or not contact[st]:
+                continue
+            side = 1.0 if self._p_foot_base[i, 1] > self._p_foot_base[st, 1] else -1.0
+            d = 0.5 * abs(self._p_foot_base[i, 1] - self._p_foot_base[st, 1])
+            u_st = p_contact_now[self._idx == st].mean(axis=0)[:2]
+            t_i = float(min(t_td[i], T))
+            xi_td = u_st + (xi - u_st) * np.exp(w * t_i)
+            c, s = np.cos(yaw + yaw_rate * t_i), np.sin(yaw + yaw_rate * t_i)
+            R = np.array([[c, -s], [s, c]])
+            b = np.array([v_cmd_h[0] * T / (eT - 1.0), v_cmd_h[1] * T / (eT - 1.0) - side * 2.0 * d / (eT + 1.0)])
+            rel = R.T @ (xi_td - u_st) - b  # step from the stance foot, heading frame
+            rel[0] = np.clip(rel[0], -cfg.max_step_length, cfg.max_step_length)
+            rel[1] = side * np.clip(side * rel[1], cfg.min_step_width, cfg.max_step_width)
+            out[i, :2] = u_st + R @ rel
+        return out
 
     def _gains(self, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         robot, cfg = self.robot, self.config

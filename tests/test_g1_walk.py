@@ -1,0 +1,79 @@
+"""G1 humanoid under the classical controller (convex SRB MPC on sole corners + QP WBC)."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from mpc import ConvexMPC, MPCConfig, SRBModel, reference_trajectory, srb_state
+from robots import load_robot
+from robots.metrics import compute_metrics
+from robots.sim import Simulator, constant_command
+from wbc import ClassicalController
+from wbc.classical import default_classical_config
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return load_robot("g1")
+
+
+def test_single_support_mpc_carries_the_weight(g1):
+    """One foot (4 corners, all beside the CoM) in stance: the forces carry about the weight, no jump.
+
+    The moment-free vertical split the MPC regularises toward does not exist there; its least-squares
+    version pushed ~2.6 body weights on the inner corners, and the MPC followed it to f_max.
+    """
+    mg = g1.mass * 9.81
+    cfg = MPCConfig.for_robot(g1, horizon=10, dt=0.04, f_max=mg)
+    mpc = ConvexMPC(SRBModel.from_robot(g1), cfg, len(g1.contact_names))
+    data = g1.model.createData()
+    x0 = srb_state(g1.model, data, g1.q_nominal, np.zeros(g1.model.nv))
+    x_ref = reference_trajectory(x0, np.zeros(2), 0.0, x0[5], cfg.horizon, cfg.dt)
+    plan = np.zeros((cfg.horizon, len(g1.contact_names)), dtype=bool)
+    plan[:, np.asarray(g1.contact_foot_index) == 0] = True
+    sol = mpc.solve(x0, x_ref, plan, g1.contact_positions(g1.q_nominal))
+    assert sol.success
+    fz = sol.forces_world.sum(axis=1)[:, 2]
+    assert np.all(fz < 1.25 * mg) and np.all(fz > 0.75 * mg), fz  # was up to 2 m g (f_max) before
+    assert sol.x_pred[:, 5].max() - x0[5] < 0.02  # it used to plan a 0.15-0.2 m jump
+
+
+def test_capture_point_footholds_step_outside_the_stance_foot(g1):
+    ctrl = ClassicalController(g1, config=replace(default_classical_config(g1), foothold="capture_point"))
+    data = g1.model.createData()
+    x0 = srb_state(g1.model, data, g1.q_nominal, np.zeros(g1.model.nv))
+    p_contact = g1.contact_positions(g1.q_nominal)
+    contact = np.array([True, False])  # right foot in swing
+    raibert = np.zeros((2, 3))
+    v = np.array([0.0, -0.15, 0.0])  # moving toward the swing side
+    out = ctrl._capture_point_footholds(raibert, x0[3:6], v, np.zeros(3), 0.0, 0.0, np.array([1.0, 0.2]), contact,
+                                        p_contact)
+    u_left = p_contact[np.asarray(g1.contact_foot_index) == 0].mean(axis=0)
+    width = u_left[1] - out[1, 1]
+    cfg = ctrl.config
+    assert cfg.min_step_width - 1e-9 <= width <= cfg.max_step_width + 1e-9
+    assert width > 0.2  # the lateral velocity widens the step
+    assert np.allclose(out[0], raibert[0])  # stance foot untouched
+
+
+def _run(robot, vx: float, duration: float):
+    ctrl = ClassicalController(robot)
+    sim = Simulator(robot, ctrl, command=constant_command(vx, 0.0, 0.0))
+    log = sim.run(duration)
+    return sim, compute_metrics(log, qp_failures=ctrl.info()["qp_failures"])
+
+
+def test_g1_stands_with_the_classical_controller(g1):
+    sim, m = _run(g1, 0.0, 3.0)
+    assert not sim.fell
+    assert m["qp_failures"] == 0
+
+
+def test_g1_walks_forward(g1):
+    sim, m = _run(g1, 0.3, 6.0)
+    assert not sim.fell
+    assert m["vx_rmse"] < 0.1
+    assert m["qp_failures"] == 0
