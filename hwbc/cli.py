@@ -202,6 +202,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_export(args: argparse.Namespace) -> int:
+    from rl_residual import export_checkpoint
+
+    onnx_path, jit_path = export_checkpoint(args.checkpoint, args.out)
+    print(f"ONNX: {onnx_path}\nTorchScript: {jit_path}")
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from hwbc.demo import demo
 
@@ -295,6 +303,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--dt", type=float, default=0.002, metavar="S", help="physics timestep [s]")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("export", help="export a training checkpoint's actor to ONNX and TorchScript")
+    p.add_argument("checkpoint", type=Path, help="model_<it>.pt written by `hwbc train`")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: <run>/exported)")
+    p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("demo", help="the main job: a short demonstration run (what `make demo` runs)")
     p.set_defaults(func=_cmd_demo)

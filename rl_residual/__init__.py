@@ -31,7 +31,7 @@ def __getattr__(name: str):
         from rl_residual.vec_env import ResidualVecEnv
 
         return ResidualVecEnv
-    if name in ("train", "TrainResult", "export_policy", "latest_checkpoint"):
+    if name in ("train", "TrainResult", "export_checkpoint", "export_policy", "latest_checkpoint"):
         from rl_residual import training as _train
 
         return getattr(_train, name)
@@ -55,6 +55,7 @@ __all__ = [
     "TrainCfg",
     "TrainResult",
     "default_classical_factory",
+    "export_checkpoint",
     "export_policy",
     "latest_checkpoint",
     "load_policy",

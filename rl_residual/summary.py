@@ -1,6 +1,6 @@
 """Training-curve summary of a run folder: a PNG and a markdown table from its TensorBoard events.
 
-    python -m rl_residual.summary RUN_DIR [--out DIR]
+python -m rl_residual.summary RUN_DIR [--out DIR]
 """
 
 from __future__ import annotations

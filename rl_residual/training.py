@@ -39,7 +39,15 @@ from rl_residual.policy import (
 from rl_residual.vec_env import ResidualVecEnv
 from robots import Robot, load_robot
 
-__all__ = ["TrainResult", "export_policy", "latest_checkpoint", "load_checkpoint_actor", "make_runner", "train"]
+__all__ = [
+    "TrainResult",
+    "export_checkpoint",
+    "export_policy",
+    "latest_checkpoint",
+    "load_checkpoint_actor",
+    "make_runner",
+    "train",
+]
 
 
 @dataclass(frozen=True)
@@ -245,6 +253,34 @@ def train(
     finally:
         env.close()
         torch.set_num_threads(threads)
+
+
+def export_checkpoint(
+    checkpoint: str | Path,
+    out_dir: str | Path | None = None,
+    train_cfg: TrainCfg | None = None,
+    env_cfg: EnvCfg | None = None,
+) -> tuple[Path, Path]:
+    """Export the actor of a checkpoint written by :func:`train` (e.g. a run stopped early) to
+    ``policy.onnx`` + ``policy.pt``, as :func:`train` does at its end.
+
+    Needs ``policy_meta.json`` (robot, mode) next to the checkpoint; ``env_cfg`` / ``train_cfg`` must be
+    the ones of the run (default: the defaults, as ``hwbc train`` uses); ``out_dir`` defaults to
+    ``<run>/exported``.
+    """
+    checkpoint = Path(checkpoint)
+    _load_checkpoint_dict(checkpoint)  # clear errors for a missing or corrupt file
+    meta = read_meta_file(checkpoint.parent)
+    if meta is None:
+        raise PolicyLoadError(f"policy_meta.json missing next to {checkpoint}: cannot rebuild its environment")
+    env = ResidualVecEnv(load_robot(meta.robot), 1, meta.mode, env_cfg or EnvCfg(), num_workers=0)
+    try:
+        check_obs_size(meta.obs_dim, env.obs_dims["policy"], str(checkpoint), f"robot {meta.robot}, mode {meta.mode}")
+        runner = make_runner(env, train_cfg or TrainCfg(), None)
+        runner.load(str(checkpoint), map_location="cpu")
+        return export_policy(runner, Path(out_dir) if out_dir else checkpoint.parent / "exported", meta)
+    finally:
+        env.close()
 
 
 def default_train_cfg_dict(mode: str) -> dict:

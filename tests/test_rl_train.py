@@ -147,3 +147,13 @@ def test_pure_rl_runner_learns_an_iteration(go2):
     runner.learn(num_learning_iterations=1)
     assert runner.current_learning_iteration == 0
     env.close()
+
+
+def test_export_of_a_checkpoint_matches_the_end_of_training_export(run, tmp_path):
+    """A run stopped early can be exported from its checkpoint: the same actor as train()'s own export."""
+    from rl_residual import export_checkpoint
+
+    onnx_path, jit_path = export_checkpoint(run.checkpoint, tmp_path, train_cfg=TINY)
+    obs = np.random.default_rng(0).normal(size=(8, load_policy(run.onnx).obs_dim)).astype(np.float32)
+    for path in (onnx_path, jit_path):
+        np.testing.assert_allclose(load_policy(path)(obs), load_policy(run.onnx)(obs), atol=1e-5, rtol=0)
