@@ -154,6 +154,10 @@ def test_export_of_a_checkpoint_matches_the_end_of_training_export(run, tmp_path
     from rl_residual import export_checkpoint
 
     onnx_path, jit_path = export_checkpoint(run.checkpoint, tmp_path, train_cfg=TINY)
-    obs = np.random.default_rng(0).normal(size=(8, load_policy(run.onnx).obs_dim)).astype(np.float32)
+    reference = load_policy(run.onnx)
+    obs = np.random.default_rng(0).normal(size=(8, 1, reference.obs_dim)).astype(np.float32)
+    expected = np.concatenate([reference(o) for o in obs])  # the ONNX export takes a batch of one
+    assert np.abs(expected).max() > 0
     for path in (onnx_path, jit_path):
-        np.testing.assert_allclose(load_policy(path)(obs), load_policy(run.onnx)(obs), atol=1e-5, rtol=0)
+        policy = load_policy(path)
+        np.testing.assert_allclose(np.concatenate([policy(o) for o in obs]), expected, atol=1e-5, rtol=0)
