@@ -366,6 +366,24 @@ class EnvCfg:
         """Plain dict (dumped by the rsl_rl logger, written next to checkpoints)."""
         return asdict(self)
 
+    @classmethod
+    def for_robot(cls, name: str) -> EnvCfg:
+        """The training config of a robot: the defaults (Go2), or for the G1 humanoid command ranges
+        and randomisation within what its classical walk survives (vx 0..0.4 m/s, |vy| <= 0.1 m/s,
+        |yaw rate| <= 0.5 rad/s, pushes up to 0.5 m/s, friction >= 0.5, latency <= 4 ms, observation
+        noise <= 0.2 of the default levels): with the quadruped's ranges the G1 base falls within ~1 s
+        (it falls at noise level 0.5 or 10 ms latency) and PPO sees little but falls."""
+        if name != "g1":
+            return cls()
+        return cls(
+            init_joint_noise=0.02,
+            init_base_vel=0.0,
+            commands=CommandCfg(lin_vel_x=(0.0, 0.4), lin_vel_y=(-0.1, 0.1), yaw_rate=(-0.5, 0.5)),
+            domain_rand=DomainRandCfg(
+                friction=(0.5, 1.25), latency_s=(0.0, 0.004), obs_noise=(0.0, 0.2), push_delta_v=(0.0, 0.5)
+            ),
+        )
+
 
 @dataclass(frozen=True)
 class TrainCfg:

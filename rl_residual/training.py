@@ -220,7 +220,7 @@ def train(
     if iterations < 1:
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     robot = load_robot(robot) if isinstance(robot, str) else robot
-    env_cfg = env_cfg or EnvCfg()
+    env_cfg = env_cfg or EnvCfg.for_robot(robot.config.name)
     train_cfg = train_cfg or TrainCfg()
     out_dir = Path(out_dir)
     ckpt = _load_checkpoint_dict(Path(resume)) if resume is not None else None
@@ -273,7 +273,7 @@ def export_checkpoint(
     meta = read_meta_file(checkpoint.parent)
     if meta is None:
         raise PolicyLoadError(f"policy_meta.json missing next to {checkpoint}: cannot rebuild its environment")
-    env = ResidualVecEnv(load_robot(meta.robot), 1, meta.mode, env_cfg or EnvCfg(), num_workers=0)
+    env = ResidualVecEnv(load_robot(meta.robot), 1, meta.mode, env_cfg or EnvCfg.for_robot(meta.robot), num_workers=0)
     try:
         check_obs_size(meta.obs_dim, env.obs_dims["policy"], str(checkpoint), f"robot {meta.robot}, mode {meta.mode}")
         runner = make_runner(env, train_cfg or TrainCfg(), None)
