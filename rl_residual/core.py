@@ -60,17 +60,20 @@ def stand_factory(robot: Robot) -> Controller:
 
 
 def rl_classical_factory(robot: Robot) -> Controller:
-    """``wbc.ClassicalController`` at the rates used under RL: WBC 100 Hz, MPC 33 Hz (dt 0.03 s).
+    """``wbc.ClassicalController`` at the rates used under RL.
 
-    The default controller runs its WBC at 250 Hz; in the training loop that costs ~10x the physics
-    (see ``benchmarks/env_throughput.py``). At 100 Hz the Go2 trot keeps the same tracking and push
-    recovery (measured with ``hwbc run``-style runs), and 100 Hz divides the 50 Hz policy rate.
+    Go2: WBC 100 Hz, MPC 33 Hz (dt 0.03 s). The default 250 Hz WBC costs ~10x the physics in the
+    training loop (see ``benchmarks/env_throughput.py``); at 100 Hz the Go2 trot keeps the same tracking
+    and push recovery, and 100 Hz divides the 50 Hz policy rate. G1: its default rates (WBC 250 Hz):
+    at 100 Hz the humanoid walk falls on the comparison's nominal schedule.
     """
     from dataclasses import replace
 
     from wbc import ClassicalController, default_classical_config
 
     base = default_classical_config(robot)
+    if robot.config.name == "g1":
+        return ClassicalController(robot, config=base)
     control_dt, mpc_every = 0.01, 3
     config = replace(
         base,
