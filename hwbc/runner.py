@@ -34,6 +34,8 @@ def _classical(robot: Robot, gait: str | None = None, **_: object):
 def _classical_rl_rate(robot: Robot, **_: object):
     from rl_residual.core import rl_classical_factory
 
+    if robot.config.name == "g1":
+        raise ValueError("classical_100hz is the Go2 hybrid's base; the G1 hybrid runs on the default 'classical'")
     controller = rl_classical_factory(robot)
     controller.name = "classical_100hz"
     return controller
