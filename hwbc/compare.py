@@ -107,8 +107,6 @@ _COMMON_RATE_DT = 0.02  # [s] 50 Hz, the slowest control rate compared; rates ar
 _PUSH_RECOVERY_S = 1.0  # [s] a push counts as survived if no fall happens within this after it ends
 
 
-
-
 # ---------------------------------------------------------------------------------------------- episodes
 @dataclass(frozen=True)
 class EpisodeJob:
