@@ -35,7 +35,7 @@ from rl_residual.observations import (
 )
 from rl_residual.rewards import RewardContext, compute_reward
 from robots import JointCommand, Robot, apply_actuator_law
-from robots.sim import Controller, RobotState, add_observation_noise
+from robots.sim import Controller, RobotState, add_observation_noise, base_yaw, contact_point_of_geom, observe_state
 
 __all__ = [
     "ClassicalFactory",
@@ -122,81 +122,6 @@ def compose_command(
         q_des = q_nominal + action_scale * np.clip(action, -pure_rl_clip, pure_rl_clip)
         return JointCommand.pd(q_des, kp, kd), np.zeros_like(q_nominal)
     return classical, np.zeros_like(q_nominal)
-
-
-def contact_point_of_geom(robot: Robot) -> dict[int, int]:
-    """MuJoCo geom id of each contact sphere -> contact point index."""
-    return {int(g): i for i, g in enumerate(robot.mj_contact_geom)}
-
-
-def observe_state(
-    robot: Robot,
-    model: mujoco.MjModel,
-    data: mujoco.MjData,
-    command: np.ndarray,
-    geom_to_point: dict[int, int] | None = None,
-) -> RobotState:
-    """True :class:`RobotState` of ``data`` (the same quantities as :meth:`robots.sim.Simulator.observe`).
-
-    ``geom_to_point`` is :func:`contact_point_of_geom` (computed if not given; pass it when calling often).
-    """
-    qpos, qvel = data.qpos, data.qvel
-    quat = qpos[_BASE_QUAT].copy()
-    R = np.empty(9)
-    mujoco.mju_quat2Mat(R, quat)
-    R = R.reshape(3, 3)
-    v_world = qvel[_BASE_LIN].copy()
-    w_body = qvel[_BASE_ANG].copy()
-    nc = len(robot.contact_names)
-    point_contact = np.zeros(nc, dtype=bool)
-    f_world = np.zeros((nc, 3))
-    wrench = np.zeros(6)
-    geom_to_point = contact_point_of_geom(robot) if geom_to_point is None else geom_to_point
-    floor = robot.mj_floor_geom
-    for i in range(data.ncon):
-        con = data.contact[i]
-        g1, g2 = int(con.geom1), int(con.geom2)
-        if g1 == floor and g2 in geom_to_point:
-            k, sign = geom_to_point[g2], 1.0
-        elif g2 == floor and g1 in geom_to_point:
-            k, sign = geom_to_point[g1], -1.0
-        else:
-            continue
-        mujoco.mj_contactForce(model, data, i, wrench)
-        f_world[k] += sign * con.frame.reshape(3, 3).T @ wrench[:3]
-        point_contact[k] = True
-    foot_contact = np.zeros(len(robot.config.feet), dtype=bool)
-    np.logical_or.at(foot_contact, robot.contact_foot_index, point_contact)
-    return RobotState(
-        t=float(data.time),
-        p_base_world=qpos[_BASE_POS].copy(),
-        quat_base_wxyz=quat,
-        R_world_base=R,
-        v_base_world=v_world,
-        w_base_world=R @ w_body,
-        v_base_body=R.T @ v_world,
-        w_base_body=w_body,
-        gravity_body=-R[2, :].copy(),
-        q_joints=qpos[robot.mj_qpos_idx].copy(),
-        qd_joints=qvel[robot.mj_qvel_idx].copy(),
-        foot_contact=foot_contact,
-        point_contact=point_contact,
-        f_contact_world=f_world,
-        command=np.asarray(command, dtype=float).copy(),
-    )
-
-
-# The free joint is the scene's first joint (robots.model adds it to the base); its qpos is
-# [p_world (3), quat wxyz (4)] and its qvel [v_world (3), w_body (3)] (robots.model conventions).
-_BASE_POS = slice(0, 3)
-_BASE_QUAT = slice(3, 7)
-_BASE_LIN = slice(0, 3)
-_BASE_ANG = slice(3, 6)
-
-
-def _yaw(quat_wxyz: np.ndarray) -> float:
-    w, x, y, z = quat_wxyz
-    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
 @dataclass(frozen=True)
@@ -499,7 +424,8 @@ class ResidualEnvCore:
             if p.pushes and self._push_active(self._phys_step):
                 f = self._push_force(self._phys_step)
                 if f.any():
-                    c, s = np.cos(_yaw(d.qpos[_BASE_QUAT])), np.sin(_yaw(d.qpos[_BASE_QUAT]))
+                    yaw = base_yaw(d.qpos)
+                    c, s = np.cos(yaw), np.sin(yaw)
                     d.xfrc_applied[base, :3] = (c * f[0] - s * f[1], s * f[0] + c * f[1], f[2])
             t1 = time.perf_counter()
             mujoco.mj_step(m, d)

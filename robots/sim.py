@@ -28,7 +28,10 @@ __all__ = [
     "RunLog",
     "Simulator",
     "add_observation_noise",
+    "base_yaw",
     "constant_command",
+    "contact_point_of_geom",
+    "observe_state",
 ]
 
 
@@ -207,6 +210,76 @@ class Controller(Protocol):
     def info(self) -> dict: ...
 
 
+def contact_point_of_geom(robot: Robot) -> dict[int, int]:
+    """MuJoCo geom id of each contact sphere -> contact point index."""
+    return {int(g): i for i, g in enumerate(robot.mj_contact_geom)}
+
+
+def observe_state(
+    robot: Robot,
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    command: np.ndarray,
+    geom_to_point: dict[int, int] | None = None,
+) -> RobotState:
+    """True :class:`RobotState` of ``data`` (what :meth:`Simulator.observe` returns, for any MjData).
+
+    ``geom_to_point`` is :func:`contact_point_of_geom` (computed if not given; pass it when calling often).
+    """
+    qpos, qvel = data.qpos, data.qvel
+    quat = qpos[_BASE_QUAT].copy()
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, quat)
+    R = R.reshape(3, 3)
+    v_world = qvel[_BASE_LIN].copy()
+    w_body = qvel[_BASE_ANG].copy()
+    nc = len(robot.contact_names)
+    point_contact = np.zeros(nc, dtype=bool)
+    f_world = np.zeros((nc, 3))
+    wrench = np.zeros(6)
+    geom_to_point = contact_point_of_geom(robot) if geom_to_point is None else geom_to_point
+    floor = robot.mj_floor_geom
+    for i in range(data.ncon):
+        con = data.contact[i]
+        g1, g2 = int(con.geom1), int(con.geom2)
+        if g1 == floor and g2 in geom_to_point:
+            k, sign = geom_to_point[g2], 1.0
+        elif g2 == floor and g1 in geom_to_point:
+            k, sign = geom_to_point[g1], -1.0
+        else:
+            continue
+        mujoco.mj_contactForce(model, data, i, wrench)
+        f_world[k] += sign * con.frame.reshape(3, 3).T @ wrench[:3]
+        point_contact[k] = True
+    foot_contact = np.zeros(len(robot.config.feet), dtype=bool)
+    np.logical_or.at(foot_contact, robot.contact_foot_index, point_contact)
+    return RobotState(
+        t=float(data.time),
+        p_base_world=qpos[_BASE_POS].copy(),
+        quat_base_wxyz=quat,
+        R_world_base=R,
+        v_base_world=v_world,
+        w_base_world=R @ w_body,
+        v_base_body=R.T @ v_world,
+        w_base_body=w_body,
+        gravity_body=-R[2, :].copy(),
+        q_joints=qpos[robot.mj_qpos_idx].copy(),
+        qd_joints=qvel[robot.mj_qvel_idx].copy(),
+        foot_contact=foot_contact,
+        point_contact=point_contact,
+        f_contact_world=f_world,
+        command=np.asarray(command, dtype=float).copy(),
+    )
+
+
+# The free joint is the scene's first joint (robots.model adds it to the base); its qpos is
+# [p_world (3), quat wxyz (4)] and its qvel [v_world (3), w_body (3)] (robots.model conventions).
+_BASE_POS = slice(0, 3)
+_BASE_QUAT = slice(3, 7)
+_BASE_LIN = slice(0, 3)
+_BASE_ANG = slice(3, 6)
+
+
 class RunLog:
     """Per-physics-step arrays of one run (see :meth:`as_arrays`), plus per-control-step compute times."""
 
@@ -286,49 +359,8 @@ class Simulator:
     # ------------------------------------------------------------------ observation
     def observe(self) -> RobotState:
         """True state of the simulation (no noise)."""
-        r, d = self.robot, self.data
-        quat = d.qpos[3:7].copy()
-        R = np.empty(9)
-        mujoco.mju_quat2Mat(R, quat)
-        R = R.reshape(3, 3)
-        v_world = d.qvel[:3].copy()
-        w_body = d.qvel[3:6].copy()
-        nc = len(r.contact_names)
-        point_contact = np.zeros(nc, dtype=bool)
-        f_world = np.zeros((nc, 3))
-        wrench = np.zeros(6)
-        for i in range(d.ncon):
-            con = d.contact[i]
-            g1, g2 = int(con.geom1), int(con.geom2)
-            if g1 == self._floor and g2 in self._contact_geom_to_point:
-                k, sign = self._contact_geom_to_point[g2], 1.0
-            elif g2 == self._floor and g1 in self._contact_geom_to_point:
-                k, sign = self._contact_geom_to_point[g1], -1.0
-            else:
-                continue
-            mujoco.mj_contactForce(self.model, d, i, wrench)
-            frame = con.frame.reshape(3, 3)
-            f_world[k] += sign * frame.T @ wrench[:3]
-            point_contact[k] = True
-        foot_contact = np.zeros(len(r.config.feet), dtype=bool)
-        np.logical_or.at(foot_contact, r.contact_foot_index, point_contact)
-        return RobotState(
-            t=float(d.time),
-            p_base_world=d.qpos[:3].copy(),
-            quat_base_wxyz=quat,
-            R_world_base=R,
-            v_base_world=v_world,
-            w_base_world=R @ w_body,
-            v_base_body=R.T @ v_world,
-            w_base_body=w_body,
-            gravity_body=-R[2, :].copy(),
-            q_joints=d.qpos[r.mj_qpos_idx].copy(),
-            qd_joints=d.qvel[r.mj_qvel_idx].copy(),
-            foot_contact=foot_contact,
-            point_contact=point_contact,
-            f_contact_world=f_world,
-            command=np.asarray(self.command(float(d.time)), dtype=float).copy(),
-        )
+        d = self.data
+        return observe_state(self.robot, self.model, d, self.command(float(d.time)), self._contact_geom_to_point)
 
     def _noisy(self, state: RobotState) -> RobotState:
         return add_observation_noise(state, self.perturbations.obs_noise, self.rng)
@@ -450,6 +482,11 @@ class Simulator:
         if not self.fell:
             self.fell = True
             self.fall_time_s = t
+
+
+def base_yaw(qpos: np.ndarray) -> float:
+    """Yaw [rad] of the base from a MuJoCo ``qpos`` (free joint first)."""
+    return _yaw_of(qpos[_BASE_QUAT])
 
 
 def _yaw_of(quat_wxyz: np.ndarray) -> float:
