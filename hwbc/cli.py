@@ -139,8 +139,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     return _finish(run_episode(spec, video=args.video), args)
 
 
+#: ``hwbc train --base`` choices -> names in :data:`rl_residual.core.CLASSICAL_BASES`.
+TRAIN_BASES = {"classical": "full_rate_classical_factory", "classical_100hz": "rl_classical_factory"}
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from rl_residual import train
+    from rl_residual.core import classical_base
 
     result = train(
         args.robot,
@@ -151,6 +156,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         out_dir=args.out,
         resume=args.resume,
         seed=args.seed,
+        classical_factory=classical_base(TRAIN_BASES[args.base]) if args.mode == "hybrid" else None,
     )
     print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
     print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
@@ -273,6 +279,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("runs/train"), help="run folder (checkpoints, TensorBoard, export)")
     p.add_argument("--resume", type=Path, default=None, help="checkpoint to continue from")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--base",
+        choices=tuple(TRAIN_BASES),
+        default="classical_100hz",
+        help="hybrid: the classical controller under the residual (classical = the comparison's full-rate "
+        "row; classical_100hz = Go2 WBC at 100 Hz, ~2x faster to train)",
+    )
     p.set_defaults(func=_cmd_train)
 
     from hwbc.scenarios import available_scenarios

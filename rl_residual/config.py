@@ -316,6 +316,8 @@ class EnvCfg:
         action_scale: [rad] per unit action (hybrid: residual scale; pure_rl: offset scale).
         pure_rl_action_clip: bound on pure_rl actions (hybrid actions are always clipped to [-1, 1]).
         pure_rl_kp, pure_rl_kd: PD gains of pure_rl; ``None`` = the robot's defaults.
+        residual_kp: hybrid: stiffness [Nm/rad] through which the residual acts (see
+            :func:`rl_residual.core.compose_command`); ``None`` = the classical command's ``kp``.
         init_joint_noise: half-width of the uniform noise on the initial joint angles [rad].
         init_base_vel: half-width of the uniform initial base linear velocity [m/s].
         policy_terms / critic_terms: observation terms of the two groups (``None`` = defaults; the
@@ -329,6 +331,7 @@ class EnvCfg:
     pure_rl_action_clip: float = 100.0
     pure_rl_kp: float | None = None
     pure_rl_kd: float | None = None
+    residual_kp: float | None = None
     init_joint_noise: float = 0.05
     init_base_vel: float = 0.1
     policy_terms: tuple[ObsTermCfg, ...] = DEFAULT_POLICY_TERMS
@@ -342,6 +345,8 @@ class EnvCfg:
             raise ValueError(f"need policy_dt > 0 and episode_length_s >= policy_dt, got {self}")
         if not self.action_scale > 0.0 or not self.pure_rl_action_clip > 0.0:
             raise ValueError("action_scale and pure_rl_action_clip must be positive")
+        if self.residual_kp is not None and not self.residual_kp >= 0.0:
+            raise ValueError(f"residual_kp must be >= 0 (or None), got {self.residual_kp}")
         if self.init_joint_noise < 0.0 or self.init_base_vel < 0.0:
             raise ValueError("initial-state noise must be >= 0")
         for group, terms in (("policy", self.policy_terms), ("critic", self.critic_terms)):
@@ -374,7 +379,10 @@ class EnvCfg:
         noise <= 0.2 of the default levels): with the quadruped's ranges the G1 base falls within ~1 s
         (it falls at noise level 0.5 or 10 ms latency) and PPO sees little but falls."""
         if name != "g1":
-            return cls()
+            # Go2: the residual acts through 20 Nm/rad (unitree_rl_gym's Go2 stiffness) rather than the
+            # classical stance kp of 5 Nm/rad, which leaves a residual ~1 Nm in stance; friction down to
+            # 0.25 so that walking below the MPC/WBC's assumed mu (0.4) is part of training.
+            return cls(residual_kp=20.0, domain_rand=DomainRandCfg(friction=(0.25, 1.25)))
         return cls(
             init_joint_noise=0.02,
             init_base_vel=0.0,

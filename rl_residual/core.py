@@ -38,12 +38,15 @@ from robots import JointCommand, Robot, apply_actuator_law
 from robots.sim import Controller, RobotState, add_observation_noise, base_yaw, contact_point_of_geom, observe_state
 
 __all__ = [
+    "CLASSICAL_BASES",
     "ClassicalFactory",
     "EpisodeParams",
     "ResidualEnvCore",
     "StepResult",
+    "classical_base",
     "compose_command",
     "default_classical_factory",
+    "full_rate_classical_factory",
     "observe_state",
     "rl_classical_factory",
     "stand_factory",
@@ -85,8 +88,34 @@ def rl_classical_factory(robot: Robot) -> Controller:
     return ClassicalController(robot, config=config)
 
 
+def full_rate_classical_factory(robot: Robot) -> Controller:
+    """``wbc.ClassicalController`` at its default rates (Go2: WBC 250 Hz, MPC 42 Hz): the ``classical``
+    row of the comparison, so that a residual trained on it is compared against its own base."""
+    from wbc import ClassicalController, default_classical_config
+
+    return ClassicalController(robot, config=default_classical_config(robot))
+
+
+#: Base controllers a residual can be trained on, by the name stored in the policy metadata.
+CLASSICAL_BASES: dict[str, ClassicalFactory] = {
+    "rl_classical_factory": rl_classical_factory,
+    "full_rate_classical_factory": full_rate_classical_factory,
+}
+
+
+def classical_base(name: str) -> ClassicalFactory:
+    """The base-controller factory registered as ``name`` (see :data:`CLASSICAL_BASES`).
+
+    Raises:
+        ValueError: unknown name (the message lists the registered ones).
+    """
+    if name not in CLASSICAL_BASES:
+        raise ValueError(f"unknown classical base {name!r}; available: {', '.join(CLASSICAL_BASES)}")
+    return CLASSICAL_BASES[name]
+
+
 def default_classical_factory() -> ClassicalFactory:
-    """The classical controller under the residual: :func:`rl_classical_factory`."""
+    """The classical controller under the residual by default: :func:`rl_classical_factory`."""
     return rl_classical_factory
 
 
@@ -103,10 +132,14 @@ def compose_command(
     kp: np.ndarray,
     kd: np.ndarray,
     pure_rl_clip: float,
+    residual_kp: float | None = None,
 ) -> tuple[JointCommand, np.ndarray]:
     """The joint command of one mode and the residual actually added to the classical target.
 
-    * hybrid: ``q_des = classical.q_des + action_scale * clip(a, -1, 1)``, other fields classical.
+    * hybrid: ``q_des = classical.q_des + action_scale * clip(a, -1, 1)``, other fields classical;
+      with ``residual_kp`` [Nm/rad] the residual acts through that stiffness instead of the classical
+      ``kp`` (``tau_ff`` gains ``(residual_kp - kp) * residual``), so that a residual has the same
+      authority in stance, where the classical ``kp`` is low, as in swing.
     * pure_rl: ``q_des = q_nominal + action_scale * clip(a, -c, c)``, PD with ``kp``, ``kd``.
     * classical: the classical command unchanged.
 
@@ -115,9 +148,8 @@ def compose_command(
     """
     if mode == "hybrid":
         residual = action_scale * np.clip(action, -1.0, 1.0)
-        return JointCommand(
-            classical.q_des + residual, classical.qd_des, classical.tau_ff, classical.kp, classical.kd
-        ), residual
+        tau_ff = classical.tau_ff if residual_kp is None else classical.tau_ff + (residual_kp - classical.kp) * residual
+        return JointCommand(classical.q_des + residual, classical.qd_des, tau_ff, classical.kp, classical.kd), residual
     if mode == "pure_rl":
         q_des = q_nominal + action_scale * np.clip(action, -pure_rl_clip, pure_rl_clip)
         return JointCommand.pd(q_des, kp, kd), np.zeros_like(q_nominal)
@@ -505,6 +537,7 @@ class ResidualEnvCore:
             self.pd_kp,
             self.pd_kd,
             self.cfg.pure_rl_action_clip,
+            self.cfg.residual_kp,
         )
         p = self.params
         if p.kp_scale != 1.0 or p.kd_scale != 1.0:

@@ -23,7 +23,13 @@ from pathlib import Path
 import numpy as np
 
 from rl_residual.config import EnvCfg, ObsTermCfg, obs_terms_from_dicts, obs_terms_to_dicts, validate_mode
-from rl_residual.core import ClassicalFactory, compose_command, default_classical_factory, factory_name
+from rl_residual.core import (
+    CLASSICAL_BASES,
+    ClassicalFactory,
+    compose_command,
+    default_classical_factory,
+    factory_name,
+)
 from rl_residual.observations import (
     GaitFeatures,
     ObsContext,
@@ -94,6 +100,7 @@ class PolicyMeta:
     obs_dim: int
     num_actions: int
     classical: str = ""
+    residual_kp: float | None = None
     format_version: int = FORMAT_VERSION
 
     def __post_init__(self) -> None:
@@ -114,6 +121,7 @@ class PolicyMeta:
             obs_dim=int(obs_dim),
             num_actions=robot.nj,
             classical=classical,
+            residual_kp=cfg.residual_kp,
         )
 
     def to_json(self) -> str:
@@ -155,6 +163,7 @@ class PolicyMeta:
             pure_rl_kp=self.pure_rl_kp,
             pure_rl_kd=self.pure_rl_kd,
             policy_terms=self.policy_terms,
+            residual_kp=self.residual_kp,
         )
 
 
@@ -314,6 +323,9 @@ class ResidualPolicyController:
             )
         self.classical = None
         if self.mode == "hybrid":
+            if classical_factory is None and meta is not None and meta.classical in CLASSICAL_BASES:
+                # The base the residual was trained on (recorded in its metadata).
+                classical_factory = CLASSICAL_BASES[meta.classical]
             factory = classical_factory or default_classical_factory()
             if meta is not None and meta.classical and meta.classical != factory_name(factory):
                 # Legal (a residual may transfer), but the residual was learnt on another base controller.
@@ -383,6 +395,7 @@ class ResidualPolicyController:
             self.kp,
             self.kd,
             self.cfg.pure_rl_action_clip,
+            self.cfg.residual_kp,
         )
         return cmd
 

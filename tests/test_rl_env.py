@@ -235,3 +235,39 @@ def test_envs_per_worker_option(go2):
     env.close()
     with pytest.raises(ValueError, match="contradicts"):
         ResidualVecEnv(go2, 5, "pure_rl", num_workers=2, envs_per_worker=2)
+
+
+def test_residual_kp_sets_the_residual_authority():
+    # At q = q_des, qd = qd_des the actuator law gives tau_ff + kp * residual; with residual_kp the
+    # residual's torque is residual_kp * residual whatever the classical kp (stance 5, swing 30 Nm/rad).
+    from rl_residual.core import compose_command
+    from robots import JointCommand, apply_actuator_law
+
+    rng = np.random.default_rng(0)
+    nj = 12
+    classical = JointCommand(
+        rng.normal(size=nj), rng.normal(size=nj), rng.normal(size=nj), np.full(nj, 5.0), np.ones(nj)
+    )
+    action = rng.uniform(-1.5, 1.5, nj)
+    args = (classical, action, 0.25, np.zeros(nj), np.zeros(nj), np.zeros(nj), 100.0)
+    for kp_res, expected_gain in ((None, 5.0), (20.0, 20.0), (0.0, 0.0)):
+        cmd, residual = compose_command("hybrid", *args, residual_kp=kp_res)
+        np.testing.assert_allclose(residual, 0.25 * np.clip(action, -1.0, 1.0))
+        np.testing.assert_allclose(cmd.q_des, classical.q_des + residual)
+        tau = apply_actuator_law(cmd, classical.q_des, classical.qd_des, np.full(nj, 1e3), 1.0)
+        np.testing.assert_allclose(tau, classical.tau_ff + expected_gain * residual, atol=1e-12)
+    with pytest.raises(ValueError, match="residual_kp"):
+        EnvCfg(residual_kp=-1.0)
+
+
+def test_classical_bases_by_name(go2):
+    from rl_residual.core import CLASSICAL_BASES, classical_base, factory_name
+
+    for name, factory in CLASSICAL_BASES.items():
+        assert factory_name(factory) == name  # the name stored in policy metadata resolves back
+    assert (
+        classical_base("full_rate_classical_factory")(go2).control_dt
+        < classical_base("rl_classical_factory")(go2).control_dt
+    )
+    with pytest.raises(ValueError, match="available"):
+        classical_base("mpc_only")
