@@ -14,6 +14,7 @@ Modes (see :data:`MODES`):
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, field, replace
 
 __all__ = [
@@ -318,6 +319,8 @@ class EnvCfg:
         pure_rl_kp, pure_rl_kd: PD gains of pure_rl; ``None`` = the robot's defaults.
         residual_kp: hybrid: stiffness [Nm/rad] through which the residual acts (see
             :func:`rl_residual.core.compose_command`); ``None`` = the classical command's ``kp``.
+        residual_joints: hybrid: regular expression of the joints the residual drives (the action of
+            the others is zeroed, so it neither acts nor appears in ``last_action``); ``None`` = all.
         init_joint_noise: half-width of the uniform noise on the initial joint angles [rad].
         init_base_vel: half-width of the uniform initial base linear velocity [m/s].
         policy_terms / critic_terms: observation terms of the two groups (``None`` = defaults; the
@@ -332,6 +335,7 @@ class EnvCfg:
     pure_rl_kp: float | None = None
     pure_rl_kd: float | None = None
     residual_kp: float | None = None
+    residual_joints: str | None = None
     init_joint_noise: float = 0.05
     init_base_vel: float = 0.1
     policy_terms: tuple[ObsTermCfg, ...] = DEFAULT_POLICY_TERMS
@@ -347,6 +351,11 @@ class EnvCfg:
             raise ValueError("action_scale and pure_rl_action_clip must be positive")
         if self.residual_kp is not None and not self.residual_kp >= 0.0:
             raise ValueError(f"residual_kp must be >= 0 (or None), got {self.residual_kp}")
+        if self.residual_joints is not None:
+            try:
+                re.compile(self.residual_joints)
+            except re.error as e:
+                raise ValueError(f"residual_joints is not a regular expression: {self.residual_joints!r} ({e})") from e
         if self.init_joint_noise < 0.0 or self.init_base_vel < 0.0:
             raise ValueError("initial-state noise must be >= 0")
         for group, terms in (("policy", self.policy_terms), ("critic", self.critic_terms)):
@@ -373,17 +382,21 @@ class EnvCfg:
 
     @classmethod
     def for_robot(cls, name: str) -> EnvCfg:
-        """The training config of a robot: the defaults (Go2), or for the G1 humanoid command ranges
-        and randomisation within what its classical walk survives (vx 0..0.4 m/s, |vy| <= 0.1 m/s,
-        |yaw rate| <= 0.5 rad/s, pushes up to 0.5 m/s, friction >= 0.5, latency <= 4 ms, observation
-        noise <= 0.2 of the default levels): with the quadruped's ranges the G1 base falls within ~1 s
-        (it falls at noise level 0.5 or 10 ms latency) and PPO sees little but falls."""
+        """The training config of a robot.
+
+        Go2: the defaults with a 20 Nm/rad residual stiffness and friction from 0.25. G1: the residual
+        on the 12 leg joints only (random waist/arm targets of 0.05 rad make the classical walk fall),
+        command ranges and randomisation within what its classical walk survives (vx 0..0.4 m/s,
+        |vy| <= 0.1 m/s, |yaw rate| <= 0.5 rad/s, pushes up to 0.5 m/s, friction >= 0.5, latency <= 4 ms,
+        observation noise <= 0.2 of the default levels): with the quadruped's ranges the G1 base falls
+        within ~1 s (it falls at noise level 0.5 or 10 ms latency) and PPO sees little but falls."""
         if name != "g1":
             # Go2: the residual acts through 20 Nm/rad (unitree_rl_gym's Go2 stiffness) rather than the
             # classical stance kp of 5 Nm/rad, which leaves a residual ~1 Nm in stance; friction down to
             # 0.25 so that walking below the MPC/WBC's assumed mu (0.4) is part of training.
             return cls(residual_kp=20.0, domain_rand=DomainRandCfg(friction=(0.25, 1.25)))
         return cls(
+            residual_joints=r"(hip|knee|ankle)",
             init_joint_noise=0.02,
             init_base_vel=0.0,
             commands=CommandCfg(lin_vel_x=(0.0, 0.4), lin_vel_y=(-0.1, 0.1), yaw_rate=(-0.5, 0.5)),
@@ -438,6 +451,12 @@ class TrainCfg:
             raise ValueError(f"init_std must be positive, got {self.init_std}")
         if self.schedule not in ("adaptive", "fixed"):
             raise ValueError(f"schedule must be 'adaptive' or 'fixed', got {self.schedule!r}")
+
+    @classmethod
+    def for_robot(cls, name: str) -> TrainCfg:
+        """The training config of a robot: the defaults, or for G1 an initial residual std of 0.1
+        (0.025 rad): with 0.2, the exploration noise alone makes the G1 walk fall ~2 times per 10 s."""
+        return cls(init_std=0.1) if name == "g1" else cls()
 
     def resolved_init_std(self, mode: str) -> float:
         if self.init_std is not None:

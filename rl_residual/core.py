@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import time
 import warnings
 from collections import deque
@@ -48,6 +49,7 @@ __all__ = [
     "default_classical_factory",
     "full_rate_classical_factory",
     "observe_state",
+    "residual_joint_mask",
     "rl_classical_factory",
     "stand_factory",
 ]
@@ -121,6 +123,21 @@ def default_classical_factory() -> ClassicalFactory:
 
 def factory_name(factory: ClassicalFactory) -> str:
     return getattr(factory, "__qualname__", None) or type(factory).__name__
+
+
+def residual_joint_mask(cfg: EnvCfg, joint_names: list[str] | tuple[str, ...]) -> np.ndarray:
+    """(nj,) 1.0 for the joints ``cfg.residual_joints`` matches (all if None), else 0.0.
+
+    Raises:
+        ValueError: the pattern matches no joint.
+    """
+    if cfg.residual_joints is None:
+        return np.ones(len(joint_names))
+    pattern = re.compile(cfg.residual_joints)
+    mask = np.array([1.0 if pattern.search(j) else 0.0 for j in joint_names])
+    if not mask.any():
+        raise ValueError(f"residual_joints {cfg.residual_joints!r} matches none of the joints {list(joint_names)}")
+    return mask
 
 
 def compose_command(
@@ -247,6 +264,7 @@ class ResidualEnvCore:
         self.pd_kp = robot.kp_default if cfg.pure_rl_kp is None else np.full(self.nj, cfg.pure_rl_kp)
         self.pd_kd = robot.kd_default if cfg.pure_rl_kd is None else np.full(self.nj, cfg.pure_rl_kd)
         self.action_clip = 1.0 if mode == "hybrid" else cfg.pure_rl_action_clip
+        self.action_mask = residual_joint_mask(cfg, robot.joint_names) if mode == "hybrid" else np.ones(self.nj)
         self.base_height_target = (
             float(robot.q_nominal[2]) if cfg.rewards.base_height_target is None else cfg.rewards.base_height_target
         )
@@ -428,7 +446,7 @@ class ResidualEnvCore:
             raise ValueError(f"non-finite action {action}")
         r, m, d, p = self.robot, self.model, self.data, self.params
         self.last_action = self.action
-        self.action = np.clip(action, -self.action_clip, self.action_clip)
+        self.action = np.clip(action, -self.action_clip, self.action_clip) * self.action_mask
         tau_max = r.limits.tau_max
         base = self._base
         torque_sq = 0.0

@@ -29,6 +29,7 @@ from rl_residual.core import (
     compose_command,
     default_classical_factory,
     factory_name,
+    residual_joint_mask,
 )
 from rl_residual.observations import (
     GaitFeatures,
@@ -83,7 +84,8 @@ class PolicyMeta:
     Attributes:
         robot: robot name. mode: ``hybrid`` or ``pure_rl``. joint_names: action order.
         policy_dt: policy period [s]. action_scale: [rad] per unit action.
-        pure_rl_action_clip, pure_rl_kp, pure_rl_kd: see :class:`rl_residual.config.EnvCfg`.
+        pure_rl_action_clip, pure_rl_kp, pure_rl_kd, residual_kp, residual_joints: see
+            :class:`rl_residual.config.EnvCfg`.
         policy_terms: the policy observation terms (as in the environment for this mode).
         obs_dim, num_actions: flat sizes. classical: name of the classical factory used in training.
     """
@@ -101,6 +103,7 @@ class PolicyMeta:
     num_actions: int
     classical: str = ""
     residual_kp: float | None = None
+    residual_joints: str | None = None
     format_version: int = FORMAT_VERSION
 
     def __post_init__(self) -> None:
@@ -122,6 +125,7 @@ class PolicyMeta:
             num_actions=robot.nj,
             classical=classical,
             residual_kp=cfg.residual_kp,
+            residual_joints=cfg.residual_joints,
         )
 
     def to_json(self) -> str:
@@ -164,6 +168,7 @@ class PolicyMeta:
             pure_rl_kd=self.pure_rl_kd,
             policy_terms=self.policy_terms,
             residual_kp=self.residual_kp,
+            residual_joints=self.residual_joints,
         )
 
 
@@ -345,6 +350,7 @@ class ResidualPolicyController:
         self.kp = robot.kp_default if cfg.pure_rl_kp is None else np.full(robot.nj, cfg.pure_rl_kp)
         self.kd = robot.kd_default if cfg.pure_rl_kd is None else np.full(robot.nj, cfg.pure_rl_kd)
         self.action_clip = 1.0 if self.mode == "hybrid" else cfg.pure_rl_action_clip
+        self.action_mask = residual_joint_mask(cfg, robot.joint_names) if self.mode == "hybrid" else 1.0
         self._sources = set(self.group.sources)
         self._n_feet = len(robot.config.feet)
         self.reset_state()
@@ -383,7 +389,7 @@ class ResidualPolicyController:
             values = self._observation(state, classical)
             obs = self.group.reset(values) if self._first else self.group.compute(values)
             self._first = False
-            self.action = np.clip(self.policy(obs), -self.action_clip, self.action_clip)
+            self.action = np.clip(self.policy(obs), -self.action_clip, self.action_clip) * self.action_mask
             self.policy_steps += 1
         self._calls += 1
         cmd, _ = compose_command(

@@ -221,7 +221,7 @@ def train(
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     robot = load_robot(robot) if isinstance(robot, str) else robot
     env_cfg = env_cfg or EnvCfg.for_robot(robot.config.name)
-    train_cfg = train_cfg or TrainCfg()
+    train_cfg = train_cfg or TrainCfg.for_robot(robot.config.name)
     out_dir = Path(out_dir)
     ckpt = _load_checkpoint_dict(Path(resume)) if resume is not None else None
     env = ResidualVecEnv(robot, num_envs, mode, env_cfg, num_workers, classical_factory, seed=seed, device=device)

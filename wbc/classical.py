@@ -68,6 +68,9 @@ class ClassicalConfig:
             down yet keeps swinging down at ``late_contact_speed`` for up to ``late_contact_window`` s.
             Without it the swing task drags a foot that already stands on the ground (and the QP
             trades the stance forces for it), or the contact task holds a foot in the air.
+        velocity_filter_hz: cutoff [Hz] of a first-order low-pass on the measured base and joint
+            velocities before the MPC and WBC use them (a minimal state estimator: white velocity noise
+            enters the task-space feedback of a 29-DoF chain otherwise); ``None`` = no filter.
         mpc, wbc, footstep, swing: component configs.
     """
 
@@ -92,6 +95,7 @@ class ClassicalConfig:
     max_step_width: float = 0.45
     max_command_accel: tuple[float, float, float] | None = None
     max_step_length: float = 0.35
+    velocity_filter_hz: float | None = None
     mpc: MPCConfig = field(default_factory=MPCConfig)
     wbc: WBCConfig = field(default_factory=WBCConfig)
     footstep: FootstepConfig = field(default_factory=FootstepConfig)
@@ -102,6 +106,8 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
+        if self.velocity_filter_hz is not None and not self.velocity_filter_hz > 0.0:
+            raise ValueError(f"velocity_filter_hz must be positive (or None), got {self.velocity_filter_hz}")
 
 
 def default_classical_config(robot: Robot, gait: str | None = None, **overrides: object) -> ClassicalConfig:
@@ -125,7 +131,9 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
             # Weights: upright body (roll/pitch 50), weak lateral position/velocity (the CoM must sway
             # over the stance foot; the capture-point footholds regulate it), forward velocity tracked.
             mpc=MPCConfig.for_robot(
-                robot, mu=0.4, f_max=robot.mass * 9.81,
+                robot,
+                mu=0.4,
+                f_max=robot.mass * 9.81,
                 state_weights=(50.0, 50.0, 10.0, 2.0, 2.0, 50.0, 1.0, 1.0, 0.3, 5.0, 2.0, 0.1),
             ),
             wbc=WBCConfig(dt=control_dt, posture_joint_weights=posture_w),
@@ -224,6 +232,7 @@ class ClassicalController:
         self._early = np.zeros(n_feet, dtype=bool)
         self._late = np.zeros(n_feet, dtype=bool)
         self._cmd_filtered = np.zeros(3)
+        self._qd_filtered: np.ndarray | None = None
         self._f_mpc = None
         self._last_cmd: JointCommand | None = None
         self._k = 0
@@ -249,6 +258,16 @@ class ClassicalController:
         }
 
     # ------------------------------------------------------------------ control
+    def _filter_velocities(self, state: RobotState) -> RobotState:
+        """A copy of ``state`` with low-passed joint velocities."""
+        tau = 1.0 / (2.0 * np.pi * self.config.velocity_filter_hz)
+        alpha = self.control_dt / (self.control_dt + tau)
+        if self._qd_filtered is None:
+            self._qd_filtered = state.qd_joints.copy()
+        else:
+            self._qd_filtered = self._qd_filtered + alpha * (state.qd_joints - self._qd_filtered)
+        return replace(state, qd_joints=self._qd_filtered)
+
     def _contact_now(self, tg: float) -> np.ndarray:
         return self.scheduler.contact_state(tg) | self._holding
 
@@ -258,6 +277,8 @@ class ClassicalController:
         if not state.is_finite():
             self.wbc_failures += 1
             return self._fallback(state)
+        if cfg.velocity_filter_hz is not None:
+            state = self._filter_velocities(state)
         q, v = state.q_pin(), state.v_pin()
         cmd = np.asarray(state.command, dtype=float)
         if cfg.max_command_accel is not None:
@@ -318,8 +339,9 @@ class ClassicalController:
         pin.framesForwardKinematics(robot.model, self._data, q)
         p_contact_now = np.array([self._data.oMf[f].translation for f in robot.contact_frame_ids])
         if cfg.foothold == "capture_point":
-            footholds = self._capture_point_footholds(footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td,
-                                                      contact, p_contact_now)
+            footholds = self._capture_point_footholds(
+                footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td, contact, p_contact_now
+            )
         p_swing_now = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
 
         # MPC at its own rate.
@@ -405,8 +427,9 @@ class ClassicalController:
             elif np.any(sol.f_world_now != 0.0):
                 self._f_mpc = sol.f_world_now
 
-    def _capture_point_footholds(self, footholds, p_com, v_com, v_cmd_world, yaw, yaw_rate, t_td, contact,
-                                 p_contact_now):
+    def _capture_point_footholds(
+        self, footholds, p_com, v_com, v_cmd_world, yaw, yaw_rate, t_td, contact, p_contact_now
+    ):
         """Biped footholds of the swing feet from the LIPM's divergent component of motion (DCM).
 
         With the stance foot at u_s, the DCM ``xi = c + c_dot / w`` (w = sqrt(g / h)) evolves as
