@@ -22,7 +22,7 @@ double support, 0.63-3.01 s):
   of the walk: ours 3.4 cm behind placo;
 * lateral sway (half the CoM change between consecutive single supports): ours 1.25 cm, placo
   2.13 cm, both towards the stance foot at every step; body roll/pitch of ours at most 2.2 deg;
-* ZMP margin inside the planned support polygon: ours 0 to 1e-8 m (its CoP is a convex combination of
+* ZMP margin inside the planned support polygon: ours -6e-11 m, i.e. 0 (its CoP is a convex combination of
   the stance corners), placo 1.3 cm (its ``zmp_margin`` of 1 cm, inside a sole rectangle narrower than
   our corners).
 
@@ -48,7 +48,7 @@ Why they differ:
    forward CoM lag placo by 7 cm; the weights are left at the robot's.
 4. *Models.* The rigid body also rolls and pitches (up to 2.2 deg), so a part of the lateral moment
    is taken by body rotation; the LIPM has none. Heights are equal (placo's ``walk_com_height`` is our
-   reference height); ours varies by ~1 cm.
+   reference height); ours varies by up to 2.2 cm over the window (RMS 0.5 cm).
 5. *Discretisation.* placo constrains its ZMP at its 35 ms timesteps only, and its ZMP is continuous:
    for one timestep after each lift-off it still travels from the double-support polygon to the
    new stance sole (up to 10 cm outside that sole). :func:`zmp_margins` keeps the lifted foot in the

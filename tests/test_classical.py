@@ -72,3 +72,20 @@ def test_nan_state_falls_back_to_a_damped_stand(go2):
 def test_unknown_gait_lists_available(go2):
     with pytest.raises(ValueError, match="available gaits"):
         ClassicalController(go2, gait="gallop9")
+
+
+def test_velocity_filter_is_a_first_order_low_pass(go2):
+    # A joint-velocity step seen through the filter: y_k = 1 - (1 - alpha)^k, alpha = dt / (dt + 1 / (2 pi f)).
+    config = default_classical_config(go2, velocity_filter_hz=20.0)
+    controller = ClassicalController(go2, config=config)
+    state = Simulator(go2, controller).observe()
+    controller.reset(state)
+    controller._filter_velocities(state)  # initialises at the measured (zero) velocity
+    state.qd_joints = np.ones(go2.nj)
+    alpha = config.control_dt / (config.control_dt + 1.0 / (2.0 * np.pi * 20.0))
+    for k in range(1, 6):
+        filtered = controller._filter_velocities(state)
+        np.testing.assert_allclose(filtered.qd_joints, 1.0 - (1.0 - alpha) ** k, rtol=1e-12)
+    np.testing.assert_array_equal(filtered.v_base_body, state.v_base_body)  # base velocities untouched
+    with pytest.raises(ValueError, match="velocity_filter_hz"):
+        default_classical_config(go2, velocity_filter_hz=0.0)

@@ -271,3 +271,26 @@ def test_classical_bases_by_name(go2):
     )
     with pytest.raises(ValueError, match="available"):
         classical_base("mpc_only")
+
+
+def test_residual_joints_mask_the_action(go2):
+    # Actions on joints outside residual_joints have no effect: same rollout as with them zeroed.
+    cfg = replace(NOMINAL, residual_joints=r"calf")
+    calf = np.array(["calf" in j for j in go2.joint_names])
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1.0, 1.0, (10, 12))
+    runs = []
+    for acts in (actions, actions * calf):
+        core = ResidualEnvCore(go2, "hybrid", cfg, stand_factory, np.random.default_rng(0))
+        core.reset()
+        for a in acts:
+            core.step(a)
+        runs.append((core.data.qpos.copy(), core.action.copy()))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], actions[-1] * calf)  # last_action holds the applied one
+    with pytest.raises(ValueError, match="matches none"):
+        ResidualEnvCore(
+            go2, "hybrid", replace(NOMINAL, residual_joints="wrist"), stand_factory, np.random.default_rng()
+        )
+    with pytest.raises(ValueError, match="regular expression"):
+        EnvCfg(residual_joints="(hip")
