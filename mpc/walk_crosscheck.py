@@ -22,9 +22,9 @@ double support, 0.63-3.01 s):
   of the walk: ours 3.4 cm behind placo;
 * lateral sway (half the CoM change between consecutive single supports): ours 1.25 cm, placo
   2.13 cm, both towards the stance foot at every step; body roll/pitch of ours at most 2.2 deg;
-* ZMP margin inside the planned support polygon: ours -6e-11 m, i.e. 0 (its CoP is a convex combination of
-  the stance corners), placo 1.3 cm (its ``zmp_margin`` of 1 cm, inside a sole rectangle narrower than
-  our corners).
+* ZMP margin inside the planned support polygon: ours -6e-11 m, i.e. 0 (its CoP is a convex
+  combination of the stance corners, at the sole edge), placo 1.3 cm (its ``zmp_margin`` of 1 cm,
+  inside a sole rectangle narrower than our corners).
 
 Why they differ:
 
@@ -34,8 +34,8 @@ Why they differ:
    CoM RMS difference 15 cm). In the full controller the capture-point footholds regulate the
    lateral divergent component of motion instead; here footsteps are given, so only the MPC's
    horizon can. :func:`crosscheck_mpc_config` therefore uses 20 x 0.04 s = 0.8 s (more than a stride).
-   The RMS difference falls with the horizon: 5.6 cm (12 steps), 3.5 (18), 2.6 (20), 1.95 (25); placo
-   plans the whole walk at once.
+   The RMS difference falls with the horizon: 5.6 cm (12 MPC steps), 3.5 (18), 2.6 (20), 1.95 (25);
+   placo plans the whole walk at once.
 2. *Cost.* placo's QP pulls the ZMP to the foot centres (``zmp_reference_weight``), so its LIPM
    swings the CoM well over each foot and its ZMP reaches the sole centre (y = +-0.12 m). Our MPC
    tracks the straight mean CoM path at the mean velocity; the CoP is only constrained to the
@@ -290,8 +290,13 @@ class WalkTrajectory(NamedTuple):
 
 
 def crosscheck_mpc_config(robot: Robot, **overrides: object) -> MPCConfig:
-    """``MPCConfig.for_robot`` (biped horizon 10 x 0.04 s, :data:`BIPED_STATE_WEIGHTS`) with ``f_max`` = m g per
-    contact point, so that two sole corners can carry a single support with the CoP at the sole edge."""
+    """``MPCConfig.for_robot`` (biped: dt 0.04 s, :data:`BIPED_STATE_WEIGHTS`) with a 20-step (0.8 s) horizon and
+    ``f_max`` = m g per contact point; keyword ``overrides`` win.
+
+    The horizon covers more than a stride, which a fixed footstep plan needs (the default 10 steps fall,
+    see the module docstring); ``f_max`` lets two sole corners carry a single support with the CoP at
+    the sole's edge (as the G1 classical controller's config does).
+    """
     defaults: dict = {"f_max": robot.mass * 9.81, "horizon": 20}
     return MPCConfig.for_robot(robot, **{**defaults, **overrides})
 
