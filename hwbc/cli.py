@@ -144,9 +144,15 @@ TRAIN_BASES = {"classical": "full_rate_classical_factory", "classical_100hz": "r
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from rl_residual import train
+    from rl_residual import EnvCfg, train
     from rl_residual.core import classical_base
 
+    env_cfg = None
+    if args.env_cfg is not None:
+        try:
+            env_cfg = EnvCfg.from_dict(json.loads(args.env_cfg.read_text()))
+        except (OSError, ValueError) as e:
+            raise SystemExit(f"hwbc train: cannot use --env-cfg {args.env_cfg}: {e}") from e
     result = train(
         args.robot,
         mode=args.mode,
@@ -157,6 +163,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         resume=args.resume,
         seed=args.seed,
         classical_factory=classical_base(TRAIN_BASES[args.base]) if args.mode == "hybrid" else None,
+        env_cfg=env_cfg,
     )
     print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
     print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
@@ -279,6 +286,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("runs/train"), help="run folder (checkpoints, TensorBoard, export)")
     p.add_argument("--resume", type=Path, default=None, help="checkpoint to continue from")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--env-cfg",
+        type=Path,
+        default=None,
+        metavar="JSON",
+        help="environment config (a run's env_cfg.json; missing keys = defaults); default: the robot's",
+    )
     p.add_argument(
         "--base",
         choices=tuple(TRAIN_BASES),

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 
 __all__ = [
     "CLASSICAL_OBS_SOURCES",
@@ -78,6 +78,22 @@ REWARD_TERMS = (
     "foot_slip",
     "termination",
 )
+
+
+def _tuples(x: object) -> object:
+    """JSON lists -> tuples, recursively (the configs are frozen and hold tuples)."""
+    return tuple(_tuples(v) for v in x) if isinstance(x, list) else x
+
+
+def _dataclass_from_dict(cls: type, d: dict, convert: bool = True) -> object:
+    names = {f.name for f in fields(cls)}
+    unknown = sorted(set(d) - names)
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} keys {unknown}; known: {', '.join(sorted(names))}")
+    try:
+        return cls(**{k: _tuples(v) if convert else v for k, v in d.items()})
+    except TypeError as e:
+        raise ValueError(f"invalid {cls.__name__}: {e}") from e
 
 
 def validate_mode(mode: str) -> str:
@@ -379,6 +395,24 @@ class EnvCfg:
     def to_dict(self) -> dict:
         """Plain dict (dumped by the rsl_rl logger, written next to checkpoints)."""
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> EnvCfg:
+        """Inverse of :meth:`to_dict` (e.g. a run's ``env_cfg.json``); missing keys keep the defaults.
+
+        Raises:
+            ValueError: unknown keys (at any level) or invalid values.
+        """
+        nested = {"commands": CommandCfg, "domain_rand": DomainRandCfg, "rewards": RewardCfg}
+        kwargs = {}
+        for key, value in d.items():
+            if key in ("policy_terms", "critic_terms"):
+                kwargs[key] = obs_terms_from_dicts(value)
+            elif key in nested:
+                kwargs[key] = _dataclass_from_dict(nested[key], value)
+            else:
+                kwargs[key] = _tuples(value)
+        return _dataclass_from_dict(cls, kwargs, convert=False)
 
     @classmethod
     def for_robot(cls, name: str) -> EnvCfg:

@@ -294,3 +294,19 @@ def test_residual_joints_mask_the_action(go2):
         )
     with pytest.raises(ValueError, match="regular expression"):
         EnvCfg(residual_joints="(hip")
+
+
+def test_env_cfg_json_round_trip(tmp_path):
+    import json
+
+    for name in ("go2", "g1"):
+        cfg = EnvCfg.for_robot(name)
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps(cfg.to_dict()))
+        assert EnvCfg.from_dict(json.loads(path.read_text())) == cfg
+    sharp = EnvCfg.from_dict({"rewards": {"tracking_sigma": 0.05}, "residual_kp": 10.0})
+    assert sharp.rewards.tracking_sigma == 0.05 and sharp.residual_kp == 10.0 and sharp.commands == CommandCfg()
+    with pytest.raises(ValueError, match="unknown RewardCfg keys"):
+        EnvCfg.from_dict({"rewards": {"sigma": 1.0}})
+    with pytest.raises(ValueError, match="unknown EnvCfg keys"):
+        EnvCfg.from_dict({"action_scaling": 1.0})
