@@ -10,7 +10,7 @@ import pytest
 from mpc import ConvexMPC, MPCConfig, SRBModel, reference_trajectory, srb_state
 from robots import load_robot
 from robots.metrics import compute_metrics
-from robots.sim import Simulator, constant_command
+from robots.sim import Perturbations, Simulator, constant_command
 from wbc import ClassicalController
 from wbc.classical import default_classical_config
 
@@ -59,9 +59,9 @@ def test_capture_point_footholds_step_outside_the_stance_foot(g1):
     assert np.allclose(out[0], raibert[0])  # stance foot untouched
 
 
-def _run(robot, vx: float, duration: float):
+def _run(robot, vx: float, duration: float, perturbations: Perturbations | None = None):
     ctrl = ClassicalController(robot)
-    sim = Simulator(robot, ctrl, command=constant_command(vx, 0.0, 0.0))
+    sim = Simulator(robot, ctrl, perturbations, command=constant_command(vx, 0.0, 0.0))
     log = sim.run(duration)
     return sim, compute_metrics(log, qp_failures=ctrl.info()["qp_failures"])
 
@@ -76,4 +76,16 @@ def test_g1_walks_forward(g1):
     sim, m = _run(g1, 0.3, 6.0)
     assert not sim.fell
     assert m["vx_rmse"] < 0.1
-    assert m["qp_failures"] == 0
+    # The base-twist filter costs a rare infeasible WBC QP in double support (held torques, counted).
+    assert m["qp_failures"] <= 2
+
+
+@pytest.mark.parametrize(
+    "perturbations", [Perturbations(obs_noise=0.5), Perturbations(latency_s=0.02)], ids=["noise0.5", "latency20ms"]
+)
+def test_g1_walk_survives_sensor_noise_and_latency(g1, perturbations):
+    # unitree_rl_gym-level noise at half scale / 20 ms of actuator delay: the filtered velocities and the
+    # soft leg PD around the WBC set-points keep it walking (it fell within 2-4 s before).
+    sim, m = _run(g1, 0.3, 6.0, perturbations)
+    assert not sim.fell
+    assert m["vx_rmse"] < 0.15

@@ -68,9 +68,14 @@ class ClassicalConfig:
             down yet keeps swinging down at ``late_contact_speed`` for up to ``late_contact_window`` s.
             Without it the swing task drags a foot that already stands on the ground (and the QP
             trades the stance forces for it), or the contact task holds a foot in the air.
-        velocity_filter_hz: cutoff [Hz] of a first-order low-pass on the measured base and joint
-            velocities before the MPC and WBC use them (a minimal state estimator: white velocity noise
-            enters the task-space feedback of a 29-DoF chain otherwise); ``None`` = no filter.
+        velocity_filter_hz: cutoff [Hz] of a first-order low-pass on the measured joint velocities before
+            the MPC and WBC use them (a minimal state estimator: white velocity noise enters the
+            task-space feedback of a 29-DoF chain otherwise); ``None`` = no filter.
+        base_velocity_filter_hz: the same for the measured base twist (body frame) [Hz].
+        velocity_filter_predict: the filters predict the velocities with the WBC's accelerations of the
+            previous period before they correct them with the measurement (a steady-state Kalman
+            filter on ``v_dot = a``): the estimate follows the commanded motion without the lag of a
+            plain low-pass, so the cutoff can be much lower.
         mpc, wbc, footstep, swing: component configs.
     """
 
@@ -96,6 +101,8 @@ class ClassicalConfig:
     max_command_accel: tuple[float, float, float] | None = None
     max_step_length: float = 0.35
     velocity_filter_hz: float | None = None
+    base_velocity_filter_hz: float | None = None
+    velocity_filter_predict: bool = False
     mpc: MPCConfig = field(default_factory=MPCConfig)
     wbc: WBCConfig = field(default_factory=WBCConfig)
     footstep: FootstepConfig = field(default_factory=FootstepConfig)
@@ -106,8 +113,10 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
-        if self.velocity_filter_hz is not None and not self.velocity_filter_hz > 0.0:
-            raise ValueError(f"velocity_filter_hz must be positive (or None), got {self.velocity_filter_hz}")
+        for name in ("velocity_filter_hz", "base_velocity_filter_hz"):
+            hz = getattr(self, name)
+            if hz is not None and not hz > 0.0:
+                raise ValueError(f"{name} must be positive (or None), got {hz}")
 
 
 def default_classical_config(robot: Robot, gait: str | None = None, **overrides: object) -> ClassicalConfig:
@@ -141,10 +150,23 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
             foothold="capture_point",
             contact_detection=True,
             max_command_accel=(0.5, 0.5, 1.0),
-            kp_stance=None,
-            kd_stance=None,
-            kp_swing=None,
-            kd_swing=None,
+            # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the
+            # set-points come from a measured state that is noisy and, behind actuator latency, stale, and
+            # stiff gains feed both straight to the motors; the WBC torques carry the motion (the Go2
+            # uses 5/1 for the same reason). Swing legs at 30 survive 20 ms of latency, 50 do not.
+            kp_stance=30.0,
+            kd_stance=2.0,
+            kp_swing=30.0,
+            kd_swing=1.0,
+            # Model-predicted velocity filters (v_dot = the WBC's a): they remove most of the joint and
+            # base velocity noise without the lag of a plain low-pass (nominal vx RMSE 0.18 m/s at 15 Hz).
+            # A push is not in the prediction: at 5 Hz the joint filter lags it and a 100 N push topples.
+            # The base-twist filter is what lets it survive 20 ms of latency and 100 N pushes both ways;
+            # its price is a rare infeasible WBC QP in double support (~1 per 20 s of walking, counted,
+            # previous torques held).
+            velocity_filter_hz=10.0,
+            base_velocity_filter_hz=5.0,
+            velocity_filter_predict=True,
         )
     else:
         cfg = ClassicalConfig(
@@ -232,7 +254,8 @@ class ClassicalController:
         self._early = np.zeros(n_feet, dtype=bool)
         self._late = np.zeros(n_feet, dtype=bool)
         self._cmd_filtered = np.zeros(3)
-        self._qd_filtered: np.ndarray | None = None
+        self._v_filtered: np.ndarray | None = None  # (nv,) filtered base twist (body) and joint velocities
+        self._a_wbc = np.zeros(self.robot.model.nv)  # (nv,) WBC accelerations of the last period
         self._f_mpc = None
         self._last_cmd: JointCommand | None = None
         self._k = 0
@@ -259,14 +282,32 @@ class ClassicalController:
 
     # ------------------------------------------------------------------ control
     def _filter_velocities(self, state: RobotState) -> RobotState:
-        """A copy of ``state`` with low-passed joint velocities."""
-        tau = 1.0 / (2.0 * np.pi * self.config.velocity_filter_hz)
-        alpha = self.control_dt / (self.control_dt + tau)
-        if self._qd_filtered is None:
-            self._qd_filtered = state.qd_joints.copy()
+        """A copy of ``state`` with low-passed joint velocities and/or base twist (predicted with the WBC's
+        accelerations first when ``config.velocity_filter_predict``)."""
+        cfg, dt, nj = self.config, self.control_dt, self.robot.nj
+        v_meas = np.concatenate([state.v_base_body, state.w_base_body, state.qd_joints])
+        if self._v_filtered is None:
+            self._v_filtered = v_meas
         else:
-            self._qd_filtered = self._qd_filtered + alpha * (state.qd_joints - self._qd_filtered)
-        return replace(state, qd_joints=self._qd_filtered)
+            # Pinocchio's free-flyer a is the time derivative of the body-frame twist: v_dot = a.
+            v_pred = self._v_filtered + self._a_wbc * dt if cfg.velocity_filter_predict else self._v_filtered
+            alpha = np.ones_like(v_meas)  # 1: no filter
+            for sl, hz in ((slice(0, 6), cfg.base_velocity_filter_hz), (slice(6, 6 + nj), cfg.velocity_filter_hz)):
+                if hz is not None:
+                    alpha[sl] = dt / (dt + 1.0 / (2.0 * np.pi * hz))
+            self._v_filtered = v_pred + alpha * (v_meas - v_pred)
+        v = self._v_filtered
+        if cfg.base_velocity_filter_hz is None:
+            return replace(state, qd_joints=v[6:].copy())
+        R = state.R_world_base
+        return replace(
+            state,
+            v_base_body=v[:3].copy(),
+            w_base_body=v[3:6].copy(),
+            v_base_world=R @ v[:3],
+            w_base_world=R @ v[3:6],
+            qd_joints=v[6:].copy(),
+        )
 
     def _contact_now(self, tg: float) -> np.ndarray:
         return self.scheduler.contact_state(tg) | self._holding
@@ -277,7 +318,7 @@ class ClassicalController:
         if not state.is_finite():
             self.wbc_failures += 1
             return self._fallback(state)
-        if cfg.velocity_filter_hz is not None:
+        if cfg.velocity_filter_hz is not None or cfg.base_velocity_filter_hz is not None:
             state = self._filter_velocities(state)
         q, v = state.q_pin(), state.v_pin()
         cmd = np.asarray(state.command, dtype=float)
@@ -397,6 +438,7 @@ class ClassicalController:
         sol = self.wbc.solve(q, v, ref)
         if not sol.success:
             self.wbc_failures += 1
+        self._a_wbc = sol.a
         kp, kd = self._gains(contact)
         out = JointCommand(sol.q_des, sol.qd_des, sol.tau, kp, kd)
         self._last_cmd = out

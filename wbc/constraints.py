@@ -155,9 +155,7 @@ class FrictionPyramid(Constraint):
             raise ValueError(f"need 0 <= f_min <= f_max, got f_min={f_min}, f_max={f_max}")
         self.mu, self.f_min, self.f_max = float(mu), float(f_min), float(f_max)
         mu = self.mu
-        self._face = np.array(
-            [[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu], [0.0, 0.0, 1.0]]
-        )
+        self._face = np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu], [0.0, 0.0, 1.0]])
         self._l = np.array([-np.inf, -np.inf, -np.inf, -np.inf, self.f_min])
         self._u = np.array([0.0, 0.0, 0.0, 0.0, self.f_max])
         self._cache: dict[tuple[int, int], InequalityTerm] = {}

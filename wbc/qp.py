@@ -94,9 +94,7 @@ def kkt_residuals(problem: QPProblem, x: np.ndarray, y: np.ndarray, z: np.ndarra
     return KKTResiduals(float(np.max(np.abs(dual), initial=0.0)), primal, comp)
 
 
-def build_qp(
-    tasks: list[Task], constraints: list[Constraint], state: WBCState, contacts: ContactSet
-) -> QPProblem:
+def build_qp(tasks: list[Task], constraints: list[Constraint], state: WBCState, contacts: ContactSet) -> QPProblem:
     """Sum the weighted tasks into (H, g) and stack the constraints, for x = [a (nv), f (3 ns)].
 
     ``H = sum_i w_i A_i^T A_i`` and ``g = -sum_i w_i A_i^T b_i`` per block (tasks never couple a and f).
@@ -167,7 +165,14 @@ class QPResult:
 
 
 def _finished(
-    problem: QPProblem, x, y, z, ok: bool, status: str, iters: int, t: float,
+    problem: QPProblem,
+    x,
+    y,
+    z,
+    ok: bool,
+    status: str,
+    iters: int,
+    t: float,
     residuals: tuple[float, float] | None = None,
 ) -> QPResult:
     """Wrap a backend's output; residuals (primal, dual) are computed here unless the backend gave them."""
@@ -258,8 +263,17 @@ class ProxQPSolver(QPSolver):
         else:
             # Do not warm-start the next solve from a failed iterate.
             self._cache.pop(dims, None)
-        return _finished(problem, res.x.copy(), res.y.copy(), res.z.copy(), ok, info.status.name, int(info.iter), t,
-                         (info.pri_res, info.dua_res))
+        return _finished(
+            problem,
+            res.x.copy(),
+            res.y.copy(),
+            res.z.copy(),
+            ok,
+            info.status.name,
+            int(info.iter),
+            t,
+            (info.pri_res, info.dua_res),
+        )
 
 
 _QPSOLVERS_TIGHT: dict[str, dict] = {
@@ -281,9 +295,7 @@ class QpsolversSolver(QPSolver):
         import qpsolvers
 
         if name not in qpsolvers.available_solvers:
-            raise ValueError(
-                f"unknown QP solver {name!r}; available: {available_solvers()}"
-            )
+            raise ValueError(f"unknown QP solver {name!r}; available: {available_solvers()}")
         self._qpsolvers = qpsolvers
         self.name = name
         self.settings = {**_QPSOLVERS_TIGHT.get(name, {}), **settings}
@@ -294,14 +306,21 @@ class QpsolversSolver(QPSolver):
         G = np.vstack([C[up], -C[lo]])
         h = np.concatenate([u[up], -l[lo]])
         qps = self._qpsolvers
-        qp = qps.Problem(H, g, G if G.shape[0] else None, h if G.shape[0] else None,
-                         A if A.shape[0] else None, b if A.shape[0] else None)
+        qp = qps.Problem(
+            H,
+            g,
+            G if G.shape[0] else None,
+            h if G.shape[0] else None,
+            A if A.shape[0] else None,
+            b if A.shape[0] else None,
+        )
         t0 = time.perf_counter()
         try:
             sol = qps.solve_problem(qp, solver=self.name, **self.settings)
         except Exception as exc:
-            return _finished(problem, None, None, None, False, f"{self.name} error: {exc}", -1,
-                             time.perf_counter() - t0)
+            return _finished(
+                problem, None, None, None, False, f"{self.name} error: {exc}", -1, time.perf_counter() - t0
+            )
         t = time.perf_counter() - t0
         z = None
         if sol.z is not None and G.shape[0]:

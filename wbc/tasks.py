@@ -212,9 +212,7 @@ class FrameTask(Task):
             parts.append(self.a_ref_world + self.kp * e_p + self.kd * (self.v_ref_world - vel[:3]) - drift[:3])
         if self.mode != "position":
             e_R = pin.log3(self.R_ref_world @ state.frame_rotation(fid).T)
-            parts.append(
-                self.dw_ref_world + self.kp_rot * e_R + self.kd_rot * (self.w_ref_world - vel[3:]) - drift[3:]
-            )
+            parts.append(self.dw_ref_world + self.kp_rot * e_R + self.kd_rot * (self.w_ref_world - vel[3:]) - drift[3:])
         b = parts[0] if len(parts) == 1 else np.concatenate(parts)
         return J, b
 
@@ -245,9 +243,7 @@ class PostureTask(Task):
     ``joint_weights`` (nj,) >= 0 multiplies each row's squared error (e.g. larger on G1 arms/waist).
     """
 
-    def __init__(
-        self, nv: int, kp: float, kd: float, weight: float, joint_weights: np.ndarray | None = None
-    ) -> None:
+    def __init__(self, nv: int, kp: float, kd: float, weight: float, joint_weights: np.ndarray | None = None) -> None:
         super().__init__(weight)
         nj = nv - 6
         self.kp, self.kd = float(kp), float(kd)

@@ -97,9 +97,25 @@ class WBCConfig:
             raise ValueError(f"dt must be > 0, got {self.dt}")
         if self.position_task not in ("base", "com"):
             raise ValueError(f"position_task must be 'base' or 'com', got {self.position_task!r}")
-        for name in ("kp_base", "kd_base", "w_base", "kp_base_rot", "kd_base_rot", "w_base_rot", "kp_swing",
-                     "kd_swing", "w_swing", "w_force", "kp_posture", "kd_posture", "w_posture", "w_acc_reg",
-                     "w_force_reg", "contact_kd", "tau_limit_scale"):
+        for name in (
+            "kp_base",
+            "kd_base",
+            "w_base",
+            "kp_base_rot",
+            "kd_base_rot",
+            "w_base_rot",
+            "kp_swing",
+            "kd_swing",
+            "w_swing",
+            "w_force",
+            "kp_posture",
+            "kd_posture",
+            "w_posture",
+            "w_acc_reg",
+            "w_force_reg",
+            "contact_kd",
+            "tau_limit_scale",
+        ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.w_acc_reg > 0.0 or not self.w_force_reg > 0.0:
@@ -145,7 +161,10 @@ class WBCReference:
 
     @classmethod
     def standing(
-        cls, robot: Robot, q: np.ndarray | None = None, stance: np.ndarray | None = None,
+        cls,
+        robot: Robot,
+        q: np.ndarray | None = None,
+        stance: np.ndarray | None = None,
         position_task: Literal["base", "com"] = "base",
     ) -> WBCReference:
         """Hold the pose q (default ``robot.q_nominal``) on the stance points (default: all), with reference
@@ -242,8 +261,8 @@ class WholeBodyController:
         self.nv, self.nq, self.nj = model.nv, model.nq, model.nv - 6
         self.nc = len(robot.contact_frame_ids)
         self.state = WBCState(model)
-        self.solver = make_solver(cfg.solver) if solver is None else (
-            make_solver(solver) if isinstance(solver, str) else solver
+        self.solver = (
+            make_solver(cfg.solver) if solver is None else (make_solver(solver) if isinstance(solver, str) else solver)
         )
         self.tau_max = np.asarray(robot.limits.tau_max, dtype=float) * cfg.tau_limit_scale
         self.base_frame_id = model.getFrameId(robot.config.base_link)
@@ -255,8 +274,9 @@ class WholeBodyController:
             self.position_task: Task = ComTask(cfg.kp_base, cfg.kd_base, cfg.w_base)
         else:
             self.position_task = FrameTask(self.base_frame_id, "position", cfg.kp_base, cfg.kd_base, cfg.w_base)
-        self.orientation_task = FrameTask(self.base_frame_id, "orientation", cfg.kp_base_rot, cfg.kd_base_rot,
-                                          cfg.w_base_rot)
+        self.orientation_task = FrameTask(
+            self.base_frame_id, "orientation", cfg.kp_base_rot, cfg.kd_base_rot, cfg.w_base_rot
+        )
         self.swing_tasks = [
             FrameTask(fid, "pose" if surf else "position", cfg.kp_swing, cfg.kd_swing, cfg.w_swing)
             for fid, surf in zip(self.swing_frame_ids, self._swing_is_surface, strict=True)
@@ -277,11 +297,19 @@ class WholeBodyController:
         nfeet = len(self.swing_frame_ids)
         # (field, shape, may be None), stance first.
         self._reference_fields: tuple[tuple[str, tuple[int, ...], bool], ...] = (
-            ("stance", (self.nc,), False), ("p_base_world", (3,), False), ("v_base_world", (3,), False),
-            ("a_base_world", (3,), False), ("R_base_world", (3, 3), False), ("w_base_world", (3,), False),
-            ("dw_base_world", (3,), False), ("q_joints", (self.nj,), False), ("p_swing_world", (nfeet, 3), False),
-            ("v_swing_world", (nfeet, 3), True), ("a_swing_world", (nfeet, 3), True),
-            ("R_swing_world", (nfeet, 3, 3), True), ("f_world", (self.nc, 3), False),
+            ("stance", (self.nc,), False),
+            ("p_base_world", (3,), False),
+            ("v_base_world", (3,), False),
+            ("a_base_world", (3,), False),
+            ("R_base_world", (3, 3), False),
+            ("w_base_world", (3,), False),
+            ("dw_base_world", (3,), False),
+            ("q_joints", (self.nj,), False),
+            ("p_swing_world", (nfeet, 3), False),
+            ("v_swing_world", (nfeet, 3), True),
+            ("a_swing_world", (nfeet, 3), True),
+            ("R_swing_world", (nfeet, 3, 3), True),
+            ("f_world", (self.nc, 3), False),
         )
         self._contact_sets: dict[bytes, ContactSet] = {}
         self._previous: WBCSolution | None = None
@@ -306,8 +334,7 @@ class WholeBodyController:
         contacts.update(state)
         ref = reference
         self.position_task.set_target(ref.p_base_world, ref.v_base_world, ref.a_base_world)
-        self.orientation_task.set_target(R_world=ref.R_base_world, w_world=ref.w_base_world,
-                                         dw_world=ref.dw_base_world)
+        self.orientation_task.set_target(R_world=ref.R_base_world, w_world=ref.w_base_world, dw_world=ref.dw_base_world)
         tasks: list[Task] = [self.position_task, self.orientation_task]
         zeros = np.zeros(3)
         for foot in contacts.swing_feet:
@@ -319,7 +346,9 @@ class WholeBodyController:
                 ref.p_swing_world[foot],
                 zeros if ref.v_swing_world is None else ref.v_swing_world[foot],
                 zeros if ref.a_swing_world is None else ref.a_swing_world[foot],
-                R, zeros, zeros,
+                R,
+                zeros,
+                zeros,
             )
             tasks.append(task)
         self.posture_task.set_target(ref.q_joints)
@@ -373,10 +402,16 @@ class WholeBodyController:
         f_world[contacts.stance_idx] = f.reshape(-1, 3)
         dt = self.config.dt
         qd, a_j = v[6:], a[6:]
+        q_des, qd_des = q[7:] + qd * dt + 0.5 * a_j * dt * dt, qd + a_j * dt
         return WBCSolution(
-            a=a.copy(), f_world=f_world, tau=tau,
-            q_des=q[7:] + qd * dt + 0.5 * a_j * dt * dt, qd_des=qd + a_j * dt,
-            success=True, status=status, solve_time=0.0,
+            a=a.copy(),
+            f_world=f_world,
+            tau=tau,
+            q_des=q_des,
+            qd_des=qd_des,
+            success=True,
+            status=status,
+            solve_time=0.0,
         )
 
     def _check_inputs(self, q: np.ndarray, v: np.ndarray, ref: WBCReference) -> str:
@@ -400,14 +435,22 @@ class WholeBodyController:
             if name != "stance":
                 total += value.sum()
         if not math.isfinite(total):
-            bad = [n for n, _, _ in self._reference_fields[1:] if getattr(ref, n) is not None
-                   and not _finite(np.asarray(getattr(ref, n), dtype=float))]
+            bad = [
+                n
+                for n, _, _ in self._reference_fields[1:]
+                if getattr(ref, n) is not None and not _finite(np.asarray(getattr(ref, n), dtype=float))
+            ]
             return f"reference {', '.join(bad) or 'fields'} contain NaN or inf"
         return ""
 
     def _fallback(
-        self, q: np.ndarray, v: np.ndarray, status: str, t0: float,
-        problem: QPProblem | None = None, result: QPResult | None = None,
+        self,
+        q: np.ndarray,
+        v: np.ndarray,
+        status: str,
+        t0: float,
+        problem: QPProblem | None = None,
+        result: QPResult | None = None,
     ) -> WBCSolution:
         """Previous solution's torques, else zero-acceleration static torques, clipped; joint set-points
         hold the current joint positions (or the previous set-points when the state is unusable)."""
@@ -428,8 +471,16 @@ class WholeBodyController:
         else:
             q_des, qd_des = self.robot.q_nominal[7:].copy(), np.zeros(self.nj)
         sol = WBCSolution(
-            a=np.zeros(self.nv), f_world=f_world, tau=tau, q_des=q_des, qd_des=qd_des,
-            success=False, status=status, solve_time=time.perf_counter() - t0, problem=problem, qp=result,
+            a=np.zeros(self.nv),
+            f_world=f_world,
+            tau=tau,
+            q_des=q_des,
+            qd_des=qd_des,
+            success=False,
+            status=status,
+            solve_time=time.perf_counter() - t0,
+            problem=problem,
+            qp=result,
         )
         if result is not None:
             sol.qp_time, sol.iterations = result.solve_time, result.iterations
