@@ -123,10 +123,14 @@ def test_policy_controller_in_the_harness_equals_the_env(go2, run, factory):
     # The same exported policy driving the training env and the harness gives the same motion:
     # the controller builds the observation exactly as the env does, also when the classical
     # controller runs faster than the policy.
-    cfg = EnvCfg(
-        domain_rand=DomainRandCfg.nominal(), commands=CommandCfg.fixed(), init_joint_noise=0.0, init_base_vel=0.0
-    )
     policy = load_policy(run.onnx)
+    # The policy's own action settings (Go2: residual_kp), nominal physics.
+    cfg = policy.meta.env_cfg(
+        EnvCfg(
+            domain_rand=DomainRandCfg.nominal(), commands=CommandCfg.fixed(), init_joint_noise=0.0, init_base_vel=0.0
+        )
+    )
+    assert cfg.residual_kp == EnvCfg.for_robot("go2").residual_kp
     core = ResidualEnvCore(go2, "hybrid", cfg, factory, np.random.default_rng(0))
     obs, _ = core.reset()
     controller = ResidualPolicyController(go2, run.onnx, factory)
