@@ -49,8 +49,9 @@ def test_capture_point_footholds_step_outside_the_stance_foot(g1):
     contact = np.array([True, False])  # right foot in swing
     raibert = np.zeros((2, 3))
     v = np.array([0.0, -0.15, 0.0])  # moving toward the swing side
-    out = ctrl._capture_point_footholds(raibert, x0[3:6], v, np.zeros(3), 0.0, 0.0, np.array([1.0, 0.2]), contact,
-                                        p_contact)
+    out = ctrl._capture_point_footholds(
+        raibert, x0[3:6], v, np.zeros(3), 0.0, 0.0, np.array([1.0, 0.2]), contact, p_contact
+    )
     u_left = p_contact[np.asarray(g1.contact_foot_index) == 0].mean(axis=0)
     width = u_left[1] - out[1, 1]
     cfg = ctrl.config

@@ -38,8 +38,9 @@ def controllers() -> dict[str, WholeBodyController]:
 
 def random_state(robot, rng: np.random.Generator, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
     """A configuration near the nominal pose and a random velocity (base 0.2 m/s, joints 0.5 rad/s)."""
-    dq = np.concatenate([0.02 * rng.standard_normal(3), 0.05 * rng.standard_normal(3),
-                         0.05 * rng.standard_normal(robot.nj)])
+    dq = np.concatenate(
+        [0.02 * rng.standard_normal(3), 0.05 * rng.standard_normal(3), 0.05 * rng.standard_normal(robot.nj)]
+    )
     q = pin.integrate(robot.model, robot.q_nominal, scale * dq)
     v = scale * np.concatenate([0.2 * rng.standard_normal(6), 0.5 * rng.standard_normal(robot.nj)])
     return q, v
@@ -314,8 +315,15 @@ def test_com_position_task_holds_the_com() -> None:
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{"dt": 0.0}, {"mu": -1.0}, {"f_min": 5.0, "f_max": 1.0}, {"w_posture": -1.0},
-               {"position_task": "hips"}, {"w_acc_reg": 0.0}]
+    "kwargs",
+    [
+        {"dt": 0.0},
+        {"mu": -1.0},
+        {"f_min": 5.0, "f_max": 1.0},
+        {"w_posture": -1.0},
+        {"position_task": "hips"},
+        {"w_acc_reg": 0.0},
+    ],
 )
 def test_config_is_validated(kwargs: dict) -> None:
     with pytest.raises(ValueError):

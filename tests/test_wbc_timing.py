@@ -69,7 +69,9 @@ def run_loop(robot_name: str, gait: str, solver: str) -> tuple[np.ndarray, int, 
 def test_solve_time(robot_name: str, gait: str, solver: str) -> None:
     times, fails, dims = run_loop(robot_name, gait, solver)
     median, p99 = np.median(times) * 1e6, np.percentile(times, 99) * 1e6
-    print(f"\n{robot_name} {gait} {solver}: QP (n, n_eq, n_in) = {dims}, median {median:.0f} us, "
-          f"p99 {p99:.0f} us, failures {fails}/{len(times)}")
+    print(
+        f"\n{robot_name} {gait} {solver}: QP (n, n_eq, n_in) = {dims}, median {median:.0f} us, "
+        f"p99 {p99:.0f} us, failures {fails}/{len(times)}"
+    )
     assert fails == 0
     assert median < 1500.0
