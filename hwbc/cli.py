@@ -296,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--base",
         choices=tuple(TRAIN_BASES),
-        default="classical_100hz",
+        default="classical",
         help="hybrid: the classical controller under the residual (classical = the comparison's full-rate "
         "row; classical_100hz = Go2 WBC at 100 Hz, ~2x faster to train)",
     )

@@ -35,7 +35,7 @@ def _classical_rl_rate(robot: Robot, **_: object):
     from rl_residual.core import rl_classical_factory
 
     if robot.config.name == "g1":
-        raise ValueError("classical_100hz is the Go2 hybrid's base; the G1 hybrid runs on the default 'classical'")
+        raise ValueError("classical_100hz is a Go2 training base (WBC 100 Hz); the G1 walk needs 'classical'")
     controller = rl_classical_factory(robot)
     controller.name = "classical_100hz"
     return controller
@@ -75,7 +75,7 @@ def _external(robot: Robot, **options: object):
 CONTROLLERS: dict[str, Callable] = {
     "stand": _stand,
     "classical": _classical,
-    # The hybrid's base: the classical controller at the rates used under RL (WBC 100 Hz, MPC 33 Hz).
+    # A faster base for training residuals: the classical controller at WBC 100 Hz, MPC 33 Hz.
     "classical_100hz": _classical_rl_rate,
     "hybrid": _policy_controller("hybrid"),
     "pure_rl": _policy_controller("pure_rl"),

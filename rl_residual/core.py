@@ -65,7 +65,8 @@ def stand_factory(robot: Robot) -> Controller:
 
 
 def rl_classical_factory(robot: Robot) -> Controller:
-    """``wbc.ClassicalController`` at the rates used under RL.
+    """``wbc.ClassicalController`` at the faster training rates (``hwbc train --base classical_100hz``;
+    the default of :class:`~rl_residual.vec_env.ResidualVecEnv` when no factory is given).
 
     Go2: WBC 100 Hz, MPC 33 Hz (dt 0.03 s). The default 250 Hz WBC costs ~10x the physics in the
     training loop (see ``benchmarks/env_throughput.py``); at 100 Hz the Go2 trot keeps the same tracking
