@@ -229,6 +229,11 @@ class ClassicalController:
                 is_leg[j] = True
                 self._leg_joint_foot[j] = foot
         self._is_leg = is_leg
+        # (nv,) gains of the velocity filters (1: unfiltered): base twist, then joints.
+        self._v_alpha = np.ones(robot.model.nv)
+        for sl, hz in ((slice(0, 6), cfg.base_velocity_filter_hz), (slice(6, None), cfg.velocity_filter_hz)):
+            if hz is not None:
+                self._v_alpha[sl] = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
         self.reset_counters()
 
     # ------------------------------------------------------------------ protocol
@@ -284,18 +289,14 @@ class ClassicalController:
     def _filter_velocities(self, state: RobotState) -> RobotState:
         """A copy of ``state`` with low-passed joint velocities and/or base twist (predicted with the WBC's
         accelerations first when ``config.velocity_filter_predict``)."""
-        cfg, dt, nj = self.config, self.control_dt, self.robot.nj
+        cfg, dt = self.config, self.control_dt
         v_meas = np.concatenate([state.v_base_body, state.w_base_body, state.qd_joints])
         if self._v_filtered is None:
             self._v_filtered = v_meas
         else:
             # Pinocchio's free-flyer a is the time derivative of the body-frame twist: v_dot = a.
             v_pred = self._v_filtered + self._a_wbc * dt if cfg.velocity_filter_predict else self._v_filtered
-            alpha = np.ones_like(v_meas)  # 1: no filter
-            for sl, hz in ((slice(0, 6), cfg.base_velocity_filter_hz), (slice(6, 6 + nj), cfg.velocity_filter_hz)):
-                if hz is not None:
-                    alpha[sl] = dt / (dt + 1.0 / (2.0 * np.pi * hz))
-            self._v_filtered = v_pred + alpha * (v_meas - v_pred)
+            self._v_filtered = v_pred + self._v_alpha * (v_meas - v_pred)
         v = self._v_filtered
         if cfg.base_velocity_filter_hz is None:
             return replace(state, qd_joints=v[6:].copy())
