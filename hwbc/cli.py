@@ -153,6 +153,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
             env_cfg = EnvCfg.from_dict(json.loads(args.env_cfg.read_text()))
         except (OSError, ValueError) as e:
             raise SystemExit(f"hwbc train: cannot use --env-cfg {args.env_cfg}: {e}") from e
+    train_cfg = None
+    if args.train_cfg is not None:
+        from rl_residual import TrainCfg
+
+        try:
+            train_cfg = TrainCfg.from_dict(json.loads(args.train_cfg.read_text()), TrainCfg.for_robot(args.robot))
+        except (OSError, ValueError) as e:
+            raise SystemExit(f"hwbc train: cannot use --train-cfg {args.train_cfg}: {e}") from e
     result = train(
         args.robot,
         mode=args.mode,
@@ -164,6 +172,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         classical_factory=classical_base(TRAIN_BASES[args.base]) if args.mode == "hybrid" else None,
         env_cfg=env_cfg,
+        train_cfg=train_cfg,
     )
     print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
     print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
@@ -292,6 +301,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="JSON",
         help="environment config (a run's env_cfg.json; missing keys = defaults); default: the robot's",
+    )
+    p.add_argument(
+        "--train-cfg",
+        type=Path,
+        default=None,
+        metavar="JSON",
+        help='PPO settings: TrainCfg field names, e.g. a run\'s ppo_cfg.json or {"entropy_coef": 0.0} '
+        "(missing keys = the robot's defaults)",
     )
     p.add_argument(
         "--base",

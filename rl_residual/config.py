@@ -492,6 +492,23 @@ class TrainCfg:
         (0.025 rad): with 0.2, the exploration noise alone makes the G1 walk fall ~2 times per 10 s."""
         return cls(init_std=0.1) if name == "g1" else cls()
 
+    def to_dict(self) -> dict:
+        """Plain-JSON form (a run's ``ppo_cfg.json``); :meth:`from_dict` reads it back."""
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict, base: TrainCfg | None = None) -> TrainCfg:
+        """A config from field names (e.g. ``{"entropy_coef": 0.0}``), the other fields from ``base``
+        (default: the defaults).
+
+        Raises:
+            ValueError: unknown keys or invalid values.
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"a TrainCfg needs a JSON object of field names, got {type(d).__name__}")
+        merged = {**asdict(base or cls()), **d}
+        return _dataclass_from_dict(cls, merged)
+
     def resolved_init_std(self, mode: str) -> float:
         if self.init_std is not None:
             return self.init_std

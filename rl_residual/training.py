@@ -237,6 +237,7 @@ def train(
         meta = PolicyMeta.from_env(robot, mode, env_cfg, env.obs_dims["policy"], env.classical_name)
         (out_dir / "env_cfg.json").write_text(json.dumps(env_cfg.to_dict(), indent=1))
         (out_dir / "train_cfg.json").write_text(json.dumps(train_cfg.to_rsl_rl(mode), indent=1))
+        (out_dir / "ppo_cfg.json").write_text(json.dumps(train_cfg.to_dict(), indent=1))
         write_meta_file(meta, out_dir)
         # rsl_rl initialises its networks from torch's global generator: fork it, so that training is
         # reproducible from `seed` without changing the caller's random state.

@@ -310,3 +310,21 @@ def test_env_cfg_json_round_trip(tmp_path):
         EnvCfg.from_dict({"rewards": {"sigma": 1.0}})
     with pytest.raises(ValueError, match="unknown EnvCfg keys"):
         EnvCfg.from_dict({"action_scaling": 1.0})
+
+
+def test_train_cfg_json_round_trip_and_overrides():
+    import json
+
+    from rl_residual import TrainCfg
+
+    g1 = TrainCfg.for_robot("g1")
+    assert TrainCfg.from_dict(json.loads(json.dumps(g1.to_dict()))) == g1
+    tuned = TrainCfg.from_dict({"entropy_coef": 0.0, "desired_kl": 0.005}, base=g1)
+    assert (tuned.entropy_coef, tuned.desired_kl, tuned.init_std) == (0.0, 0.005, g1.init_std)
+    assert tuned.to_rsl_rl("hybrid")["algorithm"]["entropy_coef"] == 0.0
+    with pytest.raises(ValueError, match="unknown TrainCfg keys"):
+        TrainCfg.from_dict({"entropy": 0.0})
+    with pytest.raises(ValueError, match="schedule"):
+        TrainCfg.from_dict({"schedule": "cosine"})
+    with pytest.raises(ValueError, match="JSON object"):
+        TrainCfg.from_dict([0.0])
