@@ -197,6 +197,22 @@ def _pure_rl_row(robot: str, controllers: list[str], args: argparse.Namespace) -
     return ["external" if c == "pure_rl" else c for c in controllers]
 
 
+def _chosen_scenarios(names: str | None, files: list[Path] | None) -> list[str] | str:
+    """``--scenarios`` / ``--scenario-file``: a file's scenarios are added to the registry and, unless
+    ``--scenarios`` names others, are the ones run."""
+    from hwbc.scenarios import load_scenarios
+
+    loaded: list[str] = []
+    for path in files or []:
+        try:
+            loaded += list(load_scenarios(path, register=True))
+        except (OSError, ValueError, TypeError) as e:
+            raise SystemExit(f"hwbc: cannot read scenario file {path}: {e}") from e
+    if names is None:
+        return loaded or "all"
+    return "all" if names == "all" else [s for s in names.split(",") if s]
+
+
 def _cmd_compare(args: argparse.Namespace) -> int:
     from hwbc.compare import compare
 
@@ -204,7 +220,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     results = compare(
         args.robot,
         controllers,
-        "all" if args.scenarios == "all" else [s for s in args.scenarios.split(",") if s],
+        _chosen_scenarios(args.scenarios, args.scenario_file),
         seeds=args.seeds,
         out_dir=args.out,
         policy=args.policy,
@@ -328,7 +344,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("robot", help=f"robot name ({robots})")
     p.add_argument("--controllers", default="classical", help=f"comma-separated ({', '.join(available_controllers())})")
-    p.add_argument("--scenarios", default="all", help=f"comma-separated or 'all' ({', '.join(available_scenarios())})")
+    p.add_argument(
+        "--scenarios",
+        default=None,
+        help=f"comma-separated or 'all' ({', '.join(available_scenarios())}); default: all, or the --scenario-file's",
+    )
+    p.add_argument(
+        "--scenario-file",
+        type=Path,
+        action="append",
+        metavar="YAML",
+        help="extra scenarios (hwbc.scenarios.load_scenarios format, e.g. examples/validation_scenarios.yaml); "
+        "repeatable",
+    )
     p.add_argument("--seeds", type=int, default=3, help="seeds per scenario and controller (0 .. n-1)")
     p.add_argument("--out", type=Path, default=Path("out/compare"), help="output folder")
     p.add_argument("--duration", type=float, default=None, metavar="S", help="override every scenario's duration")

@@ -1,6 +1,7 @@
 """Scenarios as data, and compare(): every scenario runs, result schema, determinism, parallel == serial."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -170,3 +171,27 @@ def test_compare_rejects_unknown_names(tmp_path):
         compare("go2", ["magic"], ["nominal"], seeds=1, out_dir=tmp_path)
     with pytest.raises(ValueError, match="available scenarios"):
         compare("go2", ["stand"], ["lava"], seeds=1, out_dir=tmp_path)
+
+
+def test_cli_compare_runs_a_scenario_file(tmp_path, capsys):
+    from hwbc.cli import main
+    from hwbc.scenarios import SCENARIOS
+
+    val = Path(__file__).parents[1] / "examples" / "validation_scenarios.yaml"
+    loaded = load_scenarios(val)
+    assert len(loaded) == 7 and not set(loaded) & set(available_scenarios()[:7])
+    out = tmp_path / "val"
+    args = ["compare", "go2", "--controllers", "stand", "--scenario-file", str(val), "--seeds", "1"]
+    args += ["--duration", "0.1", "--workers", "1", "--no-progress", "--out", str(out)]
+    try:
+        assert main(args) == 0
+        ran = {ep["scenario"] for ep in json.loads((out / "results.json").read_text())["episodes"]}
+        assert ran == set(loaded)  # the file's scenarios, not the built-in ones
+        bad = tmp_path / "bad.yaml"
+        bad.write_text("- {name: x, duration_s: -1}\n")
+        with pytest.raises(SystemExit, match="cannot read scenario file"):
+            main(["compare", "go2", "--scenario-file", str(bad), "--out", str(out)])
+    finally:
+        for name in loaded:
+            SCENARIOS.pop(name, None)
+    capsys.readouterr()
