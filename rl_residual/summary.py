@@ -1,6 +1,11 @@
 """Training-curve summary of a run folder: a PNG and a markdown table from its TensorBoard events.
 
 python -m rl_residual.summary RUN_DIR [--out DIR]
+python -m rl_residual.summary STAGE1_DIR:450 STAGE2_DIR:850 STAGE3_DIR --out DIR
+
+Several folders are the stages of one policy, each resumed from the previous one's last checkpoint:
+``DIR:N`` keeps that stage's iterations up to N (the checkpoint the next stage resumed from); each
+stage contributes only the iterations after the previous stage's bound.
 """
 
 from __future__ import annotations
@@ -40,22 +45,53 @@ def _scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     return out
 
 
-def summarize_run(run_dir: str | Path, out_dir: str | Path | None = None, window: int = 20) -> dict:
+def _parse_stage(stage: str | Path | tuple[str | Path, int | None]) -> tuple[Path, int | None]:
+    if isinstance(stage, tuple):
+        return Path(stage[0]), stage[1]
+    text = str(stage)
+    head, sep, tail = text.rpartition(":")
+    if sep and tail.isdigit():
+        return Path(head), int(tail)
+    return Path(text), None
+
+
+def _stage_scalars(stages: list[tuple[Path, int | None]]) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int]]:
+    """Scalars of consecutive stages: stage k keeps the steps in (bound_{k-1}, bound_k]."""
+    out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    lo, bounds = -1, []
+    for run_dir, hi in stages:
+        for tag, (steps, values) in _scalars(run_dir).items():
+            keep = (steps > lo) & (steps <= (hi if hi is not None else np.inf))
+            if tag in out:
+                out[tag] = (np.concatenate([out[tag][0], steps[keep]]), np.concatenate([out[tag][1], values[keep]]))
+            else:
+                out[tag] = (steps[keep], values[keep])
+        if hi is not None:
+            bounds.append(hi)
+            lo = hi
+    return out, bounds
+
+
+def summarize_run(run_dir: str | Path | list, out_dir: str | Path | None = None, window: int = 20) -> dict:
     """Write ``training_curve.png`` and ``training_summary.json`` for a run; return the summary.
 
-    The summary holds, for each curve, the mean over the first and last ``window`` iterations, and the
-    iteration count and wall time (from rsl_rl's per-iteration collection and learning times).
+    ``run_dir`` is one run folder, or a list of stages (``"DIR:N"`` strings or ``(dir, N)`` pairs, the
+    last bound optional; see the module docstring). The summary holds, for each curve, the mean over
+    the first and last ``window`` iterations, and the iteration count and wall time (from rsl_rl's
+    per-iteration collection and learning times).
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    run_dir = Path(run_dir)
-    out_dir = Path(out_dir or run_dir)
+    stages = [_parse_stage(x) for x in (run_dir if isinstance(run_dir, list) else [run_dir])]
+    out_dir = Path(out_dir or stages[-1][0])
     out_dir.mkdir(parents=True, exist_ok=True)
-    s = _scalars(run_dir)
-    summary: dict = {"run": str(run_dir)}
+    s, bounds = _stage_scalars(stages)
+    summary: dict = {"run": [f"{d}:{n}" if n is not None else str(d) for d, n in stages]}
+    if len(stages) == 1:
+        summary["run"] = summary["run"][0]
     fig, axes = plt.subplots(1, len(_CURVES), figsize=(4 * len(_CURVES), 3.2))
     for ax, (tag, label) in zip(axes, _CURVES, strict=True):
         if tag not in s:
@@ -65,6 +101,8 @@ def summarize_run(run_dir: str | Path, out_dir: str | Path | None = None, window
         order = np.argsort(steps)
         steps, values = steps[order], values[order]
         ax.plot(steps, values, lw=1.0)
+        for b in bounds[: len(stages) - 1]:
+            ax.axvline(b, color="k", lw=0.6, ls="--", alpha=0.5)
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("iteration")
         ax.grid(alpha=0.3)
@@ -83,8 +121,8 @@ def summarize_run(run_dir: str | Path, out_dir: str | Path | None = None, window
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run_dir")
-    parser.add_argument("--out", default=None, help="output folder (default: the run folder)")
+    parser.add_argument("run_dir", nargs="+", help="run folder, or the stages DIR:N ... of one policy")
+    parser.add_argument("--out", default=None, help="output folder (default: the (last) run folder)")
     args = parser.parse_args()
     print(json.dumps(summarize_run(args.run_dir, args.out), indent=2))
 

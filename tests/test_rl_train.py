@@ -165,3 +165,22 @@ def test_export_of_a_checkpoint_matches_the_end_of_training_export(run, tmp_path
     for path in (onnx_path, jit_path):
         policy = load_policy(path)
         np.testing.assert_allclose(np.concatenate([policy(o) for o in obs]), expected, atol=1e-5, rtol=0)
+
+
+def test_training_summary_joins_resumed_stages(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    from rl_residual.summary import summarize_run
+
+    # Stage 1 ran to iteration 9 but stage 2 resumed from checkpoint 5 and ran 6..14.
+    for name, steps, value in (("s1", range(0, 10), 1.0), ("s2", range(6, 15), 2.0)):
+        w = SummaryWriter(str(tmp_path / name))
+        for i in steps:
+            w.add_scalar("Train/mean_reward", value, i)
+            w.add_scalar("Perf/collection_time", 1.0, i)
+            w.add_scalar("Perf/learning_time", 0.5, i)
+        w.close()
+    out = summarize_run([f"{tmp_path / 's1'}:5", str(tmp_path / "s2")], tmp_path / "sum", window=3)
+    assert out["iterations"] == 6 + 9 and out["wall_time_s"] == pytest.approx(1.5 * 15)
+    assert out["Train/mean_reward"] == {"first": 1.0, "last": 2.0}
+    assert (tmp_path / "sum" / "training_curve.png").stat().st_size > 0
