@@ -58,6 +58,8 @@ def _parse_stage(stage: str | Path | tuple[str | Path, int | None]) -> tuple[Pat
 def _stage_scalars(stages: list[tuple[Path, int | None]]) -> tuple[dict[str, tuple[np.ndarray, np.ndarray]], list[int]]:
     """Scalars of consecutive stages: stage k keeps the steps in (bound_{k-1}, bound_k]."""
     out: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    if any(hi is None for _, hi in stages[:-1]):
+        raise ValueError("every stage but the last needs its bound DIR:N (the checkpoint the next one resumed from)")
     lo, bounds = -1, []
     for run_dir, hi in stages:
         for tag, (steps, values) in _scalars(run_dir).items():

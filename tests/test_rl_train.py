@@ -184,3 +184,5 @@ def test_training_summary_joins_resumed_stages(tmp_path):
     assert out["iterations"] == 6 + 9 and out["wall_time_s"] == pytest.approx(1.5 * 15)
     assert out["Train/mean_reward"] == {"first": 1.0, "last": 2.0}
     assert (tmp_path / "sum" / "training_curve.png").stat().st_size > 0
+    with pytest.raises(ValueError, match="needs its bound"):
+        summarize_run([str(tmp_path / "s1"), str(tmp_path / "s2")], tmp_path / "sum")
