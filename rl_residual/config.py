@@ -453,6 +453,8 @@ class TrainCfg:
         zero_init_residual: zero the last actor layer in hybrid so the initial mean residual is 0
             (Residual Policy Learning, Silver et al. 2018): training starts *as* the classical controller.
         obs_normalization: running mean/std normaliser on actor and critic inputs (exported with the actor).
+        mirror_loss_coeff: weight of rsl_rl's left-right mirror loss ``|pi(M o) - M pi(o)|^2`` on the
+            actor's mean action (:mod:`rl_residual.symmetry`); 0 = off.
         The remaining fields are PPO's, with legged_gym's values.
     """
 
@@ -463,6 +465,7 @@ class TrainCfg:
     init_std: float | None = None
     zero_init_residual: bool = True
     obs_normalization: bool = True
+    mirror_loss_coeff: float = 0.0
     learning_rate: float = 1e-3
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
@@ -483,6 +486,8 @@ class TrainCfg:
             raise ValueError(f"hidden_dims must be positive sizes, got {self.hidden_dims}")
         if self.init_std is not None and not self.init_std > 0.0:
             raise ValueError(f"init_std must be positive, got {self.init_std}")
+        if not self.mirror_loss_coeff >= 0.0:
+            raise ValueError(f"mirror_loss_coeff must be >= 0, got {self.mirror_loss_coeff}")
         if self.schedule not in ("adaptive", "fixed"):
             raise ValueError(f"schedule must be 'adaptive' or 'fixed', got {self.schedule!r}")
 
@@ -544,6 +549,14 @@ class TrainCfg:
                 "desired_kl": self.desired_kl,
                 "max_grad_norm": self.max_grad_norm,
                 "schedule": self.schedule,
+                "symmetry_cfg": None
+                if self.mirror_loss_coeff == 0.0
+                else {
+                    "data_augmentation_func": "rl_residual.symmetry:mirror_augmentation",
+                    "use_data_augmentation": False,
+                    "use_mirror_loss": True,
+                    "mirror_loss_coeff": self.mirror_loss_coeff,
+                },
             },
             "actor": {
                 **model,

@@ -86,7 +86,18 @@ def _zero_last_layer(actor: torch.nn.Module) -> None:
 def make_runner(
     env: ResidualVecEnv, train_cfg: TrainCfg, log_dir: str | Path | None, device: str = "cpu"
 ) -> OnPolicyRunner:
-    """An rsl_rl ``OnPolicyRunner`` on ``env`` (hybrid: zero-mean residual at start)."""
+    """An rsl_rl ``OnPolicyRunner`` on ``env`` (hybrid: zero-mean residual at start).
+
+    Raises:
+        ValueError: a mirror loss is asked for, but the robot is not left-right symmetric or the
+            actor observes a term that has no mirror (:mod:`rl_residual.symmetry`).
+    """
+    if train_cfg.mirror_loss_coeff > 0.0:
+        actor_mirror = env.mirror.groups["policy"]
+        if not actor_mirror.exact:
+            raise ValueError(
+                f"mirror loss: the actor observes terms with no left-right mirror: {', '.join(actor_mirror.unmirrored)}"
+            )
     runner = OnPolicyRunner(
         env, train_cfg.to_rsl_rl(env.mode), log_dir=None if log_dir is None else str(log_dir), device=device
     )

@@ -20,6 +20,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import traceback
 from dataclasses import dataclass
+from functools import cached_property
 from multiprocessing.connection import Connection
 
 import numpy as np
@@ -29,6 +30,7 @@ from tensordict import TensorDict
 
 from rl_residual.config import EnvCfg, validate_mode
 from rl_residual.core import ClassicalFactory, ResidualEnvCore, default_classical_factory, factory_name
+from rl_residual.symmetry import ObservationMirror
 from robots import Robot, load_robot
 
 __all__ = ["ResidualVecEnv", "split_envs"]
@@ -385,6 +387,15 @@ class ResidualVecEnv(VecEnv):
         rewards = torch.from_numpy(cat["reward"]).to(self.device)
         dones = (terminated | truncated).long()
         return self._obs, rewards, dones, extras
+
+    @cached_property
+    def mirror(self) -> ObservationMirror:
+        """Left-right mirror of the observation groups and actions (rsl_rl's symmetry extension).
+
+        Raises:
+            ValueError: the robot is not left-right symmetric.
+        """
+        return ObservationMirror(self.robot, self.obs_layout)
 
     def obs_term(self, obs: TensorDict, group: str, name: str, step: int = 0) -> torch.Tensor:
         """Term ``name`` of ``obs[group]``, (num_envs, dim), ``step`` policy steps ago (0 = newest)."""

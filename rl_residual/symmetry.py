@@ -1,0 +1,170 @@
+"""Left-right mirror of observations and actions, for rsl_rl's symmetry extension (mirror loss).
+
+A trot (or a biped walk) is left-right symmetric up to half a gait cycle: mirroring the robot about
+its sagittal plane swaps the two diagonal leg pairs, i.e. shifts the gait by half a period. A policy
+that is not equivariant under that mirror can treat the two halves of the cycle differently: a limp,
+seen as base-velocity oscillation at the gait frequency (one surge per cycle instead of one per
+step). Mittal et al., "Symmetry Considerations for Learning Task Symmetric Robot Policies"
+(ICRA 2024) add a mirror loss ``|pi(M_o o) - M_a pi(o)|^2`` to PPO; rsl_rl 5.x implements it and
+calls :func:`mirror_augmentation` here (``TrainCfg.mirror_loss_coeff > 0``).
+
+Per-foot gait features are permuted with the feet (each foot keeps its own phase), which *is* the
+half-period shift. Every observation source has a mirror rule in :data:`SOURCE_MIRROR`; sources whose
+mirror needs what the observation does not hold (``contact_forces``: world-frame horizontal
+components, the heading is not observed) have none, and a group that holds one is inexact: its
+mirror leaves those entries as they are. Only the actor's group is used by the mirror loss, and it
+must be exact.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tensordict import TensorDict
+
+from robots import Robot
+from robots.symmetry import POLAR_SIGN, PSEUDO_SIGN, SagittalMirror, sagittal_mirror
+
+__all__ = ["SOURCE_MIRROR", "GroupMirror", "ObservationMirror", "group_mirror", "mirror_augmentation"]
+
+# source -> "joints" | "feet" | "contacts" | a fixed sign vector | None (no mirror from the observation).
+SOURCE_MIRROR: dict[str, object] = {
+    "ang_vel_body": PSEUDO_SIGN,
+    "projected_gravity": POLAR_SIGN,
+    "command": np.array([1.0, -1.0, -1.0]),  # (vx, vy, yaw rate)
+    "joint_pos_rel": "joints",
+    "joint_vel": "joints",
+    "last_action": "joints",
+    "classical_q_des_rel": "joints",
+    "gait_phase_sin": "feet",
+    "gait_phase_cos": "feet",
+    "contact_plan": "feet",
+    "lin_vel_body": POLAR_SIGN,
+    "base_height": np.ones(1),
+    "foot_contact": "feet",
+    "contact_forces": None,
+    "friction": np.ones(1),
+    "payload": np.array([1.0, 1.0, -1.0, 1.0]),  # (mass, x, y, z in the base frame)
+    "push_force": POLAR_SIGN,  # heading frame
+    "actuator_gains": np.ones(3),
+}
+
+
+@dataclass(frozen=True)
+class GroupMirror:
+    """Mirror of one flat observation group: ``mirrored[..., i] = sign[i] * obs[..., index[i]]``.
+
+    Attributes:
+        index, sign: (size,). exact: False when some term has no mirror rule (left unchanged).
+        unmirrored: names of such terms.
+    """
+
+    index: np.ndarray
+    sign: np.ndarray
+    exact: bool
+    unmirrored: tuple[str, ...]
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        return np.asarray(obs)[..., self.index] * self.sign.astype(np.asarray(obs).dtype)
+
+
+def _term_map(source: str, dim: int, mirror: SagittalMirror) -> tuple[np.ndarray, np.ndarray] | None:
+    rule = SOURCE_MIRROR.get(source)
+    if rule is None:
+        return None
+    if isinstance(rule, str):
+        if rule == "joints":
+            perm, sign = mirror.joint_perm, mirror.joint_sign
+        elif rule == "feet":
+            perm, sign = mirror.foot_perm, np.ones(len(mirror.foot_perm))
+        else:
+            perm, sign = mirror.contact_perm, np.ones(len(mirror.contact_perm))
+    else:
+        perm, sign = np.arange(len(rule)), np.asarray(rule, dtype=float)
+    if len(perm) != dim:
+        raise ValueError(f"mirror of {source}: the rule has {len(perm)} entries, the source has {dim}")
+    return perm, sign
+
+
+def group_mirror(layout: list[dict], mirror: SagittalMirror) -> GroupMirror:
+    """The mirror of a group from its named layout (:meth:`ObservationGroup.layout`).
+
+    Args:
+        layout: term slots ``{name, dim, history, start}`` (a term's name is its source's).
+        mirror: the robot's :class:`SagittalMirror`.
+    """
+    size = max((s["start"] + s["dim"] * s["history"] for s in layout), default=0)
+    index, sign = np.arange(size), np.ones(size)
+    unmirrored = []
+    for s in layout:
+        m = _term_map(s["name"], s["dim"], mirror)
+        if m is None:
+            unmirrored.append(s["name"])
+            continue
+        perm, sg = m
+        for h in range(s["history"]):
+            block = s["start"] + h * s["dim"]
+            index[block : block + s["dim"]] = block + perm
+            sign[block : block + s["dim"]] = sg
+    return GroupMirror(index, sign, not unmirrored, tuple(unmirrored))
+
+
+class ObservationMirror:
+    """Mirror maps of every observation group and of the action, for one environment layout.
+
+    Args:
+        robot: the robot (its :func:`robots.symmetry.sagittal_mirror`).
+        layouts: group -> named layout (:meth:`ObservationGroup.layout`).
+
+    The action is one value per joint (hybrid residual, pure-RL offset): mirrored as joints.
+
+    Raises:
+        ValueError: the robot model is not left-right symmetric.
+    """
+
+    def __init__(self, robot: Robot, layouts: dict[str, list[dict]]) -> None:
+        self.robot_mirror = sagittal_mirror(robot)
+        self.groups = {g: group_mirror(layout, self.robot_mirror) for g, layout in layouts.items()}
+        self._torch: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
+
+    def action(self, a: np.ndarray) -> np.ndarray:
+        """Mirror (..., nj) actions."""
+        return self.robot_mirror.joints(a)
+
+    def _maps(self, key: str, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+        if key not in self._torch or self._torch[key][0].device != device:
+            if key == "__action__":
+                idx, sign = self.robot_mirror.joint_perm, self.robot_mirror.joint_sign
+            else:
+                idx, sign = self.groups[key].index, self.groups[key].sign
+            self._torch[key] = (
+                torch.as_tensor(idx, dtype=torch.long, device=device),
+                torch.as_tensor(sign, dtype=torch.float32, device=device),
+            )
+        return self._torch[key]
+
+    def mirror_tensor(self, key: str, x: torch.Tensor) -> torch.Tensor:
+        """Mirror a (B, size) tensor of group ``key`` (or ``"__action__"``)."""
+        idx, sign = self._maps(key, x.device)
+        return x[:, idx] * sign.to(x.dtype)
+
+
+def mirror_augmentation(
+    env: object, obs: TensorDict | None = None, actions: torch.Tensor | None = None
+) -> tuple[TensorDict | None, torch.Tensor | None]:
+    """rsl_rl ``data_augmentation_func``: originals followed by their mirror images, (2B, ...) each.
+
+    ``env`` must have a ``mirror`` attribute (:class:`ObservationMirror`), as
+    :class:`rl_residual.vec_env.ResidualVecEnv` does.
+    """
+    mirror: ObservationMirror = env.mirror  # type: ignore[attr-defined]
+    obs_aug = None
+    if obs is not None:
+        mirrored = {k: mirror.mirror_tensor(k, obs[k]) for k in obs.keys()}
+        obs_aug = torch.cat([obs, TensorDict(mirrored, batch_size=obs.batch_size, device=obs.device)], dim=0)
+    act_aug = None
+    if actions is not None:
+        act_aug = torch.cat([actions, mirror.mirror_tensor("__action__", actions)], dim=0)
+    return obs_aug, act_aug
