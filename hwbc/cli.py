@@ -36,9 +36,11 @@ def _perturbation_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _output_parser() -> argparse.ArgumentParser:
+def _output_parser(duration_s: float) -> argparse.ArgumentParser:
+    # One parent per subcommand: argparse shares a parent's actions, so a set_defaults on one
+    # subcommand would change the other's default.
     p = argparse.ArgumentParser(add_help=False)
-    p.add_argument("--duration", type=float, default=10.0, metavar="S", help="simulated time [s] (default 10)")
+    p.add_argument("--duration", type=float, default=duration_s, metavar="S", help="simulated time [s]")
     p.add_argument("--video", type=Path, metavar="OUT.mp4", help="render an MP4 with a camera tracking the base")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the result file (schema in README)")
     p.add_argument("--seed", type=int, default=0, help="random seed (observation noise)")
@@ -268,19 +270,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=_cmd_robots)
 
-    shared = [_output_parser(), _perturbation_parser()]
     p = sub.add_parser(
         "stand",
-        parents=shared,
+        parents=[_output_parser(5.0), _perturbation_parser()],
         help="hold the nominal pose (PD + gravity compensation)",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("robot", help=f"robot name ({robots})")
-    p.set_defaults(func=_cmd_stand, duration=5.0)
+    p.set_defaults(func=_cmd_stand)
 
     p = sub.add_parser(
         "run",
-        parents=shared,
+        parents=[_output_parser(10.0), _perturbation_parser()],
         help="run a controller on a velocity command",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from hwbc.cli import main
+from hwbc.cli import build_parser, main
 from robots import JointCommand, apply_actuator_law
 from robots.metrics import compute_metrics
 from robots.sim import Perturbations, Push, Simulator
@@ -134,6 +134,13 @@ def test_cli_errors_are_clear(capsys):
     assert "dt must be positive" in capsys.readouterr().err
     assert main(["run", "go2", "--controller", "magic", "--duration", "1"]) == 2
     assert "available controllers" in capsys.readouterr().err
+
+
+def test_cli_duration_defaults_are_per_command():
+    # `stand` and `run` share their option parents; one's default must not leak into the other's.
+    parser = build_parser()
+    assert parser.parse_args(["stand", "go2"]).duration == 5.0
+    assert parser.parse_args(["run", "go2"]).duration == 10.0
 
 
 def test_video_is_rendered(tmp_path, go2):
