@@ -9,11 +9,14 @@ step). Mittal et al., "Symmetry Considerations for Learning Task Symmetric Robot
 calls :func:`mirror_augmentation` here (``TrainCfg.mirror_loss_coeff > 0``).
 
 Per-foot gait features are permuted with the feet (each foot keeps its own phase), which *is* the
-half-period shift. Every observation source has a mirror rule in :data:`SOURCE_MIRROR`; sources whose
-mirror needs what the observation does not hold (``contact_forces``: world-frame horizontal
-components, the heading is not observed) have none, and a group that holds one is inexact: its
-mirror leaves those entries as they are. Only the actor's group is used by the mirror loss, and it
-must be exact.
+half-period shift. Every observation source has a mirror rule in :data:`SOURCE_MIRROR`. A group
+with a term that has none (a new source), or whose per-entry scale is not the same on mirror twins,
+is inexact: its mirror leaves those entries as they are. The mirror loss uses the actor's group only,
+and :func:`rl_residual.training.make_runner` refuses an inexact one.
+
+Limitation: the actor's observation normaliser is fitted on the rollouts, not on their mirror
+images; with asymmetric command ranges (e.g. only positive lateral velocities) the mirrored inputs
+fall outside what it has seen.
 """
 
 from __future__ import annotations
@@ -24,13 +27,14 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from rl_residual.config import ObsTermCfg
 from robots import Robot
 from robots.symmetry import POLAR_SIGN, PSEUDO_SIGN, SagittalMirror, sagittal_mirror
 
 __all__ = ["SOURCE_MIRROR", "GroupMirror", "ObservationMirror", "group_mirror", "mirror_augmentation"]
 
-# source -> "joints" | "feet" | "contacts" | a fixed sign vector | None (no mirror from the observation).
-SOURCE_MIRROR: dict[str, object] = {
+# source -> "joints" | "feet" | "contact_vectors" (3 per contact point, world frame) | a sign vector.
+SOURCE_MIRROR: dict[str, str | np.ndarray] = {
     "ang_vel_body": PSEUDO_SIGN,
     "projected_gravity": POLAR_SIGN,
     "command": np.array([1.0, -1.0, -1.0]),  # (vx, vy, yaw rate)
@@ -44,7 +48,7 @@ SOURCE_MIRROR: dict[str, object] = {
     "lin_vel_body": POLAR_SIGN,
     "base_height": np.ones(1),
     "foot_contact": "feet",
-    "contact_forces": None,
+    "contact_forces": "contact_vectors",
     "friction": np.ones(1),
     "payload": np.array([1.0, 1.0, -1.0, 1.0]),  # (mass, x, y, z in the base frame)
     "push_force": POLAR_SIGN,  # heading frame
@@ -79,8 +83,9 @@ def _term_map(source: str, dim: int, mirror: SagittalMirror) -> tuple[np.ndarray
             perm, sign = mirror.joint_perm, mirror.joint_sign
         elif rule == "feet":
             perm, sign = mirror.foot_perm, np.ones(len(mirror.foot_perm))
-        else:
-            perm, sign = mirror.contact_perm, np.ones(len(mirror.contact_perm))
+        else:  # contact_vectors: (nc, 3) flattened, each a polar vector at the twin contact point
+            perm = (3 * mirror.contact_perm[:, None] + np.arange(3)).reshape(-1)
+            sign = np.tile(POLAR_SIGN, len(mirror.contact_perm))
     else:
         perm, sign = np.arange(len(rule)), np.asarray(rule, dtype=float)
     if len(perm) != dim:
@@ -88,18 +93,25 @@ def _term_map(source: str, dim: int, mirror: SagittalMirror) -> tuple[np.ndarray
     return perm, sign
 
 
-def group_mirror(layout: list[dict], mirror: SagittalMirror) -> GroupMirror:
+def group_mirror(
+    layout: list[dict], mirror: SagittalMirror, terms: tuple[ObsTermCfg, ...] | None = None
+) -> GroupMirror:
     """The mirror of a group from its named layout (:meth:`ObservationGroup.layout`).
 
     Args:
         layout: term slots ``{name, dim, history, start}`` (a term's name is its source's).
         mirror: the robot's :class:`SagittalMirror`.
+        terms: the group's term configs, to check that per-entry scales are equal on mirror twins
+            (the scale is applied before the mirror); None = scalar scales assumed.
     """
     size = max((s["start"] + s["dim"] * s["history"] for s in layout), default=0)
     index, sign = np.arange(size), np.ones(size)
+    scales = {t.name: np.broadcast_to(np.asarray(t.scale, dtype=float), (t_dim,)) for t, t_dim in _dims(terms, layout)}
     unmirrored = []
     for s in layout:
         m = _term_map(s["name"], s["dim"], mirror)
+        if m is not None and s["name"] in scales and not np.allclose(scales[s["name"]][m[0]], scales[s["name"]]):
+            m = None
         if m is None:
             unmirrored.append(s["name"])
             continue
@@ -111,12 +123,18 @@ def group_mirror(layout: list[dict], mirror: SagittalMirror) -> GroupMirror:
     return GroupMirror(index, sign, not unmirrored, tuple(unmirrored))
 
 
+def _dims(terms: tuple[ObsTermCfg, ...] | None, layout: list[dict]) -> list[tuple[ObsTermCfg, int]]:
+    dims = {s["name"]: s["dim"] for s in layout}
+    return [(t, dims[t.name]) for t in terms or () if t.name in dims]
+
+
 class ObservationMirror:
     """Mirror maps of every observation group and of the action, for one environment layout.
 
     Args:
         robot: the robot (its :func:`robots.symmetry.sagittal_mirror`).
         layouts: group -> named layout (:meth:`ObservationGroup.layout`).
+        terms: group -> its term configs (scale checks, see :func:`group_mirror`).
 
     The action is one value per joint (hybrid residual, pure-RL offset): mirrored as joints.
 
@@ -124,9 +142,15 @@ class ObservationMirror:
         ValueError: the robot model is not left-right symmetric.
     """
 
-    def __init__(self, robot: Robot, layouts: dict[str, list[dict]]) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        layouts: dict[str, list[dict]],
+        terms: dict[str, tuple[ObsTermCfg, ...]] | None = None,
+    ) -> None:
         self.robot_mirror = sagittal_mirror(robot)
-        self.groups = {g: group_mirror(layout, self.robot_mirror) for g, layout in layouts.items()}
+        terms = terms or {}
+        self.groups = {g: group_mirror(layout, self.robot_mirror, terms.get(g)) for g, layout in layouts.items()}
         self._torch: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
 
     def action(self, a: np.ndarray) -> np.ndarray:

@@ -236,6 +236,7 @@ class ResidualVecEnv(VecEnv):
         probe = ResidualEnvCore(robot, mode, self.env_cfg, classical_factory, np.random.default_rng(0))
         self.obs_layout = {"policy": probe.policy_group.layout(), "critic": probe.critic_group.layout()}
         self.obs_dims = {"policy": probe.policy_group.size, "critic": probe.critic_group.size}
+        self._obs_terms = {"policy": probe.policy_group.terms, "critic": probe.critic_group.terms}
         self.max_episode_length = probe.max_episode_steps
         self.step_dt = self.env_cfg.policy_dt
         self.reward_terms = self.env_cfg.rewards.names
@@ -395,7 +396,7 @@ class ResidualVecEnv(VecEnv):
         Raises:
             ValueError: the robot is not left-right symmetric.
         """
-        return ObservationMirror(self.robot, self.obs_layout)
+        return ObservationMirror(self.robot, self.obs_layout, self._obs_terms)
 
     def obs_term(self, obs: TensorDict, group: str, name: str, step: int = 0) -> torch.Tensor:
         """Term ``name`` of ``obs[group]``, (num_envs, dim), ``step`` policy steps ago (0 = newest)."""

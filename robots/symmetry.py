@@ -1,8 +1,9 @@
 """Left-right (sagittal-plane) mirror symmetry of a robot model.
 
-The reflection ``S = diag(1, -1, 1)`` maps the base frame's x-z plane onto itself. Under it a
-polar vector (position, linear velocity, force) expressed in the base or heading frame becomes
-``S v``; a pseudovector (angular velocity, rotation axis) becomes ``-S w = (-wx, wy, -wz)``.
+The reflection ``S = diag(1, -1, 1)`` about the world x-z plane maps a state of the robot on a flat
+floor to another valid state: the base rotation ``R`` becomes ``S R S`` (the heading ``psi`` becomes
+``-psi``). A polar vector (position, linear velocity, force) in the world, heading or base frame
+becomes ``S v``; a pseudovector (angular velocity, rotation axis) becomes ``-S w = (-wx, wy, -wz)``.
 
 A joint maps to its mirror twin (``FL_hip_joint`` <-> ``FR_hip_joint``, ``left_knee_joint`` <->
 ``right_knee_joint``, ``waist_yaw_joint`` to itself), with a sign: +1 when the mirrored joint axis
@@ -22,10 +23,12 @@ import pinocchio as pin
 
 from robots.model import Robot
 
-__all__ = ["POLAR_SIGN", "PSEUDO_SIGN", "SagittalMirror", "sagittal_mirror"]
+__all__ = ["POLAR_SIGN", "PSEUDO_SIGN", "SagittalMirror", "sagittal_mirror", "twin_name"]
 
 POLAR_SIGN = np.array([1.0, -1.0, 1.0])
 PSEUDO_SIGN = np.array([-1.0, 1.0, -1.0])
+POLAR_SIGN.flags.writeable = False
+PSEUDO_SIGN.flags.writeable = False
 
 # Name tokens swapped by the mirror (the underscore-separated tokens of joint names).
 _TWIN_TOKENS = {"left": "right", "FL": "FR", "RL": "RR", "fl": "fr", "rl": "rr"}
@@ -110,6 +113,9 @@ def sagittal_mirror(robot: Robot, tol_m: float = 5e-3, tol_rad: float = 1e-3) ->
         ValueError: a joint has no twin, the axes or the nominal pose are not mirror-symmetric, or a
             foot or contact point has no mirror image.
     """
+    model = robot.model
+    if model.nq != model.nv + 1 or any(model.joints[j].nv != 1 for j in range(2, model.njoints)):
+        raise ValueError(f"{robot.config.name}: the mirror needs a free-flyer base and 1-DoF joints")
     names = robot.joint_names
     index = {n: i for i, n in enumerate(names)}
     missing = [n for n in names if twin_name(n) not in index]
@@ -118,8 +124,8 @@ def sagittal_mirror(robot: Robot, tol_m: float = 5e-3, tol_rad: float = 1e-3) ->
     perm = np.array([index[twin_name(n)] for n in names])
 
     # Joint axes in the world frame at the URDF zero pose, base at the origin with identity orientation.
-    q = pin.neutral(robot.model)
-    model, data = robot.model, robot.model.createData()
+    q = pin.neutral(model)
+    data = model.createData()
     pin.computeJointJacobians(model, data, q)
     axes, origins = [], []
     for n in names:
@@ -128,8 +134,11 @@ def sagittal_mirror(robot: Robot, tol_m: float = 5e-3, tol_rad: float = 1e-3) ->
         axes.append(pin.getJointJacobian(model, data, jid, pin.ReferenceFrame.WORLD)[3:, col])
         origins.append(data.oMi[jid].translation.copy())
     axes, origins = np.array(axes), np.array(origins)
-    sign = np.einsum("ij,ij->i", axes, PSEUDO_SIGN * axes[perm])
-    bad_axes = [names[i] for i in range(len(names)) if abs(abs(sign[i]) - 1.0) > tol_rad]
+    mirrored_axes = PSEUDO_SIGN * axes[perm]
+    sign = np.sign(np.einsum("ij,ij->i", axes, mirrored_axes))
+    # |a_i - sign_i * (-S a_twin)| is the misalignment angle for unit axes.
+    misalignment = np.linalg.norm(axes - sign[:, None] * mirrored_axes, axis=1)
+    bad_axes = [names[i] for i in range(len(names)) if misalignment[i] > tol_rad]
     bad_origin = [
         n for n, p, pm in zip(names, origins, origins[perm], strict=True) if np.linalg.norm(p - POLAR_SIGN * pm) > tol_m
     ]
@@ -137,7 +146,6 @@ def sagittal_mirror(robot: Robot, tol_m: float = 5e-3, tol_rad: float = 1e-3) ->
         raise ValueError(
             f"{robot.config.name}: joints not mirror-symmetric (axes: {bad_axes}, positions: {bad_origin})"
         )
-    sign = np.sign(sign)
     q_nom = robot.q_joints_nominal
     asym = [names[i] for i in range(len(names)) if abs(q_nom[i] - sign[i] * q_nom[perm[i]]) > tol_rad]
     if asym:

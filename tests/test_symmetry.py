@@ -6,16 +6,27 @@ import copy
 import json
 from pathlib import Path
 
+import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
 import torch
 
-from rl_residual import CommandCfg, DomainRandCfg, EnvCfg, ObsTermCfg, TrainCfg
+from rl_residual import CommandCfg, DomainRandCfg, EnvCfg, ObsTermCfg, ResidualEnvCore, TrainCfg
+from rl_residual.config import CRITIC_OBS_SOURCES
 from rl_residual.core import full_rate_classical_factory
-from rl_residual.symmetry import SOURCE_MIRROR, mirror_augmentation
+from rl_residual.observations import (
+    GaitFeatures,
+    ObsContext,
+    ObservationGroup,
+    PrivilegedInfo,
+    compute_sources,
+    source_dims,
+)
+from rl_residual.symmetry import SOURCE_MIRROR, group_mirror, mirror_augmentation
 from rl_residual.training import make_runner
 from rl_residual.vec_env import ResidualVecEnv
+from robots.sim import contact_point_of_geom, observe_state
 from robots.symmetry import POLAR_SIGN, PSEUDO_SIGN, sagittal_mirror, twin_name
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -89,6 +100,66 @@ def test_asymmetric_nominal_pose_is_a_clear_error(go2):
         sagittal_mirror(bent)
 
 
+def test_every_observation_source_has_a_mirror_rule():
+    assert set(SOURCE_MIRROR) == set(CRITIC_OBS_SOURCES)
+
+
+def test_observations_of_a_mirrored_mujoco_state_are_the_mirrored_observations(go2):
+    # A walking, turning state with feet in contact; mirror it in MuJoCo (qpos, qvel), re-run
+    # mj_forward (contact forces from the solver), observe both: every source's mirror rule must map
+    # the one's observation onto the other's, contact forces included.
+    m = sagittal_mirror(go2)
+    cfg = EnvCfg(
+        domain_rand=DomainRandCfg.nominal(),
+        commands=CommandCfg.fixed(0.3, 0.1, 0.3),
+        init_joint_noise=0.0,
+        init_base_vel=0.0,
+    )
+    core = ResidualEnvCore(go2, "hybrid", cfg, full_rate_classical_factory, np.random.default_rng(0))
+    core.reset()
+    for _ in range(60):
+        core.step(np.zeros(go2.nj))
+    q, v = go2.mj_to_pin(core.data.qpos, core.data.qvel)
+    geom_to_point = contact_point_of_geom(go2)
+
+    def observe(q_: np.ndarray, v_: np.ndarray, command: np.ndarray):
+        d = mujoco.MjData(core.model)
+        d.qpos[:], d.qvel[:] = go2.pin_to_mj(q_, v_)
+        mujoco.mj_forward(core.model, d)
+        return observe_state(go2, core.model, d, command, geom_to_point)
+
+    command = np.array([0.3, 0.1, 0.3])
+    state, state_m = observe(q, v, command), observe(m.configuration(q), m.velocity(v), command * [1, -1, -1])
+    assert state.point_contact.any() and not np.array_equal(state.point_contact, state_m.point_contact)
+    rng = np.random.default_rng(1)
+    action, dq = rng.normal(size=go2.nj), rng.normal(size=go2.nj)
+    phase = rng.uniform(-1, 1, size=(3, 4))
+    privileged = PrivilegedInfo(0.7, 1.5, np.array([0.02, 0.03, 0.01]), np.array([10.0, 5.0, 0.0]), np.ones(3))
+    privileged_m = PrivilegedInfo(0.7, 1.5, np.array([0.02, -0.03, 0.01]), np.array([10.0, -5.0, 0.0]), np.ones(3))
+    q_nom = go2.q_joints_nominal
+    ctx = ObsContext(state, q_nom, q_nom + dq, GaitFeatures(*phase), action, privileged, go2.mass)
+    ctx_m = ObsContext(
+        state_m, q_nom, q_nom + m.joints(dq), GaitFeatures(*m.feet(phase)), m.joints(action), privileged_m, go2.mass
+    )
+    terms = tuple(ObsTermCfg(source, history=2) for source in CRITIC_OBS_SOURCES)
+    group = ObservationGroup("all", terms, source_dims(go2))
+    obs = group.reset(compute_sources(ctx, group.sources))
+    obs_m = group.reset(compute_sources(ctx_m, group.sources))
+    mirror = group_mirror(group.layout(), m, terms)
+    assert mirror.exact
+    np.testing.assert_allclose(mirror(obs), obs_m, atol=1e-5)
+    assert np.abs(obs - obs_m).max() > 0.1  # the two states do differ
+
+
+def test_mirror_twins_with_different_scales_make_a_group_inexact(go2):
+    scale = np.ones(go2.nj)
+    scale[0] = 2.0  # FL hip only
+    terms = (ObsTermCfg("joint_pos_rel", scale=tuple(scale)), ObsTermCfg("joint_vel"))
+    group = ObservationGroup("policy", terms, source_dims(go2))
+    mirror = group_mirror(group.layout(), sagittal_mirror(go2), terms)
+    assert not mirror.exact and mirror.unmirrored == ("joint_pos_rel",)
+
+
 @pytest.fixture(scope="module")
 def shipped_cfg() -> EnvCfg:
     return EnvCfg.from_dict(json.loads((ROOT / "policies/go2_hybrid/env_cfg.json").read_text()))
@@ -99,8 +170,7 @@ def test_observation_mirror_is_an_involution(go2, shipped_cfg):
     try:
         for _ in range(5):
             obs, *_ = env.step(torch.randn(2, 12))
-        assert env.mirror.groups["policy"].exact
-        assert env.mirror.groups["critic"].unmirrored == ("contact_forces",)
+        assert env.mirror.groups["policy"].exact and env.mirror.groups["critic"].exact
         aug, act = mirror_augmentation(env, obs, torch.randn(2, 12))
         assert aug.batch_size == torch.Size([4]) and act.shape == (4, 12)
         assert torch.equal(aug[:2]["policy"], obs["policy"])
