@@ -68,6 +68,8 @@ CRITIC_OBS_SOURCES = (
 REWARD_TERMS = (
     "track_lin_vel",
     "track_ang_vel",
+    "lin_vel_error",
+    "yaw_rate_error",
     "lin_vel_z",
     "ang_vel_xy",
     "orientation",
@@ -275,6 +277,8 @@ class DomainRandCfg:
 _DEFAULT_WEIGHTS: tuple[tuple[str, float], ...] = (
     ("track_lin_vel", 1.0),
     ("track_ang_vel", 0.5),
+    ("lin_vel_error", 0.0),
+    ("yaw_rate_error", 0.0),
     ("lin_vel_z", -2.0),
     ("ang_vel_xy", -0.05),
     ("orientation", -1.0),

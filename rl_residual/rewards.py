@@ -9,6 +9,9 @@ term                      raw value
 ========================  =========================================================================
 track_lin_vel             exp(-|v_xy_cmd - v_xy_base|^2 / sigma) (base frame)
 track_ang_vel             exp(-(wz_cmd - wz_base)^2 / sigma)
+lin_vel_error             |v_xy_cmd - v_xy_base|^2 [m^2/s^2]: quadratic, unlike the kernel it does
+                          not flatten out near zero error (small gait-frequency oscillations count)
+yaw_rate_error            (wz_cmd - wz_base)^2 [rad^2/s^2], the same for the yaw rate
 lin_vel_z                 v_z^2 (base frame)
 ang_vel_xy                |w_xy|^2 (base frame)
 orientation               |g_xy|^2 of the projected gravity (0 when level)
@@ -75,6 +78,8 @@ def _track_ang_vel(c: RewardContext) -> float:
 _TERMS: dict[str, Callable[[RewardContext], float]] = {
     "track_lin_vel": _track_lin_vel,
     "track_ang_vel": _track_ang_vel,
+    "lin_vel_error": lambda c: float(np.sum((c.state.command[:2] - c.state.v_base_body[:2]) ** 2)),
+    "yaw_rate_error": lambda c: float((c.state.command[2] - c.state.w_base_body[2]) ** 2),
     "lin_vel_z": lambda c: float(c.state.v_base_body[2] ** 2),
     "ang_vel_xy": lambda c: float(c.state.w_base_body[:2] @ c.state.w_base_body[:2]),
     "orientation": lambda c: float(c.state.gravity_body[:2] @ c.state.gravity_body[:2]),

@@ -15,6 +15,7 @@ import rl_residual
 from rl_residual import CommandCfg, DomainRandCfg, EnvCfg, ObsTermCfg, ResidualEnvCore, RewardCfg, stand_factory
 from rl_residual.config import REWARD_TERMS
 from rl_residual.core import observe_state
+from rl_residual.rewards import RewardContext, compute_reward
 from rl_residual.vec_env import ResidualVecEnv, split_envs
 from robots.sim import Simulator, constant_command
 
@@ -71,6 +72,28 @@ def test_reward_is_sum_of_terms(short_env):
     assert terms.shape == (3, len(short_env.reward_terms))
     torch.testing.assert_close(rewards.double(), terms.sum(dim=1), atol=1e-6, rtol=0)
     assert (terms[:, short_env.reward_terms.index("residual")] < 0).all()
+
+
+def test_quadratic_tracking_terms_have_known_values(go2):
+    # Base velocity (0.1, 0.2, .) and yaw rate 0.3 against a command (0.5, -0.1, 0.0), dt 0.02.
+    core = ResidualEnvCore(go2, "hybrid", NOMINAL, stand_factory, np.random.default_rng(0))
+    core.reset()
+    state = replace(
+        core.observe(),
+        command=np.array([0.5, -0.1, 0.0]),
+        v_base_body=np.array([0.1, 0.2, 0.0]),
+        w_base_body=np.array([0.0, 0.0, 0.3]),
+    )
+    nj = go2.nj
+    ctx = RewardContext(
+        state, np.zeros(nj), np.zeros(nj), np.zeros(nj), 0.0, np.zeros(4), np.zeros(4, bool), False, 0.3, 0.05
+    )
+    cfg = RewardCfg(weights=(("lin_vel_error", -2.0), ("yaw_rate_error", -3.0), ("track_ang_vel", 1.0)))
+    reward, terms = compute_reward(ctx, cfg, 0.02)
+    assert terms["lin_vel_error"] == pytest.approx(-2.0 * (0.4**2 + 0.3**2) * 0.02)
+    assert terms["yaw_rate_error"] == pytest.approx(-3.0 * 0.3**2 * 0.02)
+    assert terms["track_ang_vel"] == pytest.approx(np.exp(-(0.3**2) / 0.05) * 0.02)
+    assert reward == pytest.approx(sum(terms.values()))
 
 
 def test_same_seed_same_rollout_any_worker_count(go2):
