@@ -372,6 +372,11 @@ class EnvCfg:
         if self.residual_kp is not None and not self.residual_kp >= 0.0:
             raise ValueError(f"residual_kp must be >= 0 (or None), got {self.residual_kp}")
         if self.residual_joints is not None:
+            if not isinstance(self.residual_joints, str):
+                raise ValueError(
+                    f"residual_joints must be one regular expression over joint names (e.g. '.*_(thigh|calf)_joint'), "
+                    f"got {type(self.residual_joints).__name__} {self.residual_joints!r}"
+                )
             try:
                 re.compile(self.residual_joints)
             except re.error as e:

@@ -317,6 +317,8 @@ def test_residual_joints_mask_the_action(go2):
         )
     with pytest.raises(ValueError, match="regular expression"):
         EnvCfg(residual_joints="(hip")
+    with pytest.raises(ValueError, match="one regular expression over joint names"):
+        EnvCfg(residual_joints=["FL_calf_joint", "FR_calf_joint"])  # a list, as a JSON file might give
 
 
 def test_env_cfg_json_round_trip(tmp_path):
