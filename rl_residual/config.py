@@ -70,6 +70,8 @@ REWARD_TERMS = (
     "track_ang_vel",
     "lin_vel_error",
     "yaw_rate_error",
+    "lin_vel_oscillation",
+    "yaw_rate_oscillation",
     "lin_vel_z",
     "ang_vel_xy",
     "orientation",
@@ -279,6 +281,8 @@ _DEFAULT_WEIGHTS: tuple[tuple[str, float], ...] = (
     ("track_ang_vel", 0.5),
     ("lin_vel_error", 0.0),
     ("yaw_rate_error", 0.0),
+    ("lin_vel_oscillation", 0.0),
+    ("yaw_rate_oscillation", 0.0),
     ("lin_vel_z", -2.0),
     ("ang_vel_xy", -0.05),
     ("orientation", -1.0),
@@ -300,11 +304,14 @@ class RewardCfg:
             still logged (as 0) so that runs stay comparable.
         tracking_sigma: width of the exp kernels of velocity tracking [(m/s)^2].
         base_height_target: [m]; ``None`` = the robot's nominal standing height.
+        oscillation_window_s: trailing window of the ``*_oscillation`` terms [s] (one trot cycle:
+            an oscillation at the gait frequency averages out of the window mean).
     """
 
     weights: tuple[tuple[str, float], ...] = _DEFAULT_WEIGHTS
     tracking_sigma: float = 0.25
     base_height_target: float | None = None
+    oscillation_window_s: float = 0.5
 
     def __post_init__(self) -> None:
         names = [n for n, _ in self.weights]
@@ -315,6 +322,8 @@ class RewardCfg:
             raise ValueError(f"reward terms listed twice: {names}")
         if not self.tracking_sigma > 0.0:
             raise ValueError(f"tracking_sigma must be positive, got {self.tracking_sigma}")
+        if not self.oscillation_window_s > 0.0:
+            raise ValueError(f"oscillation_window_s must be positive, got {self.oscillation_window_s}")
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -390,6 +390,9 @@ class ResidualEnvCore:
             self._classical = self._classical_command()
             self._classical_step = 0
         self._buffer: deque[JointCommand] = deque(maxlen=self.params.latency_steps + 1)
+        # Trailing base velocities (vx, vy, wz; base frame) for the oscillation reward terms.
+        window = max(1, int(round(self.cfg.rewards.oscillation_window_s / self.cfg.policy_dt)))
+        self._velocity_window: deque[np.ndarray] = deque([_planar_velocity(state)] * window, maxlen=window)
         values = compute_sources(self._context(state), self._sources)
         obs = (
             self.policy_group.reset(values, rng, self.params.obs_noise),
@@ -509,6 +512,7 @@ class ResidualEnvCore:
             values = compute_sources(self._context(state), self._sources)
             obs_p = self.policy_group.compute(values, self.rng, p.obs_noise)
             obs_c = self.critic_group.compute(values)
+            self._velocity_window.append(_planar_velocity(state))
             ctx = RewardContext(
                 state=state,
                 action=self.action,
@@ -520,6 +524,7 @@ class ResidualEnvCore:
                 terminated=terminated,
                 base_height_target=self.base_height_target,
                 tracking_sigma=self.cfg.rewards.tracking_sigma,
+                velocity_window_mean=np.mean(self._velocity_window, axis=0),
             )
             reward, terms = compute_reward(ctx, self.cfg.rewards, self.cfg.policy_dt)
         self._last_obs = (obs_p, obs_c)
@@ -576,6 +581,11 @@ class ResidualEnvCore:
             mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, int(site), v, 0)
             out[i] = v[3] ** 2 + v[4] ** 2
         return out
+
+
+def _planar_velocity(state: RobotState) -> np.ndarray:
+    """(vx, vy, wz) of the base in the base frame."""
+    return np.array([state.v_base_body[0], state.v_base_body[1], state.w_base_body[2]])
 
 
 def compute_reward_diverged(cfg: EnvCfg) -> tuple[float, dict[str, float]]:

@@ -12,6 +12,10 @@ track_ang_vel             exp(-(wz_cmd - wz_base)^2 / sigma)
 lin_vel_error             |v_xy_cmd - v_xy_base|^2 [m^2/s^2]: quadratic, unlike the kernel it does
                           not flatten out near zero error (small gait-frequency oscillations count)
 yaw_rate_error            (wz_cmd - wz_base)^2 [rad^2/s^2], the same for the yaw rate
+lin_vel_oscillation       |v_xy_base - mean(v_xy_base)|^2 [m^2/s^2], mean over the trailing
+                          ``oscillation_window_s`` (one gait cycle): a limp or surge at the gait
+                          frequency, without the command transients the error terms also hold
+yaw_rate_oscillation      (wz_base - mean(wz_base))^2 [rad^2/s^2], the same for the yaw rate
 lin_vel_z                 v_z^2 (base frame)
 ang_vel_xy                |w_xy|^2 (base frame)
 orientation               |g_xy|^2 of the projected gravity (0 when level)
@@ -51,6 +55,8 @@ class RewardContext:
         point_contact: (nc,) bool, contact point touching the floor.
         terminated: the episode ended by a fall.
         base_height_target: [m]. tracking_sigma: exp kernel width.
+        velocity_window_mean: (3,) mean of (vx, vy, wz) of the base, base frame, over the trailing
+            oscillation window (this step included); None = no history (oscillation terms 0).
     """
 
     state: RobotState
@@ -63,6 +69,7 @@ class RewardContext:
     terminated: bool
     base_height_target: float
     tracking_sigma: float
+    velocity_window_mean: np.ndarray | None = None
 
 
 def _track_lin_vel(c: RewardContext) -> float:
@@ -75,11 +82,25 @@ def _track_ang_vel(c: RewardContext) -> float:
     return float(np.exp(-err * err / c.tracking_sigma))
 
 
+def _lin_vel_oscillation(c: RewardContext) -> float:
+    if c.velocity_window_mean is None:
+        return 0.0
+    return float(np.sum((c.state.v_base_body[:2] - c.velocity_window_mean[:2]) ** 2))
+
+
+def _yaw_rate_oscillation(c: RewardContext) -> float:
+    if c.velocity_window_mean is None:
+        return 0.0
+    return float((c.state.w_base_body[2] - c.velocity_window_mean[2]) ** 2)
+
+
 _TERMS: dict[str, Callable[[RewardContext], float]] = {
     "track_lin_vel": _track_lin_vel,
     "track_ang_vel": _track_ang_vel,
     "lin_vel_error": lambda c: float(np.sum((c.state.command[:2] - c.state.v_base_body[:2]) ** 2)),
     "yaw_rate_error": lambda c: float((c.state.command[2] - c.state.w_base_body[2]) ** 2),
+    "lin_vel_oscillation": _lin_vel_oscillation,
+    "yaw_rate_oscillation": _yaw_rate_oscillation,
     "lin_vel_z": lambda c: float(c.state.v_base_body[2] ** 2),
     "ang_vel_xy": lambda c: float(c.state.w_base_body[:2] @ c.state.w_base_body[:2]),
     "orientation": lambda c: float(c.state.gravity_body[:2] @ c.state.gravity_body[:2]),

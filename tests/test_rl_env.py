@@ -74,8 +74,9 @@ def test_reward_is_sum_of_terms(short_env):
     assert (terms[:, short_env.reward_terms.index("residual")] < 0).all()
 
 
-def test_quadratic_tracking_terms_have_known_values(go2):
-    # Base velocity (0.1, 0.2, .) and yaw rate 0.3 against a command (0.5, -0.1, 0.0), dt 0.02.
+def test_quadratic_tracking_and_oscillation_terms_have_known_values(go2):
+    # Base velocity (0.1, 0.2, .) and yaw rate 0.3 against a command (0.5, -0.1, 0.0), dt 0.02; the
+    # trailing one-cycle mean of (vx, vy, wz) is (0.0, 0.2, 0.1).
     core = ResidualEnvCore(go2, "hybrid", NOMINAL, stand_factory, np.random.default_rng(0))
     core.reset()
     state = replace(
@@ -85,14 +86,25 @@ def test_quadratic_tracking_terms_have_known_values(go2):
         w_base_body=np.array([0.0, 0.0, 0.3]),
     )
     nj = go2.nj
+    zeros = np.zeros(nj)
     ctx = RewardContext(
-        state, np.zeros(nj), np.zeros(nj), np.zeros(nj), 0.0, np.zeros(4), np.zeros(4, bool), False, 0.3, 0.05
+        state, zeros, zeros, zeros, 0.0, np.zeros(4), np.zeros(4, bool), False, 0.3, 0.05, np.array([0.0, 0.2, 0.1])
     )
-    cfg = RewardCfg(weights=(("lin_vel_error", -2.0), ("yaw_rate_error", -3.0), ("track_ang_vel", 1.0)))
+    cfg = RewardCfg(
+        weights=(
+            ("lin_vel_error", -2.0),
+            ("yaw_rate_error", -3.0),
+            ("track_ang_vel", 1.0),
+            ("lin_vel_oscillation", -4.0),
+            ("yaw_rate_oscillation", -5.0),
+        )
+    )
     reward, terms = compute_reward(ctx, cfg, 0.02)
     assert terms["lin_vel_error"] == pytest.approx(-2.0 * (0.4**2 + 0.3**2) * 0.02)
     assert terms["yaw_rate_error"] == pytest.approx(-3.0 * 0.3**2 * 0.02)
     assert terms["track_ang_vel"] == pytest.approx(np.exp(-(0.3**2) / 0.05) * 0.02)
+    assert terms["lin_vel_oscillation"] == pytest.approx(-4.0 * 0.1**2 * 0.02)
+    assert terms["yaw_rate_oscillation"] == pytest.approx(-5.0 * 0.2**2 * 0.02)
     assert reward == pytest.approx(sum(terms.values()))
 
 
