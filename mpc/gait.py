@@ -77,7 +77,7 @@ GAITS: dict[int, dict[str, Gait]] = _registry(
     Gait("walking_trot", 0.5, 0.6, (0.0, 0.5, 0.5, 0.0)),
     Gait("pace", 0.5, 0.5, (0.0, 0.5, 0.0, 0.5)),
     Gait("bound", 0.4, 0.5, (0.0, 0.0, 0.5, 0.5)),
-    # Lateral-sequence walk: FL, RR, FR, RL, one foot in swing at a time.
+    # Four-beat walk, one foot in swing at a time; touchdown order FL, RL, FR, RR.
     Gait("walk", 1.0, 0.75, (0.0, 0.5, 0.25, 0.75)),
     Gait("stand", 0.8, 1.0, (0.0, 0.0)),
     # Biped walk: duty > 0.5 gives two double-support phases of (duty - 0.5) * period each. G1: steps of
