@@ -106,7 +106,10 @@ def group_mirror(
     """
     size = max((s["start"] + s["dim"] * s["history"] for s in layout), default=0)
     index, sign = np.arange(size), np.ones(size)
-    scales = {t.name: np.broadcast_to(np.asarray(t.scale, dtype=float), (t_dim,)) for t, t_dim in _dims(terms, layout)}
+    dims = {s["name"]: s["dim"] for s in layout}
+    scales = {
+        t.name: np.broadcast_to(np.asarray(t.scale, float), (dims[t.name],)) for t in terms or () if t.name in dims
+    }
     unmirrored = []
     for s in layout:
         m = _term_map(s["name"], s["dim"], mirror)
@@ -121,11 +124,6 @@ def group_mirror(
             index[block : block + s["dim"]] = block + perm
             sign[block : block + s["dim"]] = sg
     return GroupMirror(index, sign, not unmirrored, tuple(unmirrored))
-
-
-def _dims(terms: tuple[ObsTermCfg, ...] | None, layout: list[dict]) -> list[tuple[ObsTermCfg, int]]:
-    dims = {s["name"]: s["dim"] for s in layout}
-    return [(t, dims[t.name]) for t in terms or () if t.name in dims]
 
 
 class ObservationMirror:
