@@ -4,7 +4,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test lint bench clean
+.PHONY: install demo test lint bench bench-tests clean
 
 install: $(STAMP)
 
@@ -25,6 +25,10 @@ lint: install
 
 bench: install
 	$(PY) benchmarks/controllers.py --robot go2
+
+# The wall-clock bounds that `make test` deselects (marker `benchmark`).
+bench-tests: install
+	MUJOCO_GL=egl $(PY) -m pytest -m benchmark
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -98,7 +98,7 @@ def standing_wbc(robot_name: str, n: int) -> dict:
 def placo_standing(robot_name: str, n: int) -> dict:
     """placo's DynamicsSolver on the same standing task (point contacts, CoM/base + posture tasks)."""
     try:
-        from wbc.crosscheck import placo_standing_solver
+        from benchmarks.crosscheck.placo_wbc import placo_standing_solver
     except ImportError as exc:  # placo is a dependency, but keep the benchmark usable without it
         return {"placo_wbc_ms_median": None, "placo_error": str(exc)}
     robot = load_robot(robot_name)

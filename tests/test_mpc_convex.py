@@ -319,10 +319,14 @@ def test_g1_walk_solves(g1):
         assert np.all(sol.forces_world[..., 2] >= -1e-7)
 
 
+@pytest.mark.benchmark
 def test_go2_solve_time():
-    """Median full solve (build + ProxQP) for the Go2, horizon 10, four feet, single-threaded BLAS/OpenMP."""
+    """Median full solve (build + ProxQP) for the Go2, horizon 10, four feet, single-threaded BLAS/OpenMP.
+
+    A wall-clock bound: off by default, run with ``pytest -m benchmark`` (``make bench-tests``).
+    """
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    code = "from mpc.benchmark import benchmark; r = benchmark('go2', 'stand', 200); print(r['total_median_s'])"
+    code = "from benchmarks.mpc_solve import benchmark; r = benchmark('go2', 'stand', 200); print(r['total_median_s'])"
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     median_s = float(out.stdout.strip().splitlines()[-1])
     # ~0.6-0.8 ms on a quiet core of the 2-core dev machine; the bound allows for a loaded machine.

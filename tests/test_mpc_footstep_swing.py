@@ -165,7 +165,9 @@ def test_retarget_every_tick_stays_smooth():
     np.testing.assert_allclose(sw.evaluate(0.25).v_world, 0.0, atol=1e-9)
 
 
+@pytest.mark.benchmark
 def test_swing_cost_per_call():
+    """A wall-clock bound: off by default, run with ``pytest -m benchmark`` (``make bench-tests``)."""
     sw = SwingTrajectory(P0, PF, 0.25)
     n = 2000
     t0 = time.perf_counter()

@@ -1,7 +1,7 @@
 """Our humanoid convex MPC against placo's walk pattern generator on one footstep plan (G1, 0.3 m/s, 8 steps).
 
-Tolerances are the figures measured by ``python -m mpc.walk_crosscheck`` with margin (see the module
-docstring of :mod:`mpc.walk_crosscheck` for why the two differ): CoM RMS 2.6 cm, max 6.1 cm, progress
+Tolerances are the figures measured by ``python -m benchmarks.crosscheck.walk`` with margin (see the module
+docstring of :mod:`benchmarks.crosscheck.walk` for why the two differ): CoM RMS 2.6 cm, max 6.1 cm, progress
 -3.4 cm, sway 1.25 vs 2.13 cm, roll/pitch 2.2 deg. With the G1's default 0.4 s horizon our MPC falls on
 this fixed plan (RMS 15 cm), so the bounds catch a broken MPC.
 """
@@ -9,8 +9,7 @@ this fixed plan (RMS 15 cm), so the bounds catch a broken MPC.
 import numpy as np
 import pytest
 
-from mpc.footstep import foot_offsets_base
-from mpc.walk_crosscheck import (
+from benchmarks.crosscheck.walk import (
     FootstepPlan,
     compare_trajectories,
     our_com_trajectory,
@@ -19,6 +18,7 @@ from mpc.walk_crosscheck import (
     support_margin,
     zmp_margins,
 )
+from mpc.footstep import foot_offsets_base
 
 PLACO_TIMESTEP_S = 0.035
 

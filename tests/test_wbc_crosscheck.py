@@ -25,8 +25,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from benchmarks.crosscheck.placo_wbc import G1_SOLE_IN_ANKLE, placo_standing
 from robots import load_robot
-from wbc.crosscheck import G1_SOLE_IN_ANKLE, placo_standing
 from wbc.whole_body import WBCConfig, WBCReference, WholeBodyController
 
 placo = pytest.importorskip("placo")

@@ -10,6 +10,8 @@ Real models (Go2, G1), real solvers, no mocks. Every solution is checked by resi
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -122,7 +124,7 @@ def test_random_states_satisfy_dynamics_and_kkt(controllers, case: str) -> None:
     robot_name, stance = CASES[case]
     wbc = controllers[robot_name]
     ref = reference_for(wbc, stance)
-    rng = np.random.default_rng(abs(hash(case)) % 2**32)
+    rng = np.random.default_rng(zlib.crc32(case.encode()))  # fixed per case, unlike hash()
     for _ in range(4):
         q, v = random_state(wbc.robot, rng)
         sol = wbc.solve(q, v, ref)

@@ -1,4 +1,4 @@
-"""Timing of the convex MPC: ``python -m mpc.benchmark [go2|g1] [gait]``.
+"""Timing of the convex MPC: ``python -m benchmarks.mpc_solve [go2|g1] [gait]``.
 
 Prints median / p99 of the full solve (build + ProxQP + wrap) over gait cycles at the nominal pose,
 with a 0.3 m/s, 0.2 rad/s command.

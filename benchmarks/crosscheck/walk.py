@@ -14,7 +14,7 @@ support, the last step's double support being the end one (placo's ``make_suppor
   inverted pendulum (LIPM) at constant height whose jerk is chosen by a QP that keeps the ZMP inside
   each support polygon (with ``zmp_margin``) and near the foot centres (``zmp_reference_weight``).
 
-Measured (``python -m mpc.walk_crosscheck``: G1, 0.3 m/s, 8 steps, feet 0.237 m apart, MPC re-solved
+Measured (``python -m benchmarks.crosscheck.walk``: G1, 0.3 m/s, 8 steps, feet 0.237 m apart, MPC re-solved
 every 10 ms with :func:`crosscheck_mpc_config`; window from the end of the first step to the end
 double support, 0.63-3.01 s):
 
