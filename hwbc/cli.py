@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import sys
@@ -14,6 +15,26 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __all__ = ["main", "perturbations_from_args"]
+
+#: Help-text placeholders, filled in when a help text is printed rather than when the parser is built:
+#: the lookups import the robot models (mujoco, pinocchio), which `hwbc --help` and a command's
+#: argument parsing do not need.
+_HELP_NAMES = {
+    "{robots}": ("robots", "available_robots"),
+    "{controllers}": ("hwbc.runner", "available_controllers"),
+    "{scenarios}": ("hwbc.scenarios", "available_scenarios"),
+}
+
+
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Argument defaults in the help, and the :data:`_HELP_NAMES` placeholders replaced by the names."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = super()._get_help_string(action)
+        for key, (module, function) in _HELP_NAMES.items():
+            if key in text:
+                text = text.replace(key, ", ".join(getattr(importlib.import_module(module), function)()))
+        return text
 
 
 def _perturbation_parser() -> argparse.ArgumentParser:
@@ -257,10 +278,6 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from hwbc.runner import available_controllers
-    from robots import available_robots
-
-    robots = ", ".join(available_robots())
     parser = argparse.ArgumentParser(
         prog="hwbc", description="hybrid-wbc: classical MPC+WBC and residual RL for legged robots in MuJoCo"
     )
@@ -274,19 +291,19 @@ def build_parser() -> argparse.ArgumentParser:
         "stand",
         parents=[_output_parser(5.0), _perturbation_parser()],
         help="hold the nominal pose (PD + gravity compensation)",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_HelpFormatter,
     )
-    p.add_argument("robot", help=f"robot name ({robots})")
+    p.add_argument("robot", help="robot name ({robots})")
     p.set_defaults(func=_cmd_stand)
 
     p = sub.add_parser(
         "run",
         parents=[_output_parser(10.0), _perturbation_parser()],
         help="run a controller on a velocity command",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_HelpFormatter,
     )
-    p.add_argument("robot", help=f"robot name ({robots})")
-    p.add_argument("--controller", default="classical", help=f"controller ({', '.join(available_controllers())})")
+    p.add_argument("robot", help="robot name ({robots})")
+    p.add_argument("--controller", default="classical", help="controller ({controllers})")
     p.add_argument("--vx", type=float, default=0.0, help="forward velocity command [m/s]")
     p.add_argument("--vy", type=float, default=0.0, help="lateral velocity command [m/s]")
     p.add_argument("--yaw-rate", type=float, default=0.0, help="yaw-rate command [rad/s]")
@@ -302,9 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "train",
         help="train a residual (hybrid) or pure-RL policy with rsl_rl PPO",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_HelpFormatter,
     )
-    p.add_argument("robot", help=f"robot name ({robots})")
+    p.add_argument("robot", help="robot name ({robots})")
     p.add_argument("--mode", choices=("hybrid", "pure_rl"), default="hybrid", help="what the policy outputs")
     p.add_argument("--iterations", type=int, default=500, help="PPO iterations")
     p.add_argument("--num-envs", type=int, default=32, help="parallel environments")
@@ -336,19 +353,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_train)
 
-    from hwbc.scenarios import available_scenarios
-
     p = sub.add_parser(
         "compare",
         help="compare controllers over scenarios x seeds (results.json, results.md, plots, video)",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_HelpFormatter,
     )
-    p.add_argument("robot", help=f"robot name ({robots})")
-    p.add_argument("--controllers", default="classical", help=f"comma-separated ({', '.join(available_controllers())})")
+    p.add_argument("robot", help="robot name ({robots})")
+    p.add_argument("--controllers", default="classical", help="comma-separated ({controllers})")
     p.add_argument(
         "--scenarios",
         default=None,
-        help=f"comma-separated or 'all' ({', '.join(available_scenarios())}); default: all, or the --scenario-file's",
+        help="comma-separated or 'all' ({scenarios}); default: all, or the --scenario-file's",
     )
     p.add_argument(
         "--scenario-file",

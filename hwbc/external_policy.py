@@ -28,6 +28,7 @@ from typing import NamedTuple
 import numpy as np
 import yaml
 
+from hwbc.policies import POLICIES_DIR
 from robots import JointCommand, Robot
 from robots.sim import RobotState
 
@@ -44,7 +45,7 @@ __all__ = [
     "make_external_controller",
 ]
 
-_POLICY_DIR = Path(__file__).parent / "policies"
+_POLICY_DIR = POLICIES_DIR  # bundled specs: a bare name resolves to hwbc/policies/<name>.yaml
 
 
 class ObservationSizeError(ValueError):

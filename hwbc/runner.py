@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hwbc.policies import POLICIES_DIR
 from robots import Robot, load_robot
 from robots.metrics import compute_metrics
 from robots.sim import CommandSchedule, Perturbations, Simulator, constant_command
@@ -41,12 +42,9 @@ def _classical_rl_rate(robot: Robot, **_: object):
     return controller
 
 
-#: Residual policies shipped in the repository, used when no ``--policy`` is given.
-POLICIES_DIR = Path(__file__).resolve().parent.parent / "policies"
-
-
 def default_policy(robot_name: str, mode: str = "hybrid") -> Path:
-    """The shipped policy of a robot (``policies/<robot>_<mode>/policy.onnx``)."""
+    """The shipped policy of a robot (``hwbc/policies/<robot>_<mode>/policy.onnx``, package data), used when
+    no ``--policy`` is given."""
     return POLICIES_DIR / f"{robot_name}_{mode}" / "policy.onnx"
 
 

@@ -162,7 +162,7 @@ def test_mirror_twins_with_different_scales_make_a_group_inexact(go2):
 
 @pytest.fixture(scope="module")
 def shipped_cfg() -> EnvCfg:
-    return EnvCfg.from_dict(json.loads((ROOT / "policies/go2_hybrid/env_cfg.json").read_text()))
+    return EnvCfg.from_dict(json.loads((ROOT / "hwbc/policies/go2_hybrid/env_cfg.json").read_text()))
 
 
 def test_observation_mirror_is_an_involution(go2, shipped_cfg):
