@@ -4,7 +4,7 @@ Importing the package registers the Gymnasium environments (``hwbc/Go2Hybrid-v0`
 
 Main entry points:
 
-* :class:`ResidualVecEnv` -- rsl_rl 5.x ``VecEnv`` of N MuJoCo simulations in worker processes.
+* :class:`ResidualVecEnv` -- rsl_rl ``VecEnv`` of N MuJoCo simulations in worker processes.
 * :class:`ResidualGymEnv` -- one environment behind the Gymnasium API.
 * :func:`train` -- PPO with rsl_rl's ``OnPolicyRunner``, checkpoints, TensorBoard, ONNX/TorchScript export.
 * :class:`ResidualPolicyController` / :func:`make_hybrid_controller` -- a trained policy in the harness.

@@ -460,7 +460,7 @@ class EnvCfg:
 
 @dataclass(frozen=True)
 class TrainCfg:
-    """PPO (rsl_rl 5.x OnPolicyRunner) settings.
+    """PPO (rsl_rl ``OnPolicyRunner``, rsl-rl-lib 6.1) settings.
 
     Attributes:
         num_steps_per_env: rollout length per iteration. save_interval: iterations between checkpoints.
@@ -538,7 +538,7 @@ class TrainCfg:
         return 0.2 if validate_mode(mode) == "hybrid" else 1.0
 
     def to_rsl_rl(self, mode: str) -> dict:
-        """The ``train_cfg`` dict of rsl_rl 5.x ``OnPolicyRunner`` (a fresh dict each call: rsl_rl mutates it)."""
+        """The ``train_cfg`` dict of rsl_rl's ``OnPolicyRunner`` (a fresh dict each call: rsl_rl mutates it)."""
         model = {
             "class_name": "MLPModel",
             "hidden_dims": list(self.hidden_dims),
@@ -548,7 +548,7 @@ class TrainCfg:
         return {
             "num_steps_per_env": self.num_steps_per_env,
             "save_interval": self.save_interval,
-            # rsl_rl 5.x observation *sets* ("actor", "critic") -> env observation *groups*.
+            # rsl_rl observation *sets* ("actor", "critic") -> env observation *groups*.
             "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
             "run_name": f"{self.experiment_name}_{mode}",
             "check_for_nan": True,

@@ -5,7 +5,7 @@ its sagittal plane swaps the two diagonal leg pairs, i.e. shifts the gait by hal
 that is not equivariant under that mirror can treat the two halves of the cycle differently: a limp,
 seen as base-velocity oscillation at the gait frequency (one surge per cycle instead of one per
 step). Mittal et al., "Symmetry Considerations for Learning Task Symmetric Robot Policies"
-(ICRA 2024) add a mirror loss ``|pi(M_o o) - M_a pi(o)|^2`` to PPO; rsl_rl 5.x implements it and
+(ICRA 2024) add a mirror loss ``|pi(M_o o) - M_a pi(o)|^2`` to PPO; rsl_rl implements it and
 calls :func:`mirror_augmentation` here (``TrainCfg.mirror_loss_coeff > 0``).
 
 Per-foot gait features are permuted with the feet (each foot keeps its own phase), which *is* the

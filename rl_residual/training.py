@@ -1,4 +1,6 @@
-"""PPO training of residual (or pure-RL) policies with rsl_rl 5.x, and export to ONNX / TorchScript.
+"""PPO training of residual (or pure-RL) policies with rsl_rl, and export to ONNX / TorchScript.
+
+rsl_rl is the ``rsl-rl-lib`` package, 6.1 (the version used and tested; ``pyproject.toml`` bounds it).
 
 Layout of ``out_dir`` after :func:`train`::
 

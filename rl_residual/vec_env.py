@@ -1,4 +1,4 @@
-"""rsl_rl 5.x ``VecEnv``: N residual-RL environments stepped in worker processes.
+"""rsl_rl ``VecEnv`` (rsl-rl-lib 6.1, tested): N residual-RL environments stepped in worker processes.
 
 Each worker owns a contiguous block of environments (:class:`rl_residual.core.ResidualEnvCore`,
 each with its own MjModel copy and classical controller) and steps them sequentially; the main
@@ -8,7 +8,7 @@ run in parallel. ``num_workers=0`` steps every environment in-process (tests, de
 Environment ``i`` draws from ``SeedSequence(seed).spawn(num_envs)[i]``: a rollout depends on the
 seed only, not on how the environments are split across workers.
 
-Contract (rsl_rl 5.x, ``rsl_rl/env/vec_env.py``): ``get_observations() -> TensorDict`` with groups
+Contract (rsl_rl 6.1, ``rsl_rl/env/vec_env.py``): ``get_observations() -> TensorDict`` with groups
 ``policy`` and ``critic`` (batch ``[num_envs]``); ``step(actions) -> (obs, rewards, dones, extras)``
 with ``extras["time_outs"]`` (bool, time-limit ends, bootstrapped by PPO) and ``extras["log"]``
 (``"/reward/<term>"`` per-step means and, when episodes end, ``"/episode/..."`` statistics).
@@ -159,7 +159,7 @@ def _worker_main(conn: Connection, spec: _BatchSpec) -> None:
 
 
 class ResidualVecEnv(VecEnv):
-    """``num_envs`` residual-RL environments of one robot and one mode, as an rsl_rl 5.x ``VecEnv``.
+    """``num_envs`` residual-RL environments of one robot and one mode, as an rsl_rl ``VecEnv``.
 
     Args:
         robot: a :class:`Robot` or a registered robot name.
