@@ -440,8 +440,9 @@ class EnvCfg:
         on the 12 leg joints only (random waist/arm targets of 0.05 rad make the classical walk fall),
         command ranges and randomisation within what its classical walk survives (vx 0..0.4 m/s,
         |vy| <= 0.1 m/s, |yaw rate| <= 0.5 rad/s, pushes up to 0.5 m/s, friction >= 0.5, latency <= 4 ms,
-        observation noise <= 0.2 of the default levels): with the quadruped's ranges the G1 base falls
-        within ~1 s (it falls at noise level 0.5 or 10 ms latency) and PPO sees little but falls."""
+        observation noise <= 0.2 of the default levels): with the quadruped's ranges the G1 base fell
+        within seconds and PPO saw little but falls (measured before the G1 velocity filters:
+        docs/results/notes.md)."""
         if name != "g1":
             # Go2: the residual acts through 20 Nm/rad (unitree_rl_gym's Go2 stiffness) rather than the
             # classical stance kp of 5 Nm/rad, which leaves a residual ~1 Nm in stance; friction down to
@@ -512,7 +513,7 @@ class TrainCfg:
     @classmethod
     def for_robot(cls, name: str) -> TrainCfg:
         """The training config of a robot: the defaults, or for G1 an initial residual std of 0.1
-        (0.025 rad): with 0.2, the exploration noise alone makes the G1 walk fall ~2 times per 10 s."""
+        (0.025 rad): with 0.2, the exploration noise alone makes the G1 walk fall (docs/results/notes.md)."""
         return cls(init_std=0.1) if name == "g1" else cls()
 
     def to_dict(self) -> dict:

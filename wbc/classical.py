@@ -153,17 +153,17 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
             # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the
             # set-points come from a measured state that is noisy and, behind actuator latency, stale, and
             # stiff gains feed both straight to the motors; the WBC torques carry the motion (the Go2
-            # uses 5/1 for the same reason). Swing legs at 30 survive 20 ms of latency, 50 do not.
+            # uses 5/1 for the same reason). Stiffer swing legs fall under actuator latency (measured:
+            # docs/results/notes.md, like the filter figures below).
             kp_stance=30.0,
             kd_stance=2.0,
             kp_swing=30.0,
             kd_swing=1.0,
             # Model-predicted velocity filters (v_dot = the WBC's a): they remove most of the joint and
-            # base velocity noise without the lag of a plain low-pass (nominal vx RMSE 0.18 m/s at 15 Hz).
-            # A push is not in the prediction: at 5 Hz the joint filter lags it and a 100 N push topples.
-            # The base-twist filter is what lets it survive 20 ms of latency and 100 N pushes both ways;
-            # its price is a rare infeasible WBC QP in double support (~1 per 20 s of walking, counted,
-            # previous torques held).
+            # base velocity noise without the lag of a plain low-pass (which triples the tracking error).
+            # A push is not in the prediction: a lower joint cutoff lags it and a 100 N push topples.
+            # The base-twist filter is what lets it survive actuator latency and 100 N pushes both ways;
+            # its price is a rare infeasible WBC QP in double support (counted, previous torques held).
             velocity_filter_hz=10.0,
             base_velocity_filter_hz=5.0,
             velocity_filter_predict=True,
