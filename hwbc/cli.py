@@ -26,15 +26,19 @@ _HELP_NAMES = {
 }
 
 
+def _fill_names(text: str) -> str:
+    """``text`` with its :data:`_HELP_NAMES` placeholders replaced by the comma-separated names."""
+    for key, (module, function) in _HELP_NAMES.items():
+        if key in text:
+            text = text.replace(key, ", ".join(getattr(importlib.import_module(module), function)()))
+    return text
+
+
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Argument defaults in the help, and the :data:`_HELP_NAMES` placeholders replaced by the names."""
+    """Argument defaults in the help, and the :data:`_HELP_NAMES` placeholders filled in."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
-        text = super()._get_help_string(action)
-        for key, (module, function) in _HELP_NAMES.items():
-            if key in text:
-                text = text.replace(key, ", ".join(getattr(importlib.import_module(module), function)()))
-        return text
+        return _fill_names(super()._get_help_string(action))
 
 
 def _perturbation_parser() -> argparse.ArgumentParser:
