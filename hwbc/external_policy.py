@@ -10,7 +10,9 @@ A small YAML file describes the policy's contract (see ``hwbc/policies/unitree_g
 * ``held``: how every other joint of the robot is held: PD (``kp``/``kd`` regex tables) toward ``pose``
   (``zero``, ``nominal`` or a ``{joint: angle}`` map, missing joints at 0).
 * ``observation``: the observation terms **in order**, each ``{term: name, scale: s}`` with ``s`` a number
-  or one number per element. The terms are listed in :data:`OBSERVATION_TERMS`.
+  or one number per element. The names are listed in :data:`OBSERVATION_TERMS`, each one a term of the
+  residual-RL environment's registry (:data:`rl_residual.observations.OBS_TERMS`), so the two read the
+  state through the same functions; the YAML's order and scales stay data.
 
 The adapter resolves joint names to indices once, checks the observation size against the policy's input
 (an error names both sizes) and its action size against the driven joints.
@@ -20,15 +22,16 @@ from __future__ import annotations
 
 import os
 import warnings
-from collections.abc import Callable
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from types import MappingProxyType
 
 import numpy as np
 import yaml
 
 from hwbc.policies import POLICIES_DIR
+from rl_residual.observations import NJ, OBS_TERMS, GaitFeatures, ObsContext, PrivilegedInfo
 from robots import JointCommand, Robot
 from robots.sim import RobotState
 
@@ -36,13 +39,12 @@ __all__ = [
     "OBSERVATION_TERMS",
     "ExternalPolicyController",
     "ExternalPolicySpec",
-    "ObsTerm",
     "ObsTermSpec",
-    "ObservationContext",
     "ObservationSizeError",
     "external_factory",
     "load_policy_spec",
     "make_external_controller",
+    "term_size",
 ]
 
 _POLICY_DIR = POLICIES_DIR  # bundled specs: a bare name resolves to hwbc/policies/<name>.yaml
@@ -53,62 +55,36 @@ class ObservationSizeError(ValueError):
 
 
 # ---------------------------------------------------------------------------------------------- observation terms
-class ObservationContext(NamedTuple):
-    """What an observation term may read at one control step.
-
-    Attributes:
-        state: the (possibly noisy) robot state the harness gives the controller.
-        q_default: (na,) default angles of the driven joints [rad].
-        action_idx: (na,) indices of the driven joints in the robot's joint order.
-        last_action: (na,) the previous raw policy output (zeros after reset).
-        t_since_reset_s: time since :meth:`ExternalPolicyController.reset` [s].
-        gait_period_s: period of the gait clock [s].
-    """
-
-    state: RobotState
-    q_default: np.ndarray
-    action_idx: np.ndarray
-    last_action: np.ndarray
-    t_since_reset_s: float
-    gait_period_s: float
-
-
-class ObsTerm(NamedTuple):
-    """An observation term: ``size(n_actions) -> int`` and ``fn(ctx) -> (size,)`` (unscaled)."""
-
-    size: Callable[[int], int]
-    fn: Callable[[ObservationContext], np.ndarray]
-    doc: str
+#: YAML term name -> the observation term of :data:`rl_residual.observations.OBS_TERMS` it is: unitree_rl_gym's
+#: names, and the registry's own names of the same terms. Function, size and meaning come from the registry;
+#: a per-joint term (registry dimension ``nj``) is taken at the driven joints, in the policy's order, and
+#: ``gait_clock``'s phase is ``(t mod gait_period_s) / gait_period_s``, t the time since reset.
+OBSERVATION_TERMS: Mapping[str, str] = MappingProxyType(
+    {
+        "base_lin_vel": "lin_vel_body",
+        "base_ang_vel": "ang_vel_body",
+        "gait_phase_sin_cos": "gait_clock",
+        **{
+            n: n
+            for n in (
+                "lin_vel_body",
+                "ang_vel_body",
+                "projected_gravity",
+                "command",
+                "joint_pos_rel",
+                "joint_vel",
+                "last_action",
+                "gait_clock",
+            )
+        },
+    }
+)
 
 
-def _gait_phase(ctx: ObservationContext) -> float:
-    # unitree_rl_gym: phase = (t mod period) / period with t the time since the start of the run.
-    return (ctx.t_since_reset_s % ctx.gait_period_s) / ctx.gait_period_s
-
-
-#: term name -> :class:`ObsTerm`. Frames: "body" is the base (pelvis / trunk) frame.
-OBSERVATION_TERMS: dict[str, ObsTerm] = {
-    "base_lin_vel": ObsTerm(lambda na: 3, lambda c: c.state.v_base_body, "base linear velocity, body frame [m/s]"),
-    "base_ang_vel": ObsTerm(lambda na: 3, lambda c: c.state.w_base_body, "base angular velocity, body frame [rad/s]"),
-    "projected_gravity": ObsTerm(
-        lambda na: 3, lambda c: c.state.gravity_body, "unit gravity direction in the body frame"
-    ),
-    "command": ObsTerm(lambda na: 3, lambda c: c.state.command, "(vx [m/s], vy [m/s], yaw rate [rad/s]), heading"),
-    "joint_pos_rel": ObsTerm(
-        lambda na: na,
-        lambda c: c.state.q_joints[c.action_idx] - c.q_default,
-        "driven joint angles minus default angles, policy order [rad]",
-    ),
-    "joint_vel": ObsTerm(
-        lambda na: na, lambda c: c.state.qd_joints[c.action_idx], "driven joint velocities, policy order [rad/s]"
-    ),
-    "last_action": ObsTerm(lambda na: na, lambda c: c.last_action, "previous raw policy output"),
-    "gait_phase_sin_cos": ObsTerm(
-        lambda na: 2,
-        lambda c: np.array([np.sin(2.0 * np.pi * _gait_phase(c)), np.cos(2.0 * np.pi * _gait_phase(c))]),
-        "sin, cos of 2 pi phase, phase = (t mod period) / period",
-    ),
-}
+def term_size(term: str, n_actions: int) -> int:
+    """Size of the YAML term ``term`` for a policy driving ``n_actions`` joints."""
+    t = OBS_TERMS[OBSERVATION_TERMS[term]]
+    return n_actions if t.dim is NJ else int(t.dim)
 
 
 # ---------------------------------------------------------------------------------------------- spec
@@ -176,7 +152,7 @@ class ExternalPolicySpec:
         if isinstance(self.held_pose, str) and self.held_pose not in ("zero", "nominal"):
             raise ValueError(f"{self.name}: held.pose must be 'zero', 'nominal' or a joint -> angle map")
         for t in self.observation:
-            size = OBSERVATION_TERMS[t.term].size(na)
+            size = term_size(t.term, na)
             if len(t.scale) not in (1, size):
                 raise ValueError(f"{self.name}: term {t.term!r} has {len(t.scale)} scales for {size} values")
 
@@ -184,13 +160,13 @@ class ExternalPolicySpec:
     def observation_size(self) -> int:
         """Length of the observation vector the terms build."""
         na = len(self.action_joints)
-        return sum(OBSERVATION_TERMS[t.term].size(na) for t in self.observation)
+        return sum(term_size(t.term, na) for t in self.observation)
 
     def observation_layout(self) -> list[tuple[str, slice]]:
         """(term, slice into the observation vector), in order: named access to the vector."""
         na, start, out = len(self.action_joints), 0, []
         for t in self.observation:
-            n = OBSERVATION_TERMS[t.term].size(na)
+            n = term_size(t.term, na)
             out.append((t.term, slice(start, start + n)))
             start += n
         return out
@@ -410,7 +386,14 @@ class ExternalPolicyController:
         self.q_des[self.action_idx] = self.q_default
 
         self._scales = [np.asarray(t.scale, float) for t in spec.observation]
-        self._terms = [OBSERVATION_TERMS[t.term] for t in spec.observation]
+        self._terms = [OBS_TERMS[OBSERVATION_TERMS[t.term]] for t in spec.observation]
+        self._per_joint = [t.dim is NJ for t in self._terms]
+        # The registry's terms read full-robot vectors: the driven joints' default angles within the
+        # nominal pose, the last action within zeros; per-joint terms are picked at action_idx.
+        self._q_reference = robot.q_joints_nominal.copy()  # (nj,)
+        self._q_reference[self.action_idx] = self.q_default
+        self._gait = GaitFeatures.zeros(len(robot.config.feet))
+        self._privileged = PrivilegedInfo.nominal(robot.config.friction)
         self.policy = _load_policy(spec.policy_path)
         if spec.recurrent and not self.policy.can_reset:
             raise ValueError(
@@ -432,7 +415,7 @@ class ExternalPolicyController:
 
     def _check_sizes(self) -> None:
         n_obs, na = self.spec.observation_size, len(self.action_idx)
-        terms = " + ".join(f"{t.term}({OBSERVATION_TERMS[t.term].size(na)})" for t in self.spec.observation)
+        terms = " + ".join(f"{t.term}({term_size(t.term, na)})" for t in self.spec.observation)
         expected = self.policy.input_size
         if expected is not None and expected != n_obs:
             raise ObservationSizeError(
@@ -466,12 +449,24 @@ class ExternalPolicyController:
 
     def observation(self, state: RobotState, t: float) -> np.ndarray:
         """(n_obs,) the policy input for ``state`` at time ``t`` [s] (uses the last action)."""
-        ctx = ObservationContext(
-            state, self.q_default, self.action_idx, self.last_action, t - self._t0, self.spec.gait_period_s
+        last_action = np.zeros(self.robot.nj)
+        last_action[self.action_idx] = self.last_action
+        ctx = ObsContext(
+            state=state,
+            q_joints_nominal=self._q_reference,
+            q_des_classical=None,
+            gait=self._gait,
+            last_action=last_action,
+            privileged=self._privileged,
+            mass=self.robot.mass,
+            # unitree_rl_gym: phase = (t mod period) / period with t the time since the start of the run.
+            clock_phase=((t - self._t0) % self.spec.gait_period_s) / self.spec.gait_period_s,
         )
-        obs = np.concatenate(
-            [s * np.asarray(term.fn(ctx), float) for term, s in zip(self._terms, self._scales, strict=True)]
-        )
+        parts = []
+        for term, s, per_joint in zip(self._terms, self._scales, self._per_joint, strict=True):
+            value = np.asarray(term.fn(ctx), float)
+            parts.append(s * (value[self.action_idx] if per_joint else value))
+        obs = np.concatenate(parts)
         if self.spec.observation_clip is not None:
             obs = np.clip(obs, -self.spec.observation_clip, self.spec.observation_clip)
         return obs

@@ -17,6 +17,9 @@ import math
 import re
 from dataclasses import asdict, dataclass, field, fields, replace
 
+from rl_residual.observations import OBS_TERMS
+from rl_residual.rewards import REWARD_TERMS
+
 __all__ = [
     "CLASSICAL_OBS_SOURCES",
     "CRITIC_OBS_SOURCES",
@@ -36,52 +39,15 @@ __all__ = [
 
 MODES = ("hybrid", "pure_rl", "classical")
 
+# The observation and reward terms are declared once, in their registries; the name lists here are
+# views of them (validation and error messages).
 #: Observation sources a policy may see (deployable: measured or known to the controller).
-POLICY_OBS_SOURCES = (
-    "ang_vel_body",
-    "projected_gravity",
-    "command",
-    "joint_pos_rel",
-    "joint_vel",
-    "last_action",
-    "classical_q_des_rel",
-    "gait_phase_sin",
-    "gait_phase_cos",
-    "contact_plan",
-)
+POLICY_OBS_SOURCES = tuple(n for n, t in OBS_TERMS.items() if not t.privileged and not t.needs_clock)
 #: Sources that come from the classical controller (absent in ``pure_rl``, where it does not run).
-CLASSICAL_OBS_SOURCES = ("classical_q_des_rel", "gait_phase_sin", "gait_phase_cos", "contact_plan")
-#: Privileged sources, only for the critic (simulation ground truth and randomised parameters).
-CRITIC_OBS_SOURCES = (
-    *POLICY_OBS_SOURCES,
-    "lin_vel_body",
-    "base_height",
-    "foot_contact",
-    "contact_forces",
-    "friction",
-    "payload",
-    "push_force",
-    "actuator_gains",
-)
-
-#: Reward terms known to :mod:`rl_residual.rewards` (the weights of :class:`RewardCfg` name them).
-REWARD_TERMS = (
-    "track_lin_vel",
-    "track_ang_vel",
-    "lin_vel_error",
-    "yaw_rate_error",
-    "lin_vel_oscillation",
-    "yaw_rate_oscillation",
-    "lin_vel_z",
-    "ang_vel_xy",
-    "orientation",
-    "base_height",
-    "torques",
-    "action_rate",
-    "residual",
-    "foot_slip",
-    "termination",
-)
+CLASSICAL_OBS_SOURCES = tuple(n for n, t in OBS_TERMS.items() if t.needs_classical)
+#: Every source of the environment: the policy ones, then the privileged ones, only for the critic
+#: (simulation ground truth and randomised parameters).
+CRITIC_OBS_SOURCES = (*POLICY_OBS_SOURCES, *(n for n, t in OBS_TERMS.items() if t.privileged and not t.needs_clock))
 
 
 def _tuples(x: object) -> object:
@@ -134,6 +100,11 @@ class ObsTermCfg:
     history: int = 1
 
     def __post_init__(self) -> None:
+        if self.source in OBS_TERMS and OBS_TERMS[self.source].needs_clock:
+            raise ValueError(
+                f"observation source {self.source!r} needs a gait clock, which the residual-RL environment does not "
+                f"have (external policies only); available sources: {', '.join(CRITIC_OBS_SOURCES)}"
+            )
         if self.source not in CRITIC_OBS_SOURCES:
             raise ValueError(
                 f"unknown observation source {self.source!r}; available sources: {', '.join(CRITIC_OBS_SOURCES)}"
@@ -276,23 +247,8 @@ class DomainRandCfg:
         )
 
 
-_DEFAULT_WEIGHTS: tuple[tuple[str, float], ...] = (
-    ("track_lin_vel", 1.0),
-    ("track_ang_vel", 0.5),
-    ("lin_vel_error", 0.0),
-    ("yaw_rate_error", 0.0),
-    ("lin_vel_oscillation", 0.0),
-    ("yaw_rate_oscillation", 0.0),
-    ("lin_vel_z", -2.0),
-    ("ang_vel_xy", -0.05),
-    ("orientation", -1.0),
-    ("base_height", -10.0),
-    ("torques", -2e-4),
-    ("action_rate", -0.01),
-    ("residual", -0.1),
-    ("foot_slip", -0.25),
-    ("termination", -200.0),
-)
+#: The default weight of every registered reward term, in registry order.
+_DEFAULT_WEIGHTS: tuple[tuple[str, float], ...] = tuple((name, t.weight) for name, t in REWARD_TERMS.items())
 
 
 @dataclass(frozen=True)
@@ -300,8 +256,10 @@ class RewardCfg:
     """Reward = sum over terms of ``weight * raw_term * policy_dt`` (legged_gym / Isaac Lab convention).
 
     Attributes:
-        weights: (term name, weight) pairs; names from :data:`REWARD_TERMS`. A term with weight 0 is
-            still logged (as 0) so that runs stay comparable.
+        weights: (term name, weight) pairs, summed in this order; names from
+            :data:`rl_residual.rewards.REWARD_TERMS` (default: every term at its registered default
+            weight). A term with weight 0 is still logged (as 0) so that runs stay comparable; a term
+            not listed is not computed.
         tracking_sigma: width of the exp kernels of velocity tracking [(m/s)^2].
         base_height_target: [m]; ``None`` = the robot's nominal standing height.
         oscillation_window_s: trailing window of the ``*_oscillation`` terms [s] (one trot cycle:
@@ -398,7 +356,7 @@ class EnvCfg:
                 raise ValueError(f"the {group} observation group has no terms")
             if len(set(names)) != len(names):
                 raise ValueError(f"{group} observation terms listed twice: {names}")
-        privileged = sorted({t.source for t in self.policy_terms} - set(POLICY_OBS_SOURCES))
+        privileged = sorted(t.source for t in self.policy_terms if OBS_TERMS[t.source].privileged)
         if privileged:
             raise ValueError(f"privileged sources {privileged} cannot be policy observations (critic only)")
 

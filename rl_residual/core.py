@@ -35,6 +35,7 @@ from rl_residual.observations import (
     source_dims,
 )
 from rl_residual.rewards import RewardContext, compute_reward
+from rl_residual.rewards import compute_reward_diverged as _reward_diverged
 from robots import JointCommand, Robot, apply_actuator_law
 from robots.sim import Controller, RobotState, add_observation_noise, base_yaw, contact_point_of_geom, observe_state
 
@@ -589,6 +590,5 @@ def _planar_velocity(state: RobotState) -> np.ndarray:
 
 
 def compute_reward_diverged(cfg: EnvCfg) -> tuple[float, dict[str, float]]:
-    """Reward of a step whose physics diverged: only the termination term."""
-    terms = {name: (w * cfg.policy_dt if name == "termination" else 0.0) for name, w in cfg.rewards.weights}
-    return float(sum(terms.values())), terms
+    """Reward of a step whose physics diverged (:func:`rl_residual.rewards.compute_reward_diverged`)."""
+    return _reward_diverged(cfg.rewards, cfg.policy_dt)

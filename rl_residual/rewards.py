@@ -1,44 +1,53 @@
-"""Reward as a weighted sum of named terms.
+"""Reward as a weighted sum of named terms, each declared once in :data:`REWARD_TERMS`.
 
 Each term is a function of a :class:`RewardContext` returning a raw, unweighted float; the logged
 contribution of a term is ``weight * raw * policy_dt`` and the reward is the sum of the
-contributions, so ``reward == sum(terms)`` holds by construction (and is tested).
+contributions (tested against terms recomputed by hand). The registry gives each term its default
+weight (:class:`rl_residual.config.RewardCfg` derives its defaults and name checks from it); this
+table is generated from it (:func:`reward_table`, checked by a test):
 
-========================  =========================================================================
-term                      raw value
-========================  =========================================================================
-track_lin_vel             exp(-|v_xy_cmd - v_xy_base|^2 / sigma) (base frame)
-track_ang_vel             exp(-(wz_cmd - wz_base)^2 / sigma)
-lin_vel_error             |v_xy_cmd - v_xy_base|^2 [m^2/s^2]: quadratic, unlike the kernel it does
-                          not flatten out near zero error (small gait-frequency oscillations count)
-yaw_rate_error            (wz_cmd - wz_base)^2 [rad^2/s^2], the same for the yaw rate
-lin_vel_oscillation       |v_xy_base - mean(v_xy_base)|^2 [m^2/s^2], mean over the trailing
-                          ``oscillation_window_s`` (one gait cycle): a limp or surge at the gait
-                          frequency, without the command transients the error terms also hold
-yaw_rate_oscillation      (wz_base - mean(wz_base))^2 [rad^2/s^2], the same for the yaw rate
-lin_vel_z                 v_z^2 (base frame)
-ang_vel_xy                |w_xy|^2 (base frame)
-orientation               |g_xy|^2 of the projected gravity (0 when level)
-base_height               (z_base - target)^2 [m^2]
-torques                   sum tau^2, averaged over the physics substeps [N^2 m^2]
-action_rate               |a - a_prev|^2
-residual                  |residual|^2 [rad^2] (hybrid only; 0 in the other modes)
-foot_slip                 sum over contact points in contact of |v_xy|^2 [m^2/s^2]
-termination               1 on a fall (not on a time-out)
-========================  =========================================================================
+======================  ========  =================================================================
+term                     default  raw value
+======================  ========  =================================================================
+track_lin_vel                  1  exp(-|v_xy_cmd - v_xy_base|^2 / sigma) (base frame)
+track_ang_vel                0.5  exp(-(wz_cmd - wz_base)^2 / sigma)
+lin_vel_error                  0  |v_xy_cmd - v_xy_base|^2 [m^2/s^2]: quadratic, unlike the kernel
+                                  it does not flatten out near zero error (small gait-frequency
+                                  oscillations count)
+yaw_rate_error                 0  (wz_cmd - wz_base)^2 [rad^2/s^2], the same for the yaw rate
+lin_vel_oscillation            0  |v_xy_base - mean(v_xy_base)|^2 [m^2/s^2], mean over the trailing
+                                  ``oscillation_window_s`` (one gait cycle): a limp or surge at the
+                                  gait frequency, without the command transients the error terms
+                                  also hold
+yaw_rate_oscillation           0  (wz_base - mean(wz_base))^2 [rad^2/s^2], the same for the yaw
+                                  rate
+lin_vel_z                     -2  v_z^2 (base frame)
+ang_vel_xy                 -0.05  |w_xy|^2 (base frame)
+orientation                   -1  |g_xy|^2 of the projected gravity (0 when level)
+base_height                  -10  (z_base - target)^2 [m^2]
+torques                  -0.0002  sum tau^2, averaged over the physics substeps [N^2 m^2]
+action_rate                -0.01  |a - a_prev|^2
+residual                    -0.1  |residual|^2 [rad^2] (hybrid only; 0 in the other modes)
+foot_slip                  -0.25  sum over contact points in contact of |v_xy|^2 [m^2/s^2]
+termination                 -200  1 on a fall (not on a time-out)
+======================  ========  =================================================================
 """
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from rl_residual.config import REWARD_TERMS, RewardCfg
 from robots.sim import RobotState
 
-__all__ = ["RewardContext", "compute_reward"]
+if TYPE_CHECKING:
+    from rl_residual.config import RewardCfg
+
+__all__ = ["REWARD_TERMS", "RewardContext", "RewardTerm", "compute_reward", "compute_reward_diverged", "reward_table"]
 
 
 @dataclass
@@ -94,24 +103,121 @@ def _yaw_rate_oscillation(c: RewardContext) -> float:
     return float((c.state.w_base_body[2] - c.velocity_window_mean[2]) ** 2)
 
 
-_TERMS: dict[str, Callable[[RewardContext], float]] = {
-    "track_lin_vel": _track_lin_vel,
-    "track_ang_vel": _track_ang_vel,
-    "lin_vel_error": lambda c: float(np.sum((c.state.command[:2] - c.state.v_base_body[:2]) ** 2)),
-    "yaw_rate_error": lambda c: float((c.state.command[2] - c.state.w_base_body[2]) ** 2),
-    "lin_vel_oscillation": _lin_vel_oscillation,
-    "yaw_rate_oscillation": _yaw_rate_oscillation,
-    "lin_vel_z": lambda c: float(c.state.v_base_body[2] ** 2),
-    "ang_vel_xy": lambda c: float(c.state.w_base_body[:2] @ c.state.w_base_body[:2]),
-    "orientation": lambda c: float(c.state.gravity_body[:2] @ c.state.gravity_body[:2]),
-    "base_height": lambda c: float((c.state.p_base_world[2] - c.base_height_target) ** 2),
-    "torques": lambda c: float(c.torque_sq),
-    "action_rate": lambda c: float(np.sum((c.action - c.last_action) ** 2)),
-    "residual": lambda c: float(c.residual @ c.residual),
-    "foot_slip": lambda c: float(np.sum(c.contact_slip_sq[c.point_contact])),
-    "termination": lambda c: float(c.terminated),
-}
-assert set(_TERMS) == set(REWARD_TERMS), "rewards._TERMS and config.REWARD_TERMS must list the same terms"
+@dataclass(frozen=True)
+class RewardTerm:
+    """One reward term, declared once in :data:`REWARD_TERMS`.
+
+    Attributes:
+        name: the term's name (logged as ``/reward/<name>``). fn: ``RewardContext -> float`` raw value.
+        weight: default weight (:class:`rl_residual.config.RewardCfg`). doc: the raw value's formula and unit.
+        value_if_diverged: the raw value on a step whose physics diverged (no state to read): 1 for
+            ``termination``, 0 for the others.
+    """
+
+    name: str
+    fn: Callable[[RewardContext], float]
+    weight: float
+    doc: str
+    value_if_diverged: float = 0.0
+
+
+def _register(*terms: RewardTerm) -> dict[str, RewardTerm]:
+    out: dict[str, RewardTerm] = {}
+    for t in terms:
+        if t.name in out:
+            raise ValueError(f"reward term {t.name!r} registered twice")
+        out[t.name] = t
+    return out
+
+
+#: Every reward term with its default weight, in the order of :class:`RewardCfg`'s default weights.
+REWARD_TERMS: dict[str, RewardTerm] = _register(
+    RewardTerm(
+        "track_lin_vel", _track_lin_vel, 1.0, "exp(-|v_xy_cmd - v_xy_base|^2 / sigma) (base frame)"
+    ),
+    RewardTerm("track_ang_vel", _track_ang_vel, 0.5, "exp(-(wz_cmd - wz_base)^2 / sigma)"),
+    RewardTerm(
+        "lin_vel_error",
+        lambda c: float(np.sum((c.state.command[:2] - c.state.v_base_body[:2]) ** 2)),
+        0.0,
+        "|v_xy_cmd - v_xy_base|^2 [m^2/s^2]: quadratic, unlike the kernel it does not flatten out near zero "
+        "error (small gait-frequency oscillations count)",
+    ),
+    RewardTerm(
+        "yaw_rate_error",
+        lambda c: float((c.state.command[2] - c.state.w_base_body[2]) ** 2),
+        0.0,
+        "(wz_cmd - wz_base)^2 [rad^2/s^2], the same for the yaw rate",
+    ),
+    RewardTerm(
+        "lin_vel_oscillation",
+        _lin_vel_oscillation,
+        0.0,
+        "|v_xy_base - mean(v_xy_base)|^2 [m^2/s^2], mean over the trailing ``oscillation_window_s`` (one gait "
+        "cycle): a limp or surge at the gait frequency, without the command transients the error terms also hold",
+    ),
+    RewardTerm(
+        "yaw_rate_oscillation",
+        _yaw_rate_oscillation,
+        0.0,
+        "(wz_base - mean(wz_base))^2 [rad^2/s^2], the same for the yaw rate",
+    ),
+    RewardTerm("lin_vel_z", lambda c: float(c.state.v_base_body[2] ** 2), -2.0, "v_z^2 (base frame)"),
+    RewardTerm(
+        "ang_vel_xy",
+        lambda c: float(c.state.w_base_body[:2] @ c.state.w_base_body[:2]),
+        -0.05,
+        "|w_xy|^2 (base frame)",
+    ),
+    RewardTerm(
+        "orientation",
+        lambda c: float(c.state.gravity_body[:2] @ c.state.gravity_body[:2]),
+        -1.0,
+        "|g_xy|^2 of the projected gravity (0 when level)",
+    ),
+    RewardTerm(
+        "base_height",
+        lambda c: float((c.state.p_base_world[2] - c.base_height_target) ** 2),
+        -10.0,
+        "(z_base - target)^2 [m^2]",
+    ),
+    RewardTerm(
+        "torques", lambda c: float(c.torque_sq), -2e-4, "sum tau^2, averaged over the physics substeps [N^2 m^2]"
+    ),
+    RewardTerm("action_rate", lambda c: float(np.sum((c.action - c.last_action) ** 2)), -0.01, "|a - a_prev|^2"),
+    RewardTerm(
+        "residual",
+        lambda c: float(c.residual @ c.residual),
+        -0.1,
+        "|residual|^2 [rad^2] (hybrid only; 0 in the other modes)",
+    ),
+    RewardTerm(
+        "foot_slip",
+        lambda c: float(np.sum(c.contact_slip_sq[c.point_contact])),
+        -0.25,
+        "sum over contact points in contact of |v_xy|^2 [m^2/s^2]",
+    ),
+    RewardTerm(
+        "termination",
+        lambda c: float(c.terminated),
+        -200.0,
+        "1 on a fall (not on a time-out)",
+        value_if_diverged=1.0,
+    ),
+)
+
+
+def reward_table() -> str:
+    """The reward table of the module docstring, generated from :data:`REWARD_TERMS` (checked by a test)."""
+    w0, w1, w2 = max(len(n) for n in REWARD_TERMS) + 2, 8, 65
+    rule = f"{'=' * w0}  {'=' * w1}  {'=' * w2}"
+    lines = [rule, f"{'term'.ljust(w0)}  {'default':>{w1}}  raw value", rule]
+    for t in REWARD_TERMS.values():
+        body = textwrap.wrap(t.doc, w2)
+        lines.append(f"{t.name.ljust(w0)}  {t.weight:>{w1}g}  {body[0]}")
+        lines += [f"{'':{w0}}  {'':{w1}}  {b}" for b in body[1:]]
+    lines.append(rule)
+    return "\n".join(lines)
 
 
 def compute_reward(ctx: RewardContext, cfg: RewardCfg, dt: float) -> tuple[float, dict[str, float]]:
@@ -120,5 +226,12 @@ def compute_reward(ctx: RewardContext, cfg: RewardCfg, dt: float) -> tuple[float
     Returns:
         (reward, terms) with ``reward == sum(terms.values())``.
     """
-    terms = {name: weight * _TERMS[name](ctx) * dt for name, weight in cfg.weights}
+    terms = {name: weight * REWARD_TERMS[name].fn(ctx) * dt for name, weight in cfg.weights}
+    return float(sum(terms.values())), terms
+
+
+def compute_reward_diverged(cfg: RewardCfg, dt: float) -> tuple[float, dict[str, float]]:
+    """Reward of a step whose physics diverged (no state to read): every term at its
+    :attr:`RewardTerm.value_if_diverged` (only ``termination`` is not 0)."""
+    terms = {name: weight * REWARD_TERMS[name].value_if_diverged * dt for name, weight in cfg.weights}
     return float(sum(terms.values())), terms

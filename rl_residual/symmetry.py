@@ -9,7 +9,8 @@ step). Mittal et al., "Symmetry Considerations for Learning Task Symmetric Robot
 calls :func:`mirror_augmentation` here (``TrainCfg.mirror_loss_coeff > 0``).
 
 Per-foot gait features are permuted with the feet (each foot keeps its own phase), which *is* the
-half-period shift. Every observation source has a mirror rule in :data:`SOURCE_MIRROR`. A group
+half-period shift. Every observation term declares its mirror rule in the registry
+(:data:`rl_residual.observations.OBS_TERMS`; :data:`SOURCE_MIRROR` is a view of it). A group
 with a term that has none (a new source), or whose per-entry scale is not the same on mirror twins,
 is inexact: its mirror leaves those entries as they are. The mirror loss uses the actor's group only,
 and :func:`rl_residual.training.make_runner` refuses an inexact one.
@@ -21,39 +22,27 @@ fall outside what it has seen.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 import torch
 from tensordict import TensorDict
 
 from rl_residual.config import ObsTermCfg
+from rl_residual.observations import OBS_TERMS
 from robots import Robot
 from robots.symmetry import POLAR_SIGN, PSEUDO_SIGN, SagittalMirror, sagittal_mirror
 
 __all__ = ["SOURCE_MIRROR", "GroupMirror", "ObservationMirror", "group_mirror", "mirror_augmentation"]
 
-# source -> "joints" | "feet" | "contact_vectors" (3 per contact point, world frame) | a sign vector.
-SOURCE_MIRROR: dict[str, str | np.ndarray] = {
-    "ang_vel_body": PSEUDO_SIGN,
-    "projected_gravity": POLAR_SIGN,
-    "command": np.array([1.0, -1.0, -1.0]),  # (vx, vy, yaw rate)
-    "joint_pos_rel": "joints",
-    "joint_vel": "joints",
-    "last_action": "joints",
-    "classical_q_des_rel": "joints",
-    "gait_phase_sin": "feet",
-    "gait_phase_cos": "feet",
-    "contact_plan": "feet",
-    "lin_vel_body": POLAR_SIGN,
-    "base_height": np.ones(1),
-    "foot_contact": "feet",
-    "contact_forces": "contact_vectors",
-    "friction": np.ones(1),
-    "payload": np.array([1.0, 1.0, -1.0, 1.0]),  # (mass, x, y, z in the base frame)
-    "push_force": POLAR_SIGN,  # heading frame
-    "actuator_gains": np.ones(3),
-}
+#: term -> its mirror rule, a read-only view of the registry (:data:`rl_residual.observations.OBS_TERMS`,
+#: where each rule is declared with its term): "joints" | "feet" | "contact_vectors" (3 per contact
+#: point, world frame) | a sign vector.
+SOURCE_MIRROR: Mapping[str, str | np.ndarray] = MappingProxyType(
+    {name: t.mirror for name, t in OBS_TERMS.items() if t.mirror is not None}
+)
 
 
 @dataclass(frozen=True)
@@ -75,7 +64,8 @@ class GroupMirror:
 
 
 def _term_map(source: str, dim: int, mirror: SagittalMirror) -> tuple[np.ndarray, np.ndarray] | None:
-    rule = SOURCE_MIRROR.get(source)
+    term = OBS_TERMS.get(source)
+    rule = None if term is None else term.mirror
     if rule is None:
         return None
     if isinstance(rule, str):

@@ -22,6 +22,8 @@ from rl_residual import (
     make_hybrid_controller,
     stand_factory,
 )
+from rl_residual.config import CLASSICAL_OBS_SOURCES
+from rl_residual.observations import group_size
 from rl_residual.training import latest_checkpoint, make_runner, train
 from rl_residual.vec_env import ResidualVecEnv
 from robots.sim import Simulator, constant_command
@@ -84,9 +86,11 @@ def test_hybrid_starts_as_the_classical_controller(go2):
 
 def test_policy_observation_size_mismatch_is_a_clear_error(go2, run):
     longer = tuple(replace(t, history=4) for t in EnvCfg().policy_terms)
-    with pytest.raises(ObservationSizeError, match=r"size 207.*size 276"):
+    trained, asked = group_size(EnvCfg().policy_terms, go2), group_size(longer, go2)  # Go2: 207, 276
+    assert load_policy(run.onnx).obs_dim == trained
+    with pytest.raises(ObservationSizeError, match=rf"size {trained}.*size {asked}"):
         ResidualPolicyController(go2, run.onnx, stand_factory, env_cfg=EnvCfg(policy_terms=longer))
-    with pytest.raises(ObservationSizeError, match="207"):
+    with pytest.raises(ObservationSizeError, match=str(trained)):
         train(
             go2,
             "hybrid",
@@ -145,7 +149,10 @@ def test_policy_controller_in_the_harness_equals_the_env(go2, run, factory):
 def test_pure_rl_runner_learns_an_iteration(go2):
     # The unitree_rl_gym recipe: no classical controller, std 1, no zero init.
     env = ResidualVecEnv(go2, 4, "pure_rl")
-    assert env.classical_factory is None and env.obs_dims["policy"] == 135
+    # The registry's dimensions: no classical terms in pure_rl (Go2: 135 = 3 x (3 + 3 + 3 + 3 x 12)).
+    pure_rl_terms = EnvCfg().terms_for("policy", "pure_rl")
+    assert env.classical_factory is None and env.obs_dims["policy"] == group_size(pure_rl_terms, go2)
+    assert {t.source for t in pure_rl_terms}.isdisjoint(CLASSICAL_OBS_SOURCES)
     runner = make_runner(env, TINY, log_dir=None)
     assert torch.count_nonzero(runner.alg.get_policy()(env.get_observations())) > 0
     runner.learn(num_learning_iterations=1)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import copy
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import mujoco
@@ -16,6 +17,7 @@ from rl_residual import CommandCfg, DomainRandCfg, EnvCfg, ObsTermCfg, ResidualE
 from rl_residual.config import CRITIC_OBS_SOURCES
 from rl_residual.core import full_rate_classical_factory
 from rl_residual.observations import (
+    OBS_TERMS,
     GaitFeatures,
     ObsContext,
     ObservationGroup,
@@ -101,7 +103,7 @@ def test_asymmetric_nominal_pose_is_a_clear_error(go2):
 
 
 def test_every_observation_source_has_a_mirror_rule():
-    assert set(SOURCE_MIRROR) == set(CRITIC_OBS_SOURCES)
+    assert set(CRITIC_OBS_SOURCES) <= set(SOURCE_MIRROR) == {n for n, t in OBS_TERMS.items() if t.mirror is not None}
 
 
 def test_observations_of_a_mirrored_mujoco_state_are_the_mirrored_observations(go2):
@@ -240,7 +242,7 @@ def test_mirror_loss_config_and_errors(go2, monkeypatch):
     with pytest.raises(ValueError, match="mirror_loss_coeff"):
         TrainCfg(mirror_loss_coeff=-1.0)
     # An actor term without a mirror rule (here: one taken away) is refused before training starts.
-    monkeypatch.delitem(SOURCE_MIRROR, "joint_vel")
+    monkeypatch.setitem(OBS_TERMS, "joint_vel", replace(OBS_TERMS["joint_vel"], mirror=None))
     env = ResidualVecEnv(go2, 1, "hybrid", EnvCfg(), num_workers=0)
     try:
         with pytest.raises(ValueError, match="no left-right mirror: joint_vel"):
