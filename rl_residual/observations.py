@@ -268,9 +268,7 @@ OBS_TERMS: dict[str, ObsTerm] = _register(
     ObsTerm("joint_pos_rel", lambda c: c.state.q_joints - c.q_joints_nominal, NJ, "joints", "q - q_nominal [rad]"),
     ObsTerm("joint_vel", lambda c: c.state.qd_joints, NJ, "joints", "qd [rad/s]"),
     ObsTerm("last_action", lambda c: c.last_action, NJ, "joints", "previous policy action (raw, unscaled)"),
-    ObsTerm(
-        "classical_q_des_rel", _q_des_rel, NJ, "joints", "classical q_des - q_nominal [rad]", needs_classical=True
-    ),
+    ObsTerm("classical_q_des_rel", _q_des_rel, NJ, "joints", "classical q_des - q_nominal [rad]", needs_classical=True),
     ObsTerm(
         "gait_phase_sin",
         lambda c: c.gait.phase_sin,

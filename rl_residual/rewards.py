@@ -132,9 +132,7 @@ def _register(*terms: RewardTerm) -> dict[str, RewardTerm]:
 
 #: Every reward term with its default weight, in the order of :class:`RewardCfg`'s default weights.
 REWARD_TERMS: dict[str, RewardTerm] = _register(
-    RewardTerm(
-        "track_lin_vel", _track_lin_vel, 1.0, "exp(-|v_xy_cmd - v_xy_base|^2 / sigma) (base frame)"
-    ),
+    RewardTerm("track_lin_vel", _track_lin_vel, 1.0, "exp(-|v_xy_cmd - v_xy_base|^2 / sigma) (base frame)"),
     RewardTerm("track_ang_vel", _track_ang_vel, 0.5, "exp(-(wz_cmd - wz_base)^2 / sigma)"),
     RewardTerm(
         "lin_vel_error",

@@ -33,7 +33,7 @@ from tensordict import TensorDict
 from rl_residual.config import ObsTermCfg
 from rl_residual.observations import OBS_TERMS
 from robots import Robot
-from robots.symmetry import POLAR_SIGN, PSEUDO_SIGN, SagittalMirror, sagittal_mirror
+from robots.symmetry import POLAR_SIGN, SagittalMirror, sagittal_mirror
 
 __all__ = ["SOURCE_MIRROR", "GroupMirror", "ObservationMirror", "group_mirror", "mirror_augmentation"]
 
