@@ -66,12 +66,59 @@ def test_vec_env_contract(short_env):
     assert (env.obs_term(obs, "policy", "last_action") == actions.clamp(-1, 1)).all()
 
 
-def test_reward_is_sum_of_terms(short_env):
-    _, rewards, _, extras = short_env.step(torch.full((3, 12), 0.3))
-    terms = extras["reward_terms"]
-    assert terms.shape == (3, len(short_env.reward_terms))
-    torch.testing.assert_close(rewards.double(), terms.sum(dim=1), atol=1e-6, rtol=0)
-    assert (terms[:, short_env.reward_terms.index("residual")] < 0).all()
+def _rollout_rewards(robot, cfg: EnvCfg, actions: np.ndarray) -> tuple[list, list]:
+    """The states (reset included) and the step results of a seeded rollout."""
+    core = ResidualEnvCore(robot, "hybrid", cfg, stand_factory, np.random.default_rng(3))
+    core.reset()
+    states, results = [core.observe()], []
+    for a in actions:
+        results.append(core.step(a))
+        states.append(core.observe())
+    return states, results
+
+
+def test_reward_equals_the_terms_recomputed_by_hand(go2):
+    # Every term weighted, a moving command. Each term that the end-of-step state gives is recomputed
+    # from it with its formula written out here (the oscillation window from the previous steps'
+    # states). Torques and foot slip are read inside the substeps: each is the difference to a second
+    # rollout with the same seed and that one weight at 0 (the dynamics do not depend on the weights).
+    weights = {n: (t.weight or 0.7) for n, t in REWARD_TERMS.items()}
+    rewards = RewardCfg(weights=tuple(weights.items()), tracking_sigma=0.2, oscillation_window_s=0.06)
+    cfg = replace(NOMINAL, commands=CommandCfg.fixed(0.4, -0.1, 0.3), rewards=rewards, init_base_vel=0.2)
+    actions = np.random.default_rng(4).uniform(-1.5, 1.5, (5, go2.nj))  # beyond the clip of 1
+    states, results = _rollout_rewards(go2, cfg, actions)
+    _, no_torques = _rollout_rewards(go2, replace(cfg, rewards=rewards.with_weights(torques=0.0)), actions)
+    _, no_slip = _rollout_rewards(go2, replace(cfg, rewards=rewards.with_weights(foot_slip=0.0)), actions)
+    dt, sigma, window = cfg.policy_dt, 0.2, 3
+    planar = [np.array([s.v_base_body[0], s.v_base_body[1], s.w_base_body[2]]) for s in states]
+    planar = [planar[0]] * (window - 1) + planar  # the window starts full of the initial state
+    for k, (res, state) in enumerate(zip(results, states[1:], strict=True)):
+        cmd, v, w, g = state.command, state.v_base_body, state.w_base_body, state.gravity_body
+        a, a_prev = np.clip(actions[k], -1, 1), np.clip(actions[k - 1], -1, 1) if k else np.zeros(go2.nj)
+        mean = np.mean(planar[k + 1 : k + 1 + window], axis=0)
+        raw = {
+            "track_lin_vel": np.exp(-((cmd[0] - v[0]) ** 2 + (cmd[1] - v[1]) ** 2) / sigma),
+            "track_ang_vel": np.exp(-((cmd[2] - w[2]) ** 2) / sigma),
+            "lin_vel_error": (cmd[0] - v[0]) ** 2 + (cmd[1] - v[1]) ** 2,
+            "yaw_rate_error": (cmd[2] - w[2]) ** 2,
+            "lin_vel_oscillation": (v[0] - mean[0]) ** 2 + (v[1] - mean[1]) ** 2,
+            "yaw_rate_oscillation": (w[2] - mean[2]) ** 2,
+            "lin_vel_z": v[2] ** 2,
+            "ang_vel_xy": w[0] ** 2 + w[1] ** 2,
+            "orientation": g[0] ** 2 + g[1] ** 2,
+            "base_height": (state.p_base_world[2] - go2.q_nominal[2]) ** 2,
+            "action_rate": np.sum((a - a_prev) ** 2),
+            "residual": np.sum((cfg.action_scale * a) ** 2),
+            "termination": 0.0,
+        }
+        expected = {n: weights[n] * raw[n] * dt for n in raw}
+        for n, value in expected.items():
+            assert res.terms[n] == pytest.approx(value, rel=1e-9, abs=1e-15), (k, n)
+        torques, slip = res.reward - no_torques[k].reward, res.reward - no_slip[k].reward
+        assert res.reward == pytest.approx(sum(expected.values()) + torques + slip, rel=0, abs=1e-12)
+        # Both are penalties here (the legs hold the robot up; the randomised residual makes the feet slip).
+        assert torques < 0.0 and slip < 0.0 and not res.terminated and state.point_contact.any()
+    assert np.ptp(np.array(planar)[:, 2]) > 0.05  # the oscillation terms saw the yaw rate change
 
 
 def test_quadratic_tracking_and_oscillation_terms_have_known_values(go2):
