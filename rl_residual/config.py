@@ -85,7 +85,8 @@ class ObsTermCfg:
     """One named observation term: ``clip(scale * (value + noise), -clip, clip)``, stacked over ``history``.
 
     Attributes:
-        source: which quantity (one of :data:`CRITIC_OBS_SOURCES`); also the term's name.
+        source: which quantity, a term of :data:`rl_residual.observations.OBS_TERMS` (one of
+            :data:`CRITIC_OBS_SOURCES`); also the term's name.
         noise_std: standard deviation of the Gaussian noise added to the raw value at noise level 1,
             in the quantity's physical unit (rad, rad/s, ...). Only the policy group is noisy.
         scale: multiplies the (noisy) value; a float or one factor per component.

@@ -18,7 +18,7 @@ import pytest
 import rl_residual.observations as observations
 import rl_residual.rewards as rewards
 from hwbc.external_policy import OBSERVATION_TERMS, term_size
-from rl_residual import EnvCfg, ObsTermCfg, ResidualEnvCore, RewardCfg, stand_factory
+from rl_residual import EnvCfg, ObsTermCfg, PolicyMeta, ResidualEnvCore, RewardCfg, stand_factory
 from rl_residual.config import CLASSICAL_OBS_SOURCES, CRITIC_OBS_SOURCES, MODES, POLICY_OBS_SOURCES
 from rl_residual.core import compute_reward_diverged, full_rate_classical_factory
 from rl_residual.observations import NJ, OBS_TERMS, ObservationGroup, PerRobot, compute_sources, group_size
@@ -105,8 +105,9 @@ def test_group_sizes_follow_the_registry(go2, g1):
             assert group.size == group_size(terms, robot)
     # Go2 hybrid: 3 x (3 + 3 + 3 + 4 x 12 + 3 x 4) = 207, the shipped policy's input.
     assert group_size(EnvCfg().policy_terms, go2) == 207
-    meta = json.loads((ROOT / "policies/go2_hybrid/policy_meta.json").read_text())
-    assert group_size(EnvCfg.from_dict({"policy_terms": meta["policy_terms"]}).policy_terms, go2) == meta["obs_dim"]
+    for robot in (go2, g1):  # the shipped policies' metadata loads, and its sizes are the registry's
+        meta = PolicyMeta.from_json((ROOT / f"policies/{robot.config.name}_hybrid/policy_meta.json").read_text())
+        assert group_size(meta.env_cfg().terms_for("policy", meta.mode), robot) == meta.obs_dim
 
 
 def test_docstring_tables_are_the_registries():
