@@ -35,7 +35,6 @@ from rl_residual.observations import (
     source_dims,
 )
 from rl_residual.rewards import RewardContext, compute_reward
-from rl_residual.rewards import compute_reward_diverged as _reward_diverged
 from robots import JointCommand, Robot, apply_actuator_law
 from robots.sim import Controller, RobotState, add_observation_noise, base_yaw, contact_point_of_geom, observe_state
 
@@ -591,4 +590,6 @@ def _planar_velocity(state: RobotState) -> np.ndarray:
 
 def compute_reward_diverged(cfg: EnvCfg) -> tuple[float, dict[str, float]]:
     """Reward of a step whose physics diverged (:func:`rl_residual.rewards.compute_reward_diverged`)."""
-    return _reward_diverged(cfg.rewards, cfg.policy_dt)
+    from rl_residual import rewards
+
+    return rewards.compute_reward_diverged(cfg.rewards, cfg.policy_dt)
