@@ -54,9 +54,9 @@ def test_every_observation_term_has_its_declared_dimension(name, contexts):
         assert value.dtype == np.float64 and value.shape == (term.dim_for(robot),), (robot.config.name, value.shape)
         assert np.all(np.isfinite(value))
     go2, g1 = contexts["go2"][0], contexts["g1"][0]
-    # A per-robot dimension is one: the robots differ in joints (12, 29) and contact points (4, 8).
+    # A per-robot dimension does depend on the robot: joints (12, 29), feet (4, 2), contact points (4, 8).
     if isinstance(term.dim, PerRobot):
-        assert term.dim_for(go2) != term.dim_for(g1) or term.dim_symbol == "nf"
+        assert term.dim_for(go2) != term.dim_for(g1)
 
 
 @pytest.mark.parametrize("name", list(OBS_TERMS))
