@@ -1,8 +1,8 @@
 """Observation vectors and rewards are bit-identical to the recorded ones (``tests/data/obs_reward_fixture.npz``).
 
 The fixture was recorded from the code before the observation and reward terms moved into one registry
-(``python tests/test_obs_reward_fixture.py`` writes it): the shipped policies (``policies/go2_hybrid``,
-``policies/g1_hybrid``) consume these observations, so a refactor of the terms must not move a bit of
+(``python tests/test_obs_reward_fixture.py`` writes it): the shipped policies (``hwbc/policies/go2_hybrid``,
+``hwbc/policies/g1_hybrid``) consume these observations, so a refactor of the terms must not move a bit of
 them, nor of the rewards PPO trained on. The cases run the shipped environment configs with their
 randomisation (observation noise, friction, payload, gains), a pure-RL env with frequent pushes and
 every reward term weighted, and the external-policy adapter's observation on an arbitrary G1 state.
@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from hwbc.policies import POLICIES_DIR
 from rl_residual import DomainRandCfg, EnvCfg, ResidualEnvCore, RewardCfg
 from rl_residual.core import CLASSICAL_BASES
 from robots import load_robot
@@ -49,7 +50,7 @@ ALL_WEIGHTS = (
 
 
 def _shipped(robot: str) -> tuple[EnvCfg, str]:
-    d = ROOT / "policies" / f"{robot}_hybrid"
+    d = POLICIES_DIR / f"{robot}_hybrid"
     cfg = EnvCfg.from_dict(json.loads((d / "env_cfg.json").read_text()))
     return cfg, json.loads((d / "policy_meta.json").read_text())["classical"]
 
@@ -124,7 +125,7 @@ def external_observation(g1, tmp_dir: Path) -> np.ndarray:
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
     model.ir_version = 9
     (tmp_dir / "policy.onnx").write_bytes(model.SerializeToString())
-    raw = yaml.safe_load((ROOT / "hwbc" / "policies" / "unitree_g1.yaml").read_text())
+    raw = yaml.safe_load((POLICIES_DIR / "unitree_g1.yaml").read_text())
     raw.update(policy_path="policy.onnx", recurrent=False)
     (tmp_dir / "spec.yaml").write_text(yaml.safe_dump(raw))
     ctrl = make_external_controller(g1, tmp_dir / "spec.yaml")

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +17,7 @@ import pytest
 import rl_residual.observations as observations
 import rl_residual.rewards as rewards
 from hwbc.external_policy import OBSERVATION_TERMS, term_size
+from hwbc.policies import POLICIES_DIR
 from rl_residual import EnvCfg, ObsTermCfg, PolicyMeta, ResidualEnvCore, RewardCfg, stand_factory
 from rl_residual.config import CLASSICAL_OBS_SOURCES, CRITIC_OBS_SOURCES, MODES, POLICY_OBS_SOURCES
 from rl_residual.core import compute_reward_diverged, full_rate_classical_factory
@@ -25,8 +25,6 @@ from rl_residual.observations import NJ, OBS_TERMS, ObservationGroup, PerRobot, 
 from rl_residual.rewards import REWARD_TERMS, RewardContext, compute_reward
 from rl_residual.symmetry import SOURCE_MIRROR, group_mirror
 from robots.symmetry import sagittal_mirror
-
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -79,7 +77,7 @@ def test_name_lists_and_groups_derive_from_the_registry():
     assert set(CRITIC_OBS_SOURCES) == {n for n, t in OBS_TERMS.items() if not t.needs_clock}
     assert CLASSICAL_OBS_SOURCES == tuple(n for n, t in OBS_TERMS.items() if t.needs_classical)
     shipped = [
-        EnvCfg.from_dict(json.loads((ROOT / f"policies/{r}_hybrid/env_cfg.json").read_text())) for r in ("go2", "g1")
+        EnvCfg.from_dict(json.loads((POLICIES_DIR / f"{r}_hybrid/env_cfg.json").read_text())) for r in ("go2", "g1")
     ]
     for cfg in (EnvCfg(), EnvCfg.for_robot("go2"), EnvCfg.for_robot("g1"), *shipped):
         for mode in MODES:
@@ -106,7 +104,7 @@ def test_group_sizes_follow_the_registry(go2, g1):
     # Go2 hybrid: 3 x (3 + 3 + 3 + 4 x 12 + 3 x 4) = 207, the shipped policy's input.
     assert group_size(EnvCfg().policy_terms, go2) == 207
     for robot in (go2, g1):  # the shipped policies' metadata loads, and its sizes are the registry's
-        meta = PolicyMeta.from_json((ROOT / f"policies/{robot.config.name}_hybrid/policy_meta.json").read_text())
+        meta = PolicyMeta.from_json((POLICIES_DIR / f"{robot.config.name}_hybrid/policy_meta.json").read_text())
         assert group_size(meta.env_cfg().terms_for("policy", meta.mode), robot) == meta.obs_dim
 
 
