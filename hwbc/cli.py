@@ -208,8 +208,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _pure_rl_row(robot: str, controllers: list[str], args: argparse.Namespace) -> list[str]:
     """The ``pure_rl`` row runs an external policy when ``--pure-rl-policy`` is a YAML spec, or when the
-    robot has no pure-RL policy of ours but has a bundled external one (G1: unitree_rl_gym's)."""
+    robot has no pure-RL policy of ours but its profile names an external one (G1: unitree_rl_gym's)."""
     from hwbc.runner import default_policy
+    from robots.profiles import get_profile
 
     if "pure_rl" not in controllers:
         return controllers
@@ -217,8 +218,9 @@ def _pure_rl_row(robot: str, controllers: list[str], args: argparse.Namespace) -
     own = args.pure_rl_policy if spec is None else None
     if spec is not None:
         args.policy_spec, args.pure_rl_policy = spec, None
-    elif own is None and not default_policy(robot, "pure_rl").is_file() and robot == "g1":
-        print("pure_rl: no G1 pure-RL policy of ours; running unitree_rl_gym's pretrained policy (external)")
+    elif own is None and not default_policy(robot, "pure_rl").is_file() and get_profile(robot).external_policy_spec:
+        spec_name = get_profile(robot).external_policy_spec
+        print(f"pure_rl: no {robot} pure-RL policy of ours; running the external policy {spec_name} (its profile's)")
     else:
         return controllers
     return ["external" if c == "pure_rl" else c for c in controllers]

@@ -33,6 +33,7 @@ import yaml
 from hwbc.policies import POLICIES_DIR
 from rl_residual.observations import NJ, OBS_TERMS, GaitFeatures, ObsContext, PrivilegedInfo
 from robots import JointCommand, Robot
+from robots.profiles import get_profile
 from robots.sim import RobotState
 
 __all__ = [
@@ -504,15 +505,16 @@ def external_factory(
     """Registry factory for ``external`` (``hwbc.runner.CONTROLLERS``), taking the harness options.
 
     Args:
-        spec: the policy YAML or a bundled name; default for the G1: ``unitree_g1``.
+        spec: the policy YAML or a bundled name; default: the robot profile's ``external_policy_spec``
+            (G1: ``unitree_g1``).
         policy_path: overrides the policy file the YAML names; ``policy`` (the CLI's ``--policy``) is
             accepted as the same thing.
     """
     if spec is None:
-        if robot.config.name != "g1":
+        spec = get_profile(robot.config.name).external_policy_spec
+        if spec is None:
             raise ValueError(
                 f"the external controller needs a policy spec YAML for {robot.config.name} "
                 f"(pure_rl_policy_spec=, --policy-spec; bundled specs: {_bundled_specs()})"
             )
-        spec = "unitree_g1"
     return make_external_controller(robot, spec, policy_path=policy_path if policy_path is not None else policy)

@@ -33,10 +33,13 @@ def _classical(robot: Robot, gait: str | None = None, **_: object):
 
 
 def _classical_rl_rate(robot: Robot, **_: object):
-    from rl_residual.core import rl_classical_factory
+    from rl_residual.core import fast_training_rates, rl_classical_factory
 
-    if robot.config.name == "g1":
-        raise ValueError("classical_100hz is a Go2 training base (WBC 100 Hz); the G1 walk needs 'classical'")
+    if fast_training_rates(robot.config.name) is None:
+        raise ValueError(
+            f"classical_100hz is a faster training base that the {robot.config.name} profile does not have "
+            "(no training_base rates); use 'classical'"
+        )
     controller = rl_classical_factory(robot)
     controller.name = "classical_100hz"
     return controller

@@ -3,7 +3,8 @@
 A :class:`Scenario` is robot-agnostic; :func:`scenarios_for` scales it to one robot with one rule:
 
 * commands (vx, vy [m/s], yaw rate [rad/s]) are written for a Go2-sized robot and multiplied by the
-  robot's :class:`RobotScaling` (the G1 walks slower);
+  robot's :class:`RobotScaling` (``scenario_scaling`` in its profile, :mod:`robots.profiles`: the G1
+  walks slower);
 * pushes are given as the base velocity change they would cause on a free body, ``delta_v = impulse / m``
   [m/s], so the impulse scales with the robot's mass; payloads are a fraction of the robot's mass.
 
@@ -31,10 +32,11 @@ from typing import NamedTuple
 import numpy as np
 import yaml
 
+from robots.dataclass_io import from_dict, to_dict
+from robots.profiles import get_profile
 from robots.sim import Perturbations, Push
 
 __all__ = [
-    "ROBOT_SCALING",
     "SCENARIOS",
     "CommandSchedule",
     "CommandSegment",
@@ -44,6 +46,7 @@ __all__ = [
     "available_scenarios",
     "get_scenario",
     "load_scenarios",
+    "robot_scaling",
     "scenarios_for",
 ]
 
@@ -112,9 +115,11 @@ class RobotScaling:
     yaw_rate: float = 1.0
 
 
-#: robot name -> scaling (robots not listed use 1.0). The G1 gets 0.8 of the Go2's commands: 0.4 m/s forward in
-#: the walking scenarios, below the 0.5 m/s unitree_rl_gym deploys its G1 policy at.
-ROBOT_SCALING: dict[str, RobotScaling] = {"go2": RobotScaling(1.0, 1.0), "g1": RobotScaling(0.8, 0.8)}
+def robot_scaling(robot_name: str) -> RobotScaling:
+    """The robot's scaling: the ``scenario_scaling`` part of its profile (G1: 0.8 of the Go2's commands,
+    0.4 m/s forward in the walking scenarios, below the 0.5 m/s unitree_rl_gym deploys its G1 policy at)."""
+    data = get_profile(robot_name).scenario_scaling
+    return from_dict(RobotScaling, data, where=f"robot profile {robot_name!r} scenario_scaling")
 
 
 @dataclass(frozen=True)
@@ -167,12 +172,12 @@ class Scenario:
 
     # ------------------------------------------------------------------ per robot
     def scaled(self, robot_name: str) -> Scenario:
-        """This scenario with commands scaled by :data:`ROBOT_SCALING` for ``robot_name``."""
+        """This scenario with commands scaled by :func:`robot_scaling` for ``robot_name``."""
         if self.scaled_for:
             if self.scaled_for != robot_name:
                 raise ValueError(f"scenario {self.name!r} is already scaled for {self.scaled_for!r}")
             return self
-        k = ROBOT_SCALING.get(robot_name, RobotScaling())
+        k = robot_scaling(robot_name)
         schedule = tuple(
             CommandSegment(s.t_start_s, s.vx * k.speed, s.vy * k.speed, s.yaw_rate * k.yaw_rate) for s in self.schedule
         )
@@ -213,10 +218,7 @@ class Scenario:
 
     def to_dict(self) -> dict:
         """JSON/YAML form (round-trips through :func:`load_scenarios`)."""
-        d = dataclasses.asdict(self)
-        d["schedule"] = [list(s) for s in self.schedule]
-        d["payload_com_body"] = list(self.payload_com_body)
-        return d
+        return to_dict(self)
 
 
 # ---------------------------------------------------------------------------------------------- the suite
@@ -307,13 +309,11 @@ def load_scenarios(path: str | os.PathLike, register: bool = False) -> dict[str,
     raw = yaml.safe_load(Path(path).read_text())
     if isinstance(raw, dict):
         raw = [{"name": k, **v} for k, v in raw.items()]
-    known = {f.name for f in dataclasses.fields(Scenario)}
+    if not isinstance(raw, list):
+        raise ValueError(f"{path}: expected a list of scenarios (or {{name: fields}}), got {type(raw).__name__}")
     out = {}
-    for entry in raw:
-        unknown = set(entry) - known
-        if unknown:
-            raise ValueError(f"{path}: unknown scenario fields {sorted(unknown)}; known: {sorted(known)}")
-        s = Scenario(**{k: tuple(v) if isinstance(v, list) else v for k, v in entry.items()})
+    for i, entry in enumerate(raw):
+        s = from_dict(Scenario, entry, where=f"{path}: scenario {i}")
         out[s.name] = s
     if register:
         SCENARIOS.update(out)

@@ -24,7 +24,6 @@ one cached solver per problem size, warm-started) or with any qpsolvers backend 
 
 from __future__ import annotations
 
-import math
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field, replace
@@ -34,6 +33,8 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 import pinocchio as pin
 from scipy.linalg import expm
+
+from robots.rotations import R_world_base_of, rot_z
 
 if TYPE_CHECKING:
     from robots import Robot
@@ -107,15 +108,10 @@ class SRBModel:
         q = robot.q_nominal if q is None else np.asarray(q, dtype=float)
         data = robot.model.createData()
         pin.ccrba(robot.model, data, q, np.zeros(robot.model.nv))
-        R_base = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+        R_base = R_world_base_of(q)
         I_world = np.array(data.Ig.inertia)
         I_body = R_base.T @ I_world @ R_base
         return cls(float(data.Ig.mass), 0.5 * (I_body + I_body.T), gravity)
-
-
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _skew(r: np.ndarray) -> np.ndarray:
@@ -138,7 +134,7 @@ def continuous_dynamics(model: SRBModel, yaw: float, r_contact_com: np.ndarray) 
     Returns:
         A (13, 13), B (13, 3 nc) with u the stacked contact forces [N], world frame.
     """
-    Rz = _rot_z(yaw)
+    Rz = rot_z(yaw)
     A = np.zeros((STATE_DIM, STATE_DIM))
     A[0:3, 6:9] = Rz.T
     A[3:6, 9:12] = np.eye(3)
@@ -309,7 +305,7 @@ def srb_state(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, gr
     CoM position and velocity from ``pin.centerOfMass`` (world frame). Uses ``data`` as scratch.
     """
     pin.centerOfMass(model, data, q, v)
-    R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+    R = R_world_base_of(q)
     x = np.empty(STATE_DIM)
     x[StateIndex.RPY] = pin.rpy.matrixToRpy(R)
     x[StateIndex.POS] = data.com[0]
@@ -396,7 +392,7 @@ def _zoh_at_yaw(dt: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
     B_k is constant within a step, ``B_d,k = Phi B_k`` equals the top-right block of
     ``expm([[A, B_k], [0, 0]] dt)`` for every k.
     """
-    Rz = _rot_z(yaw)
+    Rz = rot_z(yaw)
     out = []
     for M0 in _zoh_yaw0(dt):
         M = M0.copy()
@@ -505,7 +501,7 @@ def build_mpc_qp(
 
     c_start = np.vstack([x0[StateIndex.POS], x_ref[:-1, StateIndex.POS]])  # (N, 3)
     r = p_contact[steps, contacts] - c_start[steps]  # (n_pairs, 3)
-    Rz = _rot_z(yaw)
+    Rz = rot_z(yaw)
     I_world_inv = Rz @ model.I_body_inv @ Rz.T
     Bc_w = I_world_inv @ _skew(r)  # (n_pairs, 3, 3): rows w_dot of B
     Bd = Phi[:, 6:9] @ Bc_w + Phi[:, 9:12][None] / model.mass  # (n_pairs, 13, 3)

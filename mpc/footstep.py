@@ -12,6 +12,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from robots.rotations import rot_z
+
 if TYPE_CHECKING:
     from robots import Robot
 
@@ -48,13 +50,6 @@ class FootstepConfig:
             raise ValueError(f"max_offset must be positive, got {self.max_offset}")
         if not self.gravity > 0.0:
             raise ValueError(f"gravity must be positive, got {self.gravity}")
-
-
-def _rot_z(yaw: float | np.ndarray) -> np.ndarray:
-    """(..., 3, 3) rotation(s) about world z by yaw [rad]."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    z, o = np.zeros_like(c), np.ones_like(c)
-    return np.stack([np.stack([c, -s, z], -1), np.stack([s, c, z], -1), np.stack([z, z, o], -1)], -2)
 
 
 def raibert_footholds(
@@ -134,8 +129,7 @@ def hip_positions_world(p_base_world: np.ndarray, yaw: float, p_hip_base: np.nda
         yaw: base yaw [rad]; roll and pitch are ignored so the points stay above the feet on a tilt.
         p_hip_base: (n_feet, 3) points in the base frame, e.g. :func:`foot_offsets_base` [m].
     """
-    c, s = np.cos(yaw), np.sin(yaw)
-    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    R = rot_z(yaw)
     return np.asarray(p_base_world) + np.asarray(p_hip_base) @ R.T
 
 
@@ -178,7 +172,7 @@ def footholds_to_contacts(
         (nc, 3) or (..., nc, 3) world positions.
     """
     p_foothold_world = np.asarray(p_foothold_world, dtype=float)
-    R = _rot_z(np.asarray(yaw, dtype=float))  # (..., 3, 3)
+    R = rot_z(np.asarray(yaw, dtype=float))  # (..., 3, 3)
     offsets = np.einsum("...ij,cj->...ci", R, p_contact_foot)
     return p_foothold_world[..., contact_foot_index, :] + offsets
 

@@ -1,7 +1,10 @@
 """Configuration of the residual-RL environment and of PPO training, as frozen dataclasses.
 
 Everything is validated in ``__post_init__``; dictionaries appear only at the rsl_rl border
-(:meth:`TrainCfg.to_rsl_rl`) and in exported policy metadata (:func:`obs_terms_to_dicts`).
+(:meth:`TrainCfg.to_rsl_rl`), in exported policy metadata (:func:`obs_terms_to_dicts`) and in run files
+(``env_cfg.json``, ``ppo_cfg.json``), all read and written by :mod:`robots.dataclass_io`. The robot
+defaults (:meth:`EnvCfg.for_robot`, :meth:`TrainCfg.for_robot`) are the ``env`` and ``train`` parts of
+the robot's profile (:mod:`robots.profiles`).
 
 Modes (see :data:`MODES`):
 
@@ -15,7 +18,10 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
+
+from robots.dataclass_io import from_dict, to_dict
+from robots.profiles import get_profile
 
 from rl_residual.observations import OBS_TERMS
 from rl_residual.rewards import REWARD_TERMS
@@ -48,22 +54,6 @@ CLASSICAL_OBS_SOURCES = tuple(n for n, t in OBS_TERMS.items() if t.needs_classic
 #: Every source of the environment: the policy ones, then the privileged ones, only for the critic
 #: (simulation ground truth and randomised parameters).
 CRITIC_OBS_SOURCES = (*POLICY_OBS_SOURCES, *(n for n, t in OBS_TERMS.items() if t.privileged and not t.needs_clock))
-
-
-def _tuples(x: object) -> object:
-    """JSON lists -> tuples, recursively (the configs are frozen and hold tuples)."""
-    return tuple(_tuples(v) for v in x) if isinstance(x, list) else x
-
-
-def _dataclass_from_dict(cls: type, d: dict, convert: bool = True) -> object:
-    names = {f.name for f in fields(cls)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise ValueError(f"unknown {cls.__name__} keys {unknown}; known: {', '.join(sorted(names))}")
-    try:
-        return cls(**{k: _tuples(v) if convert else v for k, v in d.items()})
-    except TypeError as e:
-        raise ValueError(f"invalid {cls.__name__}: {e}") from e
 
 
 def validate_mode(mode: str) -> str:
@@ -122,14 +112,14 @@ class ObsTermCfg:
 
 def obs_terms_to_dicts(terms: tuple[ObsTermCfg, ...]) -> list[dict]:
     """Plain dicts (JSON / policy metadata)."""
-    return [asdict(t) for t in terms]
+    return [to_dict(t) for t in terms]
 
 
-def obs_terms_from_dicts(items: list[dict]) -> tuple[ObsTermCfg, ...]:
-    """Inverse of :func:`obs_terms_to_dicts`."""
-    return tuple(
-        ObsTermCfg(**{**d, "scale": tuple(d["scale"]) if isinstance(d["scale"], list) else d["scale"]}) for d in items
-    )
+def obs_terms_from_dicts(items: list[dict], where: str = "observation terms") -> tuple[ObsTermCfg, ...]:
+    """Inverse of :func:`obs_terms_to_dicts` (``where`` names the source in error messages)."""
+    if not isinstance(items, list | tuple):
+        raise ValueError(f"{where}: expected a list of observation terms, got {type(items).__name__}")
+    return tuple(from_dict(ObsTermCfg, d, where=f"{where}[{i}]") for i, d in enumerate(items))
 
 
 # unitree_rl_gym's noise levels and scales (ang_vel 0.25, dof_vel 0.05, commands 2/2/0.25).
@@ -371,51 +361,24 @@ class EnvCfg:
 
     def to_dict(self) -> dict:
         """Plain dict (dumped by the rsl_rl logger, written next to checkpoints)."""
-        return asdict(self)
+        return to_dict(self)
 
     @classmethod
-    def from_dict(cls, d: dict) -> EnvCfg:
+    def from_dict(cls, d: dict, where: str = "env_cfg") -> EnvCfg:
         """Inverse of :meth:`to_dict` (e.g. a run's ``env_cfg.json``); missing keys keep the defaults.
 
         Raises:
-            ValueError: unknown keys (at any level) or invalid values.
+            ValueError: unknown keys (at any level) or invalid values; the message names ``where`` and
+                the key path.
         """
-        nested = {"commands": CommandCfg, "domain_rand": DomainRandCfg, "rewards": RewardCfg}
-        kwargs = {}
-        for key, value in d.items():
-            if key in ("policy_terms", "critic_terms"):
-                kwargs[key] = obs_terms_from_dicts(value)
-            elif key in nested:
-                kwargs[key] = _dataclass_from_dict(nested[key], value)
-            else:
-                kwargs[key] = _tuples(value)
-        return _dataclass_from_dict(cls, kwargs, convert=False)
+        return from_dict(cls, d, where=where)
 
     @classmethod
     def for_robot(cls, name: str) -> EnvCfg:
-        """The training config of a robot.
-
-        Go2: the defaults with a 20 Nm/rad residual stiffness and friction from 0.25. G1: the residual
-        on the 12 leg joints only (random waist/arm targets of 0.05 rad make the classical walk fall),
-        command ranges and randomisation within what its classical walk survives (vx 0..0.4 m/s,
-        |vy| <= 0.1 m/s, |yaw rate| <= 0.5 rad/s, pushes up to 0.5 m/s, friction >= 0.5, latency <= 4 ms,
-        observation noise <= 0.2 of the default levels): with the quadruped's ranges the G1 base fell
-        within seconds and PPO saw little but falls (measured before the G1 velocity filters:
-        docs/results/notes.md)."""
-        if name != "g1":
-            # Go2: the residual acts through 20 Nm/rad (unitree_rl_gym's Go2 stiffness) rather than the
-            # classical stance kp of 5 Nm/rad, which leaves a residual ~1 Nm in stance; friction down to
-            # 0.25 so that walking below the MPC/WBC's assumed mu (0.4) is part of training.
-            return cls(residual_kp=20.0, domain_rand=DomainRandCfg(friction=(0.25, 1.25)))
-        return cls(
-            residual_joints=r"(hip|knee|ankle)",
-            init_joint_noise=0.02,
-            init_base_vel=0.0,
-            commands=CommandCfg(lin_vel_x=(0.0, 0.4), lin_vel_y=(-0.1, 0.1), yaw_rate=(-0.5, 0.5)),
-            domain_rand=DomainRandCfg(
-                friction=(0.5, 1.25), latency_s=(0.0, 0.004), obs_noise=(0.0, 0.2), push_delta_v=(0.0, 0.5)
-            ),
-        )
+        """The training config of a robot: the ``env`` part of its profile (:mod:`robots.profiles`; Go2:
+        20 Nm/rad residual stiffness, friction from 0.25; G1: leg-only residual, narrower command and
+        randomisation ranges) over the defaults."""
+        return from_dict(cls, get_profile(name).env, where=f"robot profile {name!r} env")
 
 
 @dataclass(frozen=True)
@@ -471,26 +434,23 @@ class TrainCfg:
 
     @classmethod
     def for_robot(cls, name: str) -> TrainCfg:
-        """The training config of a robot: the defaults, or for G1 an initial residual std of 0.1
-        (0.025 rad): with 0.2, the exploration noise alone makes the G1 walk fall (docs/results/notes.md)."""
-        return cls(init_std=0.1) if name == "g1" else cls()
+        """The training config of a robot: the ``train`` part of its profile (:mod:`robots.profiles`; G1:
+        initial residual std 0.1) over the defaults."""
+        return from_dict(cls, get_profile(name).train, where=f"robot profile {name!r} train")
 
     def to_dict(self) -> dict:
         """Plain-JSON form (a run's ``ppo_cfg.json``); :meth:`from_dict` reads it back."""
-        return asdict(self)
+        return to_dict(self)
 
     @classmethod
-    def from_dict(cls, d: dict, base: TrainCfg | None = None) -> TrainCfg:
+    def from_dict(cls, d: dict, base: TrainCfg | None = None, where: str = "train_cfg") -> TrainCfg:
         """A config from field names (e.g. ``{"entropy_coef": 0.0}``), the other fields from ``base``
         (default: the defaults).
 
         Raises:
-            ValueError: unknown keys or invalid values.
+            ValueError: unknown keys or invalid values; the message names ``where`` and the key.
         """
-        if not isinstance(d, dict):
-            raise ValueError(f"a TrainCfg needs a JSON object of field names, got {type(d).__name__}")
-        merged = {**asdict(base or cls()), **d}
-        return _dataclass_from_dict(cls, merged)
+        return from_dict(cls, d, where=where, base=base)
 
     def resolved_init_std(self, mode: str) -> float:
         if self.init_std is not None:

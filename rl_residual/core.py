@@ -36,6 +36,8 @@ from rl_residual.observations import (
 )
 from rl_residual.rewards import RewardContext, compute_reward
 from robots import JointCommand, Robot, apply_actuator_law
+from robots.dataclass_io import from_dict
+from robots.profiles import get_profile
 from robots.sim import Controller, RobotState, add_observation_noise, base_yaw, contact_point_of_geom, observe_state
 
 __all__ = [
@@ -47,6 +49,7 @@ __all__ = [
     "classical_base",
     "compose_command",
     "default_classical_factory",
+    "fast_training_rates",
     "full_rate_classical_factory",
     "observe_state",
     "residual_joint_mask",
@@ -65,22 +68,23 @@ def stand_factory(robot: Robot) -> Controller:
 
 
 def rl_classical_factory(robot: Robot) -> Controller:
-    """``wbc.ClassicalController`` at the faster training rates (``hwbc train --base classical_100hz``;
-    the default of :class:`~rl_residual.vec_env.ResidualVecEnv` when no factory is given).
+    """``wbc.ClassicalController`` at the faster training rates of the robot's profile
+    (``training_base`` in :mod:`robots.profiles`; ``hwbc train --base classical_100hz``; the default of
+    :class:`~rl_residual.vec_env.ResidualVecEnv` when no factory is given).
 
-    Go2: WBC 100 Hz, MPC 33 Hz (dt 0.03 s). The default 250 Hz WBC costs ~10x the physics in the
-    training loop (see ``benchmarks/env_throughput.py``); at 100 Hz the Go2 trot keeps the same tracking
-    and push recovery, and 100 Hz divides the 50 Hz policy rate. G1: its default rates (WBC 250 Hz):
-    at 100 Hz the humanoid walk falls on the comparison's nominal schedule.
+    Go2: WBC 100 Hz, MPC 33 Hz (the MPC step = its period, 0.03 s). The default 250 Hz WBC costs ~10x
+    the physics in the training loop (see ``benchmarks/env_throughput.py``). A profile without training
+    rates (G1: at 100 Hz the humanoid walk falls) gets the default rates.
     """
     from dataclasses import replace
 
     from wbc import ClassicalController, default_classical_config
 
     base = default_classical_config(robot)
-    if robot.config.name == "g1":
+    rates = fast_training_rates(robot.config.name)
+    if rates is None:
         return ClassicalController(robot, config=base)
-    control_dt, mpc_every = 0.01, 3
+    control_dt, mpc_every = rates
     config = replace(
         base,
         control_dt=control_dt,
@@ -89,6 +93,28 @@ def rl_classical_factory(robot: Robot) -> Controller:
         mpc=replace(base.mpc, dt=control_dt * mpc_every),
     )
     return ClassicalController(robot, config=config)
+
+
+@dataclass(frozen=True)
+class _TrainingRates:
+    """The ``training_base`` part of a robot profile."""
+
+    control_dt: float
+    mpc_every: int
+
+
+def fast_training_rates(robot_name: str) -> tuple[float, int] | None:
+    """``(control_dt [s], mpc_every)`` of the robot's faster training base, or None when its profile
+    has none (its base is the full-rate controller).
+
+    Raises:
+        ValueError: a malformed ``training_base`` in the profile.
+    """
+    data = get_profile(robot_name).training_base
+    if not data:
+        return None
+    rates = from_dict(_TrainingRates, data, where=f"robot profile {robot_name!r} training_base")
+    return rates.control_dt, rates.mpc_every
 
 
 def full_rate_classical_factory(robot: Robot) -> Controller:

@@ -17,12 +17,12 @@ import json
 import warnings
 import zipfile
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from rl_residual.config import EnvCfg, ObsTermCfg, obs_terms_from_dicts, obs_terms_to_dicts, validate_mode
+from rl_residual.config import EnvCfg, ObsTermCfg, validate_mode
 from rl_residual.core import (
     CLASSICAL_BASES,
     ClassicalFactory,
@@ -41,6 +41,7 @@ from rl_residual.observations import (
     source_dims,
 )
 from robots import JointCommand, Robot
+from robots.dataclass_io import from_dict, to_dict
 from robots.sim import RobotState
 
 __all__ = [
@@ -129,9 +130,7 @@ class PolicyMeta:
         )
 
     def to_json(self) -> str:
-        d = asdict(self)
-        d["policy_terms"] = obs_terms_to_dicts(self.policy_terms)
-        return json.dumps(d, indent=1)
+        return json.dumps(to_dict(self), indent=1)
 
     @classmethod
     def from_json(cls, text: str) -> PolicyMeta:
@@ -147,9 +146,7 @@ class PolicyMeta:
                 raise PolicyLoadError(
                     f"policy metadata format {version} is newer than this code supports ({FORMAT_VERSION})"
                 )
-            d["policy_terms"] = obs_terms_from_dicts(d["policy_terms"])
-            d["joint_names"] = tuple(d["joint_names"])
-            return cls(**d)
+            return from_dict(cls, d, where="policy metadata")
         except PolicyLoadError:
             raise
         except (ValueError, KeyError, TypeError) as e:

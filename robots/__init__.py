@@ -8,6 +8,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 from robots.actuator import JointCommand, apply_actuator_law
 from robots.config import ROBOTS, ContactPoint, RobotConfig, available_robots, get_config
 from robots.model import Robot, load_robot
+from robots.profiles import RobotProfile, get_profile, register_profile
 
 __all__ = [
     "ROBOTS",
@@ -15,8 +16,11 @@ __all__ = [
     "JointCommand",
     "Robot",
     "RobotConfig",
+    "RobotProfile",
     "apply_actuator_law",
     "available_robots",
     "get_config",
+    "get_profile",
     "load_robot",
+    "register_profile",
 ]

@@ -2,13 +2,14 @@
 
 Everything the model gives (masses, inertias, limits, frame placements) is read from the URDF by
 :mod:`robots.model`; a config only holds what the URDF cannot give: which URDF, the contact
-geometry chosen for control, the nominal standing pose, default PD gains and fall thresholds.
+geometry chosen for control, the nominal standing pose, default PD gains and fall thresholds. What the
+layers above tune per robot (controller, RL and scenario defaults) is in :mod:`robots.profiles`.
 """
 
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ["ROBOTS", "ContactPoint", "RobotConfig", "available_robots", "erd_share_dir", "get_config"]
@@ -70,6 +71,9 @@ class RobotConfig:
         fall_height: base height below which the robot counts as fallen [m].
         fall_tilt: base tilt (angle between body z and world z) above which it counts as fallen [rad].
         imu_link: link carrying the IMU sensors.
+        link_mass_scale: regex on URDF link name -> factor on that link's mass and inertia (same CoM),
+            applied to the URDF before both models are built (robot variants: a heavier base); first
+            match wins, links that match nothing keep their inertials.
     """
 
     name: str
@@ -91,7 +95,7 @@ class RobotConfig:
     fall_tilt: float = 1.0
     imu_link: str = ""
     description: str = ""
-    extra: dict = field(default_factory=dict)
+    link_mass_scale: tuple[tuple[str, float], ...] = ()
 
     def __post_init__(self) -> None:
         if len(self.feet) != len(self.foot_links) or len(self.feet) != len(self.hip_links):
@@ -103,6 +107,8 @@ class RobotConfig:
             raise ValueError(f"{self.name}: foot_geom must be 'sphere' or 'corner_spheres', got {self.foot_geom!r}")
         if self.foot_radius <= 0.0 or self.friction <= 0.0:
             raise ValueError(f"{self.name}: foot_radius and friction must be positive")
+        if any(not s > 0.0 for _, s in self.link_mass_scale):
+            raise ValueError(f"{self.name}: link_mass_scale factors must be positive, got {self.link_mass_scale}")
 
     @property
     def urdf_path(self) -> Path:

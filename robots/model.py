@@ -22,6 +22,7 @@ import numpy as np
 import pinocchio as pin
 
 from robots.config import RobotConfig, erd_share_dir, get_config
+from robots.rotations import R_world_base_of, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 
 __all__ = ["Robot", "load_robot", "quat_wxyz_to_xyzw", "quat_xyzw_to_wxyz"]
 
@@ -30,14 +31,6 @@ __all__ = ["Robot", "load_robot", "quat_wxyz_to_xyzw", "quat_xyzw_to_wxyz"]
 _FOOT_BITS = 1
 _BODY_BITS = 2
 _FLOOR_NAME = "floor"
-
-
-def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
-    return np.array([q[1], q[2], q[3], q[0]])
-
-
-def quat_xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
-    return np.array([q[3], q[0], q[1], q[2]])
 
 
 @dataclass(frozen=True)
@@ -69,7 +62,7 @@ class Robot:
             raise ValueError(f"physics timestep dt must be positive, got {dt}")
         self.config = config
         self.dt = float(dt)
-        urdf_text = config.urdf_path.read_text()
+        urdf_text = _scale_link_inertials(config.urdf_path.read_text(), config.link_mass_scale)
         self.model = self._build_pinocchio(urdf_text)
         self.data = self.model.createData()
         self.joint_names: tuple[str, ...] = tuple(self.model.names[2:])
@@ -250,7 +243,7 @@ class Robot:
         q[:3] = qpos[:3]
         q[3:7] = quat_wxyz_to_xyzw(qpos[3:7])
         q[7:] = qpos[self.mj_qpos_idx]
-        R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+        R = R_world_base_of(q)
         v[:3] = R.T @ qvel[:3]
         v[3:6] = qvel[3:6]
         v[6:] = qvel[self.mj_qvel_idx]
@@ -264,7 +257,7 @@ class Robot:
         qpos[3:7] = quat_xyzw_to_wxyz(q[3:7])
         qpos[self.mj_qpos_idx] = q[7:]
         if v is not None:
-            R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+            R = R_world_base_of(q)
             qvel[:3] = R @ v[:3]
             qvel[3:6] = v[3:6]
             qvel[self.mj_qvel_idx] = v[6:]
@@ -273,7 +266,7 @@ class Robot:
     def velocity_map_mj_to_pin(self, q: np.ndarray) -> np.ndarray:
         """(nv, nv) matrix T with ``v_pin = T @ qvel_mj`` (joint columns permuted by name)."""
         T = np.zeros((self.nv, self.mj_model.nv))
-        R = pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix()
+        R = R_world_base_of(q)
         T[:3, :3] = R.T
         T[3:6, 3:6] = np.eye(3)
         T[6 + np.arange(self.nj), self.mj_qvel_idx] = 1.0
@@ -330,6 +323,31 @@ class Robot:
         }
 
 
+def _scale_link_inertials(urdf_text: str, table: tuple[tuple[str, float], ...]) -> str:
+    """The URDF with each link's mass and inertia tensor scaled by the first ``table`` regex that matches
+    its name (CoM unchanged: a uniformly denser link). Both models are built from the result."""
+    if not table:
+        return urdf_text
+    root = ET.fromstring(urdf_text)
+    matched = set()
+    for link in root.iter("link"):
+        name = link.get("name", "")
+        scale = next((float(k) for pattern, k in table if re.fullmatch(pattern, name)), None)
+        inertial = link.find("inertial")
+        if scale is None or inertial is None:
+            continue
+        matched.add(name)
+        mass = inertial.find("mass")
+        mass.set("value", repr(float(mass.get("value")) * scale))
+        inertia = inertial.find("inertia")
+        for key in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"):
+            if inertia is not None and inertia.get(key) is not None:
+                inertia.set(key, repr(float(inertia.get(key)) * scale))
+    if not matched:
+        raise ValueError(f"link_mass_scale {table} matches no link with an inertial")
+    return ET.tostring(root, encoding="unicode")
+
+
 _CACHE: dict[tuple[str, float], Robot] = {}
 
 
@@ -343,6 +361,7 @@ def load_robot(name: str, dt: float = 0.002) -> Robot:
     if not dt > 0.0:
         raise ValueError(f"physics timestep dt must be positive, got {dt}")
     key = (config.name, float(dt))
-    if key not in _CACHE:
+    # A name re-registered with another config (robots.profiles.register_profile) is rebuilt.
+    if key not in _CACHE or _CACHE[key].config != config:
         _CACHE[key] = Robot(config, dt)
     return _CACHE[key]

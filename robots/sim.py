@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from robots.actuator import JointCommand, apply_actuator_law
+from robots.dataclass_io import to_dict
 from robots.model import Robot, quat_wxyz_to_xyzw
 
 __all__ = [
@@ -91,16 +92,8 @@ class Perturbations:
             raise ValueError("motor strength must be > 0 and gain scales >= 0")
 
     def to_dict(self) -> dict:
-        return {
-            "pushes": [{"start_s": p.start_s, "duration_s": p.duration_s, "force": list(p.force)} for p in self.pushes],
-            "payload_kg": self.payload_kg,
-            "friction_scale": self.friction_scale,
-            "latency_s": self.latency_s,
-            "obs_noise": self.obs_noise,
-            "motor_strength": self.motor_strength,
-            "kp_scale": self.kp_scale,
-            "kd_scale": self.kd_scale,
-        }
+        """Plain-JSON form (every field, pushes as ``{start_s, duration_s, force}``)."""
+        return to_dict(self)
 
 
 #: Standard deviation of observation noise at ``obs_noise = 1`` (unitree_rl_gym's levels).

@@ -9,12 +9,12 @@ import pytest
 from hwbc.compare import compare, strip_timing
 from hwbc.runner import CONTROLLERS
 from hwbc.scenarios import (
-    ROBOT_SCALING,
     PushSpec,
     Scenario,
     available_scenarios,
     get_scenario,
     load_scenarios,
+    robot_scaling,
     scenarios_for,
 )
 from wbc import StandController
@@ -56,7 +56,7 @@ def test_schedule_is_piecewise_constant_and_scaled_per_robot():
     np.testing.assert_array_equal(f(6.0), [0.0, 0.25, 0.0])
     np.testing.assert_array_equal(f(100.0), [0.0, 0.0, 0.0])
     g1 = scenarios_for("g1", ["nominal"])["nominal"].command_schedule()
-    k = ROBOT_SCALING["g1"]
+    k = robot_scaling("g1")
     np.testing.assert_allclose(g1(9.0), [0.3 * k.speed, 0.0, 0.5 * k.yaw_rate])
     with pytest.raises(ValueError, match="sorted and start at 0"):
         Scenario("bad", 1.0, ((0.5, 0.0, 0.0, 0.0),))
@@ -91,7 +91,7 @@ def test_scenarios_load_from_yaml(tmp_path):
     assert sc.command_schedule()(1.5)[0] == 0.3
     assert Scenario(**{k: v for k, v in sc.to_dict().items()}) == sc  # round trip
     path.write_text("- {name: x, duration_s: 1, gravity: 3}\n")
-    with pytest.raises(ValueError, match="unknown scenario fields"):
+    with pytest.raises(ValueError, match="unknown Scenario keys"):
         load_scenarios(path)
 
 

@@ -32,6 +32,9 @@ from mpc import (
     srb_state,
 )
 from robots import JointCommand, Robot
+from robots.dataclass_io import from_dict
+from robots.profiles import get_profile
+from robots.rotations import rot_z
 from robots.sim import RobotState
 from wbc.stand import gravity_compensation
 from wbc.whole_body import WBCConfig, WBCReference, WholeBodyController
@@ -120,64 +123,46 @@ class ClassicalConfig:
 
 
 def default_classical_config(robot: Robot, gait: str | None = None, **overrides: object) -> ClassicalConfig:
-    """The tuned config of a robot (Go2: trot; G1: walk), with fields overridden by keyword."""
+    """The tuned config of a robot, from the ``classical`` part of its profile (:mod:`robots.profiles`;
+    Go2: trot, G1: walk), with fields overridden by keyword.
+
+    The profile holds a partial :class:`ClassicalConfig` as a nested dict, with a small vocabulary for
+    values that depend on the model: ``base_height_offset_m`` (base height = nominal + offset [m]),
+    ``mpc.f_max_per_weight`` (``f_max`` = this times ``m g``), ``mpc.foot_load_ratio`` and the other
+    ``mpc`` keys (:meth:`mpc.MPCConfig.for_robot`), ``wbc.posture_joint_weights`` as a
+    ``((joint regex, weight), ...)`` table (first match wins). The WBC runs at ``control_dt``.
+
+    Raises:
+        ValueError: a profile key or value that does not fit (the message names the key).
+    """
     name = robot.config.name
-    control_dt = 0.004
-    if name == "g1":
-        # Upper body (waist, arms) held to its posture 100x more than the legs: otherwise the WBC swings
-        # the arms and bends the torso to make up for infeasible base tasks in single support.
-        legs = ("hip", "knee", "ankle")
-        posture_w = tuple(1.0 if any(k in j for k in legs) else 100.0 for j in robot.joint_names)
-        cfg = ClassicalConfig(
-            gait=gait or "walk",
-            control_dt=control_dt,
-            mpc_every=6,
-            # Knees bent 6 cm below the nominal pose: near-straight stance legs hit the knee limit when
-            # the CoM sways over the foot.
-            base_height=float(robot.q_nominal[2]) - 0.064,
-            # for_robot's biped horizon (10 x 0.04 s); f_max per sole corner = the weight, so that two
-            # corners can carry a single support with the CoP at the sole's edge (1.5 m g / 4 cannot).
-            # Weights: upright body (roll/pitch 50), weak lateral position/velocity (the CoM must sway
-            # over the stance foot; the capture-point footholds regulate it), forward velocity tracked.
-            mpc=MPCConfig.for_robot(
-                robot,
-                mu=0.4,
-                f_max=robot.mass * 9.81,
-                state_weights=(50.0, 50.0, 10.0, 2.0, 2.0, 50.0, 1.0, 1.0, 0.3, 5.0, 2.0, 0.1),
-            ),
-            wbc=WBCConfig(dt=control_dt, posture_joint_weights=posture_w),
-            swing=SwingConfig(lift_height=0.06),
-            foothold="capture_point",
-            contact_detection=True,
-            max_command_accel=(0.5, 0.5, 1.0),
-            # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the
-            # set-points come from a measured state that is noisy and, behind actuator latency, stale, and
-            # stiff gains feed both straight to the motors; the WBC torques carry the motion (the Go2
-            # uses 5/1 for the same reason). Stiffer swing legs fall under actuator latency (measured:
-            # docs/results/notes.md, like the filter figures below).
-            kp_stance=30.0,
-            kd_stance=2.0,
-            kp_swing=30.0,
-            kd_swing=1.0,
-            # Model-predicted velocity filters (v_dot = the WBC's a): they remove most of the joint and
-            # base velocity noise without the lag of a plain low-pass (which triples the tracking error).
-            # A push is not in the prediction: a lower joint cutoff lags it and a 100 N push topples.
-            # The base-twist filter is what lets it survive actuator latency and 100 N pushes both ways;
-            # its price is a rare infeasible WBC QP in double support (counted, previous torques held).
-            velocity_filter_hz=10.0,
-            base_velocity_filter_hz=5.0,
-            velocity_filter_predict=True,
-        )
-    else:
-        cfg = ClassicalConfig(
-            gait=gait or "trot",
-            control_dt=control_dt,
-            mpc_every=6,
-            mpc=MPCConfig.for_robot(robot, horizon=10, dt=0.025, mu=0.4),
-            wbc=WBCConfig(dt=control_dt),
-            swing=SwingConfig(lift_height=0.08),
-        )
+    where = f"robot profile {name!r} classical"
+    data = dict(get_profile(name).classical)
+    height_offset = data.pop("base_height_offset_m", None)
+    if height_offset is not None:
+        data["base_height"] = float(robot.q_nominal[2]) + float(height_offset)
+    mpc = dict(data.pop("mpc", {}))
+    if "f_max_per_weight" in mpc:
+        mpc["f_max"] = float(mpc.pop("f_max_per_weight")) * robot.mass * 9.81
+    mpc_base = MPCConfig.for_robot(robot, foot_load_ratio=mpc.pop("foot_load_ratio", None))
+    data["mpc"] = from_dict(MPCConfig, mpc, where=f"{where}.mpc", base=mpc_base)
+    wbc = dict(data.pop("wbc", {}))
+    if "posture_joint_weights" in wbc:
+        table = from_dict(_JointTable, {"table": wbc["posture_joint_weights"]}, where=f"{where}.wbc").table
+        wbc["posture_joint_weights"] = tuple(robot.config.gain_for(table, j) for j in robot.joint_names)
+    control_dt = data.get("control_dt", ClassicalConfig.control_dt)
+    data["wbc"] = from_dict(WBCConfig, wbc, where=f"{where}.wbc", base=WBCConfig(dt=control_dt))
+    if gait is not None:
+        data["gait"] = gait
+    cfg = from_dict(ClassicalConfig, data, where=where)
     return replace(cfg, **overrides) if overrides else cfg
+
+
+@dataclass(frozen=True)
+class _JointTable:
+    """A ``((joint regex, value), ...)`` table of a profile (typed by the loader)."""
+
+    table: tuple[tuple[str, float], ...]
 
 
 class ClassicalController:
@@ -394,7 +379,7 @@ class ClassicalController:
         self._k += 1
 
         # Swing trajectories: start at lift-off, re-target to the latest foothold.
-        R_yaw = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        R_yaw = rot_z(yaw)
         target_swing = footholds + self._swing_offset @ R_yaw.T
         n_feet = len(contact)
         p_sw = p_swing_now.copy()

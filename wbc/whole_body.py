@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import pinocchio as pin
 
+from robots.rotations import R_world_base_of, rot_z, yaw_of
 from wbc.constraints import (
     Constraint,
     ContactAcceleration,
@@ -192,7 +193,7 @@ class WBCReference:
         return cls(
             stance=stance,
             p_base_world=p,
-            R_base_world=pin.Quaternion(q[6], q[3], q[4], q[5]).toRotationMatrix(),
+            R_base_world=R_world_base_of(q),
             q_joints=q[7:].copy(),
             p_swing_world=np.array([data.oMf[f].translation for f in swing_frames]),
             R_swing_world=np.array([data.oMf[f].rotation for f in swing_frames]),
@@ -510,6 +511,4 @@ def _finite(*arrays: np.ndarray) -> bool:  # arrays: numpy arrays (ndarray.sum i
 
 def _yaw_only(R: np.ndarray) -> np.ndarray:
     """world_R with the yaw of R and zero roll/pitch (a flat sole under the base heading)."""
-    yaw = np.arctan2(R[1, 0], R[0, 0])
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rot_z(yaw_of(R))

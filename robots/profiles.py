@@ -1,0 +1,251 @@
+"""Robot profiles: everything robot-specific beyond the model, as data found by robot name.
+
+A :class:`RobotProfile` holds the robot's :class:`~robots.config.RobotConfig` (URDF, contacts, nominal
+pose, PD gains, fall thresholds) and, as plain nested dicts, the partial configs of the layers above
+``robots`` (which ``robots`` cannot import: ``robots <- mpc <- wbc <- rl_residual <- hwbc``). Each
+layer reads its part with its own typed loader (:func:`robots.dataclass_io.from_dict`), so a wrong key
+in a profile fails with the valid keys listed:
+
+=================== =================================================== ====================================
+field               read by                                             what it is
+=================== =================================================== ====================================
+``classical``       ``wbc.default_classical_config``                    partial ``ClassicalConfig``
+``training_base``   ``rl_residual.core.rl_classical_factory``           rates of the faster RL training
+                                                                        base (``control_dt``, ``mpc_every``);
+                                                                        empty: the default rates, and
+                                                                        ``classical_100hz`` is refused
+``env``, ``train``  ``rl_residual.EnvCfg/TrainCfg.for_robot``           partial ``EnvCfg`` / ``TrainCfg``
+``scenario_scaling`` ``hwbc.scenarios.robot_scaling``                   ``RobotScaling`` fields
+``external_policy_spec`` ``hwbc.external_policy.external_factory``      the default external-policy YAML
+=================== =================================================== ====================================
+
+Values that depend on the model are written in a small vocabulary that the reading layer resolves
+(``classical``): ``base_height_offset_m`` (commanded base height = nominal + offset [m]),
+``mpc.f_max_per_weight`` (MPC ``f_max`` = this times ``m g``), ``wbc.posture_joint_weights`` as a
+``((joint regex, weight), ...)`` table (first match wins, like the PD gain tables); the rest of
+``mpc`` are keywords of ``MPCConfig.for_robot``.
+
+A profile may inherit: ``RobotProfile("go2_heavy", based_on="go2", robot_overrides={...})`` takes the
+parent's robot config (renamed, with ``robot_overrides`` applied) and deep-merges its own dicts over
+the parent's. :func:`register_profile` adds a profile (and its robot to :data:`robots.config.ROBOTS`)
+at runtime. Adding a robot = its ``RobotConfig`` and its profile, both in this package.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+from robots.config import G1, GO2, ROBOTS, RobotConfig
+from robots.dataclass_io import from_dict
+
+__all__ = ["PROFILES", "RobotProfile", "available_profiles", "get_profile", "register_profile", "unregister_profile"]
+
+
+@dataclass(frozen=True)
+class RobotProfile:
+    """The robot-specific data of one robot (see the module docstring for who reads which field).
+
+    Attributes:
+        name: registry name (also the name of the robot config it registers).
+        robot: the robot config; ``None`` with ``based_on``: the parent's, renamed.
+        based_on: name of a registered profile to inherit from.
+        robot_overrides: ``RobotConfig`` fields changed from ``robot`` (or the parent's), e.g.
+            ``{"link_mass_scale": (("base", 1.1),)}``.
+        classical, training_base, env, train, scenario_scaling: partial configs (nested dicts).
+        external_policy_spec: default external-policy YAML (or bundled name) for the ``external``
+            controller; ``None``: none (inherited from the parent when ``None``).
+    """
+
+    name: str
+    robot: RobotConfig | None = None
+    based_on: str | None = None
+    robot_overrides: dict[str, object] = field(default_factory=dict)
+    classical: dict[str, object] = field(default_factory=dict)
+    training_base: dict[str, object] = field(default_factory=dict)
+    env: dict[str, object] = field(default_factory=dict)
+    train: dict[str, object] = field(default_factory=dict)
+    scenario_scaling: dict[str, object] = field(default_factory=dict)
+    external_policy_spec: str | None = None
+
+    def __post_init__(self) -> None:
+        if not self.name or self.name != self.name.lower():
+            raise ValueError(f"profile name must be a non-empty lower-case string, got {self.name!r}")
+        if (self.robot is None) == (self.based_on is None):
+            raise ValueError(f"profile {self.name!r}: give exactly one of robot= and based_on=")
+
+
+def _merge(parent: Mapping, child: Mapping) -> dict:
+    """``child`` over ``parent``; nested mappings merged key by key, any other value replaced."""
+    out = dict(parent)
+    for k, v in child.items():
+        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+    return out
+
+
+def _resolve(profile: RobotProfile) -> RobotProfile:
+    """The profile with its parent's data merged in and its robot config built (``based_on`` = None)."""
+    if profile.based_on is None:
+        parent, base_robot = None, profile.robot
+    else:
+        parent = get_profile(profile.based_on)
+        base_robot = parent.robot
+    robot = base_robot
+    if profile.robot_overrides or robot.name != profile.name:
+        where = f"robot profile {profile.name!r} robot_overrides"
+        robot = from_dict(RobotConfig, {**profile.robot_overrides, "name": profile.name}, where=where, base=robot)
+    if parent is None:
+        return replace(profile, robot=robot, robot_overrides={})
+    return RobotProfile(
+        name=profile.name,
+        robot=robot,
+        classical=_merge(parent.classical, profile.classical),
+        training_base=_merge(parent.training_base, profile.training_base),
+        env=_merge(parent.env, profile.env),
+        train=_merge(parent.train, profile.train),
+        scenario_scaling=_merge(parent.scenario_scaling, profile.scenario_scaling),
+        external_policy_spec=profile.external_policy_spec or parent.external_policy_spec,
+    )
+
+
+#: name -> resolved profile (robot config built, parents merged in).
+PROFILES: dict[str, RobotProfile] = {}
+
+
+def register_profile(profile: RobotProfile, replace_existing: bool = False) -> RobotProfile:
+    """Add ``profile`` (and its robot config to :data:`robots.config.ROBOTS`); returns it resolved.
+
+    A profile registered at runtime exists in this process only: vectorised RL workers started by
+    spawn re-import the package (use ``num_workers=0``, or register it at import time of a module).
+
+    Raises:
+        ValueError: the name is taken (unless ``replace_existing``), an unknown parent, or invalid
+            ``robot_overrides``.
+    """
+    if not replace_existing and (profile.name in PROFILES or profile.name in ROBOTS):
+        raise ValueError(f"robot profile {profile.name!r} is already registered")
+    resolved = _resolve(profile)
+    PROFILES[resolved.name] = resolved
+    ROBOTS[resolved.name] = resolved.robot
+    return resolved
+
+
+def unregister_profile(name: str) -> None:
+    """Remove a profile and its robot config (tests that register a temporary robot)."""
+    PROFILES.pop(name, None)
+    ROBOTS.pop(name, None)
+
+
+def available_profiles() -> list[str]:
+    return sorted(PROFILES)
+
+
+def get_profile(name: str) -> RobotProfile:
+    """The resolved profile of a robot; a robot registered in ``ROBOTS`` without one gets an empty
+    profile (every layer's defaults).
+
+    Raises:
+        ValueError: unknown name (the message lists the profiles).
+    """
+    key = str(name).lower()
+    if key in PROFILES:
+        return PROFILES[key]
+    if key in ROBOTS:
+        return RobotProfile(key, robot=ROBOTS[key])
+    raise ValueError(f"unknown robot profile {name!r}; available profiles: {', '.join(available_profiles())}")
+
+
+# ---------------------------------------------------------------------------------------------- the robots
+GO2_PROFILE = RobotProfile(
+    name="go2",
+    robot=GO2,
+    classical={
+        "gait": "trot",
+        "mpc": {"horizon": 10, "dt": 0.025, "mu": 0.4},
+        "swing": {"lift_height": 0.08},
+    },
+    # WBC 100 Hz, MPC 33 Hz (``classical_100hz``): the 250 Hz WBC costs ~10x the physics in the training
+    # loop; at 100 Hz the trot keeps the same tracking and push recovery, and 100 Hz divides the 50 Hz
+    # policy rate.
+    training_base={"control_dt": 0.01, "mpc_every": 3},
+    # The residual acts through 20 Nm/rad (unitree_rl_gym's Go2 stiffness) rather than the classical stance
+    # kp of 5 Nm/rad, which leaves a residual ~1 Nm in stance; friction down to 0.25 so that walking below
+    # the MPC/WBC's assumed mu (0.4) is part of training.
+    env={"residual_kp": 20.0, "domain_rand": {"friction": (0.25, 1.25)}},
+    scenario_scaling={"speed": 1.0, "yaw_rate": 1.0},
+)
+
+G1_PROFILE = RobotProfile(
+    name="g1",
+    robot=G1,
+    classical={
+        "gait": "walk",
+        # Knees bent 6 cm below the nominal pose: near-straight stance legs hit the knee limit when the
+        # CoM sways over the foot.
+        "base_height_offset_m": -0.064,
+        # for_robot's biped horizon (10 x 0.04 s); f_max per sole corner = the weight, so that two corners
+        # can carry a single support with the CoP at the sole's edge (1.5 m g / 4 cannot). Weights:
+        # upright body (roll/pitch 50), weak lateral position/velocity (the CoM must sway over the stance
+        # foot; the capture-point footholds regulate it), forward velocity tracked.
+        "mpc": {
+            "mu": 0.4,
+            "f_max_per_weight": 1.0,
+            "state_weights": (50.0, 50.0, 10.0, 2.0, 2.0, 50.0, 1.0, 1.0, 0.3, 5.0, 2.0, 0.1),
+        },
+        # Upper body (waist, arms) held to its posture 100x more than the legs: otherwise the WBC swings
+        # the arms and bends the torso to make up for infeasible base tasks in single support.
+        "wbc": {"posture_joint_weights": ((r".*(hip|knee|ankle).*", 1.0), (r".*", 100.0))},
+        "swing": {"lift_height": 0.06},
+        "foothold": "capture_point",
+        "contact_detection": True,
+        "max_command_accel": (0.5, 0.5, 1.0),
+        # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the
+        # set-points come from a measured state that is noisy and, behind actuator latency, stale, and
+        # stiff gains feed both straight to the motors; the WBC torques carry the motion (the Go2 uses 5/1
+        # for the same reason). Stiffer swing legs fall under actuator latency (measured:
+        # docs/results/notes.md, like the filter figures below).
+        "kp_stance": 30.0,
+        "kd_stance": 2.0,
+        "kp_swing": 30.0,
+        "kd_swing": 1.0,
+        # Model-predicted velocity filters (v_dot = the WBC's a): they remove most of the joint and base
+        # velocity noise without the lag of a plain low-pass (which triples the tracking error). A push is
+        # not in the prediction: a lower joint cutoff lags it and a 100 N push topples. The base-twist
+        # filter is what lets it survive actuator latency and 100 N pushes both ways; its price is a rare
+        # infeasible WBC QP in double support (counted, previous torques held).
+        "velocity_filter_hz": 10.0,
+        "base_velocity_filter_hz": 5.0,
+        "velocity_filter_predict": True,
+    },
+    # The training base keeps the default rates (WBC 250 Hz): at 100 Hz the humanoid walk falls on the
+    # comparison's nominal schedule.
+    training_base={},
+    # The residual on the 12 leg joints only (random waist/arm targets of 0.05 rad make the classical walk
+    # fall); command ranges and randomisation within what its classical walk survives (vx 0..0.4 m/s,
+    # |vy| <= 0.1 m/s, |yaw rate| <= 0.5 rad/s, pushes up to 0.5 m/s, friction >= 0.5, latency <= 4 ms,
+    # observation noise <= 0.2 of the default levels): with the quadruped's ranges the G1 base fell within
+    # seconds and PPO saw little but falls (measured before the G1 velocity filters: docs/results/notes.md).
+    env={
+        "residual_joints": r"(hip|knee|ankle)",
+        "init_joint_noise": 0.02,
+        "init_base_vel": 0.0,
+        "commands": {"lin_vel_x": (0.0, 0.4), "lin_vel_y": (-0.1, 0.1), "yaw_rate": (-0.5, 0.5)},
+        "domain_rand": {
+            "friction": (0.5, 1.25),
+            "latency_s": (0.0, 0.004),
+            "obs_noise": (0.0, 0.2),
+            "push_delta_v": (0.0, 0.5),
+        },
+    },
+    # Initial residual std 0.1 (0.025 rad): with 0.2 the exploration noise alone makes the walk fall
+    # (docs/results/notes.md).
+    train={"init_std": 0.1},
+    # 0.8 of the Go2's commands: 0.4 m/s forward in the walking scenarios, below the 0.5 m/s
+    # unitree_rl_gym deploys its G1 policy at.
+    scenario_scaling={"speed": 0.8, "yaw_rate": 0.8},
+    # unitree_rl_gym's pretrained walking policy (hwbc/policies/unitree_g1.yaml).
+    external_policy_spec="unitree_g1",
+)
+
+for _p in (GO2_PROFILE, G1_PROFILE):
+    register_profile(_p, replace_existing=True)
