@@ -128,7 +128,10 @@ def _load(tp: object, value: object, where: str, path: str, base: object | None 
     if origin is Union or origin is types.UnionType:
         if value is None and type(None) in args:
             return None
-        for alt in (a for a in args if a is not type(None)):
+        alts = [a for a in args if a is not type(None)]
+        if len(alts) == 1:  # ``X | None``: X's own error is the informative one
+            return _load(alts[0], value, where, path, base)
+        for alt in alts:
             try:
                 return _load(alt, value, where, path, base)
             except ConfigError:
