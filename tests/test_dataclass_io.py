@@ -41,7 +41,7 @@ def _configs():
         *SCENARIOS.values(),
         *(p.robot for p in PROFILES.values()),
     ]
-    for path in sorted(ROOT.glob("policies/*/policy_meta.json")):
+    for path in sorted(ROOT.glob("hwbc/policies/*/policy_meta.json")):
         out.append(PolicyMeta.from_json(path.read_text()))
     return out
 
@@ -61,7 +61,7 @@ def test_perturbations_keep_the_payload_position():
 
 def test_shipped_policy_files_load_and_keep_their_format():
     """The shipped run files are read by the loader and written back unchanged (same JSON)."""
-    metas = sorted(ROOT.glob("policies/*/policy_meta.json"))
+    metas = sorted(ROOT.glob("hwbc/policies/*/policy_meta.json"))
     assert len(metas) >= 2
     for path in metas:
         meta = PolicyMeta.from_json(path.read_text())
@@ -70,7 +70,7 @@ def test_shipped_policy_files_load_and_keep_their_format():
         raw = json.loads(env_path.read_text())
         cfg = EnvCfg.from_dict(raw, where=str(env_path))
         _assert_subset(raw, cfg.to_dict())  # every key of the file (older files lack newer keys), value for value
-    ppo = ROOT / "policies/go2_hybrid/ppo_cfg.json"
+    ppo = ROOT / "hwbc/policies/go2_hybrid/ppo_cfg.json"
     raw = json.loads(ppo.read_text())
     assert TrainCfg.from_dict(raw, where=str(ppo)).to_dict() == raw
 
