@@ -222,6 +222,7 @@ G1 = RobotConfig(
     imu_link="pelvis",
 )
 
+#: name -> config; :func:`robots.profiles.register_profile` adds robots (with their profile) at runtime.
 ROBOTS: dict[str, RobotConfig] = {c.name: c for c in (GO2, G1)}
 
 

@@ -6,24 +6,20 @@ pose, PD gains, fall thresholds) and, as plain nested dicts, the partial configs
 layer reads its part with its own typed loader (:func:`robots.dataclass_io.from_dict`), so a wrong key
 in a profile fails with the valid keys listed:
 
-=================== =================================================== ====================================
-field               read by                                             what it is
-=================== =================================================== ====================================
-``classical``       ``wbc.default_classical_config``                    partial ``ClassicalConfig``
-``training_base``   ``rl_residual.core.rl_classical_factory``           rates of the faster RL training
-                                                                        base (``control_dt``, ``mpc_every``);
-                                                                        empty: the default rates, and
-                                                                        ``classical_100hz`` is refused
-``env``, ``train``  ``rl_residual.EnvCfg/TrainCfg.for_robot``           partial ``EnvCfg`` / ``TrainCfg``
-``scenario_scaling`` ``hwbc.scenarios.robot_scaling``                   ``RobotScaling`` fields
-``external_policy_spec`` ``hwbc.external_policy.external_factory``      the default external-policy YAML
-=================== =================================================== ====================================
+* ``classical``: a partial ``ClassicalConfig``, read by ``wbc.default_classical_config``;
+* ``training_base``: ``control_dt`` and ``mpc_every`` of the faster RL training base
+  (``rl_residual.core.rl_classical_factory``, ``classical_100hz``); empty: the default rates, and
+  ``classical_100hz`` is refused;
+* ``env``, ``train``: partial ``EnvCfg`` / ``TrainCfg`` (``rl_residual.EnvCfg/TrainCfg.for_robot``);
+* ``scenario_scaling``: ``RobotScaling`` fields (``hwbc.scenarios.robot_scaling``);
+* ``external_policy_spec``: the default policy YAML of the ``external`` controller
+  (``hwbc.external_policy.external_factory``).
 
 Values that depend on the model are written in a small vocabulary that the reading layer resolves
 (``classical``): ``base_height_offset_m`` (commanded base height = nominal + offset [m]),
 ``mpc.f_max_per_weight`` (MPC ``f_max`` = this times ``m g``), ``wbc.posture_joint_weights`` as a
-``((joint regex, weight), ...)`` table (first match wins, like the PD gain tables); the rest of
-``mpc`` are keywords of ``MPCConfig.for_robot``.
+``((joint regex, weight), ...)`` table (first match wins, like the PD gain tables); the other ``mpc``
+keys are ``MPCConfig`` fields over ``MPCConfig.for_robot(robot, foot_load_ratio)``.
 
 A profile may inherit: ``RobotProfile("go2_heavy", based_on="go2", robot_overrides={...})`` takes the
 parent's robot config (renamed, with ``robot_overrides`` applied) and deep-merges its own dicts over

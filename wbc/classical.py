@@ -128,9 +128,10 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
 
     The profile holds a partial :class:`ClassicalConfig` as a nested dict, with a small vocabulary for
     values that depend on the model: ``base_height_offset_m`` (base height = nominal + offset [m]),
-    ``mpc.f_max_per_weight`` (``f_max`` = this times ``m g``), ``mpc.foot_load_ratio`` and the other
-    ``mpc`` keys (:meth:`mpc.MPCConfig.for_robot`), ``wbc.posture_joint_weights`` as a
-    ``((joint regex, weight), ...)`` table (first match wins). The WBC runs at ``control_dt``.
+    ``mpc.f_max_per_weight`` (``f_max`` = this times ``m g``), ``mpc.foot_load_ratio`` (of
+    :meth:`mpc.MPCConfig.for_robot`, the base the other ``mpc`` fields override),
+    ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins). The WBC
+    runs at ``control_dt``.
 
     Raises:
         ValueError: a profile key or value that does not fit (the message names the key).
