@@ -41,7 +41,7 @@ def yaw_of(R: np.ndarray) -> float:
 
 def rot_z(yaw: float | np.ndarray) -> np.ndarray:
     """(..., 3, 3) rotation(s) about world z by ``yaw`` [rad] (a float or an array of yaws)."""
-    if np.ndim(yaw) == 0:  # the MPC's hot path: ~10x faster than the stacked form below
+    if isinstance(yaw, float) or np.ndim(yaw) == 0:  # the MPC's hot path: ~5x faster than the stacked form
         c, s = math.cos(float(yaw)), math.sin(float(yaw))
         return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     c, s = np.cos(yaw), np.sin(yaw)
