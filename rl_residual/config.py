@@ -20,11 +20,10 @@ import math
 import re
 from dataclasses import dataclass, field, replace
 
-from robots.dataclass_io import from_dict, to_dict
-from robots.profiles import get_profile
-
 from rl_residual.observations import OBS_TERMS
 from rl_residual.rewards import REWARD_TERMS
+from robots.dataclass_io import from_dict, to_dict
+from robots.profiles import get_profile
 
 __all__ = [
     "CLASSICAL_OBS_SOURCES",
