@@ -4,17 +4,15 @@ This is the numpy core shared by the vectorised rsl_rl environment (:mod:`rl_res
 one core per simulated robot, stepped in worker processes) and the Gymnasium environment
 (:mod:`rl_residual.gym_env`). It does not auto-reset: the callers decide.
 
-Stepping follows the simulation harness (:class:`robots.sim.Simulator`) exactly: the classical
-controller is called every ``control_dt`` on a (noisy) :class:`RobotState`, its command goes
-through a latency buffer, the gain scales, and the shared actuator law
-:func:`robots.apply_actuator_law` at physics rate; pushes are base forces in the heading frame.
-With no randomisation and the ``classical`` mode this reproduces a harness run (tested).
+Stepping is the simulation harness's (:class:`robots.sim.Simulator`): the classical controller is
+called every ``control_dt`` on a (noisy) :class:`RobotState`, and the same :class:`robots.plant.Plant`
+steps the physics (latency buffer, gain scales, the shared actuator law, pushes in the heading frame,
+payload and friction). An episode's randomisation is one :class:`robots.plant.Perturbations`; with the
+same perturbations, ``hybrid`` with a zero action reproduces a harness run exactly (tested).
 """
 
 from __future__ import annotations
 
-import copy
-import math
 import re
 import time
 import warnings
@@ -35,10 +33,11 @@ from rl_residual.observations import (
     source_dims,
 )
 from rl_residual.rewards import RewardContext, compute_reward
-from robots import JointCommand, Robot, apply_actuator_law
+from robots import JointCommand, Robot
 from robots.dataclass_io import from_dict
+from robots.plant import Perturbations, Plant, Push
 from robots.profiles import get_profile
-from robots.sim import Controller, RobotState, add_observation_noise, base_yaw, contact_point_of_geom, observe_state
+from robots.sim import Controller, RobotState, add_observation_noise, fallback_command, observe_state
 
 __all__ = [
     "CLASSICAL_BASES",
@@ -200,29 +199,19 @@ def compose_command(
     return classical, np.zeros_like(q_nominal)
 
 
-@dataclass(frozen=True)
-class Push:
-    """A push on the base over physics steps ``[start, stop)``; force (3,) [N] in the heading frame."""
-
-    start: int
-    stop: int
-    force_heading: np.ndarray
-
-
 @dataclass
 class EpisodeParams:
-    """What one episode's randomisation drew (see :class:`rl_residual.config.DomainRandCfg`)."""
+    """What one episode's randomisation drew (see :class:`rl_residual.config.DomainRandCfg`).
+
+    Attributes:
+        command: (3,) velocity command (vx [m/s], vy [m/s], yaw_rate [rad/s]), heading frame.
+        perturbations: the plant's perturbations (friction as a scale of the robot's nominal
+            coefficient, payload position in the base frame, pushes in seconds) and the noise level
+            on what the classical controller and the policy observe.
+    """
 
     command: np.ndarray
-    friction: float
-    payload_kg: float
-    payload_com_body: np.ndarray
-    motor_strength: float
-    kp_scale: float
-    kd_scale: float
-    latency_steps: int
-    obs_noise: float
-    pushes: tuple[Push, ...] = ()
+    perturbations: Perturbations
 
 
 @dataclass
@@ -233,10 +222,11 @@ class StepResult:
         obs_policy, obs_critic: flat float32 group vectors.
         reward: sum of ``terms``. terms: reward contributions by name.
         terminated: fell (or the physics diverged). truncated: reached the time limit, or the
-            classical controller failed (raised or returned an invalid command).
+            classical controller failed (raised or returned an invalid command) or the state it
+            would read was not finite.
         info: ``qp_failures`` (this episode so far, if the controller reports them),
-            ``controller_errors`` (total) and, at the end of an episode, ``episode`` = {return,
-            length_s, fell}.
+            ``controller_errors`` and ``nonfinite_states`` (totals, see :class:`ResidualEnvCore`)
+            and, at the end of an episode, ``episode`` = {return, length_s, fell}.
     """
 
     obs_policy: np.ndarray
@@ -271,8 +261,9 @@ class ResidualEnvCore:
         self.mode = validate_mode(mode)
         self.cfg = cfg
         self.rng = rng
-        self.model = copy.copy(robot.mj_model)
-        self.data = mujoco.MjData(self.model)
+        #: The physics, re-perturbed per episode; ``model`` and ``data`` are its MjModel and MjData.
+        self.plant = Plant(robot)
+        self.model, self.data = self.plant.model, self.plant.data
         self.decimation = int(round(cfg.policy_dt / robot.dt))
         if self.decimation < 1 or abs(self.decimation * robot.dt - cfg.policy_dt) > 1e-9:
             raise ValueError(f"policy_dt {cfg.policy_dt} s is not a multiple of the physics dt {robot.dt} s")
@@ -295,12 +286,8 @@ class ResidualEnvCore:
         self.base_height_target = (
             float(robot.q_nominal[2]) if cfg.rewards.base_height_target is None else cfg.rewards.base_height_target
         )
-        base = robot.mj_base_body
-        self._base = base
-        self._mass0 = float(self.model.body_mass[base])
-        self._ipos0 = self.model.body_ipos[base].copy()
-        self._friction0 = self.model.geom_friction[:, 0].copy()
-        self._geom_to_point = contact_point_of_geom(robot)
+        # Nominal base CoM in the base frame: the centre of the box the payload is drawn in.
+        self._ipos0 = robot.mj_model.body_ipos[robot.mj_base_body].copy()
         dims = source_dims(robot)
         self.policy_group = ObservationGroup("policy", cfg.terms_for("policy", mode), dims)
         self.critic_group = ObservationGroup("critic", cfg.terms_for("critic", mode), dims)
@@ -311,6 +298,8 @@ class ResidualEnvCore:
         self.params: EpisodeParams | None = None
         #: Classical-controller exceptions or invalid commands since construction.
         self.controller_errors = 0
+        #: Classical calls skipped (damped stand instead) because the observed state was not finite.
+        self.nonfinite_states = 0
         self.episode_step = 0
         self._last_obs: tuple[np.ndarray, np.ndarray] | None = None
 
@@ -325,7 +314,7 @@ class ResidualEnvCore:
         friction = self.robot.config.friction if dr.friction is None else u(*dr.friction)
         payload = u(*dr.payload_kg)
         com = self._ipos0 + u(-1.0, 1.0, 3) * np.asarray(dr.payload_com_m)
-        latency = int(round(u(*dr.latency_s) / self.robot.dt))
+        latency_s = u(*dr.latency_s)
         pushes: list[Push] = []
         if dr.pushes:
             mass = self.robot.mass + payload
@@ -334,60 +323,38 @@ class ResidualEnvCore:
                 duration = u(*dr.push_duration_s)
                 angle = u(0.0, 2.0 * np.pi)
                 f = mass * u(*dr.push_delta_v) / duration
-                start = int(round(t / self.robot.dt))
-                stop = start + max(1, int(round(duration / self.robot.dt)))
-                pushes.append(Push(start, stop, np.array([f * np.cos(angle), f * np.sin(angle), 0.0])))
+                pushes.append(Push(float(t), float(duration), (f * np.cos(angle), f * np.sin(angle), 0.0)))
                 t += duration + u(*dr.push_interval_s)
-        return EpisodeParams(
-            command=command,
-            friction=float(friction),
-            payload_kg=float(payload),
-            payload_com_body=com,
-            motor_strength=float(u(*dr.motor_strength)),
-            kp_scale=float(u(*dr.kp_scale)),
-            kd_scale=float(u(*dr.kd_scale)),
-            latency_steps=latency,
-            obs_noise=float(u(*dr.obs_noise)),
+        # The draws below come after the pushes' (the order fixes what a seed gives).
+        motor_strength, kp_scale, kd_scale = u(*dr.motor_strength), u(*dr.kp_scale), u(*dr.kd_scale)
+        perturbations = Perturbations(
             pushes=tuple(pushes),
+            payload_kg=float(payload),
+            payload_com_body=tuple(float(c) for c in com),
+            friction_scale=float(friction) / self.robot.config.friction,
+            latency_s=float(latency_s),
+            obs_noise=float(u(*dr.obs_noise)),
+            motor_strength=float(motor_strength),
+            kp_scale=float(kp_scale),
+            kd_scale=float(kd_scale),
         )
-
-    def _apply_params(self, p: EpisodeParams) -> None:
-        m, b = self.model, self._base
-        new_mass = self._mass0 + p.payload_kg
-        if new_mass <= 0.0:
-            raise ValueError(f"payload {p.payload_kg} kg would make the base mass non-positive ({self._mass0:.2f} kg)")
-        # The payload is a point mass at payload_com_body: shift the base CoM toward it.
-        m.body_ipos[b] = (self._mass0 * self._ipos0 + p.payload_kg * p.payload_com_body) / new_mass
-        m.body_mass[b] = new_mass
-        m.geom_friction[:, 0] = self._friction0 * (p.friction / self.robot.config.friction)
+        return EpisodeParams(command=command, perturbations=perturbations)
 
     def privileged(self) -> PrivilegedInfo:
-        p = self.params
+        p = self.params.perturbations
         return PrivilegedInfo(
-            friction=p.friction,
+            friction=self.robot.config.friction * p.friction_scale,
             payload_kg=p.payload_kg,
-            payload_com_body=p.payload_com_body - self._ipos0,
-            push_force_heading=self._push_force(self._phys_step),
+            payload_com_body=np.asarray(p.payload_com_body) - self._ipos0,
+            push_force_heading=self.plant.push_force_heading(),
             gains=np.array([p.motor_strength, p.kp_scale, p.kd_scale]),
         )
-
-    def _push_active(self, step: int) -> bool:
-        return any(push.start <= step < push.stop for push in self.params.pushes)
-
-    def _push_force(self, step: int) -> np.ndarray:
-        f = np.zeros(3)
-        for push in self.params.pushes:
-            if push.start <= step < push.stop:
-                f += push.force_heading
-        return f
 
     # ------------------------------------------------------------------ episode
     def reset(self, params: EpisodeParams | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Start an episode (new randomisation unless ``params`` is given); returns (obs_policy, obs_critic)."""
         self.params = self.sample_params() if params is None else params
-        self._apply_params(self.params)
-        d, r, rng = self.data, self.robot, self.rng
-        mujoco.mj_resetData(self.model, d)
+        r, rng = self.robot, self.rng
         q0 = r.q_nominal.copy()
         if self.cfg.init_joint_noise > 0.0:
             q0[7:] = np.clip(
@@ -396,9 +363,7 @@ class ResidualEnvCore:
         v0 = np.zeros(r.nv)
         if self.cfg.init_base_vel > 0.0:
             v0[:3] = rng.uniform(-1.0, 1.0, 3) * self.cfg.init_base_vel
-        d.qpos[:], d.qvel[:] = r.pin_to_mj(q0, v0)
-        mujoco.mj_forward(self.model, d)
-        self._phys_step = 0
+        self.plant.reset(self.params.perturbations, q0, v0)
         self.episode_step = 0
         self.episode_return = 0.0
         self.action = np.zeros(self.nj)
@@ -415,13 +380,12 @@ class ResidualEnvCore:
             # As the harness: the first command is computed on the initial state, before any step.
             self._classical = self._classical_command()
             self._classical_step = 0
-        self._buffer: deque[JointCommand] = deque(maxlen=self.params.latency_steps + 1)
         # Trailing base velocities (vx, vy, wz; base frame) for the oscillation reward terms.
         window = max(1, int(round(self.cfg.rewards.oscillation_window_s / self.cfg.policy_dt)))
         self._velocity_window: deque[np.ndarray] = deque([_planar_velocity(state)] * window, maxlen=window)
         values = compute_sources(self._context(state), self._sources)
         obs = (
-            self.policy_group.reset(values, rng, self.params.obs_noise),
+            self.policy_group.reset(values, rng, self.params.perturbations.obs_noise),
             self.critic_group.reset(values),
         )
         self._last_obs = obs
@@ -429,15 +393,24 @@ class ResidualEnvCore:
 
     def observe(self) -> RobotState:
         """True state now, with this episode's command."""
-        return observe_state(self.robot, self.model, self.data, self.params.command, self._geom_to_point)
+        return self.plant.observe(self.params.command)
 
     def _noisy(self, state: RobotState) -> RobotState:
         """The harness's controller-side noise (:func:`robots.sim.add_observation_noise`)."""
-        return add_observation_noise(state, self.params.obs_noise, self.rng)
+        return add_observation_noise(state, self.params.perturbations.obs_noise, self.rng)
 
     def _classical_command(self) -> JointCommand:
         t0 = time.perf_counter()
         state = self._noisy(self.observe())
+        if not state.is_finite():
+            # As the harness: a controller never reads a non-finite state; the damped stand holds
+            # instead, counted, and the episode ends as a time-out.
+            if self.nonfinite_states == 0:
+                warnings.warn("non-finite state: classical controller skipped; episode truncated", stacklevel=2)
+            self.nonfinite_states += 1
+            self._controller_failed = True
+            self.timing["classical_s"] += time.perf_counter() - t0
+            return fallback_command(self.robot)
         try:
             cmd = self.controller.compute(state, state.t)
             cmd.validate(self.nj)
@@ -449,7 +422,7 @@ class ResidualEnvCore:
                 warnings.warn(f"classical controller failed ({type(e).__name__}: {e}); episode truncated", stacklevel=2)
             self.controller_errors += 1
             self._controller_failed = True
-            cmd = JointCommand.pd(self.q_nominal, self.robot.kp_default, self.robot.kd_default)
+            cmd = fallback_command(self.robot)
         self.timing["classical_s"] += time.perf_counter() - t0
         return cmd
 
@@ -474,11 +447,9 @@ class ResidualEnvCore:
         action = np.asarray(action, dtype=float).reshape(self.nj)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"non-finite action {action}")
-        r, m, d, p = self.robot, self.model, self.data, self.params
+        plant, p = self.plant, self.params
         self.last_action = self.action
         self.action = np.clip(action, -self.action_clip, self.action_clip) * self.action_mask
-        tau_max = r.limits.tau_max
-        base = self._base
         torque_sq = 0.0
         diverged = False
         t_phys = t_ctrl = 0.0
@@ -488,39 +459,26 @@ class ResidualEnvCore:
             t0 = time.perf_counter()
             if self._classical_due():
                 self._classical = self._classical_command()
-                self._classical_step = self._phys_step
+                self._classical_step = plant.steps
                 applied_cmd = None
             if applied_cmd is None:
                 # Recomposed only when the classical command changed: the action is held over the step.
                 applied_cmd = self._applied_command()
-            if not self._buffer:
-                self._buffer.extend([applied_cmd] * self._buffer.maxlen)
-            self._buffer.append(applied_cmd)
-            applied = self._buffer[0]
-            tau = apply_actuator_law(applied, d.qpos[r.mj_qpos_idx], d.qvel[r.mj_qvel_idx], tau_max, p.motor_strength)
-            d.ctrl[r.mj_ctrl_idx] = tau
+                plant.set_command(applied_cmd)
+            tau = plant.actuate()
             torque_sq += float(tau @ tau)
-            d.xfrc_applied[base, :] = 0.0
-            if p.pushes and self._push_active(self._phys_step):
-                f = self._push_force(self._phys_step)
-                if f.any():
-                    yaw = base_yaw(d.qpos)
-                    c, s = np.cos(yaw), np.sin(yaw)
-                    d.xfrc_applied[base, :3] = (c * f[0] - s * f[1], s * f[0] + c * f[1], f[2])
             t1 = time.perf_counter()
-            mujoco.mj_step(m, d)
+            plant.integrate()
             t2 = time.perf_counter()
             t_ctrl += t1 - t0
             t_phys += t2 - t1
-            self._phys_step += 1
-            # A sum is finite only if every entry is: one cheap check per substep.
-            if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
+            if plant.diverged():
                 diverged = True
                 break
         t_classical_loop = self.timing["classical_s"] - classical_before
         t0 = time.perf_counter()
         self.episode_step += 1
-        info: dict = {"controller_errors": self.controller_errors}
+        info: dict = {"controller_errors": self.controller_errors, "nonfinite_states": self.nonfinite_states}
         if self.controller is not None:
             info["qp_failures"] = int(self.controller.info().get("qp_failures", 0) or 0) - self._qp_failures0
         if diverged:
@@ -532,11 +490,11 @@ class ResidualEnvCore:
                 # The classical command of this instant is computed now, before the observation, so
                 # the policy sees the q_des its residual will be added to (as ResidualPolicyController).
                 self._classical = self._classical_command()
-                self._classical_step = self._phys_step
+                self._classical_step = plant.steps
             state = self.observe()
-            terminated = self._fallen(state)
+            terminated = plant.fallen()
             values = compute_sources(self._context(state), self._sources)
-            obs_p = self.policy_group.compute(values, self.rng, p.obs_noise)
+            obs_p = self.policy_group.compute(values, self.rng, p.perturbations.obs_noise)
             obs_c = self.critic_group.compute(values)
             self._velocity_window.append(_planar_velocity(state))
             ctx = RewardContext(
@@ -571,13 +529,12 @@ class ResidualEnvCore:
     def _classical_due(self) -> bool:
         return (
             self.controller is not None
-            and self._phys_step % self.ctrl_decimation == 0
-            and self._classical_step != self._phys_step
+            and self.plant.steps % self.ctrl_decimation == 0
+            and self._classical_step != self.plant.steps
         )
 
     def _applied_command(self) -> JointCommand:
-        """The mode's command with this episode's gain scales (constant per episode, so applying them
-        before the latency buffer equals the harness applying them after it)."""
+        """The mode's command (the plant applies the gain scales, latency and actuator law)."""
         cmd, self.residual = compose_command(
             self.mode,
             self._classical,
@@ -589,14 +546,7 @@ class ResidualEnvCore:
             self.cfg.pure_rl_action_clip,
             self.cfg.residual_kp,
         )
-        p = self.params
-        if p.kp_scale != 1.0 or p.kd_scale != 1.0:
-            cmd = JointCommand(cmd.q_des, cmd.qd_des, cmd.tau_ff, cmd.kp * p.kp_scale, cmd.kd * p.kd_scale)
         return cmd
-
-    def _fallen(self, state: RobotState) -> bool:
-        cfg = self.robot.config
-        return bool(state.p_base_world[2] < cfg.fall_height or state.R_world_base[2, 2] < np.cos(cfg.fall_tilt))
 
     def _contact_slip_sq(self) -> np.ndarray:
         """(nc,) squared horizontal world speed of each contact site."""

@@ -216,24 +216,36 @@ def assert_states_equal(a, b) -> None:
 
 def test_domain_randomisation_in_ranges(go2):
     dr = DomainRandCfg()
-    core = ResidualEnvCore(go2, "hybrid", EnvCfg(domain_rand=dr), stand_factory, np.random.default_rng(5))
     base = go2.mj_base_body
+    mass0, ipos0 = go2.mj_model.body_mass[base], go2.mj_model.body_ipos[base].copy()
+    core = ResidualEnvCore(go2, "hybrid", EnvCfg(domain_rand=dr), stand_factory, np.random.default_rng(5))
     seen_push = False
     for _ in range(20):
         _, obs_c = core.reset()
-        p = core.params
-        assert dr.friction[0] <= p.friction <= dr.friction[1]
+        p = core.params.perturbations
+        friction = p.friction_scale * go2.config.friction
+        assert dr.friction[0] <= friction <= dr.friction[1]
         assert dr.payload_kg[0] <= p.payload_kg <= dr.payload_kg[1]
-        assert 0 <= p.latency_steps * go2.dt <= dr.latency_s[1] + 1e-9
+        assert 0 <= core.plant.latency_steps * go2.dt <= dr.latency_s[1] + 1e-9
         for lo_hi, v in ((dr.motor_strength, p.motor_strength), (dr.kp_scale, p.kp_scale), (dr.kd_scale, p.kd_scale)):
             assert lo_hi[0] <= v <= lo_hi[1]
-        assert core.model.body_mass[base] == pytest.approx(go2.mj_model.body_mass[base] + p.payload_kg)
-        np.testing.assert_allclose(core.model.geom_friction[go2.mj_floor_geom, 0], p.friction)
-        assert obs_c[core.critic_group.slice_of("friction")] == pytest.approx(p.friction, rel=1e-6)
+        assert core.model.body_mass[base] == pytest.approx(mass0 + p.payload_kg)
+        # The payload sits in the box around the nominal CoM: the new CoM is in it too.
+        assert np.all(np.abs(np.asarray(p.payload_com_body) - ipos0) <= np.asarray(dr.payload_com_m) + 1e-12)
+        assert np.all(np.abs(core.model.body_ipos[base] - ipos0) <= np.asarray(dr.payload_com_m) + 1e-12)
+        np.testing.assert_allclose(core.model.geom_friction[go2.mj_floor_geom, 0], friction)
+        assert obs_c[core.critic_group.slice_of("friction")] == pytest.approx(friction, rel=1e-6)
         seen_push |= bool(p.pushes)
-        assert -0.5 <= p.command[0] <= 1.0
+        for push in p.pushes:
+            assert dr.push_duration_s[0] <= push.duration_s <= dr.push_duration_s[1]
+            assert push.force[2] == 0.0
+            total_mass = go2.mass + p.payload_kg
+            assert np.hypot(*push.force[:2]) * push.duration_s / total_mass <= dr.push_delta_v[1] + 1e-9
+        assert -0.5 <= core.params.command[0] <= 1.0
     assert seen_push
-    assert go2.mj_model.body_mass[base] == pytest.approx(core._mass0)  # the robot's own model is untouched
+    # The robot's own model is untouched.
+    assert go2.mj_model.body_mass[base] == mass0
+    np.testing.assert_array_equal(go2.mj_model.body_ipos[base], ipos0)
 
 
 def test_observation_history_and_pure_rl_terms(go2):

@@ -1,0 +1,449 @@
+"""The actuated plant: one robot's MuJoCo physics under one set of perturbations.
+
+Every loop that steps a robot (the harness :class:`robots.sim.Simulator`, the residual-RL environment
+``rl_residual.core.ResidualEnvCore``) is "call the controller on schedule, then step the plant". The
+:class:`Plant` owns what happens between a controller's :class:`~robots.actuator.JointCommand` and the
+physics, at physics rate:
+
+1. the command waits in a latency buffer (``Perturbations.latency_s``, rounded to physics steps);
+2. its gains are scaled (``kp_scale``, ``kd_scale``: an actuator-gain error);
+3. the shared actuator law :func:`robots.actuator.apply_actuator_law` gives the torques, scaled by
+   ``motor_strength`` and clipped to the effort limits;
+4. pushes act on the base as forces in the heading frame;
+5. ``mj_step``; then :meth:`Plant.diverged` and :meth:`Plant.fallen` say whether the run is over.
+
+Payload and friction are written into the plant's own copy of the robot's MjModel (the robot's model
+stays nominal); :meth:`Plant.reset` restores the nominal values before applying new perturbations, so
+one plant serves many randomised episodes without rebuilding or accumulating.
+
+This module also holds what the true state of a plant looks like (:class:`RobotState`,
+:func:`observe_state`); :mod:`robots.sim` re-exports all of it.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from robots.actuator import JointCommand, apply_actuator_law
+from robots.dataclass_io import to_dict
+from robots.model import Robot, quat_wxyz_to_xyzw
+
+__all__ = [
+    "Perturbations",
+    "Plant",
+    "Push",
+    "RobotState",
+    "base_yaw",
+    "contact_point_of_geom",
+    "observe_state",
+]
+
+
+@dataclass(frozen=True)
+class Push:
+    """A constant force on the base over ``[start_s, start_s + duration_s)`` of simulated time.
+
+    ``force`` is (3,) [N] in the heading (yaw-aligned base) frame: x forward, y left, z up.
+    """
+
+    start_s: float
+    duration_s: float
+    force: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.start_s) and math.isfinite(self.duration_s)) or self.duration_s < 0.0:
+            raise ValueError(f"push start, duration must be finite, duration >= 0: {self.start_s}, {self.duration_s}")
+        if len(self.force) != 3 or not all(math.isfinite(f) for f in self.force):
+            raise ValueError(f"push force must be three finite numbers [N], got {self.force}")
+
+    def active(self, t: float) -> bool:
+        """Whether the push acts at simulated time ``t`` [s]."""
+        return self.start_s <= t < self.start_s + self.duration_s
+
+    @property
+    def impulse(self) -> float:
+        """Magnitude of the impulse [N s]."""
+        return float(np.linalg.norm(self.force) * self.duration_s)
+
+
+@dataclass(frozen=True)
+class Perturbations:
+    """Everything that makes a run harder than nominal; the defaults change nothing.
+
+    Attributes:
+        pushes: forces on the base during the run.
+        payload_kg: mass added to the base body [kg] (negative removes mass).
+        payload_com_body: (3,) where the payload sits in the base frame [m].
+        friction_scale: multiplies the floor and foot friction.
+        latency_s: delay between a controller's command and the actuators [s] (rounded to steps).
+        obs_noise: scale of the noise on what the controller observes (1 = the default levels of
+            :data:`robots.sim.OBS_NOISE_STD`); applied by the loop that calls the controller, not by
+            the plant.
+        motor_strength: multiplies every actuator torque before clipping.
+        kp_scale, kd_scale: multiply the commanded PD gains (actuator-gain error).
+    """
+
+    pushes: tuple[Push, ...] = ()
+    payload_kg: float = 0.0
+    payload_com_body: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    friction_scale: float = 1.0
+    latency_s: float = 0.0
+    obs_noise: float = 0.0
+    motor_strength: float = 1.0
+    kp_scale: float = 1.0
+    kd_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        scalars = (
+            self.payload_kg,
+            self.friction_scale,
+            self.latency_s,
+            self.obs_noise,
+            self.motor_strength,
+            self.kp_scale,
+            self.kd_scale,
+        )
+        if not all(math.isfinite(x) for x in scalars):
+            raise ValueError(f"perturbations must be finite numbers, got {self}")
+        if len(self.payload_com_body) != 3 or not all(math.isfinite(x) for x in self.payload_com_body):
+            raise ValueError(f"payload_com_body must be three finite numbers [m], got {self.payload_com_body}")
+        if self.friction_scale <= 0.0:
+            raise ValueError(f"friction scale must be positive, got {self.friction_scale}")
+        if self.latency_s < 0.0 or self.obs_noise < 0.0:
+            raise ValueError("latency and observation noise must be >= 0")
+        if self.motor_strength <= 0.0 or self.kp_scale < 0.0 or self.kd_scale < 0.0:
+            raise ValueError("motor strength must be > 0 and gain scales >= 0")
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form (every field, pushes as ``{start_s, duration_s, force}``)."""
+        return to_dict(self)
+
+
+@dataclass
+class RobotState:
+    """What a controller sees, at time ``t`` [s]. Joint arrays in joint (Pinocchio) order.
+
+    Attributes:
+        p_base_world: (3,) base origin [m]. quat_base_wxyz: (4,) base orientation (world_R_base).
+        R_world_base: (3, 3) rotation base -> world. v_base_world / w_base_world: (3,) [m/s], [rad/s].
+        v_base_body / w_base_body: (3,) the same in the base frame. gravity_body: (3,) unit gravity
+            direction in the base frame (projected gravity). q_joints / qd_joints: (nj,).
+        foot_contact: (n_feet,) bool, a foot touching the floor. point_contact: (nc,) bool per contact
+            point. f_contact_world: (nc, 3) floor force on each contact point [N].
+        command: (3,) commanded (vx, vy, yaw_rate) in the heading frame.
+    """
+
+    t: float
+    p_base_world: np.ndarray
+    quat_base_wxyz: np.ndarray
+    R_world_base: np.ndarray
+    v_base_world: np.ndarray
+    w_base_world: np.ndarray
+    v_base_body: np.ndarray
+    w_base_body: np.ndarray
+    gravity_body: np.ndarray
+    q_joints: np.ndarray
+    qd_joints: np.ndarray
+    foot_contact: np.ndarray
+    point_contact: np.ndarray
+    f_contact_world: np.ndarray
+    command: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+    def q_pin(self) -> np.ndarray:
+        """(nq,) Pinocchio configuration."""
+        return np.concatenate([self.p_base_world, quat_wxyz_to_xyzw(self.quat_base_wxyz), self.q_joints])
+
+    def v_pin(self) -> np.ndarray:
+        """(nv,) Pinocchio velocity (base twist in the base frame)."""
+        return np.concatenate([self.v_base_body, self.w_base_body, self.qd_joints])
+
+    @property
+    def yaw(self) -> float:
+        R = self.R_world_base
+        return float(np.arctan2(R[1, 0], R[0, 0]))
+
+    @property
+    def tilt(self) -> float:
+        """Angle between the base z axis and the world z axis [rad]."""
+        return float(np.arccos(np.clip(self.R_world_base[2, 2], -1.0, 1.0)))
+
+    def is_finite(self) -> bool:
+        """Whether every number a controller may read (time, base pose and velocities in both frames,
+        projected gravity, joints, contact forces, command) is finite."""
+        values = [getattr(self, name) for name in _FLOAT_FIELDS]
+        # A sum is finite only if every term is (fast path); an overflow falls through to the exact test.
+        total = float(self.t) + sum(float(np.sum(v)) for v in values)
+        return math.isfinite(total) or (
+            math.isfinite(float(self.t)) and all(bool(np.all(np.isfinite(v))) for v in values)
+        )
+
+
+_FLOAT_FIELDS = (
+    "p_base_world",
+    "quat_base_wxyz",
+    "R_world_base",
+    "v_base_world",
+    "w_base_world",
+    "v_base_body",
+    "w_base_body",
+    "gravity_body",
+    "q_joints",
+    "qd_joints",
+    "f_contact_world",
+    "command",
+)
+
+
+def contact_point_of_geom(robot: Robot) -> dict[int, int]:
+    """MuJoCo geom id of each contact sphere -> contact point index."""
+    return {int(g): i for i, g in enumerate(robot.mj_contact_geom)}
+
+
+# The free joint is the scene's first joint (robots.model adds it to the base); its qpos is
+# [p_world (3), quat wxyz (4)] and its qvel [v_world (3), w_body (3)] (robots.model conventions).
+_BASE_POS = slice(0, 3)
+_BASE_QUAT = slice(3, 7)
+_BASE_LIN = slice(0, 3)
+_BASE_ANG = slice(3, 6)
+
+
+def observe_state(
+    robot: Robot,
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    command: np.ndarray,
+    geom_to_point: dict[int, int] | None = None,
+) -> RobotState:
+    """True :class:`RobotState` of ``data`` (what :meth:`Plant.observe` returns, for any MjData).
+
+    ``geom_to_point`` is :func:`contact_point_of_geom` (computed if not given; pass it when calling often).
+    """
+    qpos, qvel = data.qpos, data.qvel
+    quat = qpos[_BASE_QUAT].copy()
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, quat)
+    R = R.reshape(3, 3)
+    v_world = qvel[_BASE_LIN].copy()
+    w_body = qvel[_BASE_ANG].copy()
+    nc = len(robot.contact_names)
+    point_contact = np.zeros(nc, dtype=bool)
+    f_world = np.zeros((nc, 3))
+    wrench = np.zeros(6)
+    geom_to_point = contact_point_of_geom(robot) if geom_to_point is None else geom_to_point
+    floor = robot.mj_floor_geom
+    for i in range(data.ncon):
+        con = data.contact[i]
+        g1, g2 = int(con.geom1), int(con.geom2)
+        if g1 == floor and g2 in geom_to_point:
+            k, sign = geom_to_point[g2], 1.0
+        elif g2 == floor and g1 in geom_to_point:
+            k, sign = geom_to_point[g1], -1.0
+        else:
+            continue
+        mujoco.mj_contactForce(model, data, i, wrench)
+        f_world[k] += sign * con.frame.reshape(3, 3).T @ wrench[:3]
+        point_contact[k] = True
+    foot_contact = np.zeros(len(robot.config.feet), dtype=bool)
+    np.logical_or.at(foot_contact, robot.contact_foot_index, point_contact)
+    return RobotState(
+        t=float(data.time),
+        p_base_world=qpos[_BASE_POS].copy(),
+        quat_base_wxyz=quat,
+        R_world_base=R,
+        v_base_world=v_world,
+        w_base_world=R @ w_body,
+        v_base_body=R.T @ v_world,
+        w_base_body=w_body,
+        gravity_body=-R[2, :].copy(),
+        q_joints=qpos[robot.mj_qpos_idx].copy(),
+        qd_joints=qvel[robot.mj_qvel_idx].copy(),
+        foot_contact=foot_contact,
+        point_contact=point_contact,
+        f_contact_world=f_world,
+        command=np.asarray(command, dtype=float).copy(),
+    )
+
+
+def base_yaw(qpos: np.ndarray) -> float:
+    """Yaw [rad] of the base from a MuJoCo ``qpos`` (free joint first)."""
+    return _yaw_of(qpos[_BASE_QUAT])
+
+
+def _yaw_of(quat_wxyz: np.ndarray) -> float:
+    w, x, y, z = quat_wxyz
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+
+class Plant:
+    """One robot's physics (its own MjModel copy and MjData) under one :class:`Perturbations`.
+
+    Per physics step: :meth:`actuate` (latency buffer, gain scales, actuator law with motor strength,
+    pushes), then :meth:`integrate` (``mj_step``); :meth:`step` does both. Between steps the caller
+    may give a new command with :meth:`set_command` (it enters the latency buffer at the next
+    :meth:`actuate`).
+
+    Args:
+        robot: the robot; its MjModel is copied (the robot's own stays nominal), ``robot.dt`` is the
+            physics timestep.
+        perturbations: see :class:`Perturbations` (``obs_noise`` is the caller's business).
+        q0: (nq,) initial Pinocchio configuration (default: the nominal pose).
+        v0: (nv,) initial Pinocchio velocity (default: zero).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        perturbations: Perturbations | None = None,
+        q0: np.ndarray | None = None,
+        v0: np.ndarray | None = None,
+    ) -> None:
+        self.robot = robot
+        self.model = copy.copy(robot.mj_model)
+        self.data = mujoco.MjData(self.model)
+        self._base = robot.mj_base_body
+        self._geom_to_point = contact_point_of_geom(robot)
+        self._qpos_idx, self._qvel_idx, self._ctrl_idx = robot.mj_qpos_idx, robot.mj_qvel_idx, robot.mj_ctrl_idx
+        self._tau_max = robot.limits.tau_max
+        self.reset(perturbations, q0, v0)
+
+    # ------------------------------------------------------------------ episode
+    def reset(
+        self,
+        perturbations: Perturbations | None = None,
+        q0: np.ndarray | None = None,
+        v0: np.ndarray | None = None,
+    ) -> None:
+        """Start over: nominal model, then ``perturbations`` (default none), state ``(q0, v0)`` (Pinocchio
+        convention; default the nominal pose at rest), an empty latency buffer and no command.
+
+        Raises:
+            ValueError: the payload would make the base mass non-positive.
+        """
+        pert = Perturbations() if perturbations is None else perturbations
+        self._apply_to_model(pert)
+        self.perturbations = pert
+        r, m, d = self.robot, self.model, self.data
+        #: Physics steps of delay between :meth:`set_command` and the actuators.
+        self.latency_steps = int(round(pert.latency_s / r.dt))
+        self._buffer: deque[JointCommand] = deque(maxlen=self.latency_steps + 1)
+        self._command: JointCommand | None = None
+        #: The command the actuators used at the last :meth:`actuate` (after latency and gain scales).
+        self.applied_command: JointCommand | None = None
+        #: Physics steps since :meth:`reset`.
+        self.steps = 0
+        mujoco.mj_resetData(m, d)
+        q0 = r.q_nominal if q0 is None else q0
+        d.qpos[:], d.qvel[:] = r.pin_to_mj(q0, v0)
+        mujoco.mj_forward(m, d)
+
+    def _apply_to_model(self, pert: Perturbations) -> None:
+        """Payload and friction on the nominal model (the fields are first restored from the robot's)."""
+        m, nominal, b = self.model, self.robot.mj_model, self._base
+        m.body_mass[b] = nominal.body_mass[b]
+        m.body_ipos[b] = nominal.body_ipos[b]
+        m.geom_friction[:] = nominal.geom_friction
+        if pert.payload_kg != 0.0:
+            m0 = m.body_mass[b]
+            new_mass = m0 + pert.payload_kg
+            if new_mass <= 0.0:
+                raise ValueError(f"payload {pert.payload_kg} kg would make the base mass non-positive ({m0:.2f} kg)")
+            # The payload is a point mass at payload_com_body: the base CoM moves toward it.
+            p = np.asarray(pert.payload_com_body, float)
+            m.body_ipos[b] = (m0 * m.body_ipos[b] + pert.payload_kg * p) / new_mass
+            m.body_mass[b] = new_mass
+        if pert.friction_scale != 1.0:
+            m.geom_friction[:, 0] *= pert.friction_scale
+
+    # ------------------------------------------------------------------ observation
+    def observe(self, command: np.ndarray) -> RobotState:
+        """True state now (no noise), with ``command`` (3,) as its velocity command."""
+        return observe_state(self.robot, self.model, self.data, command, self._geom_to_point)
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return float(self.data.time)
+
+    def push_force_heading(self) -> np.ndarray:
+        """(3,) sum of the pushes acting now [N], heading frame (what the next :meth:`actuate` applies)."""
+        f = np.zeros(3)
+        t = float(self.data.time)
+        for push in self.perturbations.pushes:
+            if push.active(t):
+                f += push.force
+        return f
+
+    def diverged(self) -> bool:
+        """Whether the physics blew up (a non-finite position or velocity)."""
+        d = self.data
+        # A sum is finite only if every entry is: one cheap check per step.
+        return not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum()))
+
+    def fallen(self) -> bool:
+        """Base below the robot's ``fall_height`` or tilted beyond its ``fall_tilt``."""
+        cfg = self.robot.config
+        qpos = self.data.qpos
+        quat = qpos[_BASE_QUAT]
+        cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)  # base z axis . world z axis
+        return bool(qpos[2] < cfg.fall_height or cos_tilt < np.cos(cfg.fall_tilt))
+
+    # ------------------------------------------------------------------ stepping
+    def set_command(self, cmd: JointCommand) -> None:
+        """The controller's command from now on; it reaches the actuators ``latency_steps`` later.
+
+        The gain scales are applied here, once per command (they are constant per episode, so this
+        equals scaling at the actuators).
+        """
+        pert = self.perturbations
+        if pert.kp_scale != 1.0 or pert.kd_scale != 1.0:
+            cmd = JointCommand(cmd.q_des, cmd.qd_des, cmd.tau_ff, cmd.kp * pert.kp_scale, cmd.kd * pert.kd_scale)
+        self._command = cmd
+
+    def actuate(self) -> np.ndarray:
+        """Write this step's actuator torques and base pushes into the MjData; returns tau (nj,) [N m].
+
+        Raises:
+            RuntimeError: no command was set since :meth:`reset`.
+        """
+        cmd = self._command
+        if cmd is None:
+            raise RuntimeError("Plant.actuate before any set_command")
+        buffer, d = self._buffer, self.data
+        if not buffer:
+            # Before the first command has waited out the latency, the actuators hold it.
+            buffer.extend([cmd] * buffer.maxlen)
+        buffer.append(cmd)
+        applied = self.applied_command = buffer[0]
+        tau = apply_actuator_law(
+            applied, d.qpos[self._qpos_idx], d.qvel[self._qvel_idx], self._tau_max, self.perturbations.motor_strength
+        )
+        d.ctrl[self._ctrl_idx] = tau
+        base = self._base
+        d.xfrc_applied[base, :] = 0.0
+        pushes = self.perturbations.pushes
+        if pushes:
+            t = float(d.time)
+            for push in pushes:
+                if push.active(t):
+                    yaw = _yaw_of(d.qpos[_BASE_QUAT])
+                    c, s = np.cos(yaw), np.sin(yaw)
+                    fx, fy, fz = push.force
+                    d.xfrc_applied[base, :3] += (c * fx - s * fy, s * fx + c * fy, fz)
+        return tau
+
+    def integrate(self) -> None:
+        """One physics step (``mj_step``) with what :meth:`actuate` wrote."""
+        mujoco.mj_step(self.model, self.data)
+        self.steps += 1
+
+    def step(self) -> np.ndarray:
+        """:meth:`actuate` then :meth:`integrate`; returns the torques applied over the step (nj,) [N m]."""
+        tau = self.actuate()
+        self.integrate()
+        return tau
