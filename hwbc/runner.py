@@ -155,6 +155,7 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
         "perturbations": spec.perturbations.to_dict(),
         "metrics": compute_metrics(log, qp_failures=info.get("qp_failures")),
         "invalid_commands": sim.invalid_commands,
+        "nonfinite_states": sim.nonfinite_states,
         "controller_info": {k: v for k, v in info.items() if isinstance(v, int | float | str | bool)},
         "wall_time_s": wall,
         "realtime_factor": simulated / wall if wall > 0 else None,

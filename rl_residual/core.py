@@ -478,7 +478,7 @@ class ResidualEnvCore:
         t_classical_loop = self.timing["classical_s"] - classical_before
         t0 = time.perf_counter()
         self.episode_step += 1
-        info: dict = {"controller_errors": self.controller_errors, "nonfinite_states": self.nonfinite_states}
+        info: dict = {}
         if self.controller is not None:
             info["qp_failures"] = int(self.controller.info().get("qp_failures", 0) or 0) - self._qp_failures0
         if diverged:
@@ -512,6 +512,8 @@ class ResidualEnvCore:
             )
             reward, terms = compute_reward(ctx, self.cfg.rewards, self.cfg.policy_dt)
         self._last_obs = (obs_p, obs_c)
+        # Counted after this step's last classical call.
+        info["controller_errors"], info["nonfinite_states"] = self.controller_errors, self.nonfinite_states
         truncated = (not terminated) and (self.episode_step >= self.max_episode_steps or self._controller_failed)
         self.episode_return += reward
         if terminated or truncated:

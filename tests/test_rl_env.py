@@ -14,10 +14,10 @@ from rsl_rl.env import VecEnv
 import rl_residual
 from rl_residual import CommandCfg, DomainRandCfg, EnvCfg, ObsTermCfg, ResidualEnvCore, RewardCfg, stand_factory
 from rl_residual.config import REWARD_TERMS
-from rl_residual.core import observe_state
+from rl_residual.core import EpisodeParams, observe_state
 from rl_residual.rewards import RewardContext, compute_reward
 from rl_residual.vec_env import ResidualVecEnv, split_envs
-from robots.sim import Simulator, constant_command
+from robots.sim import Perturbations, Simulator, constant_command
 
 #: No randomisation, no initial-state noise, zero command: the harness's nominal run.
 NOMINAL = EnvCfg(
@@ -288,6 +288,31 @@ def test_classical_controller_failure_truncates_the_episode(go2):
         results = [core.step(np.zeros(12)) for _ in range(6)]
     assert [r.truncated for r in results] == [False] * 5 + [True]
     assert not any(r.terminated for r in results) and core.controller_errors == 1
+
+
+def test_nonfinite_state_skips_the_classical_controller(go2):
+    # As the harness: a state with a NaN (here the command) never reaches the classical controller;
+    # the damped stand holds, the skip is counted, and the episode ends as a time-out.
+    class Counting(FlakyController):
+        def compute(self, state, t):
+            self.calls += 1
+            return self.inner.compute(state, t)
+
+    controller = None
+
+    def factory(robot):
+        nonlocal controller
+        controller = Counting(robot)
+        return controller
+
+    core = ResidualEnvCore(go2, "hybrid", NOMINAL, factory, np.random.default_rng(0))
+    with pytest.warns(UserWarning, match="non-finite state"):
+        core.reset(EpisodeParams(np.array([np.nan, 0.0, 0.0]), Perturbations()))
+        result = core.step(np.zeros(12))
+    assert controller.calls == 0 and core.nonfinite_states == 2 and core.controller_errors == 0
+    assert result.truncated and not result.terminated and result.info["nonfinite_states"] == 2
+    np.testing.assert_array_equal(core.plant.applied_command.q_des, go2.q_joints_nominal)
+    np.testing.assert_array_equal(core.plant.applied_command.tau_ff, 0.0)
 
 
 def test_config_errors_list_valid_names():

@@ -8,7 +8,7 @@ import pytest
 from hwbc.cli import build_parser, main
 from robots import JointCommand, apply_actuator_law
 from robots.metrics import compute_metrics
-from robots.sim import Perturbations, Push, Simulator
+from robots.sim import Perturbations, Push, Simulator, fallback_command
 from wbc import StandController, gravity_compensation
 
 
@@ -148,3 +148,35 @@ def test_video_is_rendered(tmp_path, go2):
     out = tmp_path / "stand.mp4"
     assert main(["stand", "go2", "--duration", "0.2", "--video", str(out)]) == 0
     assert out.stat().st_size > 1000
+
+
+def test_nonfinite_state_never_reaches_the_controller(go2):
+    # The command turns NaN at 0.1 s: from then on the controller is not called, the damped stand
+    # (PD to the nominal pose, default gains, no feed-forward) holds instead, and each skip is counted.
+    class Counting(StandController):
+        calls = 0
+
+        def compute(self, state, t):
+            self.calls += 1
+            assert state.is_finite()
+            return super().compute(state, t)
+
+    def command(t: float) -> np.ndarray:
+        return np.array([np.nan if t > 0.099 else 0.0, 0.0, 0.0])
+
+    controller = Counting(go2, control_dt=0.02)
+    sim = Simulator(go2, controller, command=command)
+    log = sim.run(0.2)
+    assert controller.calls == 5 and sim.nonfinite_states == 5 and sim.invalid_commands == 0
+    hold = fallback_command(go2)
+    np.testing.assert_array_equal(hold.tau_ff, 0.0)
+    first = int(round(0.1 / go2.dt))
+    for i in range(first, log.n):
+        np.testing.assert_array_equal(log.q_des[i], go2.q_joints_nominal)
+        expected = apply_actuator_law(hold, log.q_joints[i], log.qd_joints[i], go2.limits.tau_max)
+        np.testing.assert_array_equal(log.tau[i], expected)
+    assert not np.array_equal(
+        log.tau[first - 1],
+        apply_actuator_law(hold, log.q_joints[first - 1], log.qd_joints[first - 1], go2.limits.tau_max),
+    )
+    assert not sim.fell
