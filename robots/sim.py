@@ -149,15 +149,13 @@ class Simulator:
     ) -> None:
         self.robot = robot
         self.controller = controller
-        self.perturbations = perturbations or Perturbations()
         self.command = command or constant_command()
         self.rng = np.random.default_rng(seed)
-        self.plant = Plant(robot, self.perturbations, q0)
+        self.plant = Plant(robot, perturbations, q0)
         self.model, self.data = self.plant.model, self.plant.data
         if controller.control_dt < robot.dt - 1e-12:
             raise ValueError(f"control_dt {controller.control_dt} is shorter than the physics dt {robot.dt}")
         self.decimation = max(1, int(round(controller.control_dt / robot.dt)))
-        self.latency_steps = self.plant.latency_steps
         self._floor = robot.mj_floor_geom
         # geom id -> contact point index (-1: not a foot geom), for vectorised contact lookups.
         self._point_of_geom = -np.ones(self.model.ngeom, dtype=int)
@@ -166,6 +164,16 @@ class Simulator:
         self.nonfinite_states = 0
         self.fell = False
         self.fall_time_s: float | None = None
+
+    @property
+    def perturbations(self) -> Perturbations:
+        """The plant's perturbations (their ``obs_noise`` is applied here, on what the controller reads)."""
+        return self.plant.perturbations
+
+    @property
+    def latency_steps(self) -> int:
+        """Physics steps between a command and the actuators."""
+        return self.plant.latency_steps
 
     # ------------------------------------------------------------------ observation
     def observe(self) -> RobotState:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from rl_residual import CommandCfg, DomainRandCfg, EnvCfg, ResidualEnvCore
-from rl_residual.core import EpisodeParams
+from rl_residual.core import EpisodeParams, rl_classical_factory
 from robots import JointCommand, apply_actuator_law
 from robots.plant import Perturbations, Plant, Push
 from robots.sim import Simulator, constant_command, fallback_command
@@ -73,6 +73,30 @@ def test_harness_and_env_step_the_same_episode_identically(go2):
     assert log.v_base_world[int(0.65 / go2.dt), 1] > 0.05
     assert sim.latency_steps == core.plant.latency_steps == 4
     assert sim.invalid_commands == sim.nonfinite_states == core.controller_errors == core.nonfinite_states == 0
+
+
+def test_harness_and_env_agree_with_the_classical_base(go2):
+    # The default training base (ClassicalController, WBC 100 Hz, MPC 33 Hz), walking through the same
+    # perturbed episode: the env also reads the controller's gait features every policy step, which
+    # must not change what it does. ProxQP is not bit-reproducible run to run (~1e-14 per solve), so
+    # this agreement is to 1e-8, not bit for bit.
+    command = (0.5, 0.0, 0.0)
+    sim = Simulator(go2, rl_classical_factory(go2), PERTURBED, constant_command(*command))
+    log = sim.run(1.5, stop_on_fall=False)
+    cfg = EnvCfg(
+        domain_rand=DomainRandCfg.nominal(), commands=CommandCfg.fixed(), init_joint_noise=0.0, init_base_vel=0.0
+    )
+    core = ResidualEnvCore(go2, "hybrid", cfg, rl_classical_factory, np.random.default_rng(0))
+    core.reset(EpisodeParams(np.array(command), PERTURBED))
+    for k in range(1, log.n // core.decimation):
+        core.step(np.zeros(go2.nj))
+        i = k * core.decimation
+        d = core.data
+        np.testing.assert_allclose(d.qpos[:3], log.p_base_world[i], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(d.qvel[:3], log.v_base_world[i], rtol=0, atol=1e-8)
+        np.testing.assert_allclose(d.qpos[go2.mj_qpos_idx], log.q_joints[i], rtol=0, atol=1e-8)
+    assert not sim.fell and log.p_base_world[-1, 0] > 0.3  # it walked
+    assert core.controller_errors == sim.invalid_commands == 0
 
 
 def _pd_hold(robot) -> JointCommand:
