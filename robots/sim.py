@@ -17,7 +17,7 @@ import numpy as np
 
 from robots.actuator import JointCommand
 from robots.model import Robot
-from robots.plant import Perturbations, Plant, Push, RobotState, _yaw_of, base_yaw, contact_point_of_geom, observe_state
+from robots.plant import Perturbations, Plant, Push, RobotState, base_yaw, contact_point_of_geom, observe_state
 
 __all__ = [
     "CommandSchedule",
@@ -245,7 +245,7 @@ class Simulator:
         log.p_base_world[i] = d.qpos[:3]
         log.v_base_world[i] = d.qvel[:3]
         quat = d.qpos[3:7]
-        log.yaw[i] = _yaw_of(quat)
+        log.yaw[i] = base_yaw(d.qpos)
         log.tilt[i] = np.arccos(np.clip(1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2), -1.0, 1.0))
         R = d.xmat[r.mj_base_body].reshape(3, 3)
         log.w_base_world[i] = R @ d.qvel[3:6]
