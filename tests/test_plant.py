@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import mujoco
 import numpy as np
 import pytest
@@ -73,6 +75,27 @@ def test_harness_and_env_step_the_same_episode_identically(go2):
     assert log.v_base_world[int(0.65 / go2.dt), 1] > 0.05
     assert sim.latency_steps == core.plant.latency_steps == 4
     assert sim.invalid_commands == sim.nonfinite_states == core.controller_errors == core.nonfinite_states == 0
+
+
+def test_a_randomised_env_episode_replays_in_the_harness(go2):
+    # DomainRandCfg draws one Perturbations (pushes in seconds, friction scale, payload, latency, gains):
+    # handed to the harness, it gives the env's episode again, bit for bit (noise off: the two loops
+    # draw it from different generators).
+    dr = replace(DomainRandCfg(), obs_noise=(0.0, 0.0), push_interval_s=(0.1, 0.3), push_delta_v=(0.3, 0.5))
+    cfg = EnvCfg(domain_rand=dr, init_joint_noise=0.0, init_base_vel=0.0)
+    core = ResidualEnvCore(go2, "hybrid", cfg, sway_factory, np.random.default_rng(3))
+    core.reset()
+    pert, command = core.params.perturbations, core.params.command
+    assert pert.pushes[0].start_s < 0.5 and pert.payload_kg != 0.0 and pert.friction_scale != 1.0
+    assert core.plant.latency_steps > 0 and pert.kp_scale != 1.0
+    sim = Simulator(go2, sway_factory(go2), pert, constant_command(*command))
+    log = sim.run(1.0, stop_on_fall=False)
+    for k in range(1, log.n // core.decimation):
+        core.step(np.zeros(go2.nj))
+        i = k * core.decimation
+        np.testing.assert_array_equal(core.data.qpos[:3], log.p_base_world[i])
+        np.testing.assert_array_equal(core.data.qvel[go2.mj_qvel_idx], log.qd_joints[i])
+        np.testing.assert_array_equal(core.data.qpos[go2.mj_qpos_idx], log.q_joints[i])
 
 
 def test_harness_and_env_agree_with_the_classical_base(go2):
