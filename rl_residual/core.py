@@ -316,6 +316,7 @@ class ResidualEnvCore:
         com = self._ipos0 + u(-1.0, 1.0, 3) * np.asarray(dr.payload_com_m)
         latency_s = u(*dr.latency_s)
         pushes: list[Push] = []
+        dt = self.robot.dt
         if dr.pushes:
             mass = self.robot.mass + payload
             t = u(*dr.push_interval_s)
@@ -323,7 +324,11 @@ class ResidualEnvCore:
                 duration = u(*dr.push_duration_s)
                 angle = u(0.0, 2.0 * np.pi)
                 f = mass * u(*dr.push_delta_v) / duration
-                pushes.append(Push(float(t), float(duration), (f * np.cos(angle), f * np.sin(angle), 0.0)))
+                # On the physics-step grid (at least one step), as this env has always drawn them: the
+                # window [(k0 - 1/2) dt, (k0 + n - 1/2) dt) holds exactly the steps k0 .. k0 + n - 1,
+                # whatever the rounding of the accumulated simulation time.
+                k0, n = int(round(t / dt)), max(1, int(round(duration / dt)))
+                pushes.append(Push((k0 - 0.5) * dt, n * dt, (f * np.cos(angle), f * np.sin(angle), 0.0)))
                 t += duration + u(*dr.push_interval_s)
         # The draws below come after the pushes' (the order fixes what a seed gives).
         motor_strength, kp_scale, kd_scale = u(*dr.motor_strength), u(*dr.kp_scale), u(*dr.kd_scale)

@@ -237,10 +237,14 @@ def test_domain_randomisation_in_ranges(go2):
         assert obs_c[core.critic_group.slice_of("friction")] == pytest.approx(friction, rel=1e-6)
         seen_push |= bool(p.pushes)
         for push in p.pushes:
-            assert dr.push_duration_s[0] <= push.duration_s <= dr.push_duration_s[1]
+            # On the physics-step grid: [(k0 - 1/2) dt, (k0 + n - 1/2) dt) holds the steps k0 .. k0 + n - 1.
+            k0, n = push.start_s / go2.dt + 0.5, push.duration_s / go2.dt
+            assert k0 == pytest.approx(round(k0), abs=1e-6) and n == pytest.approx(round(n), abs=1e-6) and n >= 1
+            lo, hi = dr.push_duration_s
+            assert lo - go2.dt / 2 <= push.duration_s <= hi + go2.dt / 2
             assert push.force[2] == 0.0
             total_mass = go2.mass + p.payload_kg
-            assert np.hypot(*push.force[:2]) * push.duration_s / total_mass <= dr.push_delta_v[1] + 1e-9
+            assert np.hypot(*push.force[:2]) <= total_mass * dr.push_delta_v[1] / lo + 1e-9
         assert -0.5 <= core.params.command[0] <= 1.0
     assert seen_push
     # The robot's own model is untouched.
