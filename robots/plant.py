@@ -343,7 +343,12 @@ class Plant:
         mujoco.mj_forward(m, d)
 
     def _apply_to_model(self, pert: Perturbations) -> None:
-        """Payload and friction on the nominal model (the fields are first restored from the robot's)."""
+        """Payload and friction on the nominal model (the fields are first restored from the robot's).
+
+        Only ``body_mass``, ``body_ipos`` and ``geom_friction`` change: MuJoCo's compile-time derived
+        constants (``body_subtreemass``, the constraint solver's ``*_invweight0``) stay the nominal
+        model's, as they always have here (``mj_setConst`` would recompute them and change the runs).
+        """
         m, nominal, b = self.model, self.robot.mj_model, self._base
         m.body_mass[b] = nominal.body_mass[b]
         m.body_ipos[b] = nominal.body_ipos[b]
