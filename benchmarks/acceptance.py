@@ -8,13 +8,13 @@ Each row is one ``hwbc run`` command (shown in the table); metrics skip the firs
 from __future__ import annotations
 
 import argparse
-import json
 import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: no threaded BLAS/OpenMP
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from hwbc.runner import EpisodeSpec, run_episode
+from robots.io import atomic_write_json
 from robots.sim import Perturbations, Push, constant_command
 
 # (label, vx, vy, yaw_rate, duration, lateral push [N] at 5 s for 0.2 s)
@@ -80,8 +80,7 @@ def main() -> None:
     print("|---|---|---|---:|---:|---:|---:|---:|---:|")
     print("\n".join(rows))
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+        atomic_write_json(args.json, results, indent=2)
 
 
 if __name__ == "__main__":

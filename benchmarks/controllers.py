@@ -14,7 +14,6 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: no threaded BLAS/OpenMP
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-import json
 import sys
 import time
 from pathlib import Path
@@ -25,6 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.physics import time_mj_step
 from robots import load_robot
+from robots.io import atomic_write_json
 from robots.sim import Simulator, constant_command
 from wbc import ClassicalController, WBCReference, WholeBodyController
 
@@ -152,7 +152,7 @@ def main() -> None:
     if out.get("wbc_standing_over_placo"):
         print(f"standing WBC ours / placo: {out['wbc_standing_over_placo']:.2f}")
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=2))
+        atomic_write_json(args.json, out, indent=2)
         print(f"wrote {args.json}")
 
 

@@ -22,7 +22,6 @@ exists) is hybrid on ``wbc.StandController``: the environment's own cost without
 from __future__ import annotations
 
 import argparse
-import json
 import multiprocessing as mp
 import os
 import platform
@@ -39,6 +38,7 @@ import torch
 from rl_residual.core import ClassicalFactory, default_classical_factory, factory_name, stand_factory
 from rl_residual.vec_env import ResidualVecEnv, split_envs
 from robots import apply_actuator_law, load_robot
+from robots.io import atomic_write_json
 
 
 def bench_env(
@@ -193,8 +193,7 @@ def main() -> None:
         result[f"{mode}_parts_us"] = {k: v for k, v in best.items() if k.endswith("_us")}
         print(f"{mode}: {best['steps_per_s']:.0f} env steps/s (best: {best['num_workers']} workers)")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(result, f, indent=1)
+        atomic_write_json(args.json, result)
         print(f"wrote {args.json}")
 
 

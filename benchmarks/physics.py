@@ -10,13 +10,13 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: no threaded BLAS/OpenMP
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-import json
 import time
 
 import mujoco
 import numpy as np
 
 from robots import apply_actuator_law, available_robots, load_robot
+from robots.io import atomic_write_json
 from robots.sim import Simulator
 from wbc import StandController
 
@@ -70,8 +70,7 @@ def main() -> None:
         us = (r["mj_step_us_median"], r["mj_step_us_p99"], r["step_plus_actuator_law_us_median"])
         print(f"{r['robot']:6s} {r['ncon']:4d} {us[0]:18.1f} {us[1]:8.1f} {us[2]:18.1f}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(rows, f, indent=2)
+        atomic_write_json(args.json, rows, indent=2)
 
 
 if __name__ == "__main__":

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -34,42 +35,126 @@ def _fill_names(text: str) -> str:
     return text
 
 
+# Sanity ranges of the command-line numbers. Everything is checked before a simulation starts; beyond
+# these the run would be meaningless (a 1e6 m/s command), or would allocate an unbounded log (hours of
+# simulated time, seconds of latency buffer).
+MAX_SPEED_MPS = 10.0  # |vx|, |vy| command [m/s]
+MAX_YAW_RATE = 10.0  # |yaw rate| command [rad/s]
+MAX_DURATION_S = 3600.0  # simulated time of one episode [s]
+MAX_LATENCY_MS = 1000.0
+MAX_DT_S = 0.01  # physics timestep [s]
+MAX_SEED = 2**32 - 1
+
+
+class _Parser(argparse.ArgumentParser):
+    """One line on stderr and exit code 2 for a usage error (argparse prints the whole usage first)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Argument defaults in the help, and the :data:`_HELP_NAMES` placeholders filled in."""
+    """The :data:`_HELP_NAMES` placeholders filled in, and ``(default: X)`` appended only where the help
+    does not already say what the default is."""
 
     def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        quiet = action.default is None or action.default is False or action.default == argparse.SUPPRESS
+        if "default" in text or quiet or not action.option_strings:
+            return _fill_names(text)
         return _fill_names(super()._get_help_string(action))
+
+
+def _number(
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    integer: bool = False,
+    unit: str = "",
+):
+    """An argparse ``type``: a finite number (int when ``integer``) in ``[lo, hi]`` (``(lo, hi]`` when
+    ``lo_open``); anything else is a one-line usage error."""
+
+    def parse(text: str) -> float | int:
+        try:
+            value = int(text) if integer else float(text)
+        except ValueError:
+            kind = "an integer" if integer else "a number"
+            raise argparse.ArgumentTypeError(f"{kind} expected, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+        u = f" {unit}" if unit else ""
+        if lo is not None and (value <= lo if lo_open else value < lo):
+            raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo:g}{u}, got {text}")
+        if hi is not None and value > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi:g}{u}, got {text}")
+        return value
+
+    parse.__name__ = "integer" if integer else "number"
+    return parse
+
+
+def _symmetric(limit: float, unit: str):
+    return _number(-limit, limit, unit=unit)
 
 
 def _perturbation_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(add_help=False)
     g = p.add_argument_group("perturbations (shared by every command that runs a robot)")
     g.add_argument(
-        "--push-force", type=float, default=0.0, metavar="N", help="push force on the base [N] (default 0: none)"
+        "--push-force",
+        type=_number(unit="N"),
+        default=0.0,
+        metavar="N",
+        help="push force on the base [N], sign = direction along --push-direction (default 0: none)",
     )
-    g.add_argument("--push-time", type=float, default=2.0, metavar="S", help="push start time [s] (default 2)")
-    g.add_argument("--push-duration", type=float, default=0.2, metavar="S", help="push duration [s] (default 0.2)")
+    g.add_argument("--push-time", type=_number(0.0, unit="s"), default=2.0, metavar="S", help="push start time [s]")
     g.add_argument(
-        "--push-direction", choices=("x", "y"), default="y", help="push axis in the heading frame (default y)"
+        "--push-duration", type=_number(0.0, lo_open=True, unit="s"), default=0.2, metavar="S", help="push duration [s]"
     )
-    g.add_argument("--payload", type=float, default=0.0, metavar="KG", help="mass added to the base [kg]")
-    g.add_argument("--friction", type=float, default=1.0, metavar="SCALE", help="friction scale (default 1)")
-    g.add_argument("--latency-ms", type=float, default=0.0, metavar="MS", help="actuator latency [ms]")
+    g.add_argument("--push-direction", choices=("x", "y"), default="y", help="push axis in the heading frame")
     g.add_argument(
-        "--obs-noise", type=float, default=0.0, metavar="SCALE", help="observation noise scale (1 = default levels)"
+        "--payload", type=_number(0.0, unit="kg"), default=0.0, metavar="KG", help="mass added to the base [kg]"
+    )
+    g.add_argument("--friction", type=_number(0.0, lo_open=True), default=1.0, metavar="SCALE", help="friction scale")
+    g.add_argument(
+        "--latency-ms",
+        type=_number(0.0, MAX_LATENCY_MS, unit="ms"),
+        default=0.0,
+        metavar="MS",
+        help="actuator latency [ms]",
+    )
+    g.add_argument(
+        "--obs-noise",
+        type=_number(0.0),
+        default=0.0,
+        metavar="SCALE",
+        help="observation noise scale (1 = default levels)",
     )
     return p
+
+
+_DT = _number(0.0, MAX_DT_S, lo_open=True, unit="s")
+_DURATION = _number(0.0, MAX_DURATION_S, lo_open=True, unit="s")
 
 
 def _output_parser(duration_s: float) -> argparse.ArgumentParser:
     # One parent per subcommand: argparse shares a parent's actions, so a set_defaults on one
     # subcommand would change the other's default.
     p = argparse.ArgumentParser(add_help=False)
-    p.add_argument("--duration", type=float, default=duration_s, metavar="S", help="simulated time [s]")
+    p.add_argument("--duration", type=_DURATION, default=duration_s, metavar="S", help="simulated time [s]")
     p.add_argument("--video", type=Path, metavar="OUT.mp4", help="render an MP4 with a camera tracking the base")
     p.add_argument("--json", type=Path, metavar="OUT.json", help="write the result file (schema in README)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (observation noise)")
-    p.add_argument("--dt", type=float, default=0.002, metavar="S", help="physics timestep [s] (default 0.002)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json / --video file")
+    p.add_argument("--seed", type=_number(0, MAX_SEED, integer=True), default=0, help="random seed (observation noise)")
+    p.add_argument(
+        "--dt",
+        type=_DT,
+        default=0.002,
+        metavar="S",
+        help="physics timestep [s]; must divide the controller's period (default 0.002)",
+    )
     return p
 
 
@@ -95,7 +180,7 @@ def _cmd_robots(args: argparse.Namespace) -> int:
 
     rows = [load_robot(n).summary() for n in available_robots()]
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps(rows, indent=2, allow_nan=False))
         return 0
     print(f"{'robot':6s} {'DoF':>4s} {'mass [kg]':>10s} {'base z [m]':>10s}  contact frames")
     for r in rows:
@@ -117,11 +202,39 @@ def _print_result(result: dict) -> None:
             print(f"  {k:20s} {v:.4g}" if isinstance(v, float) else f"  {k:20s} {v}")
 
 
-def _finish(result: dict, args: argparse.Namespace) -> int:
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Before the run: the --json and --video files can be written (and replace nothing without --overwrite)."""
+    from robots.io import check_output_file
+
+    if args.json:
+        check_output_file(args.json, "--json file", overwrite=args.overwrite)
+    if args.video:
+        check_output_file(args.video, "--video file", overwrite=args.overwrite)
+        if args.json and Path(args.json).absolute() == Path(args.video).absolute():
+            raise ValueError("--json and --video name the same file")
+
+
+def _run_and_finish(spec, args: argparse.Namespace) -> int:
+    """Run the episode; the video is rendered to a temporary name and moved into place when complete."""
+    from hwbc.runner import run_episode
+    from robots.io import atomic_write_json
+
+    _check_outputs(args)
+    video_tmp = None
+    if args.video:
+        video_tmp = args.video.with_name(f".{args.video.stem}.partial-{os.getpid()}{args.video.suffix or '.mp4'}")
+        args.video.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        result = run_episode(spec, video=video_tmp)
+        if video_tmp is not None:
+            os.replace(video_tmp, args.video)
+            result["video"] = str(args.video)
+    finally:
+        if video_tmp is not None and video_tmp.exists():
+            video_tmp.unlink()
     _print_result(result)
     if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({k: v for k, v in result.items() if not k.startswith("_")}, indent=2))
+        atomic_write_json(args.json, {k: v for k, v in result.items() if not k.startswith("_")}, indent=2)
         print(f"wrote {args.json}")
     if args.video:
         print(f"wrote {args.video}")
@@ -129,7 +242,7 @@ def _finish(result: dict, args: argparse.Namespace) -> int:
 
 
 def _cmd_stand(args: argparse.Namespace) -> int:
-    from hwbc.runner import EpisodeSpec, run_episode
+    from hwbc.runner import EpisodeSpec
 
     spec = EpisodeSpec(
         robot=args.robot,
@@ -139,13 +252,17 @@ def _cmd_stand(args: argparse.Namespace) -> int:
         seed=args.seed,
         dt=args.dt,
     )
-    return _finish(run_episode(spec, video=args.video), args)
+    return _run_and_finish(spec, args)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from hwbc.runner import EpisodeSpec, run_episode
+    from hwbc.runner import EpisodeSpec
     from robots.sim import constant_command
 
+    if args.policy and args.controller not in ("hybrid", "pure_rl", "external"):
+        raise ValueError(f"--policy is for the hybrid, pure_rl and external controllers, not {args.controller!r}")
+    if args.policy_spec and args.controller != "external":
+        raise ValueError(f"--policy-spec is for the external controller, not {args.controller!r}")
     options = {}
     if args.gait:
         options["gait"] = args.gait
@@ -163,7 +280,19 @@ def _cmd_run(args: argparse.Namespace) -> int:
         controller_options=options,
         dt=args.dt,
     )
-    return _finish(run_episode(spec, video=args.video), args)
+    return _run_and_finish(spec, args)
+
+
+def _read_json(path: Path) -> dict:
+    """A JSON object from ``path`` (NaN / Infinity refused: not JSON)."""
+
+    def no_constants(name: str) -> float:
+        raise ValueError(f"{name} is not a number JSON allows")
+
+    data = json.loads(path.read_text(), parse_constant=no_constants)
+    if not isinstance(data, dict):
+        raise ValueError(f"expected a JSON object, got {type(data).__name__}")
+    return data
 
 
 #: ``hwbc train --base`` choices -> names in :data:`rl_residual.core.CLASSICAL_BASES`.
@@ -173,21 +302,24 @@ TRAIN_BASES = {"classical": "full_rate_classical_factory", "classical_100hz": "r
 def _cmd_train(args: argparse.Namespace) -> int:
     from rl_residual import EnvCfg, train
     from rl_residual.core import classical_base
+    from rl_residual.training import RUN_MARKERS
+    from robots.io import check_output_dir
 
+    check_output_dir(args.out, "--out folder", overwrite=args.overwrite, markers=RUN_MARKERS)
     env_cfg = None
     if args.env_cfg is not None:
         try:
-            env_cfg = EnvCfg.from_dict(json.loads(args.env_cfg.read_text()))
-        except (OSError, ValueError) as e:
-            raise SystemExit(f"hwbc train: cannot use --env-cfg {args.env_cfg}: {e}") from e
+            env_cfg = EnvCfg.from_dict(_read_json(args.env_cfg))
+        except (OSError, ValueError, TypeError, AttributeError) as e:
+            raise ValueError(f"cannot use --env-cfg {args.env_cfg}: {e}") from e
     train_cfg = None
     if args.train_cfg is not None:
         from rl_residual import TrainCfg
 
         try:
-            train_cfg = TrainCfg.from_dict(json.loads(args.train_cfg.read_text()), TrainCfg.for_robot(args.robot))
-        except (OSError, ValueError) as e:
-            raise SystemExit(f"hwbc train: cannot use --train-cfg {args.train_cfg}: {e}") from e
+            train_cfg = TrainCfg.from_dict(_read_json(args.train_cfg), TrainCfg.for_robot(args.robot))
+        except (OSError, ValueError, TypeError, AttributeError) as e:
+            raise ValueError(f"cannot use --train-cfg {args.train_cfg}: {e}") from e
     result = train(
         args.robot,
         mode=args.mode,
@@ -200,6 +332,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         classical_factory=classical_base(TRAIN_BASES[args.base]) if args.mode == "hybrid" else None,
         env_cfg=env_cfg,
         train_cfg=train_cfg,
+        overwrite=args.overwrite,
     )
     print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
     print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
@@ -236,20 +369,23 @@ def _chosen_scenarios(names: str | None, files: list[Path] | None) -> list[str] 
         try:
             loaded += list(load_scenarios(path, register=True))
         except (OSError, ValueError, TypeError) as e:
-            raise SystemExit(f"hwbc: cannot read scenario file {path}: {e}") from e
+            raise ValueError(f"cannot read scenario file {path}: {e}") from e
     if names is None:
         return loaded or "all"
     return "all" if names == "all" else [s for s in names.split(",") if s]
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from hwbc.compare import compare
+    from hwbc.compare import OUTPUT_MARKERS, compare
+    from robots.io import check_output_dir
 
+    scenarios = _chosen_scenarios(args.scenarios, args.scenario_file)  # inputs first, then the output folder
+    check_output_dir(args.out, "--out folder", overwrite=args.overwrite, markers=OUTPUT_MARKERS)
     controllers = _pure_rl_row(args.robot, [c for c in args.controllers.split(",") if c], args)
     results = compare(
         args.robot,
         controllers,
-        _chosen_scenarios(args.scenarios, args.scenario_file),
+        scenarios,
         seeds=args.seeds,
         out_dir=args.out,
         policy=args.policy,
@@ -262,6 +398,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         duration_s=args.duration,
         dt=args.dt,
+        overwrite=args.overwrite,
     )
     print((Path(args.out) / "results.md").read_text())
     for f in results["files"]:
@@ -272,7 +409,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_export(args: argparse.Namespace) -> int:
     from rl_residual import export_checkpoint
 
-    onnx_path, jit_path = export_checkpoint(args.checkpoint, args.out)
+    onnx_path, jit_path = export_checkpoint(args.checkpoint, args.out, overwrite=args.overwrite)
     print(f"ONNX: {onnx_path}\nTorchScript: {jit_path}")
     return 0
 
@@ -284,7 +421,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="hwbc", description="hybrid-wbc: classical MPC+WBC and residual RL for legged robots in MuJoCo"
     )
     sub = parser.add_subparsers(dest="command", required=True)
@@ -310,9 +447,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("robot", help="robot name ({robots})")
     p.add_argument("--controller", default="classical", help="controller ({controllers})")
-    p.add_argument("--vx", type=float, default=0.0, help="forward velocity command [m/s]")
-    p.add_argument("--vy", type=float, default=0.0, help="lateral velocity command [m/s]")
-    p.add_argument("--yaw-rate", type=float, default=0.0, help="yaw-rate command [rad/s]")
+    p.add_argument("--vx", type=_symmetric(MAX_SPEED_MPS, "m/s"), default=0.0, help="forward velocity command [m/s]")
+    p.add_argument("--vy", type=_symmetric(MAX_SPEED_MPS, "m/s"), default=0.0, help="lateral velocity command [m/s]")
+    p.add_argument("--yaw-rate", type=_symmetric(MAX_YAW_RATE, "rad/s"), default=0.0, help="yaw-rate command [rad/s]")
     p.add_argument("--gait", default=None, help="gait name (default: the robot's walking gait)")
     p.add_argument(
         "--policy",
@@ -329,12 +466,20 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("robot", help="robot name ({robots})")
     p.add_argument("--mode", choices=("hybrid", "pure_rl"), default="hybrid", help="what the policy outputs")
-    p.add_argument("--iterations", type=int, default=500, help="PPO iterations")
-    p.add_argument("--num-envs", type=int, default=32, help="parallel environments")
-    p.add_argument("--workers", type=int, default=2, help="worker processes (0: in-process)")
-    p.add_argument("--out", type=Path, default=Path("runs/train"), help="run folder (checkpoints, TensorBoard, export)")
+    p.add_argument("--iterations", type=_number(1, 10**7, integer=True), default=500, help="PPO iterations")
+    p.add_argument("--num-envs", type=_number(1, 100_000, integer=True), default=32, help="parallel environments")
+    p.add_argument("--workers", type=_number(0, 1024, integer=True), default=2, help="worker processes (0: in-process)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("runs/train"),
+        help="run folder (checkpoints, TensorBoard, export); must be empty or new unless --overwrite",
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a non-empty --out (as a whole, once the run has finished)"
+    )
     p.add_argument("--resume", type=Path, default=None, help="checkpoint to continue from")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_number(0, MAX_SEED, integer=True), default=0, help="random seed")
     p.add_argument(
         "--env-cfg",
         type=Path,
@@ -379,9 +524,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="extra scenarios (hwbc.scenarios.load_scenarios format, e.g. examples/validation_scenarios.yaml); "
         "repeatable",
     )
-    p.add_argument("--seeds", type=int, default=3, help="seeds per scenario and controller (0 .. n-1)")
-    p.add_argument("--out", type=Path, default=Path("out/compare"), help="output folder")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="override every scenario's duration")
+    p.add_argument(
+        "--seeds", type=_number(1, 10_000, integer=True), default=3, help="seeds per scenario and controller (0 .. n-1)"
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("out/compare"), help="output folder; must be empty or new unless --overwrite"
+    )
+    p.add_argument(
+        "--overwrite", action="store_true", help="replace a non-empty --out (as a whole, once the comparison is done)"
+    )
+    p.add_argument("--duration", type=_DURATION, default=None, metavar="S", help="override every scenario's duration")
     p.add_argument("--policy", default=None, help="hybrid policy (default: the shipped one)")
     p.add_argument(
         "--pure-rl-policy",
@@ -392,15 +544,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy-spec", default=None, help="external-policy YAML (None: unitree_g1 for the g1)")
     p.add_argument("--external-policy", default=None, help="external policy file (overrides the YAML's policy_path)")
     p.add_argument("--video", action="store_true", help="side-by-side MP4 of the controllers (first seed)")
-    p.add_argument("--video-duration", type=float, default=None, metavar="S", help="render only the first S seconds")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (None: one per core)")
+    p.add_argument(
+        "--video-duration", type=_DURATION, default=None, metavar="S", help="render only the first S seconds"
+    )
+    p.add_argument(
+        "--workers",
+        type=_number(1, 1024, integer=True),
+        default=None,
+        help="worker processes, >= 1 (1: in-process; default: one per core)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--dt", type=float, default=0.002, metavar="S", help="physics timestep [s]")
+    p.add_argument(
+        "--dt", type=_DT, default=0.002, metavar="S", help="physics timestep [s]; must divide every controller's period"
+    )
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("export", help="export a training checkpoint's actor to ONNX and TorchScript")
     p.add_argument("checkpoint", type=Path, help="model_<it>.pt written by `hwbc train`")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <run>/exported)")
+    p.add_argument("--overwrite", action="store_true", help="replace policy.onnx / policy.pt already in the folder")
     p.set_defaults(func=_cmd_export)
 
     p = sub.add_parser("demo", help="the main job: a short demonstration run (what `make demo` runs)")
@@ -408,13 +570,37 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _one_line(exc: BaseException, limit: int = 500) -> str:
+    """The exception's message on one line (some library messages span paragraphs)."""
+    text = " ".join(str(exc).split()) or type(exc).__name__
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    """Run the ``hwbc`` command line; returns the exit code.
+
+    User errors (bad options, unreadable or unsafe files, outputs that would be overwritten) end in one
+    line on stderr and exit code 2, a Ctrl-C in ``hwbc: interrupted`` and 130. ``HWBC_TRACEBACK=1``
+    re-raises instead (debugging).
+    """
+    try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, or a usage error already printed on one line
+        return exc.code if isinstance(exc.code, int) else 2
     try:
         return int(args.func(args) or 0)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"hwbc: error: {exc}", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        if os.environ.get("HWBC_TRACEBACK"):
+            raise
+        kept = getattr(exc, "staged", None)
+        note = f" (earlier outputs untouched; the complete checkpoints so far are in {kept})" if kept else ""
+        print(f"hwbc: interrupted{note}", file=sys.stderr)
+        return 130
+    except (ValueError, OSError) as exc:
+        if os.environ.get("HWBC_TRACEBACK"):
+            raise
+        print(f"hwbc: error: {_one_line(exc)}", file=sys.stderr)
         return 2
 
 

@@ -13,18 +13,19 @@ one (except wall-clock timings). Scripts calling :func:`compare` with ``workers 
 
 from __future__ import annotations
 
-import json
 import multiprocessing as mp
 import os
+import signal
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from hwbc.runner import CONTROLLERS, EpisodeSpec, run_episode
+from hwbc.runner import CONTROLLERS, EpisodeSpec, check_control_rate, make_controller, run_episode
 from hwbc.scenarios import Scenario, scenarios_for
 from robots import load_robot
+from robots.io import atomic_write_json, atomic_write_text, ignore_sigint, staged_dir
 from robots.metrics import METRIC_NAMES, heading_velocity, moving_average
 from robots.sim import Perturbations, RunLog
 
@@ -102,6 +103,9 @@ TABLE_METRICS = (
 #: Result keys and metrics that measure the machine, not the controller (excluded from determinism checks).
 TIMING_KEYS = ("wall_time_s", "realtime_factor")
 TIMING_METRICS = ("control_ms_median", "control_ms_p99")
+
+#: What a comparison folder holds: ``overwrite`` replaces only a folder with one of these (or an empty one).
+OUTPUT_MARKERS = ("results.json", "results.md")
 
 _COMMON_RATE_DT = 0.02  # [s] 50 Hz, the slowest control rate compared; rates are resampled to it
 _PUSH_RECOVERY_S = 1.0  # [s] a push counts as survived if no fall happens within this after it ends
@@ -317,6 +321,8 @@ def _init_worker() -> None:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     os.environ.setdefault("MKL_NUM_THREADS", "1")
     os.environ.setdefault("MUJOCO_GL", "egl")
+    # Ctrl-C is the parent's: it stops the pool; a worker would only add a traceback of its own.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _run_all(jobs: list[EpisodeJob], workers: int, progress: bool) -> list[dict]:
@@ -333,7 +339,9 @@ def _run_all(jobs: list[EpisodeJob], workers: int, progress: bool) -> list[dict]
                 bar.update()
         else:
             ctx = mp.get_context("spawn")  # fork would copy MuJoCo/EGL/torch state; spawn starts clean
-            with ctx.Pool(workers, initializer=_init_worker) as pool:
+            with ignore_sigint():  # the workers start with Ctrl-C ignored (see _init_worker)
+                pool = ctx.Pool(workers, initializer=_init_worker)
+            with pool:
                 for res, job in zip(pool.imap(run_job, order, chunksize=1), order, strict=True):
                     results[job.index] = res
                     bar.update()
@@ -387,6 +395,7 @@ def compare(
     video_duration_s: float | None = None,
     plots: bool = True,
     dt: float = 0.002,
+    overwrite: bool = False,
 ) -> dict:
     """Run every controller on every scenario for every seed and write the comparison to ``out_dir``.
 
@@ -411,7 +420,16 @@ def compare(
         controller_options: ``{controller: {option: value}}`` for the factories.
         duration_s: run every scenario for this long instead (quick runs; later events do not happen).
         plots: write the PNG plots.
-        dt: physics timestep [s].
+        dt: physics timestep [s]; must divide every controller's period.
+        overwrite: replace a non-empty ``out_dir`` that holds an earlier comparison
+            (:data:`OUTPUT_MARKERS`). Its contents are replaced as a whole once the comparison is
+            complete (staging folder beside it): never a mix of two runs, and an error or Ctrl-C leaves
+            it as it was.
+
+    Raises:
+        ValueError: unknown controllers or scenarios, no seeds, a dt that does not divide a controller's
+            period, a bad policy; :class:`robots.io.OutputError` (a ValueError): ``out_dir`` is not empty
+            and ``overwrite`` is False, or cannot be written.
 
     Returns:
         The results dict written to ``results.json`` (``meta``, ``episodes``, ``aggregates``, ``traces``)
@@ -430,6 +448,8 @@ def compare(
     for s in [scenarios] if isinstance(scenarios, str | Scenario) else scenarios:
         chosen = scenarios_for(name, s) if isinstance(s, str) else {s.name: s.scaled(name)}
         scs.update(chosen)
+    if not scs:
+        raise ValueError("give at least one scenario")
     if duration_s is not None:
         scs = {k: s.with_duration(duration_s) for k, s in scs.items()}
     seed_list = list(range(seeds)) if isinstance(seeds, int) else [int(s) for s in seeds]
@@ -440,12 +460,60 @@ def compare(
     )
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     trace_sc = "nominal" if "nominal" in scs else next(iter(scs))
     video_sc = video_scenario or trace_sc
     if video and video_sc not in scs:
         raise ValueError(f"video scenario {video_sc!r} is not among the scenarios run: {list(scs)}")
     short_video = video and video_duration_s is not None and video_duration_s < scs[video_sc].duration_s
+    # Every controller is built once here: a bad policy file or option, or a dt that does not divide a
+    # controller's period, is reported before any episode runs.
+    for c in controllers:
+        check_control_rate(make_controller(c, rob, **opts[c]), rob.dt)
+    # Everything is written to a staging folder that replaces out_dir once complete: out_dir holds the
+    # previous comparison or this one, never a mix, and a Ctrl-C leaves it as it was.
+    with staged_dir(out, overwrite=overwrite, markers=OUTPUT_MARKERS) as stage:
+        results, files = _run_and_write(
+            name,
+            controllers,
+            scs,
+            seed_list,
+            opts,
+            dt,
+            stage,
+            out,
+            trace_sc,
+            video,
+            video_sc,
+            short_video,
+            video_duration_s,
+            workers,
+            progress,
+            plots,
+        )
+    results["files"] = [str(out / Path(f).relative_to(stage)) for f in files]
+    return results
+
+
+def _run_and_write(
+    name: str,
+    controllers: list[str],
+    scs: dict[str, Scenario],
+    seed_list: list[int],
+    opts: dict[str, dict],
+    dt: float,
+    out: Path,
+    final_out: Path,
+    trace_sc: str,
+    video: bool,
+    video_sc: str,
+    short_video: bool,
+    video_duration_s: float | None,
+    workers: int | None,
+    progress: bool,
+    plots: bool,
+) -> tuple[dict, list[Path]]:
+    """Run the episodes and write results, plots and videos into the staging folder ``out``, which becomes
+    ``final_out`` afterwards."""
     jobs: list[EpisodeJob] = []
     for sc in scs.values():
         for seed in seed_list:
@@ -460,6 +528,8 @@ def compare(
         for c in controllers:
             vid = str(out / "videos" / f"{video_sc}_{c}.mp4")
             jobs.append(EpisodeJob(len(jobs), name, c, clip, seed_list[0], opts[c], dt, video=vid, video_only=True))
+    if video:
+        (out / "videos").mkdir(parents=True, exist_ok=True)
     n_workers = min(os.cpu_count() or 1, len(jobs)) if workers is None else max(1, min(int(workers), len(jobs)))
     ran = _run_all(jobs, n_workers, progress)
     episodes = [ep for ep, job in zip(ran, jobs, strict=True) if not job.video_only]
@@ -478,9 +548,12 @@ def compare(
         "aggregates": aggregate(episodes),
         "traces": {"scenario": trace_sc, "seed": seed_list[0], "controllers": traces},
     }
+    for ep in episodes:  # the paths the videos will have once the staging folder is final_out
+        if "video" in ep:
+            ep["video"] = str(final_out / Path(ep["video"]).relative_to(out))
     files = [out / "results.json", out / "results.md"]
-    (out / "results.json").write_text(json.dumps(results, indent=1))
-    (out / "results.md").write_text(_results_markdown(results))
+    atomic_write_json(out / "results.json", results)
+    atomic_write_text(out / "results.md", _results_markdown(results))
     if plots:
         from hwbc import plots as plotting
 
@@ -494,8 +567,7 @@ def compare(
             for _, ep in rendered
         ]
         files.append(side_by_side_video([p for p, _ in rendered], labels, out / f"{video_sc}_side_by_side.mp4"))
-    results["files"] = [str(f) for f in files]
-    return results
+    return results, files
 
 
 def strip_timing(results_or_episodes: dict | list) -> list[dict]:

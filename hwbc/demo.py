@@ -22,7 +22,7 @@ def demo(out_dir: str | Path = "out/demo", seeds: int = 1, workers: int | None =
     else:
         print(f"no shipped hybrid policy at {default_policy('go2', 'hybrid')}: comparing the classical controller only")
     print(f"Go2: {', '.join(controllers)} on {', '.join(SCENARIOS)} ({seeds} seed(s)); results in {out}/")
-    results = compare("go2", controllers, SCENARIOS, seeds=seeds, out_dir=out, workers=workers)
+    results = compare("go2", controllers, SCENARIOS, seeds=seeds, out_dir=out, workers=workers, overwrite=True)
     print((out / "results.md").read_text())
     for f in results["files"]:
         print(f"wrote {f}")

@@ -21,6 +21,7 @@ The adapter resolves joint names to indices once, checks the observation size ag
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -173,16 +174,73 @@ class ExternalPolicySpec:
         return out
 
 
-def _gain_table(entries: object, what: str) -> tuple[tuple[str, float], ...]:
-    """``[{pattern: regex, value: x}, ...]`` or ``{regex: x}`` -> ((regex, x), ...)."""
-    if entries is None:
-        return ()
-    if isinstance(entries, dict):
-        return tuple((str(k), float(v)) for k, v in entries.items())
-    try:
-        return tuple((str(e["pattern"]), float(e["value"])) for e in entries)
-    except (TypeError, KeyError) as exc:
-        raise ValueError(f"{what} must be a list of {{pattern, value}} or a {{regex: value}} map") from exc
+class _SpecReader:
+    """Typed access to a policy-spec YAML: every wrong type or non-finite number is a ValueError naming the
+    file and the key (``action.kp[3]``)."""
+
+    _MISSING = object()
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def fail(self, key: str, what: str, value: object) -> ValueError:
+        return ValueError(f"{self.path}: {key}: must be {what}, got {value!r}")
+
+    def get(self, d: dict, key: str, where: str = "", default: object = _MISSING) -> object:
+        if key not in d:
+            if default is self._MISSING:
+                raise ValueError(f"{self.path}: missing key {where + key!r} in the policy spec")
+            return default
+        return d[key]
+
+    def mapping(self, value: object, key: str) -> dict:
+        if not isinstance(value, dict):
+            raise self.fail(key, "a mapping", value)
+        return value
+
+    def number(self, value: object, key: str, positive: bool = False) -> float:
+        if isinstance(value, bool) or not isinstance(value, int | float) or not np.isfinite(value):
+            raise self.fail(key, "a finite number", value)
+        if positive and not value > 0.0:
+            raise self.fail(key, "a positive number", value)
+        return float(value)
+
+    def numbers(self, value: object, key: str) -> tuple[float, ...]:
+        if not isinstance(value, list | tuple):
+            raise self.fail(key, "a list of numbers", value)
+        return tuple(self.number(x, f"{key}[{i}]") for i, x in enumerate(value))
+
+    def string(self, value: object, key: str) -> str:
+        if not isinstance(value, str):
+            raise self.fail(key, "a string", value)
+        return value
+
+    def strings(self, value: object, key: str) -> tuple[str, ...]:
+        if not isinstance(value, list | tuple):
+            raise self.fail(key, "a list of names", value)
+        return tuple(self.string(x, f"{key}[{i}]") for i, x in enumerate(value))
+
+    def gain_table(self, entries: object, key: str) -> tuple[tuple[str, float], ...]:
+        """``[{pattern: regex, value: x}, ...]`` or ``{regex: x}`` -> ((regex, x), ...), regexes compiled."""
+        if entries is None:
+            return ()
+        if isinstance(entries, dict):
+            table = tuple((self.string(k, key), self.number(v, f"{key}[{k!r}]")) for k, v in entries.items())
+        elif isinstance(entries, list):
+            table = []
+            for i, e in enumerate(entries):
+                if not isinstance(e, dict) or "pattern" not in e or "value" not in e:
+                    raise self.fail(f"{key}[{i}]", "a {pattern, value} mapping", e)
+                table.append((self.string(e["pattern"], f"{key}[{i}].pattern"), self.number(e["value"], f"{key}[{i}]")))
+            table = tuple(table)
+        else:
+            raise self.fail(key, "a list of {pattern, value} or a {regex: value} map", entries)
+        for pattern, _ in table:
+            try:
+                re.compile(pattern)
+            except re.error as exc:
+                raise self.fail(key, "valid regular expressions", pattern) from exc
+        return table
 
 
 def _anchor_dirs() -> list[Path]:
@@ -215,39 +273,62 @@ def load_policy_spec(path: str | os.PathLike, policy_path: str | os.PathLike | N
         p = _POLICY_DIR / f"{p}.yaml"
     if not p.exists():
         raise FileNotFoundError(f"policy spec {str(path)!r} not found (bundled specs: {_bundled_specs()})")
-    raw = yaml.safe_load(p.read_text())
+    r = _SpecReader(p)
     try:
-        action, held, obs = raw["action"], raw.get("held", {}) or {}, raw["observation"]
+        raw = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        raise ValueError(f"{p}: not valid YAML ({getattr(exc, 'problem', None) or type(exc).__name__}{at})") from None
+    try:
+        raw = r.mapping(raw, "the policy spec")
+        action = r.mapping(r.get(raw, "action"), "action")
+        held = r.mapping(r.get(raw, "held", default=None) or {}, "held")
+        obs = r.get(raw, "observation")
+        if not isinstance(obs, list):
+            raise r.fail("observation", "a list of terms", obs)
         if policy_path is not None:
             resolved = _resolve_policy_path(policy_path, Path.cwd())
         else:
-            resolved = _resolve_policy_path(raw["policy_path"], p.parent, search_anchors=True)
-        pose = held.get("pose", "zero")
+            resolved = _resolve_policy_path(r.string(r.get(raw, "policy_path"), "policy_path"), p.parent, True)
+        pose = r.get(held, "pose", default="zero")
+        if not isinstance(pose, str):
+            pose = tuple(
+                (r.string(k, "held.pose"), r.number(v, f"held.pose.{k}"))
+                for k, v in r.mapping(pose, "held.pose").items()
+            )
         terms = []
-        for entry in obs:
-            entry = {"term": entry} if isinstance(entry, str) else entry
+        for i, entry in enumerate(obs):
+            key = f"observation[{i}]"
+            entry = {"term": entry} if isinstance(entry, str) else r.mapping(entry, key)
             scale = entry.get("scale", 1.0)
-            terms.append(ObsTermSpec(str(entry["term"]), tuple(float(s) for s in np.atleast_1d(scale))))
+            scales = r.numbers(scale, f"{key}.scale") if isinstance(scale, list) else (r.number(scale, f"{key}.scale"),)
+            terms.append(ObsTermSpec(r.string(r.get(entry, "term", f"{key}."), f"{key}.term"), scales))
+        clip, obs_clip = action.get("clip"), raw.get("observation_clip")
+        recurrent = raw.get("recurrent", False)
+        if not isinstance(recurrent, bool):
+            raise r.fail("recurrent", "true or false", recurrent)
         return ExternalPolicySpec(
-            name=str(raw.get("name", p.stem)),
+            name=r.string(raw.get("name", p.stem), "name"),
             policy_path=resolved,
-            control_dt=float(raw["control_dt"]),
-            gait_period_s=float(raw.get("gait_period_s", 1.0)),
-            action_joints=tuple(str(j) for j in action["joints"]),
-            action_scale=float(action["scale"]),
-            default_angles=tuple(float(x) for x in action["default_angles"]),
-            kp=tuple(float(x) for x in action["kp"]),
-            kd=tuple(float(x) for x in action["kd"]),
-            held_pose=pose if isinstance(pose, str) else tuple((str(k), float(v)) for k, v in pose.items()),
-            held_kp=_gain_table(held.get("kp"), "held.kp"),
-            held_kd=_gain_table(held.get("kd"), "held.kd"),
+            control_dt=r.number(r.get(raw, "control_dt"), "control_dt", positive=True),
+            gait_period_s=r.number(raw.get("gait_period_s", 1.0), "gait_period_s", positive=True),
+            action_joints=r.strings(r.get(action, "joints", "action."), "action.joints"),
+            action_scale=r.number(r.get(action, "scale", "action."), "action.scale"),
+            default_angles=r.numbers(r.get(action, "default_angles", "action."), "action.default_angles"),
+            kp=r.numbers(r.get(action, "kp", "action."), "action.kp"),
+            kd=r.numbers(r.get(action, "kd", "action."), "action.kd"),
+            held_pose=pose,
+            held_kp=r.gain_table(held.get("kp"), "held.kp"),
+            held_kd=r.gain_table(held.get("kd"), "held.kd"),
             observation=tuple(terms),
-            action_clip=None if action.get("clip") is None else float(action["clip"]),
-            observation_clip=None if raw.get("observation_clip") is None else float(raw["observation_clip"]),
-            recurrent=bool(raw.get("recurrent", False)),
+            action_clip=None if clip is None else r.number(clip, "action.clip", positive=True),
+            observation_clip=None if obs_clip is None else r.number(obs_clip, "observation_clip", positive=True),
+            recurrent=recurrent,
         )
-    except KeyError as exc:
-        raise ValueError(f"{p}: missing key {exc.args[0]!r} in the policy spec") from exc
+    except ValueError as exc:
+        msg = str(exc)
+        raise ValueError(msg if msg.startswith(str(p)) else f"{p}: {msg}") from None
 
 
 def _bundled_specs() -> str:
@@ -343,9 +424,11 @@ def _load_policy(path: Path) -> _TorchScriptPolicy | _OnnxPolicy:
             f"policy file {str(path)!r} not found; pass its path (policy_path= / --policy), e.g. unitree_rl_gym's "
             "deploy/pre_train/g1/motion.pt for unitree_g1.yaml"
         )
-    if path.suffix == ".onnx":
-        return _OnnxPolicy(path)
-    return _TorchScriptPolicy(path)
+    try:
+        return _OnnxPolicy(path) if path.suffix == ".onnx" else _TorchScriptPolicy(path)
+    except Exception as exc:  # onnxruntime and torch.jit raise their own types for a corrupt file
+        kind = "ONNX" if path.suffix == ".onnx" else "TorchScript"
+        raise ValueError(f"cannot load policy {path}: not a valid {kind} model ({type(exc).__name__})") from exc
 
 
 # ---------------------------------------------------------------------------------------------- controller

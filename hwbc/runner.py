@@ -5,6 +5,7 @@ The result dict is the schema every run command writes (``hwbc stand/run/compare
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -17,7 +18,14 @@ from robots import Robot, load_robot
 from robots.metrics import compute_metrics
 from robots.sim import CommandSchedule, Perturbations, Simulator, constant_command
 
-__all__ = ["CONTROLLERS", "EpisodeSpec", "available_controllers", "make_controller", "run_episode"]
+__all__ = [
+    "CONTROLLERS",
+    "EpisodeSpec",
+    "available_controllers",
+    "check_control_rate",
+    "make_controller",
+    "run_episode",
+]
 
 
 def _stand(robot: Robot, **_: object):
@@ -118,12 +126,29 @@ class EpisodeSpec:
     dt: float = 0.002
 
 
+def check_control_rate(controller: object, dt: float) -> None:
+    """Raise a ValueError unless the physics timestep ``dt`` [s] divides the controller's ``control_dt``.
+
+    The simulator calls the controller every ``round(control_dt / dt)`` steps: any other ``dt`` would
+    silently run the controller at another rate than it was built (and tuned) for.
+    """
+    control_dt = float(getattr(controller, "control_dt", dt))
+    ratio = control_dt / dt
+    if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6 * ratio:
+        name = getattr(controller, "name", type(controller).__name__)
+        raise ValueError(
+            f"physics timestep dt {dt:g} s does not divide the {name} controller's period {control_dt:g} s "
+            f"(it would run at another rate); use e.g. dt {control_dt / max(1, math.ceil(ratio)):g} s"
+        )
+
+
 def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: bool = False) -> dict:
     """Simulate one episode and return its result dict (and the log under ``"_log"`` if asked)."""
     if not spec.duration_s > 0.0:
         raise ValueError(f"duration must be positive, got {spec.duration_s}")
     robot = load_robot(spec.robot, dt=spec.dt)
     controller = make_controller(spec.controller, robot, **spec.controller_options)
+    check_control_rate(controller, robot.dt)
     sim = Simulator(robot, controller, spec.perturbations, spec.command, seed=spec.seed)
     recorder = None
     if video:

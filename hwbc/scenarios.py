@@ -23,7 +23,9 @@ or in a YAML file read by :func:`load_scenarios` (same field names, ``schedule``
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
+import re
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +46,7 @@ __all__ = [
     "RobotScaling",
     "Scenario",
     "available_scenarios",
+    "check_scenario_name",
     "get_scenario",
     "load_scenarios",
     "robot_scaling",
@@ -102,6 +105,8 @@ class PushSpec:
     duration_s: float = 0.1
 
     def __post_init__(self) -> None:
+        if not all(math.isfinite(x) for x in (self.t_s, self.delta_v_mps, self.direction_deg, self.duration_s)):
+            raise ValueError(f"push values must be finite numbers, got {self}")
         if self.duration_s <= 0.0 or self.delta_v_mps < 0.0:
             raise ValueError("push duration must be positive and delta_v non-negative")
 
@@ -120,6 +125,33 @@ def robot_scaling(robot_name: str) -> RobotScaling:
     0.4 m/s forward in the walking scenarios, below the 0.5 m/s unitree_rl_gym deploys its G1 policy at)."""
     data = get_profile(robot_name).scenario_scaling
     return from_dict(RobotScaling, data, where=f"robot profile {robot_name!r} scenario_scaling")
+
+
+#: Scenario fields that are plain numbers.
+_SCALAR_FIELDS = (
+    "duration_s",
+    "payload_mass_fraction",
+    "friction_scale",
+    "latency_s",
+    "obs_noise",
+    "motor_strength",
+    "push_time_jitter_s",
+    "push_direction_jitter_deg",
+)
+
+
+#: Scenario names become file names (``<out>/<scenario>_side_by_side.mp4``): letters, digits, ``_ . -``.
+_SAFE_NAME = re.compile(r"[A-Za-z0-9_.-]+")
+
+
+def check_scenario_name(name: object) -> str:
+    """``name`` if it is a safe file-name part (``[A-Za-z0-9_.-]+``, no ``..``, not starting with ``.``);
+    otherwise a ValueError (a name like ``../x`` would write outside the output folder)."""
+    if not isinstance(name, str) or not _SAFE_NAME.fullmatch(name) or ".." in name or name.startswith("."):
+        raise ValueError(
+            f"scenario name {name!r} is not allowed: use letters, digits, '_', '.', '-' (no '..', no leading '.')"
+        )
+    return name
 
 
 @dataclass(frozen=True)
@@ -156,11 +188,22 @@ class Scenario:
     scaled_for: str = ""
 
     def __post_init__(self) -> None:
+        check_scenario_name(self.name)
+        numbers = {f: getattr(self, f) for f in _SCALAR_FIELDS}
+        bad = [f"{k} = {v!r}" for k, v in numbers.items() if not math.isfinite(v)]
+        if bad:
+            raise ValueError(f"scenario {self.name!r}: {', '.join(bad)}: must be finite numbers")
         if not self.duration_s > 0.0:
             raise ValueError(f"scenario {self.name!r}: duration must be positive, got {self.duration_s}")
+        if self.payload_mass_fraction < 0.0 or self.push_time_jitter_s < 0.0 or self.push_direction_jitter_deg < 0.0:
+            raise ValueError(f"scenario {self.name!r}: payload_mass_fraction and the push jitters must be >= 0")
         object.__setattr__(self, "schedule", tuple(CommandSegment(*map(float, s)) for s in self.schedule))
         object.__setattr__(self, "pushes", tuple(p if isinstance(p, PushSpec) else PushSpec(**p) for p in self.pushes))
         object.__setattr__(self, "payload_com_body", tuple(float(x) for x in self.payload_com_body))
+        if not all(math.isfinite(x) for seg in self.schedule for x in seg) or not all(
+            math.isfinite(x) for x in self.payload_com_body
+        ):
+            raise ValueError(f"scenario {self.name!r}: schedule and payload_com_body must be finite numbers")
         CommandSchedule(self.schedule)  # validates the segments
         # Perturbations validates friction, latency, noise and strength.
         Perturbations(
@@ -303,17 +346,42 @@ def scenarios_for(robot_name: str, names: list[str] | str = "all") -> dict[str, 
     return {n: get_scenario(n).scaled(robot_name) for n in chosen}
 
 
+#: Upper bounds of scenario-file values (the log of an episode is allocated for its whole duration, and the
+#: latency buffer for its whole delay).
+_YAML_MAX = {"duration_s": 3600.0, "latency_s": 1.0}
+
+
 def load_scenarios(path: str | os.PathLike, register: bool = False) -> dict[str, Scenario]:
     """Scenarios from a YAML file: a list of mappings (or a ``{name: fields}`` mapping) with the
-    :class:`Scenario` field names. ``register=True`` also adds them to :data:`SCENARIOS`."""
-    raw = yaml.safe_load(Path(path).read_text())
+    :class:`Scenario` field names. ``register=True`` also adds them to :data:`SCENARIOS`.
+
+    Raises:
+        OSError: the file cannot be read.
+        ValueError: not YAML, or a field of the wrong type or value (the message names the file, the
+            scenario and the field); a scenario name that is not a safe file name.
+    """
+    text = Path(path).read_text()
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        problem = getattr(e, "problem", None) or type(e).__name__
+        raise ValueError(f"{path}: not valid YAML ({problem}{at})") from None
     if isinstance(raw, dict):
+        if not all(isinstance(v, dict) for v in raw.values()):
+            raise ValueError(f"{path}: a {{name: fields}} mapping needs a mapping of fields under each name")
         raw = [{"name": k, **v} for k, v in raw.items()]
-    if not isinstance(raw, list):
-        raise ValueError(f"{path}: expected a list of scenarios (or {{name: fields}}), got {type(raw).__name__}")
+    if not isinstance(raw, list) or not raw:
+        raise ValueError(f"{path}: expected a list of scenarios (or {{name: fields}}), got {raw!r}")
     out = {}
     for i, entry in enumerate(raw):
         s = from_dict(Scenario, entry, where=f"{path}: scenario {i}")
+        for key, limit in _YAML_MAX.items():
+            if getattr(s, key) > limit:
+                raise ValueError(f"{path}: scenario {s.name!r}: {key}: must be <= {limit:g}, got {getattr(s, key)!r}")
+        if s.name in out:
+            raise ValueError(f"{path}: scenario {s.name!r} is defined twice")
         out[s.name] = s
     if register:
         SCENARIOS.update(out)

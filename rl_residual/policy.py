@@ -42,6 +42,7 @@ from rl_residual.observations import (
 )
 from robots import JointCommand, Robot
 from robots.dataclass_io import from_dict, to_dict
+from robots.io import atomic_write_text
 from robots.sim import RobotState
 
 __all__ = [
@@ -130,7 +131,7 @@ class PolicyMeta:
         )
 
     def to_json(self) -> str:
-        return json.dumps(to_dict(self), indent=1)
+        return json.dumps(to_dict(self), indent=1, allow_nan=False)
 
     @classmethod
     def from_json(cls, text: str) -> PolicyMeta:
@@ -225,18 +226,15 @@ def _load_torch(path: Path) -> LoadedPolicy:
     try:
         module = torch.jit.load(str(path), map_location="cpu", _extra_files=extra)
     except Exception as jit_error:
-        # Not TorchScript: maybe an rsl_rl training checkpoint (a pickled dict).
-        try:
-            ckpt = torch.load(str(path), map_location="cpu", weights_only=False)
-        except Exception as e:
-            raise PolicyLoadError(
-                f"cannot load policy {path}: neither TorchScript ({type(jit_error).__name__}) nor a torch checkpoint "
-                f"({type(e).__name__}: {e}); the file is corrupt or not a policy"
-            ) from e
-        if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
-            raise PolicyLoadError(f"cannot load policy {path}: a torch file, but not an rsl_rl checkpoint") from None
-        from rl_residual.training import load_checkpoint_actor
+        # Not TorchScript: maybe an rsl_rl training checkpoint (a pickled dict of tensors).
+        from rl_residual.training import _checkpoint_problem, load_checkpoint_actor
 
+        ckpt, problem = _checkpoint_problem(path, "cpu")
+        if ckpt is None:
+            raise PolicyLoadError(
+                f"cannot load policy {path}: not TorchScript ({type(jit_error).__name__}), and as a checkpoint: "
+                f"{problem}"
+            ) from None
         return load_checkpoint_actor(path, ckpt)
     meta = PolicyMeta.from_json(extra[META_KEY + ".json"]) if extra[META_KEY + ".json"] else None
     obs_dim = meta.obs_dim if meta else _jit_input_dim(module)
@@ -438,9 +436,7 @@ def make_hybrid_controller(
 
 def write_meta_file(meta: PolicyMeta, directory: Path) -> Path:
     """Write ``policy_meta.json`` in ``directory``."""
-    path = Path(directory) / _META_FILE
-    path.write_text(meta.to_json())
-    return path
+    return atomic_write_text(Path(directory) / _META_FILE, meta.to_json())
 
 
 def read_meta_file(directory: Path) -> PolicyMeta | None:

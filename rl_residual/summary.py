@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from robots.io import atomic_write_json, finite_json
+
 __all__ = ["summarize_run"]
 
 _CURVES = (
@@ -117,7 +119,7 @@ def summarize_run(run_dir: str | Path | list, out_dir: str | Path | None = None,
     fig.tight_layout()
     fig.savefig(out_dir / "training_curve.png", dpi=110)
     plt.close(fig)
-    (out_dir / "training_summary.json").write_text(json.dumps(summary, indent=2))
+    atomic_write_json(out_dir / "training_summary.json", summary, indent=2)
     return summary
 
 
@@ -126,7 +128,7 @@ def main() -> None:
     parser.add_argument("run_dir", nargs="+", help="run folder, or the stages DIR:N ... of one policy")
     parser.add_argument("--out", default=None, help="output folder (default: the (last) run folder)")
     args = parser.parse_args()
-    print(json.dumps(summarize_run(args.run_dir, args.out), indent=2))
+    print(json.dumps(finite_json(summarize_run(args.run_dir, args.out)), indent=2, allow_nan=False))
 
 
 if __name__ == "__main__":

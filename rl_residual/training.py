@@ -18,7 +18,10 @@ from __future__ import annotations
 
 import copy
 import json
+import os
+import pickle
 import re
+import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -40,6 +43,7 @@ from rl_residual.policy import (
 )
 from rl_residual.vec_env import ResidualVecEnv
 from robots import Robot, load_robot
+from robots.io import atomic_write_json, check_output_dir, check_output_file, ignore_sigint, staged_dir
 
 __all__ = [
     "TrainResult",
@@ -47,9 +51,15 @@ __all__ = [
     "export_policy",
     "latest_checkpoint",
     "load_checkpoint_actor",
+    "load_checkpoint_dict",
+    "load_into_runner",
     "make_runner",
     "train",
 ]
+
+
+#: What a run folder holds: ``overwrite`` replaces only a folder with one of these (or an empty one).
+RUN_MARKERS = ("policy_meta.json", "train_cfg.json", "model_*.pt")
 
 
 @dataclass(frozen=True)
@@ -117,41 +127,89 @@ def _checkpoint_obs_dim(ckpt: dict) -> int | None:
     return int(weights[0].shape[1]) if weights else None
 
 
-def _load_checkpoint_dict(path: Path) -> dict:
+def _checkpoint_problem(path: Path, map_location: str) -> tuple[dict | None, str]:
+    """(checkpoint dict, "") or (None, why it cannot be used)."""
+    try:
+        # weights_only: tensors and plain containers only. A checkpoint is data: a full unpickle would
+        # run whatever code a crafted file names (rsl_rl's own runner.load unpickles in full).
+        ckpt = torch.load(str(path), map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as e:
+        if "weights only" in str(e).lower():
+            return None, (
+                "it holds objects other than tensors and plain containers, and loading those could run code "
+                "(refused; only weights-only checkpoints are read)"
+            )
+        return None, f"corrupt or not a torch file ({type(e).__name__})"
+    except Exception as e:
+        return None, f"corrupt or not a torch file ({type(e).__name__})"
+    if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
+        return None, "a torch file, but not an rsl_rl checkpoint (no actor_state_dict)"
+    return ckpt, ""
+
+
+def load_checkpoint_dict(path: str | Path, map_location: str = "cpu") -> dict:
+    """An rsl_rl checkpoint ``model_<it>.pt`` as a dict of state dicts, read with ``weights_only=True``.
+
+    Raises:
+        FileNotFoundError: no such file.
+        PolicyLoadError: corrupt, not a checkpoint, or holding anything but tensors and plain containers
+            (a pickle that could run code is refused, never unpickled in full).
+    """
+    path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        ckpt = torch.load(str(path), map_location="cpu", weights_only=False)
-    except Exception as e:
-        raise PolicyLoadError(
-            f"cannot load checkpoint {path}: corrupt or not a torch file ({type(e).__name__}: {e})"
-        ) from e
-    if not isinstance(ckpt, dict) or "actor_state_dict" not in ckpt:
-        raise PolicyLoadError(f"cannot load checkpoint {path}: not an rsl_rl checkpoint (no actor_state_dict)")
+    ckpt, problem = _checkpoint_problem(path, map_location)
+    if ckpt is None:
+        raise PolicyLoadError(f"cannot load checkpoint {path}: {problem}")
     return ckpt
+
+
+def load_into_runner(runner: OnPolicyRunner, ckpt: dict, source: str = "the checkpoint") -> None:
+    """``runner.load`` on an already loaded (weights-only) checkpoint dict.
+
+    rsl_rl's ``OnPolicyRunner.load(path)`` calls ``torch.load(path, weights_only=False)``; this does the
+    rest of what it does (models, optimiser, iteration) without unpickling anything.
+
+    Raises:
+        PolicyLoadError: the state dicts do not fit the runner's networks (``source`` names the file).
+    """
+    try:
+        loaded_iteration = runner.alg.load(ckpt, None, True)
+    except (RuntimeError, KeyError) as e:  # load_state_dict: other layer sizes or names
+        lines = [line.strip() for line in str(e).splitlines() if line.strip()][:2]
+        raise PolicyLoadError(
+            f"{source} does not fit these networks (another train config?): {' '.join(lines) or type(e).__name__}"
+        ) from None
+    if loaded_iteration:
+        runner.current_learning_iteration = int(ckpt["iter"])
 
 
 def export_policy(runner: OnPolicyRunner, directory: str | Path, meta: PolicyMeta) -> tuple[Path, Path]:
     """Write ``policy.onnx`` and ``policy.pt`` (TorchScript) with the metadata embedded.
 
-    Both compute ``action = mlp(normalise(obs))`` for ``obs`` (1, obs_dim) float32.
+    Both compute ``action = mlp(normalise(obs))`` for ``obs`` (1, obs_dim) float32. Each file is written
+    under a temporary name and moved into place (``os.replace``): never a half-written policy.
     """
     import onnx
 
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     onnx_path, jit_path = directory / "policy.onnx", directory / "policy.pt"
-    runner.export_policy_to_onnx(str(directory), onnx_path.name)
-    model = onnx.load(str(onnx_path))
+    tmp_onnx = directory / ".policy.onnx.tmp"
+    runner.export_policy_to_onnx(str(directory), tmp_onnx.name)
+    model = onnx.load(str(tmp_onnx))
     prop = model.metadata_props.add()
     prop.key, prop.value = META_KEY, meta.to_json()
     # Saved as one self-contained file (the exporter may have written the weights to a side file).
-    onnx.save(model, str(onnx_path), save_as_external_data=False)
-    side = onnx_path.with_name(onnx_path.name + ".data")
+    onnx.save(model, str(tmp_onnx), save_as_external_data=False)
+    side = tmp_onnx.with_name(tmp_onnx.name + ".data")
     if side.exists():
         side.unlink()
+    os.replace(tmp_onnx, onnx_path)
     scripted = torch.jit.script(runner.alg.get_policy().as_jit().to("cpu"))
-    scripted.save(str(jit_path), _extra_files={META_KEY + ".json": meta.to_json()})
+    tmp_jit = directory / ".policy.pt.tmp"
+    scripted.save(str(tmp_jit), _extra_files={META_KEY + ".json": meta.to_json()})
+    os.replace(tmp_jit, jit_path)
     write_meta_file(meta, directory)
     return onnx_path, jit_path
 
@@ -165,7 +223,7 @@ def load_checkpoint_actor(path: str | Path, ckpt: dict | None = None) -> LoadedP
     from rsl_rl.utils import resolve_class
 
     path = Path(path)
-    ckpt = ckpt if ckpt is not None else _load_checkpoint_dict(path)
+    ckpt = ckpt if ckpt is not None else load_checkpoint_dict(path)
     meta = read_meta_file(path.parent)
     cfg_file = path.parent / "train_cfg.json"
     if meta is None or not cfg_file.is_file():
@@ -209,6 +267,7 @@ def train(
     classical_factory: ClassicalFactory | None = None,
     device: str = "cpu",
     torch_threads: int | None = 1,
+    overwrite: bool = False,
 ) -> TrainResult:
     """Train a policy with rsl_rl PPO; write checkpoints, TensorBoard logs and the exported actor.
 
@@ -223,8 +282,16 @@ def train(
         torch_threads: torch intra-op threads during training (restored afterwards); ``None`` keeps
             torch's setting. 1 by default: the networks are small and the worker processes need the
             cores; more threads oversubscribe the CPU and made PPO updates 10x slower here.
+        overwrite: replace a non-empty ``out_dir`` that holds an earlier run (:data:`RUN_MARKERS`), as a
+            whole, once this run has finished.
+
+    The run is written to a staging folder beside ``out_dir`` that replaces ``out_dir`` when training and
+    export are done, so ``out_dir`` holds either the previous run or this one. On a KeyboardInterrupt the
+    complete checkpoints so far are kept in ``<out_dir>.interrupted`` (the exception's ``staged``
+    attribute; None when there were none).
 
     Raises:
+        OutputError: ``out_dir`` is not empty and ``overwrite`` is False, or cannot be written.
         ValueError: bad mode / iterations. FileNotFoundError, PolicyLoadError: bad ``resume``.
         ObservationSizeError: ``resume`` has another observation size than this environment.
     """
@@ -236,8 +303,12 @@ def train(
     env_cfg = env_cfg or EnvCfg.for_robot(robot.config.name)
     train_cfg = train_cfg or TrainCfg.for_robot(robot.config.name)
     out_dir = Path(out_dir)
-    ckpt = _load_checkpoint_dict(Path(resume)) if resume is not None else None
-    env = ResidualVecEnv(robot, num_envs, mode, env_cfg, num_workers, classical_factory, seed=seed, device=device)
+    ckpt = load_checkpoint_dict(Path(resume), map_location=device) if resume is not None else None
+    check_output_dir(out_dir, "training run folder", overwrite=overwrite, markers=RUN_MARKERS)
+    # Worker processes inherit an ignored SIGINT: a Ctrl-C then reaches the trainer alone (one clean
+    # stop, not a traceback per worker).
+    with ignore_sigint():
+        env = ResidualVecEnv(robot, num_envs, mode, env_cfg, num_workers, classical_factory, seed=seed, device=device)
     threads = torch.get_num_threads()
     if torch_threads is not None:
         torch.set_num_threads(torch_threads)
@@ -246,27 +317,69 @@ def train(
             ckpt_dim = _checkpoint_obs_dim(ckpt)
             if ckpt_dim is not None:
                 check_obs_size(ckpt_dim, env.obs_dims["policy"], str(resume), f"robot {robot.config.name}, mode {mode}")
-        out_dir.mkdir(parents=True, exist_ok=True)
         meta = PolicyMeta.from_env(robot, mode, env_cfg, env.obs_dims["policy"], env.classical_name)
-        (out_dir / "env_cfg.json").write_text(json.dumps(env_cfg.to_dict(), indent=1))
-        (out_dir / "train_cfg.json").write_text(json.dumps(train_cfg.to_rsl_rl(mode), indent=1))
-        (out_dir / "ppo_cfg.json").write_text(json.dumps(train_cfg.to_dict(), indent=1))
-        write_meta_file(meta, out_dir)
-        # rsl_rl initialises its networks from torch's global generator: fork it, so that training is
-        # reproducible from `seed` without changing the caller's random state.
-        with torch.random.fork_rng(devices=[]):
-            torch.manual_seed(seed)
-            runner = make_runner(env, train_cfg, out_dir, device)
-            # rsl_rl stores the git state (commit, status, diff) of these repositories in out_dir/git.
-            runner.add_git_repo_to_log(__file__)
-            if resume is not None:
-                runner.load(str(resume), map_location=device)
-            runner.learn(num_learning_iterations=iterations, init_at_random_ep_len=resume is None)
-        onnx_path, jit_path = export_policy(runner, out_dir / "exported", meta)
-        return TrainResult(out_dir, latest_checkpoint(out_dir), onnx_path, jit_path, runner.current_learning_iteration)
+        try:
+            # The run is written to a fresh folder beside out_dir that replaces it at the end: earlier
+            # checkpoints in out_dir are never mixed with (or reported as) this run's.
+            with staged_dir(out_dir, overwrite=overwrite, keep_on_interrupt=True, markers=RUN_MARKERS) as stage:
+                atomic_write_json(stage / "env_cfg.json", env_cfg.to_dict())
+                atomic_write_json(stage / "train_cfg.json", train_cfg.to_rsl_rl(mode))
+                atomic_write_json(stage / "ppo_cfg.json", train_cfg.to_dict())
+                write_meta_file(meta, stage)
+                # rsl_rl initialises its networks from torch's global generator: fork it, so that training
+                # is reproducible from `seed` without changing the caller's random state.
+                with torch.random.fork_rng(devices=[]):
+                    torch.manual_seed(seed)
+                    runner = make_runner(env, train_cfg, stage, device)
+                    # rsl_rl stores the git state (commit, status, diff) of these repositories in out_dir/git.
+                    runner.add_git_repo_to_log(__file__)
+                    if ckpt is not None:
+                        load_into_runner(runner, ckpt, f"checkpoint {resume}")
+                    runner.learn(num_learning_iterations=iterations, init_at_random_ep_len=resume is None)
+                _close_writer(runner)
+                export_policy(runner, stage / "exported", meta)
+                name = f"model_{runner.current_learning_iteration}.pt"
+                if not (stage / name).is_file():
+                    raise RuntimeError(f"rsl_rl did not write its final checkpoint {name}")
+        except KeyboardInterrupt as e:
+            with ignore_sigint():  # a second Ctrl-C must not cut the clean-up short
+                _keep_interrupted_run(e, out_dir)
+            raise
+        exported = out_dir / "exported"
+        return TrainResult(
+            out_dir, out_dir / name, exported / "policy.onnx", exported / "policy.pt", runner.current_learning_iteration
+        )
     finally:
         env.close()
         torch.set_num_threads(threads)
+
+
+def _close_writer(runner: OnPolicyRunner) -> None:
+    """Close rsl_rl's TensorBoard writer (its files are complete before the run folder is moved)."""
+    writer = getattr(getattr(runner, "logger", None), "writer", None)
+    if writer is not None and hasattr(writer, "close"):
+        writer.close()
+
+
+def _keep_interrupted_run(e: KeyboardInterrupt, out_dir: Path) -> None:
+    """A stopped run keeps its complete checkpoints (to export, see :func:`export_checkpoint`) in
+    ``<out_dir>.interrupted``; a checkpoint cut short by the Ctrl-C is removed, ``out_dir`` is untouched."""
+    stage = getattr(e, "staged", None)
+    if stage is None:
+        return
+    for f in Path(stage).glob("model_*.pt"):
+        if _checkpoint_problem(f, "cpu")[0] is None:
+            f.unlink()
+    if not any(Path(stage).glob("model_*.pt")):
+        shutil.rmtree(stage, ignore_errors=True)
+        e.staged = None  # type: ignore[attr-defined]
+        return
+    kept = out_dir.with_name(out_dir.name + ".interrupted")
+    i = 1
+    while kept.exists():
+        kept, i = out_dir.with_name(f"{out_dir.name}.interrupted-{i}"), i + 1
+    os.replace(stage, kept)
+    e.staged = kept  # type: ignore[attr-defined]
 
 
 def export_checkpoint(
@@ -274,25 +387,41 @@ def export_checkpoint(
     out_dir: str | Path | None = None,
     train_cfg: TrainCfg | None = None,
     env_cfg: EnvCfg | None = None,
+    overwrite: bool = False,
 ) -> tuple[Path, Path]:
     """Export the actor of a checkpoint written by :func:`train` (e.g. a run stopped early) to
     ``policy.onnx`` + ``policy.pt``, as :func:`train` does at its end.
 
     Needs ``policy_meta.json`` (robot, mode) next to the checkpoint; ``env_cfg`` / ``train_cfg`` must be
-    the ones of the run (default: the defaults, as ``hwbc train`` uses); ``out_dir`` defaults to
-    ``<run>/exported``.
+    the ones of the run (default: the run's ``env_cfg.json`` / ``ppo_cfg.json`` written by :func:`train`,
+    else the robot's defaults); ``out_dir`` defaults to ``<run>/exported``; policy files already there are
+    replaced only with ``overwrite``.
+
+    Raises:
+        FileNotFoundError, PolicyLoadError: see :func:`load_checkpoint_dict`.
+        OutputError: ``policy.onnx`` / ``policy.pt`` exist in ``out_dir`` and ``overwrite`` is False.
     """
     checkpoint = Path(checkpoint)
-    _load_checkpoint_dict(checkpoint)  # clear errors for a missing or corrupt file
+    target = Path(out_dir) if out_dir else checkpoint.parent / "exported"
+    for name in ("policy.onnx", "policy.pt"):
+        check_output_file(target / name, "exported policy", overwrite=overwrite)
+    ckpt = load_checkpoint_dict(checkpoint)  # weights only; clear errors for a missing or corrupt file
     meta = read_meta_file(checkpoint.parent)
     if meta is None:
         raise PolicyLoadError(f"policy_meta.json missing next to {checkpoint}: cannot rebuild its environment")
-    env = ResidualVecEnv(load_robot(meta.robot), 1, meta.mode, env_cfg or EnvCfg.for_robot(meta.robot), num_workers=0)
+    run = checkpoint.parent
+    if env_cfg is None:
+        saved = run / "env_cfg.json"
+        env_cfg = EnvCfg.from_dict(json.loads(saved.read_text())) if saved.is_file() else EnvCfg.for_robot(meta.robot)
+    if train_cfg is None:
+        saved, base = run / "ppo_cfg.json", TrainCfg.for_robot(meta.robot)
+        train_cfg = TrainCfg.from_dict(json.loads(saved.read_text()), base) if saved.is_file() else base
+    env = ResidualVecEnv(load_robot(meta.robot), 1, meta.mode, env_cfg, num_workers=0)
     try:
         check_obs_size(meta.obs_dim, env.obs_dims["policy"], str(checkpoint), f"robot {meta.robot}, mode {meta.mode}")
-        runner = make_runner(env, train_cfg or TrainCfg(), None)
-        runner.load(str(checkpoint), map_location="cpu")
-        return export_policy(runner, Path(out_dir) if out_dir else checkpoint.parent / "exported", meta)
+        runner = make_runner(env, train_cfg, None)
+        load_into_runner(runner, ckpt, f"checkpoint {checkpoint}")
+        return export_policy(runner, target, meta)
     finally:
         env.close()
 

@@ -189,8 +189,9 @@ def test_cli_compare_runs_a_scenario_file(tmp_path, capsys):
         assert ran == set(loaded)  # the file's scenarios, not the built-in ones
         bad = tmp_path / "bad.yaml"
         bad.write_text("- {name: x, duration_s: -1}\n")
-        with pytest.raises(SystemExit, match="cannot read scenario file"):
-            main(["compare", "go2", "--scenario-file", str(bad), "--out", str(out)])
+        capsys.readouterr()
+        assert main(["compare", "go2", "--scenario-file", str(bad), "--out", str(out)]) == 2
+        assert "cannot read scenario file" in capsys.readouterr().err
     finally:
         for name in loaded:
             SCENARIOS.pop(name, None)

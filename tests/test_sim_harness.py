@@ -131,7 +131,7 @@ def test_cli_errors_are_clear(capsys):
     assert main(["stand", "spot", "--duration", "1"]) == 2
     assert "available robots" in capsys.readouterr().err
     assert main(["stand", "go2", "--duration", "1", "--dt", "0"]) == 2
-    assert "dt must be positive" in capsys.readouterr().err
+    assert "argument --dt: must be > 0" in capsys.readouterr().err
     assert main(["run", "go2", "--controller", "magic", "--duration", "1"]) == 2
     assert "available controllers" in capsys.readouterr().err
 
