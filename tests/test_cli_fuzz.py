@@ -150,7 +150,7 @@ SCENARIO_FILES = {
     "type": ("- {name: x, duration_s: [1]}", "duration_s"),
     "schedule": ("- {name: x, duration_s: 1, schedule: [[0, 1]]}", "schedule[0]"),
     "push": ("- {name: x, duration_s: 1, pushes: [{t_s: 1, delta_v_mps: .inf, direction_deg: 0}]}", "pushes[0]"),
-    "field": ("- {name: x, duration_s: 1, gravity: 3}", "unknown scenario fields"),
+    "field": ("- {name: x, duration_s: 1, gravity: 3}", "unknown Scenario keys"),
     "scalar": ("42", "expected a list"),
     "inf_duration": ("- {name: x, duration_s: .inf}", "duration_s"),
     "long": ("- {name: x, duration_s: 1.0e+9}", "duration_s: must be <= 3600"),
