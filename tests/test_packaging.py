@@ -72,9 +72,7 @@ def test_subcommand_help_lists_robots_controllers_and_scenarios(capsys):
     from hwbc.scenarios import available_scenarios
     from robots import available_robots
 
-    with pytest.raises(SystemExit) as exit_info:
-        main(["compare", "--help"])
-    assert exit_info.value.code == 0
+    assert main(["compare", "--help"]) == 0  # main returns argparse's exit code
     text = " ".join(capsys.readouterr().out.split())  # undo argparse's line wrapping
     assert "{" not in text.replace('{"entropy_coef"', "")
     for names in (available_robots(), available_controllers(), available_scenarios()):
