@@ -10,8 +10,6 @@ import sys
 import tomllib
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 RUNTIME_PACKAGES = ("robots", "mpc", "wbc", "rl_residual", "hwbc")
 HEAVY_MODULES = ("mujoco", "pinocchio", "torch")
