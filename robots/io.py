@@ -188,11 +188,18 @@ def staged_dir(
         raise
     with ignore_sigint():  # the swap is two renames: do not let a Ctrl-C fall between them
         old = None
-        if path.exists():
-            old = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.old-"))
-            os.replace(path, old / "previous")
-        os.replace(stage, path)
-        if old is not None:
+        try:
+            if path.exists():
+                old = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}.old-"))
+                os.replace(path, old / "previous")
+            os.replace(stage, path)
+        except OSError:
+            if old is not None and (old / "previous").exists() and not path.exists():
+                os.replace(old / "previous", path)  # put the previous results back
+                shutil.rmtree(old, ignore_errors=True)
+            shutil.rmtree(stage, ignore_errors=True)
+            raise
+        if old is not None:  # only once the new folder is in place
             shutil.rmtree(old, ignore_errors=True)
 
 

@@ -284,3 +284,26 @@ def test_help_has_no_doubled_defaults(capsys):
         text = " ".join(capsys.readouterr().out.split())
         assert "(default: " in text or command == "export"
         assert not re.search(r"default[^()]*\)\s*\(default", text), text
+
+
+def test_staged_dir_and_atomic_writes(tmp_path):
+    """The output primitives: a failed run leaves the previous folder, a finished one replaces it whole;
+    JSON never holds NaN; no temporary file stays behind."""
+    from robots.io import OutputError, atomic_write_json, staged_dir
+
+    out = tmp_path / "out"
+    with staged_dir(out) as stage:
+        atomic_write_json(stage / "results.json", {"x": float("nan"), "y": [1.0, float("inf")], "z": 2.5})
+        (stage / "old_only.txt").write_text("first run")
+    assert json.loads((out / "results.json").read_text()) == {"x": None, "y": [1.0, None], "z": 2.5}
+    before = _snapshot(out)
+    with pytest.raises(RuntimeError), staged_dir(out, overwrite=True, markers=("results.json",)) as stage:
+        atomic_write_json(stage / "results.json", {"half": True})
+        raise RuntimeError("the run failed")
+    assert _snapshot(out) == before
+    with pytest.raises(OutputError, match="not empty"), staged_dir(out):
+        pass
+    with staged_dir(out, overwrite=True, markers=("results.json",)) as stage:
+        atomic_write_json(stage / "results.json", {"second": True})
+    assert sorted(p.name for p in out.iterdir()) == ["results.json"]  # replaced as a whole
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
