@@ -584,11 +584,10 @@ def main(argv: list[str] | None = None) -> int:
     re-raises instead (debugging).
     """
     try:
-        parser = build_parser()
-        args = parser.parse_args(argv)
-    except SystemExit as exc:  # --help, or a usage error already printed on one line
-        return exc.code if isinstance(exc.code, int) else 2
-    try:
+        try:
+            args = build_parser().parse_args(argv)
+        except SystemExit as exc:  # --help, or a usage error already printed on one line
+            return exc.code if isinstance(exc.code, int) else 2
         return int(args.func(args) or 0)
     except KeyboardInterrupt as exc:
         if os.environ.get("HWBC_TRACEBACK"):
