@@ -284,12 +284,18 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
 
 def _read_json(path: Path) -> dict:
-    """A JSON object from ``path`` (NaN / Infinity refused: not JSON)."""
+    """A JSON object from ``path`` (NaN, Infinity and overflowing numbers such as 1e999 refused)."""
 
     def no_constants(name: str) -> float:
         raise ValueError(f"{name} is not a number JSON allows")
 
-    data = json.loads(path.read_text(), parse_constant=no_constants)
+    def finite(text: str) -> float:
+        value = float(text)
+        if not math.isfinite(value):
+            raise ValueError(f"{text} is not a finite number")
+        return value
+
+    data = json.loads(path.read_text(), parse_constant=no_constants, parse_float=finite)
     if not isinstance(data, dict):
         raise ValueError(f"expected a JSON object, got {type(data).__name__}")
     return data

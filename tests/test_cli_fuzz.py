@@ -119,6 +119,7 @@ def test_random_bad_numbers(capsys, monkeypatch):
         (["train", "go2", "--workers", "-1"], "--workers"),
         (["train", "go2", "--out", "{tmp}/t", "--resume", "{tmp}/none.pt"], "not found"),
         (["train", "go2", "--out", "{tmp}/t", "--env-cfg", "{tmp}/nan.json"], "--env-cfg"),
+        (["train", "go2", "--out", "{tmp}/t", "--train-cfg", "{tmp}/huge.json"], "1e999 is not a finite number"),
         (["train", "go2", "--out", "{tmp}/t", "--train-cfg", "{tmp}/list.json"], "expected a JSON object"),
         (["train", "go2", "--out", "{tmp}/t", "--train-cfg", "{tmp}/bad.yaml"], "--train-cfg"),
         (["export", "{tmp}/none.pt"], "not found"),
@@ -135,6 +136,7 @@ def test_random_bad_numbers(capsys, monkeypatch):
 def test_bad_inputs(argv, contains, tmp_path, capsys, monkeypatch):
     (tmp_path / "nan.json").write_text('{"action_scale": NaN}')
     (tmp_path / "list.json").write_text("[1, 2]")
+    (tmp_path / "huge.json").write_text('{"entropy_coef": 1e999}')
     (tmp_path / "bad.yaml").write_text("a: [")
     (tmp_path / "file.txt").write_text("x")
     argv = [a.format(tmp=tmp_path) for a in argv]
