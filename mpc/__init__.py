@@ -50,7 +50,12 @@ from mpc.footstep import (
     raibert_footholds,
 )
 from mpc.gait import GAITS, Gait, GaitScheduler, available_gaits, get_gait
+from mpc.proxsuite_build import load_proxqp
 from mpc.swing import SwingConfig, SwingState, SwingTrajectory, quintic_coefficients
+
+# On import, before anything else (qpsolvers included) can import proxsuite: its portable build, whose
+# results do not depend on memory alignment, so that runs are bit-identical (mpc/proxsuite_build.py).
+load_proxqp()
 
 __all__ = [
     "BIPED_STATE_WEIGHTS",

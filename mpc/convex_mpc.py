@@ -617,9 +617,9 @@ class _ProxQPCache:
     """One ProxQP dense solver per problem size (n, m), kept alive between solves (LRU, bounded)."""
 
     def __init__(self, eps_abs: float, max_iter: int) -> None:
-        from proxsuite import proxqp
+        from mpc.proxsuite_build import load_proxqp
 
-        self._proxqp = proxqp
+        self._proxqp = load_proxqp()
         self.eps_abs = eps_abs
         self.max_iter = max_iter
         self._solvers: OrderedDict[tuple[int, int], object] = OrderedDict()

@@ -216,9 +216,9 @@ class ProxQPSolver(QPSolver):
     name = "proxqp"
 
     def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 0.0, max_iter: int = 100) -> None:
-        import proxsuite
+        from mpc.proxsuite_build import load_proxqp  # the portable build: results independent of alignment
 
-        self._proxqp = proxsuite.proxqp
+        self._proxqp = load_proxqp()
         self.eps_abs, self.eps_rel, self.max_iter = float(eps_abs), float(eps_rel), int(max_iter)
         self._cache: dict[tuple[int, int, int], object] = {}
 
