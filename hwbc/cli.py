@@ -11,9 +11,7 @@ import sys
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
-# Small matrices: threaded BLAS/OpenMP only adds latency spikes to a control loop.
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# BLAS/OpenMP thread counts: set in hwbc/__init__.py, which runs before this module and before numpy.
 
 __all__ = ["main", "perturbations_from_args"]
 

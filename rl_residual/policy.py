@@ -205,7 +205,11 @@ def _load_onnx(path: Path) -> LoadedPolicy:
 
         model = onnx.load(str(path))
         meta_props = {p.key: p.value for p in model.metadata_props}
-        sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+        options = ort.SessionOptions()
+        # One thread, as for every other library here (hwbc/__init__.py): a tiny network, run beside
+        # other processes, and results that must not depend on a thread pool.
+        options.intra_op_num_threads = options.inter_op_num_threads = 1
+        sess = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
     except Exception as e:  # onnx raises DecodeError, ValidationError, InvalidProtobuf, ...
         raise PolicyLoadError(f"cannot load policy {path}: not a valid ONNX model ({type(e).__name__}: {e})") from e
     inp, out = sess.get_inputs()[0], sess.get_outputs()[0]
