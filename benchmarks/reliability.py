@@ -393,11 +393,14 @@ def soak(
                 results[key].append(res)
                 in_flight[key] -= 1
                 done_steps[key] += res["control_steps"] if res["control_steps"] else expected[key]
-                if res["timeouts"] or res["crashes"]:
-                    w.kill()
-                    pool[pool.index(w)] = w = _Worker(ctx)
                 w.plan = None
                 nxt = next_plan()
+                if res["timeouts"] or res["crashes"]:
+                    w.kill()
+                    pool.remove(w)
+                    if nxt is not None:  # a fresh worker only when there is work left
+                        w = _Worker(ctx)
+                        pool.append(w)
                 if nxt is not None:
                     w.start(nxt)
                 if progress:
@@ -410,7 +413,7 @@ def soak(
                     )
     finally:
         for w in pool:
-            if w.proc.is_alive():
+            if w.proc.is_alive() and not w.conn.closed:
                 try:
                     w.conn.send(None)
                 except (BrokenPipeError, OSError):
@@ -495,7 +498,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if args.quick:
-        args.steps, args.episode_s, args.workers = min(args.steps, 40), 0.3, 1
+        args.steps, args.episode_s = min(args.steps, 40), 0.3
         if args.robots == ",".join(ROBOTS):
             args.robots = "go2"
         if args.controllers == ",".join(CONTROLLERS):
