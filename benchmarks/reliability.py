@@ -192,10 +192,10 @@ class NaNBurstController:
         return self.inner.info() if hasattr(self.inner, "info") else {}
 
     def compute(self, state, t: float):
-        if _HEARTBEAT is not None:
-            _HEARTBEAT.value = time.monotonic()  # the parent's watchdog: when this step started
         k = self.calls
         self.calls += 1
+        if _HEARTBEAT is not None:  # for the parent's watchdog: when this step started, and its number
+            _HEARTBEAT[0], _HEARTBEAT[1] = time.monotonic(), float(self.calls)
         for start, n, target, value in self._bursts:
             if start <= k < start + n:
                 bad = {f: np.full_like(np.asarray(getattr(state, f), dtype=float), value) for f in NAN_TARGETS[target]}
@@ -272,6 +272,15 @@ def run_plan(plan: EpisodePlan) -> dict:
     return out
 
 
+def _burst_note(plan: EpisodePlan, step: int) -> str:
+    """Where the stopped step is: in a NaN burst (and which), after one, or in none."""
+    for start, n, target, _ in plan.bursts:
+        if start <= step < start + n:
+            return f" (in a NaN burst: {target})"
+    after = [b for b in plan.bursts if b[0] + b[1] <= step]
+    return f" (after a NaN burst: {after[-1][2]})" if after else " (no NaN burst before it)"
+
+
 def _nan_steps(plan: EpisodePlan, n_calls: int) -> int:
     steps = set()
     for start, n, _, _ in plan.bursts:
@@ -280,7 +289,7 @@ def _nan_steps(plan: EpisodePlan, n_calls: int) -> int:
 
 
 # ------------------------------------------------------------------------------------------ watchdog pool
-#: In a worker: a shared double, the monotonic time at which the current control step started.
+#: In a worker: shared [monotonic time the current control step started (0: none yet), steps so far].
 _HEARTBEAT = None
 
 
@@ -296,14 +305,14 @@ def _worker_main(conn, heartbeat) -> None:
             return
         if plan is None:
             return
-        heartbeat.value = time.monotonic()  # the episode's set-up starts now (imports are done)
+        heartbeat[0], heartbeat[1] = 0.0, 0.0
         conn.send(run_plan(plan))
 
 
 class _Worker:
     def __init__(self, ctx) -> None:
         self.conn, child = ctx.Pipe()
-        self.heartbeat = ctx.Value("d", 0.0, lock=False)
+        self.heartbeat = ctx.Array("d", 2, lock=False)
         self.proc = ctx.Process(target=_worker_main, args=(child, self.heartbeat), daemon=True)
         self.proc.start()
         child.close()
@@ -312,13 +321,17 @@ class _Worker:
 
     def start(self, plan: EpisodePlan) -> None:
         self.plan, self.t0 = plan, time.monotonic()
-        self.heartbeat.value = 0.0  # until the worker takes the episode
+        self.heartbeat[0], self.heartbeat[1] = 0.0, 0.0  # until the first control step
         self.conn.send(plan)
 
     def stuck_s(self) -> float:
-        """Seconds since the current control step (or the episode's set-up) started; 0 before it has."""
-        hb = self.heartbeat.value
+        """Seconds since the current control step started (0 during the set-up: the episode timeout's)."""
+        hb = self.heartbeat[0]
         return time.monotonic() - hb if hb > 0.0 else 0.0
+
+    def steps(self) -> int:
+        """Control steps the current episode has started."""
+        return int(self.heartbeat[1])
 
     def kill(self) -> None:
         self.proc.kill()
@@ -326,9 +339,10 @@ class _Worker:
         self.conn.close()
 
 
-def _failed(plan: EpisodePlan, kind: str, message: str) -> dict:
+def _failed(plan: EpisodePlan, kind: str, message: str, control_steps: int = 0) -> dict:
     out = dict.fromkeys(COUNT_KEYS, 0)
-    out.update(episodes=1, qp_failures=None, max_step_ms=0.0, error=message)
+    out.update(episodes=1, qp_failures=None, max_step_ms=0.0, error=message, control_steps=control_steps)
+    out["nan_steps"] = _nan_steps(plan, control_steps)
     out[kind] = 1
     out["hangs"] = int(kind == "timeouts")  # the step the watchdog stopped is a step over the budget
     return out
@@ -352,12 +366,15 @@ def soak(
     done_steps = dict.fromkeys(expected, 0)
     in_flight = dict.fromkeys(expected, 0)
     next_index = dict.fromkeys(expected, 0)
+    finished = dict.fromkeys(expected, 0)
+    # Against a controller that fails every episode at once: at most 4x the episodes a clean run needs.
+    max_episodes = {k: 4 * math.ceil(steps / n) for k, n in expected.items()}
     # Round-robin over the combinations, so a slow one does not run last alone.
     order = list(expected)
 
     def next_plan() -> EpisodePlan | None:
         for k in sorted(order, key=lambda k: done_steps[k] + in_flight[k] * expected[k]):
-            if done_steps[k] + in_flight[k] * expected[k] < steps:
+            if done_steps[k] + in_flight[k] * expected[k] < steps and next_index[k] < max_episodes[k]:
                 i = next_index[k]
                 next_index[k] += 1
                 in_flight[k] += 1
@@ -382,17 +399,20 @@ def soak(
                     try:
                         res = w.conn.recv()
                     except (EOFError, OSError):
-                        res = _failed(plan, "crashes", f"worker died (exit code {w.proc.exitcode})")
+                        res = _failed(plan, "crashes", f"worker died (exit code {w.proc.exitcode})", w.steps())
                 elif w.stuck_s() > step_timeout_s:
-                    res = _failed(plan, "timeouts", f"one control step (or the set-up) over {step_timeout_s:g} s")
+                    msg = f"a control step over {step_timeout_s:g} s"
+                    res = _failed(plan, "timeouts", msg + _burst_note(plan, w.steps() - 1), w.steps())
                 elif time.monotonic() - w.t0 > episode_timeout_s:
-                    res = _failed(plan, "timeouts", f"episode over the {episode_timeout_s:g} s watchdog")
+                    msg = f"episode over {episode_timeout_s:g} s"
+                    res = _failed(plan, "timeouts", msg + (" (in its set-up)" if w.steps() == 0 else ""), w.steps())
                 if res is None:
                     continue
                 res["index"] = plan.index
                 results[key].append(res)
                 in_flight[key] -= 1
-                done_steps[key] += res["control_steps"] if res["control_steps"] else expected[key]
+                done_steps[key] += res["control_steps"]
+                finished[key] += 1
                 w.plan = None
                 nxt = next_plan()
                 if res["timeouts"] or res["crashes"]:
