@@ -184,7 +184,9 @@ class MPCConfig:
             installed qpsolvers backend (``qpsolvers.available_solvers``).
         eps_abs: absolute tolerance given to the solver, on the QP scaled to a unit mean Hessian
             diagonal (1e-6 leaves the forces within ~1e-5 N of the optimum).
-        max_iter: iteration limit for ProxQP.
+        max_iter, max_iter_in: ProxQP's outer (augmented-Lagrangian) and inner (Newton) iteration limits
+            per solve; a solve that reaches them fails (previous forces). They bound a solve's work at
+            ``max_iter * max_iter_in`` iterations (ProxQP has no time limit of its own).
         warm_start: start ProxQP from the previous solution shifted by one step.
     """
 
@@ -199,6 +201,7 @@ class MPCConfig:
     backend: str = "proxqp"
     eps_abs: float = 1e-6
     max_iter: int = 1000
+    max_iter_in: int = 1500
     warm_start: bool = True
 
     def __post_init__(self) -> None:
@@ -214,8 +217,8 @@ class MPCConfig:
             raise ValueError(f"state_weights must be 12 non-negative numbers, got {self.state_weights}")
         if not self.alpha > 0.0:
             raise ValueError(f"alpha must be positive (it makes the QP strictly convex), got {self.alpha}")
-        if not self.eps_abs > 0.0 or self.max_iter < 1:
-            raise ValueError("eps_abs must be positive and max_iter >= 1")
+        if not self.eps_abs > 0.0 or self.max_iter < 1 or self.max_iter_in < 1:
+            raise ValueError("eps_abs must be positive and max_iter, max_iter_in >= 1")
         _check_backend(self.backend)
 
     @classmethod
@@ -616,12 +619,13 @@ def _objective_scale(qp: MPCQP) -> float:
 class _ProxQPCache:
     """One ProxQP dense solver per problem size (n, m), kept alive between solves (LRU, bounded)."""
 
-    def __init__(self, eps_abs: float, max_iter: int) -> None:
+    def __init__(self, eps_abs: float, max_iter: int, max_iter_in: int = 1500) -> None:
         from mpc.proxsuite_build import load_proxqp
 
         self._proxqp = load_proxqp()
         self.eps_abs = eps_abs
         self.max_iter = max_iter
+        self.max_iter_in = max_iter_in
         self._solvers: OrderedDict[tuple[int, int], object] = OrderedDict()
 
     def _new_solver(self, qp: MPCQP, H: np.ndarray, g: np.ndarray, l_in: np.ndarray):
@@ -630,6 +634,7 @@ class _ProxQPCache:
         solver.settings.eps_abs = self.eps_abs
         solver.settings.eps_rel = 0.0
         solver.settings.max_iter = self.max_iter
+        solver.settings.max_iter_in = self.max_iter_in
         solver.settings.verbose = False
         # The MPC QP is feasible by construction once its bounds are (checked before the solve), and
         # ProxQP's infeasibility test at its default 1e-4 has fired on such problems: make it strict.
@@ -808,7 +813,9 @@ class ConvexMPC:
         self.model = model
         self.config = config
         self.n_contacts = int(n_contacts)
-        self._proxqp = _ProxQPCache(config.eps_abs, config.max_iter) if config.backend == "proxqp" else None
+        self._proxqp = (
+            _ProxQPCache(config.eps_abs, config.max_iter, config.max_iter_in) if config.backend == "proxqp" else None
+        )
         self._prev_forces: np.ndarray | None = None  # (N, nc, 3) last successful solution
 
     def reset(self) -> None:
@@ -845,9 +852,15 @@ class ConvexMPC:
     ) -> MPCSolution:
         """Build and solve one MPC problem; never raises on an infeasible or failed solve.
 
-        Args: as :func:`build_mpc_qp`. Returns: :class:`MPCSolution`.
+        Args: as :func:`build_mpc_qp`. Returns: :class:`MPCSolution`. NaN/inf in ``x0``, ``x_ref``,
+        ``p_contact_world`` or the force bounds: no problem is built, ``success=False``, status
+        ``"nonfinite_inputs: <names>"``, the previous forces shifted (or zeros) on the plan's stance.
         """
         t0 = time.perf_counter()
+        bad = _nonfinite_names(x0=x0, x_ref=x_ref, p_contact_world=p_contact_world)
+        bad += [n for n, f in (("f_min", f_min), ("f_max", f_max)) if f is not None and np.isnan(f).any()]
+        if bad:
+            return self._input_failure(np.asarray(contact_plan, dtype=bool), f"nonfinite_inputs: {', '.join(bad)}")
         qp = self.build(x0, x_ref, contact_plan, p_contact_world, f_min, f_max)
         return self.solve_qp(qp, build_time_s=time.perf_counter() - t0)
 
@@ -874,6 +887,9 @@ class ConvexMPC:
             result = QPResult(np.zeros(0), np.zeros(0), np.zeros(0), False, "no_stance_contacts", 0, 0.0)
         elif not qp.bounds_feasible:
             result = QPResult(np.zeros(n), np.zeros(0), np.zeros(n), False, "infeasible_bounds", 0, 0.0)
+        elif bad := _nonfinite_qp(qp):
+            # Never handed to a backend: ProxQP iterates on NaN until its limits (seconds).
+            result = QPResult(np.zeros(n), np.zeros(0), np.zeros(n), False, f"nonfinite_data: {bad}", 0, 0.0)
         else:
             x_init = self._shifted_previous(qp) if self.config.warm_start else None
             if self._proxqp is not None:
@@ -916,9 +932,53 @@ class ConvexMPC:
             qp=qp,
         )
 
+    def _input_failure(self, contact_plan: np.ndarray, status: str) -> MPCSolution:
+        """The failed solution of a call whose inputs hold NaN/inf (no problem built)."""
+        N = self.config.horizon
+        prev = self._prev_forces
+        stance = contact_plan if contact_plan.shape == (N, self.n_contacts) else np.zeros((N, self.n_contacts), bool)
+        if prev is None or prev.shape != stance.shape + (3,):
+            forces = np.zeros(stance.shape + (3,))
+        else:
+            forces = np.concatenate([prev[1:], prev[-1:]]) * stance[..., None]
+        return MPCSolution(
+            forces_world=forces,
+            f_world_now=forces[0].copy(),
+            x_pred=np.zeros((N, STATE_DIM)),
+            success=False,
+            status=status,
+            solve_time_s=0.0,
+            build_time_s=0.0,
+            iterations=0,
+            primal_residual=math.inf,
+            dual_residual=math.inf,
+            objective=math.inf,
+            n_variables=0,
+            backend=self.config.backend,
+            dt=self.config.dt,
+            qp=None,
+        )
+
     def _fallback_forces(self, qp: MPCQP) -> np.ndarray:
         prev = self._prev_forces
         if prev is None or prev.shape != qp.stance.shape + (3,):
             return np.zeros(qp.stance.shape + (3,))
         # Keep only contacts still in stance, so a swing foot is never asked to push.
         return np.concatenate([prev[1:], prev[-1:]]) * qp.stance[..., None]
+
+
+def _nonfinite_names(**arrays: np.ndarray) -> list[str]:
+    """Names of the arrays holding NaN/inf (one sum each: NaN/inf anywhere, or overflow, shows)."""
+    return [k for k, a in arrays.items() if not math.isfinite(float(np.sum(np.asarray(a, dtype=float))))]
+
+
+def _nonfinite_qp(qp: MPCQP) -> str:
+    """Empty when the problem's data are usable by a solver: H, g, G, h finite; lb, ub NaN-free with
+    lb < +inf and ub > -inf (infinite sides allowed). Else the offending names."""
+    bad = _nonfinite_names(H=qp.H, g=qp.g, G=qp.G, h=qp.h)
+    lo, hi = float(np.sum(qp.lb)), float(np.sum(qp.ub))
+    if math.isnan(lo) or lo == math.inf:
+        bad.append("lb")
+    if math.isnan(hi) or hi == -math.inf:
+        bad.append("ub")
+    return ", ".join(bad)

@@ -6,6 +6,7 @@ swing references run every ``control_dt`` (Go2: 4 ms, 250 Hz). The state comes f
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -224,8 +225,10 @@ class ClassicalController:
 
     # ------------------------------------------------------------------ protocol
     def reset_counters(self) -> None:
-        self.wbc_failures = 0
+        self.wbc_failures = 0  # WBC steps answered by the previous/static torques or the damped stand
+        self.wbc_relaxed = 0  # WBC QP failures answered by the relaxed QP (WBCConfig.relaxed_fallback)
         self.mpc_failures = 0
+        self.nonfinite_inputs = 0  # calls with a NaN/inf (or degenerate) state, command or time
         self.n_calls = 0
         self.mpc_solves = 0
 
@@ -252,10 +255,20 @@ class ClassicalController:
         self._k = 0
 
     def info(self) -> dict:
+        """Counters since the last reset.
+
+        ``qp_failures = wbc_failures + mpc_failures``: control steps without a QP solution (previous
+        torques, static torques or the damped stand; an MPC that kept its previous forces).
+        ``wbc_relaxed``: WBC QP failures answered by the relaxed QP instead (not in ``qp_failures``).
+        ``nonfinite_inputs``: calls whose state, command or time held NaN/inf (damped stand; also
+        counted in ``wbc_failures``).
+        """
         return {
             "qp_failures": self.wbc_failures + self.mpc_failures,
             "wbc_failures": self.wbc_failures,
+            "wbc_relaxed": self.wbc_relaxed,
             "mpc_failures": self.mpc_failures,
+            "nonfinite_inputs": self.nonfinite_inputs,
             "mpc_solves": self.mpc_solves,
             "control_calls": self.n_calls,
             "gait": self.gait.name,
@@ -302,7 +315,10 @@ class ClassicalController:
     def compute(self, state: RobotState, t: float) -> JointCommand:
         self.n_calls += 1
         robot, cfg = self.robot, self.config
-        if not state.is_finite():
+        # Before anything reads the state: NaN/inf would otherwise enter the velocity filters (for good)
+        # and the MPC/WBC problems.
+        if _check_state(state, t):
+            self.nonfinite_inputs += 1
             self.wbc_failures += 1
             return self._fallback(state)
         if cfg.velocity_filter_hz is not None or cfg.base_velocity_filter_hz is not None:
@@ -423,7 +439,9 @@ class ClassicalController:
             f_world=f_ref,
         )
         sol = self.wbc.solve(q, v, ref)
-        if not sol.success:
+        if sol.relaxed:
+            self.wbc_relaxed += 1
+        elif not sol.success:
             self.wbc_failures += 1
         self._a_wbc = sol.a
         kp, kd = self._gains(contact)
@@ -516,10 +534,47 @@ class ClassicalController:
         return kp, kd
 
     def _fallback(self, state: RobotState) -> JointCommand:
-        """Damped stand: PD to the nominal pose with static gravity compensation."""
+        """Damped stand, the command for a state that cannot be used (NaN/inf anywhere).
+
+        PD to the nominal joint pose with the robot's default gains (kp_default, twice kd_default for
+        damping) and, as feed-forward, the static gravity-compensation torques of the nominal pose
+        clipped to the torque limits. It reads nothing from ``state``, so it is finite whatever the
+        state holds; the harness' actuator law clips the PD torques to the limits as for any command.
+        """
         robot = self.robot
         tau, _ = gravity_compensation(robot, robot.q_nominal, self._data)
+        tau_max = robot.limits.tau_max
+        tau = np.clip(tau, -tau_max, tau_max)
         return JointCommand(robot.q_joints_nominal, np.zeros(robot.nj), tau, robot.kp_default, 2.0 * robot.kd_default)
+
+
+#: Every RobotState field the controller reads (foot_contact is a bool array).
+_STATE_FIELDS = (
+    "p_base_world",
+    "quat_base_wxyz",
+    "R_world_base",
+    "v_base_world",
+    "w_base_world",
+    "v_base_body",
+    "w_base_body",
+    "q_joints",
+    "qd_joints",
+    "command",
+)
+
+
+def _check_state(state: RobotState, t: float) -> str:
+    """Empty when ``state`` and ``t`` [s] are usable, else the offending fields.
+
+    Every field the controller reads must be finite (one sum per array: NaN/inf anywhere, or overflow,
+    makes it non-finite), and the base quaternion must be a rotation (norm within 0.1 of 1).
+    """
+    bad = [name for name in _STATE_FIELDS if not math.isfinite(np.asarray(getattr(state, name), dtype=float).sum())]
+    if not math.isfinite(t):
+        bad.append("t")
+    if "quat_base_wxyz" not in bad and abs(float(np.linalg.norm(state.quat_base_wxyz)) - 1.0) > 0.1:
+        bad.append("quat_base_wxyz (not a unit quaternion)")
+    return ", ".join(bad)
 
 
 def _joints_supporting(robot: Robot, link: str) -> list[int]:

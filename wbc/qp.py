@@ -22,6 +22,7 @@ from wbc.constraints import Constraint, ContactSet, EqualityTerm, InequalityTerm
 from wbc.tasks import Task, WBCState
 
 __all__ = [
+    "NONFINITE_STATUS",
     "KKTResiduals",
     "ProxQPSolver",
     "QPProblem",
@@ -54,6 +55,21 @@ class QPProblem(NamedTuple):
     def objective(self, x: np.ndarray) -> float:
         """1/2 x^T H x + g^T x."""
         return float(0.5 * x @ self.H @ x + self.g @ x)
+
+    def nonfinite(self) -> str:
+        """Empty when the data are usable by a solver, else the names of the offending arrays.
+
+        H, g, A_eq, b_eq and C must be finite; l and u may hold -inf / +inf (a missing side) but no NaN,
+        no ``l = +inf`` and no ``u = -inf``. One sum per array: NaN or inf anywhere makes it non-finite
+        (and overflow of huge finite entries is caught too), far cheaper than ``np.isfinite``.
+        """
+        bad = [n for n, a in zip("H g A_eq b_eq C".split(), self[:5], strict=True) if not math.isfinite(a.sum())]
+        sl, su = float(self.l.sum()), float(self.u.sum())
+        if math.isnan(sl) or sl == math.inf:
+            bad.append("l")
+        if math.isnan(su) or su == -math.inf:
+            bad.append("u")
+        return ", ".join(bad)
 
     def max_violation(self, x: np.ndarray) -> float:
         """Largest equality or bound violation of x (inf when x is not finite)."""
@@ -192,8 +208,22 @@ def _finished(
     return QPResult(x, y, z, bool(ok and finite), status, iters, pri, dua, t)
 
 
+#: ``QPResult.status`` of a problem rejected before the backend is called (NaN/inf data).
+NONFINITE_STATUS = "nonfinite data"
+
+
+def _rejected(problem: QPProblem, bad: str) -> QPResult:
+    """The failed result of a problem with non-finite data (``bad``: the arrays), no backend called."""
+    return _finished(problem, None, None, None, False, f"{NONFINITE_STATUS}: {bad}", 0, 0.0)
+
+
 class QPSolver(ABC):
-    """A QP backend: ``solve(problem) -> QPResult``; never raises on a failed or infeasible problem."""
+    """A QP backend: ``solve(problem) -> QPResult``; never raises on a failed or infeasible problem.
+
+    Every backend rejects a problem with NaN/inf data (:meth:`QPProblem.nonfinite`) without calling the
+    solver: ``success=False``, status starting with :data:`NONFINITE_STATUS`, ``iterations == 0``.
+    (ProxQP iterates on NaN data until its iteration limits: seconds per solve.)
+    """
 
     name: str
 
@@ -239,6 +269,9 @@ class ProxQPSolver(QPSolver):
         return qp
 
     def solve(self, problem: QPProblem) -> QPResult:
+        bad = problem.nonfinite()
+        if bad:
+            return _rejected(problem, bad)
         dims = problem.dims
         solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
         t0 = time.perf_counter()
@@ -301,6 +334,9 @@ class QpsolversSolver(QPSolver):
         self.settings = {**_QPSOLVERS_TIGHT.get(name, {}), **settings}
 
     def solve(self, problem: QPProblem) -> QPResult:
+        bad = problem.nonfinite()
+        if bad:
+            return _rejected(problem, bad)
         H, g, A, b, C, l, u = problem
         up, lo = np.isfinite(u), np.isfinite(l)
         G = np.vstack([C[up], -C[lo]])

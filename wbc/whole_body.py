@@ -65,6 +65,13 @@ class WBCConfig:
         tau_limit_scale: fraction of the URDF torque limits the QP may use.
         solver: :func:`wbc.qp.make_solver` name (``"proxqp"``, ``"daqp"``, ``"osqp"``, ...).
         feasibility_tol: largest constraint violation accepted from a backend before reporting failure.
+        relaxed_fallback: when the QP fails, solve a relaxed QP before falling back to the previous torques:
+            the held contacts' no-acceleration rows become a least-squares task of weight
+            ``w_contact_slack`` (their residual is the slack, reported in ``WBCSolution.slack``); the
+            floating-base dynamics, friction pyramids and torque limits stay hard. That problem always
+            has a solution (any f inside the pyramids and tau = 0 give a = M^-1 (S^T tau + Jc^T f - h)).
+        w_contact_slack: weight of the relaxed contact rows (1e4: four orders above the base tasks, so
+            the contacts are violated only as far as the hard limits force them to be).
     """
 
     dt: float = 0.002
@@ -92,6 +99,8 @@ class WBCConfig:
     tau_limit_scale: float = 1.0
     solver: str = "proxqp"
     feasibility_tol: float = 1e-5
+    relaxed_fallback: bool = True
+    w_contact_slack: float = 1e4
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -116,6 +125,7 @@ class WBCConfig:
             "w_force_reg",
             "contact_kd",
             "tau_limit_scale",
+            "w_contact_slack",
         ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -211,6 +221,10 @@ class WBCSolution:
         tau: (nj,) joint torques [N m], always finite and within the torque limits.
         q_des, qd_des: (nj,) joint set-points one period ahead for the joint PD [rad], [rad/s].
         success: the QP was solved and its solution checked; False means a fallback is returned.
+        relaxed: the QP failed and this is the relaxed QP's solution (``WBCConfig.relaxed_fallback``);
+            False with ``success=False``: the previous (or static) torques.
+        slack: largest residual of the held contacts' no-acceleration rows [m/s^2, rad/s^2] (0 when the
+            QP succeeded, the relaxed solution's measured violation otherwise, inf for a fallback).
         status: human-readable status (backend status or the reason of failure).
         solve_time: build + QP wall time [s]; qp_time: QP backend only [s].
         iterations: backend iterations (-1 unknown); primal_residual, dual_residual: KKT infinity norms.
@@ -231,6 +245,8 @@ class WBCSolution:
     dual_residual: float = np.inf
     problem: QPProblem | None = None
     qp: QPResult | None = None
+    relaxed: bool = False
+    slack: float = 0.0
 
 
 def _swing_frame_ids(robot: Robot) -> tuple[int, ...]:
@@ -314,6 +330,7 @@ class WholeBodyController:
         )
         self._contact_sets: dict[bytes, ContactSet] = {}
         self._previous: WBCSolution | None = None
+        self._relaxed_solver: QPSolver | None = None  # made at the first relaxed solve
 
     # ------------------------------------------------------------------ public
     def contact_set(self, stance: np.ndarray) -> ContactSet:
@@ -368,15 +385,21 @@ class WholeBodyController:
             problem, contacts = self.build(q, v, reference)
         except (ValueError, IndexError, TypeError, RuntimeError) as exc:
             return self._fallback(q, v, f"QP build failed: {exc}", t0)
-        # g collects every task's b and b_eq holds h and the drifts: NaN anywhere upstream shows here.
-        if not _finite(problem.g, problem.b_eq):
-            return self._fallback(q, v, "QP build produced non-finite terms", t0, problem)
+        # Every array is checked (the solvers check again): NaN/inf never reaches a backend.
+        bad = problem.nonfinite()
+        if bad:
+            return self._fallback(q, v, f"QP build produced non-finite terms ({bad})", t0, problem)
         result = self.solver.solve(problem)
         # Checked here, whatever the backend says: a solution that breaks the hard constraints is a failure.
         viol = problem.max_violation(result.x)
         if not result.success or viol > self.config.feasibility_tol:
             status = result.status if not result.success else f"constraint violation {viol:.2e}"
-            return self._fallback(q, v, f"QP failed ({self.solver.name}): {status}", t0, problem, result)
+            status = f"QP failed ({self.solver.name}): {status}"
+            if self.config.relaxed_fallback and contacts.n_held_rows:
+                relaxed = self._solve_relaxed(q, v, problem, contacts, status, t0)
+                if relaxed is not None:
+                    return relaxed
+            return self._fallback(q, v, status, t0, problem, result)
         sol = self._from_x(q, v, result.x, contacts, result.status)
         sol.solve_time = time.perf_counter() - t0
         sol.qp_time, sol.iterations = result.solve_time, result.iterations
@@ -388,9 +411,49 @@ class WholeBodyController:
     def reset(self) -> None:
         """Forget the previous solution (fallback) and, for ProxQP, the warm starts."""
         self._previous = None
-        reset = getattr(self.solver, "reset", None)
-        if callable(reset):
-            reset()
+        for solver in (self.solver, self._relaxed_solver):
+            reset = getattr(solver, "reset", None)
+            if callable(reset):
+                reset()
+
+    def relaxed_problem(self, problem: QPProblem, contacts: ContactSet) -> tuple[QPProblem, np.ndarray, np.ndarray]:
+        """The feasibility-first relaxation of a WBC problem built for ``contacts``.
+
+        The held contacts' rows ``A_c x = b_c`` (the equality rows after the 6 floating-base rows) move
+        into the cost as ``w_contact_slack ||A_c x - b_c||^2``; everything else is unchanged. Returns the
+        relaxed problem and (A_c, b_c), whose residual at a solution is the slack.
+        """
+        H, g, A, b, C, l, u = problem
+        # Rows: FloatingBaseDynamics (6) first, then ContactAcceleration (self.constraints' order).
+        if A.shape[0] != 6 + contacts.n_held_rows:
+            raise ValueError(f"expected {6 + contacts.n_held_rows} equality rows, got {A.shape[0]}")
+        A_c, b_c = A[6:], b[6:]
+        w = self.config.w_contact_slack
+        WAt = w * A_c.T
+        relaxed = QPProblem(H + WAt @ A_c, g - WAt @ b_c, A[:6], b[:6], C, l, u)
+        return relaxed, A_c, b_c
+
+    def _solve_relaxed(
+        self, q: np.ndarray, v: np.ndarray, problem: QPProblem, contacts: ContactSet, why: str, t0: float
+    ) -> WBCSolution | None:
+        """The relaxed QP's solution (``relaxed=True``, ``success=False``), or None if it failed too.
+
+        Solved by a solver of its own, so that the primary QP's warm starts never see it.
+        """
+        relaxed, A_c, b_c = self.relaxed_problem(problem, contacts)
+        if self._relaxed_solver is None:
+            self._relaxed_solver = make_solver(self.solver.name)
+        result = self._relaxed_solver.solve(relaxed)
+        if not result.success or relaxed.max_violation(result.x) > self.config.feasibility_tol:
+            return None
+        slack = float(np.max(np.abs(A_c @ result.x - b_c), initial=0.0))
+        sol = self._from_x(q, v, result.x, contacts, f"relaxed (contact slack {slack:.2e}) after {why}")
+        sol.success, sol.relaxed, sol.slack = False, True, slack
+        sol.solve_time = time.perf_counter() - t0
+        sol.qp_time, sol.iterations = result.solve_time, result.iterations
+        sol.primal_residual, sol.dual_residual = result.primal_residual, result.dual_residual
+        sol.problem, sol.qp = relaxed, result
+        return sol
 
     # ------------------------------------------------------------------ internals
     def _from_x(self, q: np.ndarray, v: np.ndarray, x: np.ndarray, contacts: ContactSet, status: str) -> WBCSolution:
@@ -482,6 +545,7 @@ class WholeBodyController:
             solve_time=time.perf_counter() - t0,
             problem=problem,
             qp=result,
+            slack=math.inf,
         )
         if result is not None:
             sol.qp_time, sol.iterations = result.solve_time, result.iterations

@@ -1,0 +1,213 @@
+"""QP failures of the classical controller under randomised hard perturbations (a soak).
+
+    python benchmarks/qp_failures.py --robot g1|go2 [--steps 6000] [--episode-s 3] [--seed 0] [--json out.json]
+
+Seeded episodes of ``--episode-s`` seconds through ``robots.sim.Simulator`` + ``wbc.ClassicalController``
+(the robot's default config) until ``--steps`` control steps have run. Each episode draws
+(``numpy.random.default_rng([seed, episode])``): one push of 0-150 N in a random horizontal direction
+for 0.1-0.3 s at 0.5 s to 1 s before the end, friction scale 0.2-1.2, actuator latency 0-30 ms,
+observation noise 0-2, payload 0-6 kg at the base origin, and a command (vx, vy, yaw rate) within the
+robot's walking range. An episode stops at a fall. Control steps after a fall are not run.
+
+Every WBC and MPC solve is recorded (wrappers around ``controller.wbc.solve`` and
+``controller.mpc.solve``, which change nothing) and classified:
+
+* ``primal_infeasible``, ``max_iter``: ProxQP's status of the primary QP;
+* ``nonfinite``: NaN/inf state, reference or QP data (rejected before the solver);
+* ``constraint_violation``: the solver's answer broke a hard constraint by more than the tolerance;
+* ``other``: anything else.
+
+Reported per 1,000 control steps: primary WBC failures (by class), those answered by the relaxed
+fallback QP (``relaxed``, when the WBC has one) and those that fell back to the previous torques
+(``fallback``), MPC failures, and the worst WBC / MPC solve times seen. Timings are this machine's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: no threaded BLAS/OpenMP
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np
+
+from robots import load_robot
+from robots.sim import Perturbations, Push, Simulator, constant_command
+from wbc import ClassicalController
+
+# Command ranges per robot: (vx, vy, yaw_rate) lower / upper [m/s, m/s, rad/s].
+COMMAND_RANGE = {
+    "go2": ((-0.3, -0.2, -0.5), (0.8, 0.2, 0.5)),
+    "g1": ((0.0, -0.1, -0.3), (0.4, 0.1, 0.3)),
+}
+
+
+def classify(status: str) -> str:
+    """Failure class of a WBC/MPC status text."""
+    s = status.upper()
+    if "PRIMAL_INFEASIBLE" in s or "INFEASIBLE" in s:
+        return "primal_infeasible"
+    if "MAX_ITER" in s:
+        return "max_iter"
+    if "NAN" in s or "NON-FINITE" in s or "NONFINITE" in s or "INVALID INPUT" in s:
+        return "nonfinite"
+    if "CONSTRAINT VIOLATION" in s:
+        return "constraint_violation"
+    return "other"
+
+
+def draw_episode(robot: str, seed: int, episode: int, duration_s: float) -> tuple[Perturbations, np.ndarray]:
+    rng = np.random.default_rng([seed, episode])
+    angle = rng.uniform(-np.pi, np.pi)
+    force = rng.uniform(0.0, 150.0)
+    push = Push(
+        start_s=float(rng.uniform(max(0.3, duration_s - 1.0), max(0.4, duration_s - 0.5))),
+        duration_s=float(rng.uniform(0.1, 0.3)),
+        force=(float(force * np.cos(angle)), float(force * np.sin(angle)), 0.0),
+    )
+    pert = Perturbations(
+        pushes=(push,),
+        payload_kg=float(rng.uniform(0.0, 6.0)),
+        friction_scale=float(rng.uniform(0.2, 1.2)),
+        latency_s=float(rng.uniform(0.0, 0.03)),
+        obs_noise=float(rng.uniform(0.0, 2.0)),
+    )
+    lo, hi = COMMAND_RANGE[robot]
+    return pert, rng.uniform(lo, hi)
+
+
+class Recorder:
+    """Records every WBC and MPC solve of one controller (wraps the bound methods; results unchanged)."""
+
+    def __init__(self, controller: ClassicalController) -> None:
+        self.wbc: Counter[str] = Counter()
+        self.mpc: Counter[str] = Counter()
+        self.wbc_worst_s = self.mpc_worst_s = 0.0
+        self.wbc_worst_iter = self.mpc_worst_iter = 0
+        self.slack_max = 0.0
+        wbc_solve, mpc_solve = controller.wbc.solve, controller.mpc.solve
+
+        def wbc(*args, **kwargs):
+            sol = wbc_solve(*args, **kwargs)
+            self.wbc_worst_s = max(self.wbc_worst_s, sol.qp_time)
+            self.wbc_worst_iter = max(self.wbc_worst_iter, sol.iterations)
+            if sol.success:
+                self.wbc["ok"] += 1
+                return sol
+            self.wbc[classify(sol.status)] += 1
+            if getattr(sol, "relaxed", False):
+                self.wbc["relaxed"] += 1
+                self.slack_max = max(self.slack_max, float(sol.slack))
+            else:
+                self.wbc["fallback"] += 1
+            return sol
+
+        def mpc(*args, **kwargs):
+            sol = mpc_solve(*args, **kwargs)
+            self.mpc_worst_s = max(self.mpc_worst_s, sol.solve_time_s)
+            self.mpc_worst_iter = max(self.mpc_worst_iter, sol.iterations)
+            self.mpc["ok" if sol.success else classify(sol.status)] += 1
+            return sol
+
+        controller.wbc.solve = wbc
+        controller.mpc.solve = mpc
+
+
+def soak(robot_name: str, steps: int, episode_s: float, seed: int) -> dict:
+    robot = load_robot(robot_name)
+    total = Counter()
+    mpc_total = Counter()
+    n_steps = n_episodes = falls = 0
+    worst = {"wbc_s": 0.0, "mpc_s": 0.0, "wbc_iter": 0, "mpc_iter": 0, "slack_max": 0.0}
+    nonfinite_inputs = 0
+    t0 = time.perf_counter()
+    while n_steps < steps:
+        pert, cmd = draw_episode(robot_name, seed, n_episodes, episode_s)
+        controller = ClassicalController(robot)
+        rec = Recorder(controller)
+        sim = Simulator(robot, controller, perturbations=pert, command=constant_command(*cmd), seed=n_episodes)
+        sim.run(episode_s)
+        info = controller.info()
+        n_steps += info["control_calls"]
+        nonfinite_inputs += int(info.get("nonfinite_inputs", 0))
+        n_episodes += 1
+        falls += int(sim.fell)
+        total.update(rec.wbc)
+        mpc_total.update(rec.mpc)
+        worst["wbc_s"] = max(worst["wbc_s"], rec.wbc_worst_s)
+        worst["mpc_s"] = max(worst["mpc_s"], rec.mpc_worst_s)
+        worst["wbc_iter"] = max(worst["wbc_iter"], rec.wbc_worst_iter)
+        worst["mpc_iter"] = max(worst["mpc_iter"], rec.mpc_worst_iter)
+        worst["slack_max"] = max(worst["slack_max"], rec.slack_max)
+    per_k = 1000.0 / max(n_steps, 1)
+    classes = ("primal_infeasible", "max_iter", "nonfinite", "constraint_violation", "other")
+    wbc_primary = sum(total[c] for c in classes)
+    return {
+        "robot": robot_name,
+        "seed": seed,
+        "episodes": n_episodes,
+        "episode_s": episode_s,
+        "falls": falls,
+        "control_steps": n_steps,
+        "wbc_primary_failures": wbc_primary,
+        "wbc_primary_failures_per_1000": wbc_primary * per_k,
+        "wbc_classes": {c: total[c] for c in classes},
+        "wbc_relaxed": total["relaxed"],
+        "wbc_fallback_previous_torques": total["fallback"],
+        "wbc_fallback_per_1000": total["fallback"] * per_k,
+        "mpc_solves": sum(mpc_total.values()),
+        "mpc_failures": sum(v for k, v in mpc_total.items() if k != "ok"),
+        "mpc_classes": {k: v for k, v in mpc_total.items() if k != "ok"},
+        "mpc_failures_per_1000": sum(v for k, v in mpc_total.items() if k != "ok") * per_k,
+        "nonfinite_inputs": nonfinite_inputs,
+        "worst_wbc_solve_ms": 1e3 * worst["wbc_s"],
+        "worst_mpc_solve_ms": 1e3 * worst["mpc_s"],
+        "worst_wbc_iterations": worst["wbc_iter"],
+        "worst_mpc_iterations": worst["mpc_iter"],
+        "relaxed_slack_max": worst["slack_max"],
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--robot", choices=sorted(COMMAND_RANGE), default="g1")
+    p.add_argument("--steps", type=int, default=6000, help="control steps in total (>= 1)")
+    p.add_argument("--episode-s", type=float, default=3.0, help="episode length [s] (>= 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", type=Path, default=None, help="write the result here (must not exist)")
+    args = p.parse_args(argv)
+    if args.steps < 1 or not args.episode_s >= 1.0:
+        print("error: --steps must be >= 1 and --episode-s >= 1", file=sys.stderr)
+        return 2
+    if args.json is not None and args.json.exists():
+        print(f"error: {args.json} exists; not overwriting it", file=sys.stderr)
+        return 2
+    out = soak(args.robot, args.steps, args.episode_s, args.seed)
+    k = out["control_steps"] / 1000.0
+    print(
+        f"{out['robot']}: {out['control_steps']} control steps, {out['episodes']} episodes, {out['falls']} falls\n"
+        f"  WBC primary failures: {out['wbc_primary_failures']} ({out['wbc_primary_failures_per_1000']:.2f} / 1000)"
+        f" {out['wbc_classes']}\n"
+        f"  answered by the relaxed QP: {out['wbc_relaxed']}; previous torques: "
+        f"{out['wbc_fallback_previous_torques']} ({out['wbc_fallback_per_1000']:.2f} / 1000)\n"
+        f"  MPC failures: {out['mpc_failures']} / {out['mpc_solves']} solves "
+        f"({out['mpc_failures'] / k:.2f} / 1000 control steps) {out['mpc_classes']}\n"
+        f"  worst solve: WBC {out['worst_wbc_solve_ms']:.2f} ms ({out['worst_wbc_iterations']} it), "
+        f"MPC {out['worst_mpc_solve_ms']:.2f} ms ({out['worst_mpc_iterations']} it); "
+        f"max relaxed slack {out['relaxed_slack_max']:.3g}; wall {out['wall_s']:.0f} s"
+    )
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
