@@ -911,8 +911,12 @@ class ConvexMPC:
         else:
             forces = self._fallback_forces(qp)
             u = forces[qp.stance_steps, qp.stance_contacts].ravel()
-            # Residuals of the fallback with zero duals: finite, and large when it is far from optimal.
-            primal, dual, _ = kkt_residuals(qp, u, np.zeros(qp.G.shape[0]), np.zeros(n))
+            # Residuals of the fallback with zero duals: finite, and large when it is far from optimal
+            # (inf when the problem's own data are not finite).
+            if result.status.startswith("nonfinite_data"):
+                primal = dual = math.inf
+            else:
+                primal, dual, _ = kkt_residuals(qp, u, np.zeros(qp.G.shape[0]), np.zeros(n))
         x_pred = qp.predicted_states(u)
         return MPCSolution(
             forces_world=forces,
@@ -925,7 +929,7 @@ class ConvexMPC:
             iterations=result.iterations,
             primal_residual=primal,
             dual_residual=dual,
-            objective=qp.objective(u),
+            objective=qp.objective(u) if math.isfinite(primal) else math.inf,
             n_variables=n,
             backend=backend,
             dt=self.config.dt,

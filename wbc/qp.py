@@ -64,7 +64,8 @@ class QPProblem(NamedTuple):
         (and overflow of huge finite entries is caught too), far cheaper than ``np.isfinite``.
         """
         bad = [n for n, a in zip("H g A_eq b_eq C".split(), self[:5], strict=True) if not math.isfinite(a.sum())]
-        sl, su = float(self.l.sum()), float(self.u.sum())
+        with np.errstate(invalid="ignore"):  # -inf + inf = NaN is what is being looked for
+            sl, su = float(self.l.sum()), float(self.u.sum())
         if math.isnan(sl) or sl == math.inf:
             bad.append("l")
         if math.isnan(su) or su == -math.inf:

@@ -72,6 +72,9 @@ class WBCConfig:
             has a solution (any f inside the pyramids and tau = 0 give a = M^-1 (S^T tau + Jc^T f - h)).
         w_contact_slack: weight of the relaxed contact rows (1e4: four orders above the base tasks, so
             the contacts are violated only as far as the hard limits force them to be).
+        relaxed_solver: :func:`wbc.qp.make_solver` name for the relaxed QP. DAQP (dual active set, cold
+            start) by default: the heavy contact rows make ProxQP reach its iteration limit on most
+            relaxed G1 problems, while DAQP solves them all, to machine precision.
     """
 
     dt: float = 0.002
@@ -101,6 +104,7 @@ class WBCConfig:
     feasibility_tol: float = 1e-5
     relaxed_fallback: bool = True
     w_contact_slack: float = 1e4
+    relaxed_solver: str = "daqp"
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -330,7 +334,8 @@ class WholeBodyController:
         )
         self._contact_sets: dict[bytes, ContactSet] = {}
         self._previous: WBCSolution | None = None
-        self._relaxed_solver: QPSolver | None = None  # made at the first relaxed solve
+        # Its own solver (never the primary's: the primary QP's warm starts must not see relaxed problems).
+        self._relaxed_solver = make_solver(cfg.relaxed_solver) if cfg.relaxed_fallback else None
 
     # ------------------------------------------------------------------ public
     def contact_set(self, stance: np.ndarray) -> ContactSet:
@@ -395,7 +400,7 @@ class WholeBodyController:
         if not result.success or viol > self.config.feasibility_tol:
             status = result.status if not result.success else f"constraint violation {viol:.2e}"
             status = f"QP failed ({self.solver.name}): {status}"
-            if self.config.relaxed_fallback and contacts.n_held_rows:
+            if self._relaxed_solver is not None and contacts.n_held_rows:
                 relaxed = self._solve_relaxed(q, v, problem, contacts, status, t0)
                 if relaxed is not None:
                     return relaxed
@@ -438,11 +443,10 @@ class WholeBodyController:
     ) -> WBCSolution | None:
         """The relaxed QP's solution (``relaxed=True``, ``success=False``), or None if it failed too.
 
-        Solved by a solver of its own, so that the primary QP's warm starts never see it.
+        Solved by a solver of its own (``config.relaxed_solver``), so that the primary QP's warm starts
+        never see it.
         """
         relaxed, A_c, b_c = self.relaxed_problem(problem, contacts)
-        if self._relaxed_solver is None:
-            self._relaxed_solver = make_solver(self.solver.name)
         result = self._relaxed_solver.solve(relaxed)
         if not result.success or relaxed.max_violation(result.x) > self.config.feasibility_tol:
             return None
