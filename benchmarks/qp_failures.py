@@ -30,6 +30,7 @@ import os
 import sys
 import time
 from collections import Counter
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: no threaded BLAS/OpenMP
@@ -39,7 +40,7 @@ import numpy as np
 
 from robots import load_robot
 from robots.sim import Perturbations, Push, Simulator, constant_command
-from wbc import ClassicalController
+from wbc import ClassicalController, default_classical_config
 
 # Command ranges per robot: (vx, vy, yaw_rate) lower / upper [m/s, m/s, rad/s].
 COMMAND_RANGE = {
@@ -119,8 +120,11 @@ class Recorder:
         controller.mpc.solve = mpc
 
 
-def soak(robot_name: str, steps: int, episode_s: float, seed: int) -> dict:
+def soak(robot_name: str, steps: int, episode_s: float, seed: int, wbc_overrides: dict | None = None) -> dict:
     robot = load_robot(robot_name)
+    config = default_classical_config(robot)
+    if wbc_overrides:
+        config = replace(config, wbc=replace(config.wbc, **wbc_overrides))
     total = Counter()
     mpc_total = Counter()
     n_steps = n_episodes = falls = 0
@@ -129,7 +133,7 @@ def soak(robot_name: str, steps: int, episode_s: float, seed: int) -> dict:
     t0 = time.perf_counter()
     while n_steps < steps:
         pert, cmd = draw_episode(robot_name, seed, n_episodes, episode_s)
-        controller = ClassicalController(robot)
+        controller = ClassicalController(robot, config=config)
         rec = Recorder(controller)
         sim = Simulator(robot, controller, perturbations=pert, command=constant_command(*cmd), seed=n_episodes)
         sim.run(episode_s)
@@ -182,6 +186,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episode-s", type=float, default=3.0, help="episode length [s] (>= 1)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", type=Path, default=None, help="write the result here (must not exist)")
+    p.add_argument("--wbc-max-iter", type=int, default=None, help="override WBCConfig.max_iter")
+    p.add_argument("--wbc-max-iter-in", type=int, default=None, help="override WBCConfig.max_iter_in")
+    p.add_argument("--no-relaxed", action="store_true", help="WBCConfig.relaxed_fallback=False (the old behaviour)")
     args = p.parse_args(argv)
     if args.steps < 1 or not args.episode_s >= 1.0:
         print("error: --steps must be >= 1 and --episode-s >= 1", file=sys.stderr)
@@ -189,7 +196,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None and args.json.exists():
         print(f"error: {args.json} exists; not overwriting it", file=sys.stderr)
         return 2
-    out = soak(args.robot, args.steps, args.episode_s, args.seed)
+    overrides: dict = {}
+    if args.wbc_max_iter is not None:
+        overrides["max_iter"] = args.wbc_max_iter
+    if args.wbc_max_iter_in is not None:
+        overrides["max_iter_in"] = args.wbc_max_iter_in
+    if args.no_relaxed:
+        overrides["relaxed_fallback"] = False
+    try:
+        out = soak(args.robot, args.steps, args.episode_s, args.seed, overrides)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    out["wbc_overrides"] = overrides
     k = out["control_steps"] / 1000.0
     print(
         f"{out['robot']}: {out['control_steps']} control steps, {out['episodes']} episodes, {out['falls']} falls\n"

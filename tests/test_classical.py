@@ -47,12 +47,13 @@ def test_go2_stands_still_at_zero_command(go2):
 
 def test_infeasible_wbc_is_counted_and_the_command_stays_finite(go2):
     """A 2 kN minimum normal force per foot needs far more torque than the motors have: every WBC
-    solve is infeasible, each failure is counted, and what reaches the motors is finite and in limits."""
+    solve is infeasible, each failure is counted (answered by the relaxed QP or the previous torques), and
+    what reaches the motors is finite and in limits."""
     base = default_classical_config(go2)
     config = replace(base, wbc=replace(base.wbc, f_min=2000.0))
     sim, controller, log, m = run(go2, 0.1, config=config)
     info = controller.info()
-    assert info["wbc_failures"] == info["control_calls"] > 0
+    assert info["wbc_failures"] + info["wbc_relaxed"] == info["control_calls"] > 0
     assert m["qp_failures"] >= info["wbc_failures"]
     assert np.all(np.isfinite(log.tau)) and np.all(np.abs(log.tau) <= go2.limits.tau_max + 1e-9)
     assert sim.invalid_commands == 0

@@ -203,13 +203,14 @@ def test_infeasible_torque_limits_fail_safely() -> None:
 
 @pytest.mark.parametrize("solver", ["proxqp", "daqp"])
 def test_infeasible_min_force_falls_back_to_previous_solution(solver: str) -> None:
-    """f_min of ten body weights per foot needs torques beyond the limits; after a good solve the fallback is it."""
+    """f_min of ten body weights per foot needs torques beyond the limits; after a good solve the fallback is it
+    (without the relaxed QP, which tests/test_nan_safety.py checks)."""
     robot = load_robot("go2")
     good = WholeBodyController(robot, WBCConfig(solver=solver))
     ref = WBCReference.standing(robot)
     ok = good.solve(robot.q_nominal, np.zeros(robot.nv), ref)
     assert ok.success
-    bad_cfg = WBCConfig(solver=solver, f_min=10.0 * robot.mass * 9.81)
+    bad_cfg = WBCConfig(solver=solver, f_min=10.0 * robot.mass * 9.81, relaxed_fallback=False)
     wbc = WholeBodyController(robot, bad_cfg)
     first = wbc.solve(robot.q_nominal, np.zeros(robot.nv), ref)
     assert not first.success and np.all(np.isfinite(first.tau))

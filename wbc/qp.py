@@ -240,17 +240,21 @@ class ProxQPSolver(QPSolver):
     ``update`` and warm-start from the previous result, which is what makes ProxQP fast here (a fresh
     init per solve costs about 6x more). A contact switch changes the size and selects another cached
     solver, so switching back and forth between gaits keeps every size warm. A warm solve that fails is
-    retried once from scratch before failure is reported. ``max_iter`` bounds the time an infeasible
-    problem costs (about 8 ms at Go2 size for 100 outer iterations, twice that with the retry).
+    retried once from scratch before failure is reported. ``max_iter`` (outer) and ``max_iter_in``
+    (inner, per outer iteration) bound the work of an attempt at ``max_iter * max_iter_in`` iterations;
+    an attempt that reaches them reports ``PROXQP_MAX_ITER_REACHED`` (a failure).
     """
 
     name = "proxqp"
 
-    def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 0.0, max_iter: int = 100) -> None:
+    def __init__(
+        self, eps_abs: float = 1e-9, eps_rel: float = 0.0, max_iter: int = 100, max_iter_in: int = 1500
+    ) -> None:
         from mpc.proxsuite_build import load_proxqp  # the portable build: results independent of alignment
 
         self._proxqp = load_proxqp()
         self.eps_abs, self.eps_rel, self.max_iter = float(eps_abs), float(eps_rel), int(max_iter)
+        self.max_iter_in = int(max_iter_in)
         self._cache: dict[tuple[int, int, int], object] = {}
 
     def reset(self) -> None:
@@ -261,7 +265,7 @@ class ProxQPSolver(QPSolver):
         proxqp = self._proxqp
         qp = proxqp.dense.QP(*problem.dims)
         s = qp.settings
-        s.eps_abs, s.eps_rel, s.max_iter = self.eps_abs, self.eps_rel, self.max_iter
+        s.eps_abs, s.eps_rel, s.max_iter, s.max_iter_in = self.eps_abs, self.eps_rel, self.max_iter, self.max_iter_in
         s.verbose = False
         qp.init(*problem)
         qp.solve()

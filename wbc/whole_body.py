@@ -64,6 +64,9 @@ class WBCConfig:
             without it a contact that slides keeps sliding, and the posture drifts until the robot falls.
         tau_limit_scale: fraction of the URDF torque limits the QP may use.
         solver: :func:`wbc.qp.make_solver` name (``"proxqp"``, ``"daqp"``, ``"osqp"``, ...).
+        max_iter, max_iter_in: ProxQP's outer and inner iteration limits per solve attempt (``solver ==
+            "proxqp"``); a solve that reaches them fails. They bound an attempt's work at
+            ``max_iter * max_iter_in`` iterations (ProxQP has no time limit of its own).
         feasibility_tol: largest constraint violation accepted from a backend before reporting failure.
         relaxed_fallback: when the QP fails, solve a relaxed QP before falling back to the previous torques:
             the held contacts' no-acceleration rows become a least-squares task of weight
@@ -101,6 +104,8 @@ class WBCConfig:
     contact_kd: float = 10.0
     tau_limit_scale: float = 1.0
     solver: str = "proxqp"
+    max_iter: int = 100
+    max_iter_in: int = 1500
     feasibility_tol: float = 1e-5
     relaxed_fallback: bool = True
     w_contact_slack: float = 1e4
@@ -137,6 +142,8 @@ class WBCConfig:
             raise ValueError("w_acc_reg and w_force_reg must be > 0 (strict convexity)")
         if not self.mu > 0.0:
             raise ValueError(f"mu must be > 0, got {self.mu}")
+        if self.max_iter < 1 or self.max_iter_in < 1:
+            raise ValueError(f"max_iter and max_iter_in must be >= 1, got {self.max_iter}, {self.max_iter_in}")
         if not 0.0 <= self.f_min <= self.f_max:
             raise ValueError(f"need 0 <= f_min <= f_max, got {self.f_min}, {self.f_max}")
 
@@ -282,9 +289,12 @@ class WholeBodyController:
         self.nv, self.nq, self.nj = model.nv, model.nq, model.nv - 6
         self.nc = len(robot.contact_frame_ids)
         self.state = WBCState(model)
-        self.solver = (
-            make_solver(cfg.solver) if solver is None else (make_solver(solver) if isinstance(solver, str) else solver)
-        )
+        if solver is None:
+            solver = cfg.solver
+        if isinstance(solver, str):
+            limits = {"max_iter": cfg.max_iter, "max_iter_in": cfg.max_iter_in} if solver == "proxqp" else {}
+            solver = make_solver(solver, **limits)
+        self.solver = solver
         self.tau_max = np.asarray(robot.limits.tau_max, dtype=float) * cfg.tau_limit_scale
         self.base_frame_id = model.getFrameId(robot.config.base_link)
         self.swing_frame_ids = _swing_frame_ids(robot)
