@@ -17,6 +17,9 @@ Every WBC and MPC solve is recorded (wrappers around ``controller.wbc.solve`` an
 * ``constraint_violation``: the solver's answer broke a hard constraint by more than the tolerance;
 * ``other``: anything else.
 
+Worst times: the whole WBC call (build, ProxQP's warm attempt and cold retry, the relaxed QP) and the
+MPC's QP solve (``MPCSolution.solve_time_s``), on this machine.
+
 Reported per 1,000 control steps: primary WBC failures (by class), those answered by the relaxed
 fallback QP (``relaxed``, when the WBC has one) and those that fell back to the previous torques
 (``fallback``), MPC failures, and the worst WBC / MPC solve times seen. Timings are this machine's.
@@ -96,7 +99,8 @@ class Recorder:
 
         def wbc(*args, **kwargs):
             sol = wbc_solve(*args, **kwargs)
-            self.wbc_worst_s = max(self.wbc_worst_s, sol.qp_time)
+            # The whole call: build, ProxQP (warm, then the cold retry) and the relaxed QP.
+            self.wbc_worst_s = max(self.wbc_worst_s, sol.solve_time)
             self.wbc_worst_iter = max(self.wbc_worst_iter, sol.iterations)
             if sol.success:
                 self.wbc["ok"] += 1
@@ -218,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{out['wbc_fallback_previous_torques']} ({out['wbc_fallback_per_1000']:.2f} / 1000)\n"
         f"  MPC failures: {out['mpc_failures']} / {out['mpc_solves']} solves "
         f"({out['mpc_failures'] / k:.2f} / 1000 control steps) {out['mpc_classes']}\n"
-        f"  worst solve: WBC {out['worst_wbc_solve_ms']:.2f} ms ({out['worst_wbc_iterations']} it), "
+        f"  worst call: WBC {out['worst_wbc_solve_ms']:.2f} ms ({out['worst_wbc_iterations']} it), "
         f"MPC {out['worst_mpc_solve_ms']:.2f} ms ({out['worst_mpc_iterations']} it); "
         f"max relaxed slack {out['relaxed_slack_max']:.3g}; wall {out['wall_s']:.0f} s"
     )

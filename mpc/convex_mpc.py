@@ -186,7 +186,9 @@ class MPCConfig:
             diagonal (1e-6 leaves the forces within ~1e-5 N of the optimum).
         max_iter, max_iter_in: ProxQP's outer (augmented-Lagrangian) and inner (Newton) iteration limits
             per solve; a solve that reaches them fails (previous forces). They bound a solve's work at
-            ``max_iter * max_iter_in`` iterations (ProxQP has no time limit of its own).
+            ``max_iter * max_iter_in`` iterations (ProxQP has no time limit of its own; it was 1000 x
+            1500, about 30 s on NaN data). No solve in nominal runs or in 20,000 steps of the hard
+            perturbation soak (``benchmarks/qp_failures.py``) needed more than 53 iterations in all.
         warm_start: start ProxQP from the previous solution shifted by one step.
     """
 
@@ -200,8 +202,8 @@ class MPCConfig:
     regularize_to_gravity: bool = True
     backend: str = "proxqp"
     eps_abs: float = 1e-6
-    max_iter: int = 1000
-    max_iter_in: int = 1500
+    max_iter: int = 100
+    max_iter_in: int = 100
     warm_start: bool = True
 
     def __post_init__(self) -> None:

@@ -104,8 +104,8 @@ class WBCConfig:
     contact_kd: float = 10.0
     tau_limit_scale: float = 1.0
     solver: str = "proxqp"
-    max_iter: int = 100
-    max_iter_in: int = 1500
+    max_iter: int = 20
+    max_iter_in: int = 20
     feasibility_tol: float = 1e-5
     relaxed_fallback: bool = True
     w_contact_slack: float = 1e4
