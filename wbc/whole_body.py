@@ -6,6 +6,12 @@ contact points. Hard constraints: the 6 floating-base rows of the dynamics, zero
 held contacts, friction pyramids with ``f_z >= f_min``, joint torque limits. Weighted tasks: base (or
 CoM) position, base orientation, swing feet, contact forces toward a reference, posture, small
 regularisation. Torques are recovered as ``tau = (M a + h - Jc^T f)[6:]``.
+
+Failures: NaN/inf in the state, the reference or any QP array never reaches a solver. A QP that fails
+(infeasible, or at ProxQP's iteration limits) is answered by a relaxed QP with the held contacts' rows
+as a heavy least-squares task (always feasible: :meth:`WholeBodyController.relaxed_problem`), and only
+if that fails too by the previous torques. The primary QP is the same either way, so a run in which it
+never fails is unchanged by the fallbacks.
 """
 
 from __future__ import annotations
