@@ -144,7 +144,9 @@ def test_mpc_rejects_nonfinite_inputs_and_data_before_proxqp(go2) -> None:
     assert len(mpc._proxqp._solvers) == n_cached
 
 
-def check_relaxed(wbc: WholeBodyController, q: np.ndarray, v: np.ndarray, ref: WBCReference, sol) -> None:
+def check_relaxed(
+    wbc: WholeBodyController, q: np.ndarray, v: np.ndarray, ref: WBCReference, sol, min_slack: float = 1e-3
+) -> None:
     """Dynamics (pin.aba with the contact forces), torque limits (before clipping), friction pyramids,
     the reported slack against the contact accelerations from Pinocchio, and the relaxed QP's KKT."""
     robot, model = wbc.robot, wbc.robot.model
@@ -183,7 +185,7 @@ def check_relaxed(wbc: WholeBodyController, q: np.ndarray, v: np.ndarray, ref: W
         acc = pin.getFrameClassicalAcceleration(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector[:rows]
         vel = pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED).vector[:rows]
         residual = max(residual, float(np.max(np.abs(acc + cfg.contact_kd * vel))))
-    assert sol.slack > 1e-3  # the primary QP had no solution: the contacts cannot all be held
+    assert sol.slack > min_slack  # the primary QP had no solution: the contacts cannot all be held
     np.testing.assert_allclose(sol.slack, residual, rtol=1e-6, atol=1e-9)
     kkt = kkt_residuals(problem, x, res.y, res.z)
     scale = max(1.0, float(np.max(np.abs(problem.g))), float(np.max(np.abs(problem.H))))
@@ -195,17 +197,35 @@ def test_relaxed_qp_answers_an_infeasible_wbc_problem(robot) -> None:
     beyond the limits: the primary QP is infeasible; the relaxed QP keeps the dynamics, limits and
     pyramids and lets the held contacts accelerate, by the reported slack."""
     f_min = 3.0 * robot.mass * 9.81
-    wbc = WholeBodyController(robot, WBCConfig(f_min=f_min))
+    wbc = WholeBodyController(robot, WBCConfig(f_min=f_min, relaxed_max_slack=np.inf))
     rng = np.random.default_rng(3)
     q = pin.integrate(robot.model, robot.q_nominal, 0.02 * rng.standard_normal(robot.nv))
     v = 0.1 * rng.standard_normal(robot.nv)
     ref = WBCReference.standing(robot)
     sol = wbc.solve(q, v, ref)
     check_relaxed(wbc, q, v, ref, sol)
-    # Without the relaxed QP the same problem falls back to the static torques (no previous solution).
-    plain = WholeBodyController(robot, WBCConfig(f_min=f_min, relaxed_fallback=False)).solve(q, v, ref)
-    assert not plain.success and not plain.relaxed and plain.slack == np.inf
-    assert np.all(np.abs(plain.tau) <= wbc.tau_max)
+    # Without the relaxed QP the same problem falls back to the static torques (no previous solution), and
+    # so it does by default: the slack is far above relaxed_max_slack (the feet would have to accelerate).
+    for cfg in (WBCConfig(f_min=f_min, relaxed_fallback=False), WBCConfig(f_min=f_min)):
+        plain = WholeBodyController(robot, cfg).solve(q, v, ref)
+        assert not plain.success and not plain.relaxed and plain.slack == np.inf
+        assert np.all(np.abs(plain.tau) <= wbc.tau_max)
+    assert sol.slack > WBCConfig().relaxed_max_slack and "relaxed QP slack" in plain.status
+
+
+def test_relaxed_qp_answers_a_barely_infeasible_problem(go2) -> None:
+    """f_min a little above what the torque limits allow at rest: the relaxed solution's slack is small,
+    under the default relaxed_max_slack, so it is used (by default)."""
+    q, v, ref = go2.q_nominal, np.zeros(go2.nv), WBCReference.standing(go2)
+    lo, hi = 0.0, 3.0 * go2.mass * 9.81
+    for _ in range(30):  # bisect the largest feasible f_min
+        mid = 0.5 * (lo + hi)
+        ok = WholeBodyController(go2, WBCConfig(f_min=mid, relaxed_fallback=False)).solve(q, v, ref).success
+        lo, hi = (mid, hi) if ok else (lo, mid)
+    wbc = WholeBodyController(go2, WBCConfig(f_min=hi + 0.05))  # 0.05 N above the feasible limit
+    sol = wbc.solve(q, v, ref)
+    check_relaxed(wbc, q, v, ref, sol, min_slack=0.0)
+    assert 0.0 < sol.slack <= wbc.config.relaxed_max_slack
 
 
 def test_relaxed_qp_is_not_used_when_the_primary_succeeds(go2) -> None:

@@ -9,9 +9,9 @@ regularisation. Torques are recovered as ``tau = (M a + h - Jc^T f)[6:]``.
 
 Failures: NaN/inf in the state, the reference or any QP array never reaches a solver. A QP that fails
 (infeasible, or at ProxQP's iteration limits) is answered by a relaxed QP with the held contacts' rows
-as a heavy least-squares task (always feasible: :meth:`WholeBodyController.relaxed_problem`), and only
-if that fails too by the previous torques. The primary QP is the same either way, so a run in which it
-never fails is unchanged by the fallbacks.
+as a heavy least-squares task (always feasible: :meth:`WholeBodyController.relaxed_problem`) when its
+contact slack is small, and otherwise (or if it fails) by the previous torques. The primary QP is the
+same either way, so a run in which it never fails is unchanged by the fallbacks.
 """
 
 from __future__ import annotations
@@ -81,6 +81,12 @@ class WBCConfig:
             has a solution (any f inside the pyramids and tau = 0 give a = M^-1 (S^T tau + Jc^T f - h)).
         w_contact_slack: weight of the relaxed contact rows (1e4: four orders above the base tasks, so
             the contacts are violated only as far as the hard limits force them to be).
+        relaxed_max_slack: the relaxed solution is used only if its slack is at most this [m/s^2, rad/s^2];
+            otherwise the previous torques follow. A small slack means the QP was all but feasible (or
+            ProxQP stopped early) and the relaxed solution is close to the one that was asked for. A
+            large one means the held feet cannot stay still: the robot is tipping or slipping. Answering
+            those with the relaxed torques lost more episodes than the previous torques did (Go2
+            `combined`, G1 100 N pushes; README "Failed QPs and non-finite input"). ``inf``: always use it.
         relaxed_solver: :func:`wbc.qp.make_solver` name for the relaxed QP. DAQP (dual active set, cold
             start) by default: the heavy contact rows make ProxQP reach its iteration limit on most
             relaxed G1 problems, while DAQP solves them all, to machine precision.
@@ -115,6 +121,7 @@ class WBCConfig:
     feasibility_tol: float = 1e-5
     relaxed_fallback: bool = True
     w_contact_slack: float = 1e4
+    relaxed_max_slack: float = 1.0
     relaxed_solver: str = "daqp"
 
     def __post_init__(self) -> None:
@@ -141,6 +148,7 @@ class WBCConfig:
             "contact_kd",
             "tau_limit_scale",
             "w_contact_slack",
+            "relaxed_max_slack",
         ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -352,6 +360,7 @@ class WholeBodyController:
         self._previous: WBCSolution | None = None
         # Its own solver (never the primary's: the primary QP's warm starts must not see relaxed problems).
         self._relaxed_solver = make_solver(cfg.relaxed_solver) if cfg.relaxed_fallback else None
+        self._last_relaxed_slack = math.inf  # slack of a relaxed solution rejected by relaxed_max_slack
 
     # ------------------------------------------------------------------ public
     def contact_set(self, stance: np.ndarray) -> ContactSet:
@@ -417,9 +426,12 @@ class WholeBodyController:
             status = result.status if not result.success else f"constraint violation {viol:.2e}"
             status = f"QP failed ({self.solver.name}): {status}"
             if self._relaxed_solver is not None and contacts.n_held_rows:
+                self._last_relaxed_slack = math.inf
                 relaxed = self._solve_relaxed(q, v, problem, contacts, status, t0)
                 if relaxed is not None:
                     return relaxed
+                if math.isfinite(self._last_relaxed_slack):
+                    status += f"; relaxed QP slack {self._last_relaxed_slack:.2e} > {self.config.relaxed_max_slack:g}"
             return self._fallback(q, v, status, t0, problem, result)
         sol = self._from_x(q, v, result.x, contacts, result.status)
         sol.solve_time = time.perf_counter() - t0
@@ -457,7 +469,8 @@ class WholeBodyController:
     def _solve_relaxed(
         self, q: np.ndarray, v: np.ndarray, problem: QPProblem, contacts: ContactSet, why: str, t0: float
     ) -> WBCSolution | None:
-        """The relaxed QP's solution (``relaxed=True``, ``success=False``), or None if it failed too.
+        """The relaxed QP's solution (``relaxed=True``, ``success=False``), or None if it failed too or its
+        slack exceeds ``config.relaxed_max_slack`` (the status then says so).
 
         Solved by a solver of its own (``config.relaxed_solver``), so that the primary QP's warm starts
         never see it.
@@ -467,6 +480,9 @@ class WholeBodyController:
         if not result.success or relaxed.max_violation(result.x) > self.config.feasibility_tol:
             return None
         slack = float(np.max(np.abs(A_c @ result.x - b_c), initial=0.0))
+        if slack > self.config.relaxed_max_slack:
+            self._last_relaxed_slack = slack
+            return None
         sol = self._from_x(q, v, result.x, contacts, f"relaxed (contact slack {slack:.2e}) after {why}")
         sol.success, sol.relaxed, sol.slack = False, True, slack
         sol.solve_time = time.perf_counter() - t0
