@@ -22,7 +22,8 @@ MPC's QP solve (``MPCSolution.solve_time_s``), on this machine.
 
 Reported per 1,000 control steps: primary WBC failures (by class), those answered by the relaxed
 fallback QP (``relaxed``, when the WBC has one) and those that fell back to the previous torques
-(``fallback``), MPC failures, and the worst WBC / MPC solve times seen. Timings are this machine's.
+(``fallback``; among them those whose relaxed solution had a slack above ``relaxed_max_slack``), MPC
+failures, and the worst WBC / MPC solve times seen. Timings are this machine's.
 """
 
 from __future__ import annotations
@@ -111,6 +112,8 @@ class Recorder:
                 self.slack_max = max(self.slack_max, float(sol.slack))
             else:
                 self.wbc["fallback"] += 1
+                if "relaxed QP slack" in sol.status:
+                    self.wbc["relaxed_rejected"] += 1
             return sol
 
         def mpc(*args, **kwargs):
@@ -168,6 +171,7 @@ def soak(robot_name: str, steps: int, episode_s: float, seed: int, wbc_overrides
         "wbc_classes": {c: total[c] for c in classes},
         "wbc_relaxed": total["relaxed"],
         "wbc_fallback_previous_torques": total["fallback"],
+        "wbc_relaxed_rejected_large_slack": total["relaxed_rejected"],
         "wbc_fallback_per_1000": total["fallback"] * per_k,
         "mpc_solves": sum(mpc_total.values()),
         "mpc_failures": sum(v for k, v in mpc_total.items() if k != "ok"),
@@ -193,6 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--wbc-max-iter", type=int, default=None, help="override WBCConfig.max_iter")
     p.add_argument("--wbc-max-iter-in", type=int, default=None, help="override WBCConfig.max_iter_in")
     p.add_argument("--no-relaxed", action="store_true", help="WBCConfig.relaxed_fallback=False (the old behaviour)")
+    p.add_argument(
+        "--relaxed-max-slack", type=float, default=None, help="override WBCConfig.relaxed_max_slack (inf: always)"
+    )
     args = p.parse_args(argv)
     if args.steps < 1 or not args.episode_s >= 1.0:
         print("error: --steps must be >= 1 and --episode-s >= 1", file=sys.stderr)
@@ -207,6 +214,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides["max_iter_in"] = args.wbc_max_iter_in
     if args.no_relaxed:
         overrides["relaxed_fallback"] = False
+    if args.relaxed_max_slack is not None:
+        overrides["relaxed_max_slack"] = args.relaxed_max_slack
     try:
         out = soak(args.robot, args.steps, args.episode_s, args.seed, overrides)
     except ValueError as exc:
