@@ -24,6 +24,7 @@ one cached solver per problem size, warm-started) or with any qpsolvers backend 
 
 from __future__ import annotations
 
+import math
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, field, replace
