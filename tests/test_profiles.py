@@ -34,6 +34,11 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
     field and float by float, the config main's robot-name branches built."""
     robot = load_robot(name)
     ref = MAIN_DEFAULTS[name]
+    # Changed on purpose since that dump (issue 18): the MPC's ProxQP outer-iteration limit, 1000 -> 100 (no
+    # MPC solve in nominal runs or benchmarks/qp_failures.py needs more than 53 iterations in all). The
+    # new fields (iteration limits, relaxed WBC fallback) are absent from the dump and take their defaults.
+    for key in ("classical", "rl_base"):
+        ref = {**ref, key: {**ref[key], "mpc": {**ref[key]["mpc"], "max_iter": 100}}}
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
     assert rl_classical_factory(robot).config == from_dict(ClassicalConfig, ref["rl_base"], where=where)
