@@ -42,6 +42,11 @@ MAX_DURATION_S = 3600.0  # simulated time of one episode [s]
 MAX_LATENCY_MS = 1000.0
 MAX_DT_S = 0.01  # physics timestep [s]
 MAX_SEED = 2**32 - 1
+MAX_JOINT_DAMPING = 100.0  # [N m s/rad]
+MAX_JOINT_FRICTION = 100.0  # [N m]
+MAX_SCALE = 100.0  # armature and motor-strength factors
+MAX_COM_OFFSET_M = 0.5
+MAX_CONTACT_TIMECONST_S = 1.0
 
 
 class _Parser(argparse.ArgumentParser):
@@ -97,8 +102,74 @@ def _symmetric(limit: float, unit: str):
     return _number(-limit, limit, unit=unit)
 
 
+def _com_offset(text: str) -> float | tuple[float, float, float]:
+    """``--com-offset``: a magnitude [m] (a seeded random direction) or ``x,y,z`` [m], base frame."""
+    parts = text.split(",")
+    if len(parts) not in (1, 3):
+        raise argparse.ArgumentTypeError(f"a magnitude or x,y,z expected, got {text!r}")
+    parse = _symmetric(MAX_COM_OFFSET_M, "m") if len(parts) == 3 else _number(0.0, MAX_COM_OFFSET_M, unit="m")
+    values = [parse(x) for x in parts]
+    return values[0] if len(values) == 1 else tuple(values)
+
+
+def _add_plant_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("plant model (differences from the controller's model; nominal by default)")
+    g.add_argument(
+        "--joint-damping",
+        type=_number(0.0, MAX_JOINT_DAMPING, unit="N m s/rad"),
+        default=0.0,
+        metavar="D",
+        help="viscous damping added to every joint [N m s/rad]",
+    )
+    g.add_argument(
+        "--joint-friction",
+        type=_number(0.0, MAX_JOINT_FRICTION, unit="N m"),
+        default=0.0,
+        metavar="F",
+        help="dry friction (MuJoCo frictionloss) added to every joint [N m]",
+    )
+    g.add_argument(
+        "--armature-scale", type=_number(0.0, MAX_SCALE), default=1.0, metavar="S", help="rotor armature factor"
+    )
+    g.add_argument(
+        "--link-mass-scale",
+        type=_number(0.0, 0.9),
+        default=0.0,
+        metavar="S",
+        help="every link's mass and inertia times a random factor in 1 +- S (one per link, from --seed)",
+    )
+    g.add_argument(
+        "--com-offset",
+        type=_com_offset,
+        default=0.0,
+        metavar="M|X,Y,Z",
+        help="base CoM offset [m]: a magnitude (random direction from --seed) or x,y,z in the base frame",
+    )
+    g.add_argument(
+        "--contact-softness",
+        type=_number(0.0, MAX_CONTACT_TIMECONST_S, lo_open=True, unit="s"),
+        default=None,
+        metavar="T",
+        help="contact time constant (MuJoCo solref) [s], >= 2 physics steps (default: the model's 0.02 s)",
+    )
+    g.add_argument(
+        "--motor-strength",
+        type=_number(0.0, MAX_SCALE, lo_open=True),
+        default=1.0,
+        metavar="S",
+        help="actuator torque factor (before the effort limits)",
+    )
+
+
+def _plant_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(add_help=False)
+    _add_plant_options(p)
+    return p
+
+
 def _perturbation_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(add_help=False)
+    _add_plant_options(p)
     g = p.add_argument_group("perturbations (shared by every command that runs a robot)")
     g.add_argument(
         "--push-force",
@@ -156,6 +227,58 @@ def _output_parser(duration_s: float) -> argparse.ArgumentParser:
     return p
 
 
+def _check_contact_softness(args: argparse.Namespace) -> None:
+    dt = getattr(args, "dt", 0.002)
+    if args.contact_softness is not None and args.contact_softness < 2.0 * dt:
+        lo = 2.0 * dt
+        raise ValueError(f"--contact-softness must be >= 2 physics steps ({lo:g} s), got {args.contact_softness:g}")
+
+
+def plant_options_from_args(args: argparse.Namespace) -> dict:
+    """The plant-model options as :class:`robots.sim.Perturbations` fields (``link_mass_seed`` and a
+    ``--com-offset`` magnitude's direction come from ``args.seed``)."""
+    import zlib
+
+    import numpy as np
+
+    from robots.plant import random_direction
+
+    _check_contact_softness(args)
+    seed = int(getattr(args, "seed", 0))
+    com = args.com_offset
+    if not isinstance(com, tuple):
+        com = tuple(float(x) for x in com * random_direction(np.random.default_rng([seed, zlib.crc32(b"com_offset")])))
+    return {
+        "joint_damping": args.joint_damping,
+        "joint_friction": args.joint_friction,
+        "armature_scale": args.armature_scale,
+        "link_mass_scale": args.link_mass_scale,
+        "link_mass_seed": seed,
+        "com_offset_body": com if any(com) else (0.0, 0.0, 0.0),
+        "contact_timeconst_s": args.contact_softness,
+        "motor_strength": args.motor_strength,
+    }
+
+
+#: Plant options -> their :class:`hwbc.scenarios.Scenario` (and ``DomainRandCfg``) field, and the default
+#: that means "not given".
+_PLANT_FIELDS = {
+    "joint_damping": ("joint_damping", 0.0),
+    "joint_friction": ("joint_friction", 0.0),
+    "armature_scale": ("armature_scale", 1.0),
+    "link_mass_scale": ("link_mass_scale", 0.0),
+    "com_offset": ("com_offset_m", 0.0),
+    "contact_softness": ("contact_timeconst_s", None),
+    "motor_strength": ("motor_strength", 1.0),
+}
+
+
+def _given_plant_options(args: argparse.Namespace) -> dict:
+    """The plant options given on the command line, by their scenario field name."""
+    _check_contact_softness(args)
+    return {f: getattr(args, k) for k, (f, default) in _PLANT_FIELDS.items() if getattr(args, k) != default}
+
+
 def perturbations_from_args(args: argparse.Namespace):
     """:class:`robots.sim.Perturbations` from the shared command-line options."""
     from robots.sim import Perturbations, Push
@@ -170,6 +293,7 @@ def perturbations_from_args(args: argparse.Namespace):
         friction_scale=args.friction,
         latency_s=args.latency_ms * 1e-3,
         obs_noise=args.obs_noise,
+        **plant_options_from_args(args),
     )
 
 
@@ -316,6 +440,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
             env_cfg = EnvCfg.from_dict(_read_json(args.env_cfg))
         except (OSError, ValueError, TypeError, AttributeError) as e:
             raise ValueError(f"cannot use --env-cfg {args.env_cfg}: {e}") from e
+    plant = _given_plant_options(args)
+    if plant:
+        from dataclasses import replace
+
+        if isinstance(plant.get("com_offset_m"), tuple):
+            raise ValueError("hwbc train: --com-offset takes a magnitude (a random direction per episode), not x,y,z")
+        env_cfg = env_cfg or EnvCfg.for_robot(args.robot)
+        fixed = {k: (float(v), float(v)) for k, v in plant.items()}
+        env_cfg = replace(env_cfg, domain_rand=replace(env_cfg.domain_rand, **fixed))
     train_cfg = None
     if args.train_cfg is not None:
         from rl_residual import TrainCfg
@@ -384,6 +517,14 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from robots.io import check_output_dir
 
     scenarios = _chosen_scenarios(args.scenarios, args.scenario_file)  # inputs first, then the output folder
+    plant = _given_plant_options(args)
+    if plant:
+        from dataclasses import replace
+
+        from hwbc.scenarios import available_scenarios, get_scenario
+
+        names = available_scenarios() if scenarios == "all" else scenarios
+        scenarios = [replace(get_scenario(n), **plant) for n in names]
     check_output_dir(args.out, "--out folder", overwrite=args.overwrite, markers=OUTPUT_MARKERS)
     controllers = _pure_rl_row(args.robot, [c for c in args.controllers.split(",") if c], args)
     results = compare(
@@ -465,6 +606,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "train",
+        parents=[_plant_parser()],
         help="train a residual (hybrid) or pure-RL policy with rsl_rl PPO",
         formatter_class=_HelpFormatter,
     )
@@ -510,7 +652,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "compare",
-        help="compare controllers over scenarios x seeds (results.json, results.md, plots, video)",
+        parents=[_plant_parser()],
+        help="compare controllers over scenarios x seeds (results.json, results.md, plots, video); the "
+        "plant-model options replace every scenario's",
         formatter_class=_HelpFormatter,
     )
     p.add_argument("robot", help="robot name ({robots})")

@@ -35,6 +35,7 @@ import numpy as np
 import yaml
 
 from robots.dataclass_io import from_dict, to_dict
+from robots.plant import JointTable, joint_table, random_direction
 from robots.profiles import get_profile
 from robots.sim import Perturbations, Push
 
@@ -137,6 +138,7 @@ _SCALAR_FIELDS = (
     "motor_strength",
     "push_time_jitter_s",
     "push_direction_jitter_deg",
+    "link_mass_scale",
 )
 
 
@@ -168,6 +170,14 @@ class Scenario:
         friction_scale, latency_s, obs_noise, motor_strength: see :class:`robots.sim.Perturbations`.
         push_time_jitter_s: each push starts uniformly within +- this of ``t_s`` [s], per seed.
         push_direction_jitter_deg: each push direction is jittered uniformly within +- this [deg], per seed.
+        joint_damping, joint_friction: added to every joint [N m s/rad], [N m], or per joint as a
+            ``{joint regex: value}`` mapping (first full match wins; stored as a table), unknown to the
+            controller (see :class:`robots.sim.Perturbations`).
+        armature_scale: rotor armature factor, or a ``[low, high]`` range drawn uniformly per seed.
+        link_mass_scale: each link's mass and inertia times a factor in ``1 +- this``, drawn per seed.
+        com_offset_m: base CoM offset [m]: ``[x, y, z]`` in the base frame, or a magnitude in a random
+            direction drawn per seed.
+        contact_timeconst_s: contact time constant [s] (softer contacts: larger); ``None``: the model's.
         description: one line for the report.
         scaled_for: the robot this scenario was scaled for by :func:`scenarios_for` ("" if unscaled).
     """
@@ -184,11 +194,33 @@ class Scenario:
     motor_strength: float = 1.0
     push_time_jitter_s: float = 0.0
     push_direction_jitter_deg: float = 0.0
+    joint_damping: float | dict[str, float] | JointTable = ()
+    joint_friction: float | dict[str, float] | JointTable = ()
+    armature_scale: float | tuple[float, float] = 1.0
+    link_mass_scale: float = 0.0
+    com_offset_m: float | tuple[float, float, float] = 0.0
+    contact_timeconst_s: float | None = None
     description: str = ""
     scaled_for: str = ""
 
     def __post_init__(self) -> None:
         check_scenario_name(self.name)
+        for name in ("joint_damping", "joint_friction"):
+            try:
+                object.__setattr__(self, name, joint_table(getattr(self, name), name))
+            except ValueError as e:
+                raise ValueError(f"scenario {self.name!r}: {e}") from None
+        arm = self.armature_scale
+        arm = (float(arm), float(arm)) if isinstance(arm, int | float) else tuple(float(x) for x in arm)
+        if len(arm) != 2 or not all(math.isfinite(x) for x in arm) or not 0.0 <= arm[0] <= arm[1]:
+            raise ValueError(f"scenario {self.name!r}: armature_scale must be >= 0 or a [low, high] range, got {arm}")
+        object.__setattr__(self, "armature_scale", arm[0] if arm[0] == arm[1] else arm)
+        com = self.com_offset_m
+        if isinstance(com, int | float):
+            if not (math.isfinite(com) and com >= 0.0):
+                raise ValueError(f"scenario {self.name!r}: com_offset_m magnitude must be finite and >= 0, got {com}")
+        elif len(com) != 3 or not all(math.isfinite(x) for x in com):
+            raise ValueError(f"scenario {self.name!r}: com_offset_m must be a magnitude or [x, y, z], got {com}")
         numbers = {f: getattr(self, f) for f in _SCALAR_FIELDS}
         bad = [f"{k} = {v!r}" for k, v in numbers.items() if not math.isfinite(v)]
         if bad:
@@ -206,12 +238,17 @@ class Scenario:
             raise ValueError(f"scenario {self.name!r}: schedule and payload_com_body must be finite numbers")
         CommandSchedule(self.schedule)  # validates the segments
         # Perturbations validates friction, latency, noise and strength.
-        Perturbations(
-            friction_scale=self.friction_scale,
-            latency_s=self.latency_s,
-            obs_noise=self.obs_noise,
-            motor_strength=self.motor_strength,
-        )
+        try:
+            Perturbations(
+                friction_scale=self.friction_scale,
+                latency_s=self.latency_s,
+                obs_noise=self.obs_noise,
+                motor_strength=self.motor_strength,
+                link_mass_scale=self.link_mass_scale,
+                contact_timeconst_s=self.contact_timeconst_s,
+            )
+        except ValueError as e:
+            raise ValueError(f"scenario {self.name!r}: {e}") from None
 
     # ------------------------------------------------------------------ per robot
     def scaled(self, robot_name: str) -> Scenario:
@@ -245,6 +282,14 @@ class Scenario:
             f = robot_mass_kg * p.delta_v_mps / p.duration_s  # [N]
             force = (float(f * np.cos(ang)), float(f * np.sin(ang)), 0.0)
             pushes.append(Push(max(0.0, float(t)), p.duration_s, force))
+        # The plant-model draws have their own generator: the pushes of a seed stay what they were.
+        plant_rng = np.random.default_rng([int(seed), zlib.crc32(self.name.encode()), zlib.crc32(b"plant")])
+        arm = self.armature_scale
+        armature = float(plant_rng.uniform(*arm)) if isinstance(arm, tuple) else float(arm)
+        link_mass_seed = int(plant_rng.integers(2**31)) if self.link_mass_scale > 0.0 else 0
+        com = self.com_offset_m
+        if isinstance(com, int | float):
+            com = tuple(float(x) for x in com * random_direction(plant_rng)) if com > 0.0 else (0.0, 0.0, 0.0)
         return Perturbations(
             pushes=tuple(pushes),
             payload_kg=self.payload_mass_fraction * robot_mass_kg,
@@ -253,6 +298,13 @@ class Scenario:
             latency_s=self.latency_s,
             obs_noise=self.obs_noise,
             motor_strength=self.motor_strength,
+            joint_damping=self.joint_damping,
+            joint_friction=self.joint_friction,
+            armature_scale=armature,
+            link_mass_scale=self.link_mass_scale,
+            link_mass_seed=link_mass_seed,
+            com_offset_body=com,
+            contact_timeconst_s=self.contact_timeconst_s,
         )
 
     def with_duration(self, duration_s: float) -> Scenario:
@@ -324,6 +376,26 @@ SCENARIOS: dict[str, Scenario] = {
             push_time_jitter_s=0.3,
             push_direction_jitter_deg=15.0,
             description="10 % payload, friction x0.6, 10 ms latency, half noise, 90 % motor strength, two pushes",
+        ),
+        # Real joints are not the URDF's frictionless ones: independent MuJoCo models of the Go2 and G1
+        # put 1-2 N m s/rad of damping and 0.2-0.3 N m of friction loss on every joint.
+        Scenario(
+            "joint_friction",
+            10.0,
+            _WALK,
+            joint_damping=2.0,
+            joint_friction=0.3,
+            description="walking with joint damping 2 N m s/rad and friction loss 0.3 N m, unknown to the controller",
+        ),
+        Scenario(
+            "model_mismatch",
+            10.0,
+            _WALK,
+            link_mass_scale=0.15,
+            com_offset_m=0.02,
+            armature_scale=(0.5, 2.0),
+            contact_timeconst_s=0.04,
+            description="walking; link masses +-15 %, base CoM 2 cm off, armature x0.5-2 (per seed), softer contacts",
         ),
     )
 }

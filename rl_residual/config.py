@@ -191,6 +191,16 @@ class DomainRandCfg:
         push_interval_s: time between pushes [s]. push_duration_s: push length [s].
         push_delta_v: base velocity change a push would cause on the whole robot [m/s] (force =
             total mass * delta_v / duration, horizontal, random direction in the heading frame).
+        joint_damping: viscous damping added to every joint [N m s/rad]; ``None``: none.
+        joint_friction: dry friction (MuJoCo frictionloss) added to every joint [N m]; ``None``: none.
+        armature_scale: rotor armature factor; ``None``: nominal.
+        link_mass_scale: every link's mass and inertia times a factor in ``1 +- s`` per link, ``s`` drawn
+            from this range (the per-link factors from a drawn seed); ``None``: nominal.
+        com_offset_m: magnitude of the base CoM offset [m], random direction; ``None``: none.
+        contact_timeconst_s: contact time constant (MuJoCo solref) [s]; ``None``: the model's.
+
+    The plant-model ranges default to ``None`` and are drawn only when set (after every other draw), so
+    configs without them draw exactly the same episodes as before they existed.
     """
 
     friction: tuple[float, float] | None = (0.3, 1.25)
@@ -205,6 +215,12 @@ class DomainRandCfg:
     push_duration_s: tuple[float, float] = (0.05, 0.2)
     push_delta_v: tuple[float, float] = (0.0, 0.8)
     pushes: bool = True
+    joint_damping: tuple[float, float] | None = None
+    joint_friction: tuple[float, float] | None = None
+    armature_scale: tuple[float, float] | None = None
+    link_mass_scale: tuple[float, float] | None = None
+    com_offset_m: tuple[float, float] | None = None
+    contact_timeconst_s: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if self.friction is not None:
@@ -218,6 +234,16 @@ class DomainRandCfg:
         _check_range("push_interval_s", self.push_interval_s, lo=1e-3)
         _check_range("push_duration_s", self.push_duration_s, lo=1e-3)
         _check_range("push_delta_v", self.push_delta_v, lo=0.0)
+        for name, lo, hi in (
+            ("joint_damping", 0.0, math.inf),
+            ("joint_friction", 0.0, math.inf),
+            ("armature_scale", 0.0, math.inf),
+            ("link_mass_scale", 0.0, 0.99),
+            ("com_offset_m", 0.0, math.inf),
+            ("contact_timeconst_s", 1e-3, math.inf),
+        ):
+            if getattr(self, name) is not None:
+                _check_range(name, getattr(self, name), lo=lo, hi=hi)
         if len(self.payload_com_m) != 3 or min(self.payload_com_m) < 0.0:
             raise ValueError(f"payload_com_m must be three non-negative half-widths, got {self.payload_com_m}")
 

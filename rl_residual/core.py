@@ -35,7 +35,7 @@ from rl_residual.observations import (
 from rl_residual.rewards import RewardContext, compute_reward
 from robots import JointCommand, Robot
 from robots.dataclass_io import from_dict
-from robots.plant import Perturbations, Plant, Push
+from robots.plant import Perturbations, Plant, Push, random_direction
 from robots.profiles import get_profile
 from robots.sim import Controller, RobotState, add_observation_noise, fallback_command, observe_state
 
@@ -332,16 +332,33 @@ class ResidualEnvCore:
                 t += duration + u(*dr.push_interval_s)
         # The draws below come after the pushes' (the order fixes what a seed gives).
         motor_strength, kp_scale, kd_scale = u(*dr.motor_strength), u(*dr.kp_scale), u(*dr.kd_scale)
+        obs_noise = float(u(*dr.obs_noise))
+        plant = {}  # the plant-model ranges, drawn last and only when set (unset configs: the same stream)
+        if dr.joint_damping is not None:
+            plant["joint_damping"] = float(u(*dr.joint_damping))
+        if dr.joint_friction is not None:
+            plant["joint_friction"] = float(u(*dr.joint_friction))
+        if dr.armature_scale is not None:
+            plant["armature_scale"] = float(u(*dr.armature_scale))
+        if dr.link_mass_scale is not None:
+            plant["link_mass_scale"] = float(u(*dr.link_mass_scale))
+            plant["link_mass_seed"] = int(rng.integers(2**31))
+        if dr.com_offset_m is not None:
+            offset = u(*dr.com_offset_m) * random_direction(rng)
+            plant["com_offset_body"] = tuple(float(c) for c in offset)
+        if dr.contact_timeconst_s is not None:
+            plant["contact_timeconst_s"] = float(u(*dr.contact_timeconst_s))
         perturbations = Perturbations(
             pushes=tuple(pushes),
             payload_kg=float(payload),
             payload_com_body=tuple(float(c) for c in com),
             friction_scale=float(friction) / self.robot.config.friction,
             latency_s=float(latency_s),
-            obs_noise=float(u(*dr.obs_noise)),
+            obs_noise=obs_noise,
             motor_strength=float(motor_strength),
             kp_scale=float(kp_scale),
             kd_scale=float(kd_scale),
+            **plant,
         )
         return EpisodeParams(command=command, perturbations=perturbations)
 

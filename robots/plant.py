@@ -12,9 +12,11 @@ physics, at physics rate:
 4. pushes act on the base as forces in the heading frame;
 5. ``mj_step``; then :meth:`Plant.diverged` and :meth:`Plant.fallen` say whether the run is over.
 
-Payload and friction are written into the plant's own copy of the robot's MjModel (the robot's model
-stays nominal); :meth:`Plant.reset` restores the nominal values before applying new perturbations, so
-one plant serves many randomised episodes without rebuilding or accumulating.
+Payload, friction and the plant-model errors (joint damping and friction loss, rotor armature, link
+masses, base CoM, contact softness: what makes the real robot differ from the controller's model) are
+written into the plant's own copy of the robot's MjModel (the robot's model stays nominal);
+:meth:`Plant.reset` restores the nominal values before applying new perturbations, so one plant serves
+many randomised episodes without rebuilding or accumulating.
 
 This module also holds what the true state of a plant looks like (:class:`RobotState`,
 :func:`observe_state`); :mod:`robots.sim` re-exports all of it.
@@ -24,7 +26,10 @@ from __future__ import annotations
 
 import copy
 import math
+import re
+import zlib
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 
 import mujoco
@@ -41,8 +46,52 @@ __all__ = [
     "RobotState",
     "base_yaw",
     "contact_point_of_geom",
+    "joint_table",
     "observe_state",
+    "random_direction",
 ]
+
+#: A per-joint value as a table: ``((joint-name regex, value), ...)``, first full match wins, joints that
+#: match nothing get 0 (the ``RobotConfig`` gain-table convention).
+JointTable = tuple[tuple[str, float], ...]
+
+
+def joint_table(value: float | Mapping[str, float] | JointTable, name: str = "value") -> JointTable:
+    """``value`` as a :data:`JointTable`: a number applies to every joint (0 gives the empty table), a
+    ``{regex: value}`` mapping or a table is kept in order.
+
+    Raises:
+        ValueError: a value that is not a finite number >= 0, or a regex that does not compile.
+    """
+    if isinstance(value, int | float) and not isinstance(value, bool):
+        table: JointTable = () if value == 0.0 else ((".*", float(value)),)
+    elif isinstance(value, Mapping):
+        table = tuple((str(k), v) for k, v in value.items())
+    else:
+        table = tuple((str(k), v) for k, v in value)
+    out = []
+    for pattern, v in table:
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or v < 0.0:
+            raise ValueError(f"{name}: {pattern!r}: must be a finite number >= 0, got {v!r}")
+        try:
+            re.compile(pattern)
+        except re.error as e:
+            raise ValueError(f"{name}: {pattern!r} is not a regular expression ({e})") from None
+        out.append((pattern, float(v)))
+    return tuple(out)
+
+
+def random_direction(rng: np.random.Generator) -> np.ndarray:
+    """(3,) unit vector, uniform on the sphere (a normalised Gaussian draw)."""
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def link_mass_factors(n_links: int, scale: float, seed: int) -> np.ndarray:
+    """(n_links,) factors on the links' masses and inertias, uniform in ``[1 - scale, 1 + scale]``, drawn
+    from a generator seeded by ``(seed, crc32("link_mass_scale"))`` (the same draw for the same seed)."""
+    rng = np.random.default_rng([int(seed), zlib.crc32(b"link_mass_scale")])
+    return 1.0 + scale * rng.uniform(-1.0, 1.0, n_links)
 
 
 @dataclass(frozen=True)
@@ -87,6 +136,17 @@ class Perturbations:
             the plant.
         motor_strength: multiplies every actuator torque before clipping.
         kp_scale, kd_scale: multiply the commanded PD gains (actuator-gain error).
+        joint_damping: viscous damping added to the joints' own [N m s/rad] (MuJoCo ``dof_damping``), a
+            :data:`JointTable` (``joint_table(2.0)``: every joint).
+        joint_friction: dry friction added to the joints' own [N m] (MuJoCo ``dof_frictionloss``), a
+            :data:`JointTable`.
+        armature_scale: multiplies every joint's rotor armature (the controllers keep the nominal one).
+        link_mass_scale: every body's mass and inertia (CoM unchanged) times a factor uniform in
+            ``1 +- link_mass_scale``, one per body, drawn by :func:`link_mass_factors` from
+            ``link_mass_seed``.
+        com_offset_body: (3,) shift of the base body's CoM, base frame [m] (before the payload is added).
+        contact_timeconst_s: time constant of every contact (MuJoCo geom ``solref[0]``) [s]; ``None``
+            keeps the model's (0.02 s). MuJoCo clamps it to at least 2 physics steps.
     """
 
     pushes: tuple[Push, ...] = ()
@@ -98,8 +158,17 @@ class Perturbations:
     motor_strength: float = 1.0
     kp_scale: float = 1.0
     kd_scale: float = 1.0
+    joint_damping: JointTable = ()
+    joint_friction: JointTable = ()
+    armature_scale: float = 1.0
+    link_mass_scale: float = 0.0
+    link_mass_seed: int = 0
+    com_offset_body: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    contact_timeconst_s: float | None = None
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "joint_damping", joint_table(self.joint_damping, "joint_damping"))
+        object.__setattr__(self, "joint_friction", joint_table(self.joint_friction, "joint_friction"))
         scalars = (
             self.payload_kg,
             self.friction_scale,
@@ -108,6 +177,9 @@ class Perturbations:
             self.motor_strength,
             self.kp_scale,
             self.kd_scale,
+            self.armature_scale,
+            self.link_mass_scale,
+            0.0 if self.contact_timeconst_s is None else self.contact_timeconst_s,
         )
         if not all(math.isfinite(x) for x in scalars):
             raise ValueError(f"perturbations must be finite numbers, got {self}")
@@ -119,6 +191,14 @@ class Perturbations:
             raise ValueError("latency and observation noise must be >= 0")
         if self.motor_strength <= 0.0 or self.kp_scale < 0.0 or self.kd_scale < 0.0:
             raise ValueError("motor strength must be > 0 and gain scales >= 0")
+        if self.armature_scale < 0.0:
+            raise ValueError(f"armature scale must be >= 0, got {self.armature_scale}")
+        if not 0.0 <= self.link_mass_scale < 1.0:
+            raise ValueError(f"link mass scale must be in [0, 1) (factors 1 +- scale), got {self.link_mass_scale}")
+        if len(self.com_offset_body) != 3 or not all(math.isfinite(x) for x in self.com_offset_body):
+            raise ValueError(f"com_offset_body must be three finite numbers [m], got {self.com_offset_body}")
+        if self.contact_timeconst_s is not None and not self.contact_timeconst_s > 0.0:
+            raise ValueError(f"contact time constant must be > 0 s, got {self.contact_timeconst_s}")
 
     def to_dict(self) -> dict:
         """Plain-JSON form (every field, pushes as ``{start_s, duration_s, force}``)."""
@@ -280,6 +360,19 @@ def _yaw_of(quat_wxyz: np.ndarray) -> float:
     return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
+#: The MjModel fields :meth:`Plant.reset` restores from the robot's model before perturbing them.
+_PERTURBED_FIELDS = (
+    "body_mass",
+    "body_inertia",
+    "body_ipos",
+    "geom_friction",
+    "geom_solref",
+    "dof_damping",
+    "dof_frictionloss",
+    "dof_armature",
+)
+
+
 class Plant:
     """One robot's physics (its own MjModel copy and MjData) under one :class:`Perturbations`.
 
@@ -343,16 +436,29 @@ class Plant:
         mujoco.mj_forward(m, d)
 
     def _apply_to_model(self, pert: Perturbations) -> None:
-        """Payload and friction on the nominal model (the fields are first restored from the robot's).
+        """The perturbations on the nominal model (every field they touch is first restored from the
+        robot's): link masses, base CoM offset, payload, friction, joint damping and friction loss,
+        armature, contact time constant.
 
-        Only ``body_mass``, ``body_ipos`` and ``geom_friction`` change: MuJoCo's compile-time derived
+        Only ``body_mass``, ``body_inertia``, ``body_ipos``, ``geom_friction``, ``geom_solref``,
+        ``dof_damping``, ``dof_frictionloss`` and ``dof_armature`` change: MuJoCo's compile-time derived
         constants (``body_subtreemass``, the constraint solver's ``*_invweight0``) stay the nominal
         model's, as they always have here (``mj_setConst`` would recompute them and change the runs).
+
+        Raises:
+            ValueError: the payload would make the base mass non-positive; a joint-table regex that
+                matches no joint.
         """
         m, nominal, b = self.model, self.robot.mj_model, self._base
-        m.body_mass[b] = nominal.body_mass[b]
-        m.body_ipos[b] = nominal.body_ipos[b]
-        m.geom_friction[:] = nominal.geom_friction
+        for name in _PERTURBED_FIELDS:
+            getattr(m, name)[:] = getattr(nominal, name)
+        if pert.link_mass_scale != 0.0:
+            # Every body but the world; a massless body stays massless.
+            f = link_mass_factors(m.nbody - 1, pert.link_mass_scale, pert.link_mass_seed)
+            m.body_mass[1:] *= f
+            m.body_inertia[1:] *= f[:, None]
+        if any(pert.com_offset_body):
+            m.body_ipos[b] += np.asarray(pert.com_offset_body, float)
         if pert.payload_kg != 0.0:
             m0 = m.body_mass[b]
             new_mass = m0 + pert.payload_kg
@@ -364,6 +470,29 @@ class Plant:
             m.body_mass[b] = new_mass
         if pert.friction_scale != 1.0:
             m.geom_friction[:, 0] *= pert.friction_scale
+        for table, field_name in ((pert.joint_damping, "dof_damping"), (pert.joint_friction, "dof_frictionloss")):
+            if table:
+                getattr(m, field_name)[self._qvel_idx] += self._per_joint(table, field_name)
+        if pert.armature_scale != 1.0:
+            m.dof_armature[self._qvel_idx] *= pert.armature_scale
+        if pert.contact_timeconst_s is not None:
+            m.geom_solref[:, 0] = pert.contact_timeconst_s
+
+    def _per_joint(self, table: JointTable, what: str) -> np.ndarray:
+        """(nj,) values of ``table`` per joint (Pinocchio order); a regex matching no joint is an error."""
+        names = self.robot.joint_names
+        out = np.zeros(len(names))
+        used = set()
+        for j, name in enumerate(names):
+            for k, (pattern, value) in enumerate(table):
+                if re.fullmatch(pattern, name):
+                    out[j] = value
+                    used.add(k)
+                    break
+        unused = [table[k][0] for k in range(len(table)) if k not in used]
+        if unused:
+            raise ValueError(f"{what}: {unused} match no joint of {self.robot.config.name} ({', '.join(names)})")
+        return out
 
     # ------------------------------------------------------------------ observation
     def observe(self, command: np.ndarray) -> RobotState:

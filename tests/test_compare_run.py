@@ -42,6 +42,8 @@ def test_suite_has_the_issue_scenarios():
         "latency",
         "sensor_noise",
         "combined",
+        "joint_friction",
+        "model_mismatch",
     ]
     with pytest.raises(ValueError, match="available scenarios: nominal, push"):
         get_scenario("lava")
