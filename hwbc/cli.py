@@ -336,8 +336,9 @@ def _check_outputs(args: argparse.Namespace) -> None:
             raise ValueError("--json and --video name the same file")
 
 
-def _run_and_finish(spec, args: argparse.Namespace) -> int:
-    """Run the episode; the video is rendered to a temporary name and moved into place when complete."""
+def _run_and_finish(spec, args: argparse.Namespace, extra: dict | None = None) -> int:
+    """Run the episode; the video is rendered to a temporary name and moved into place when complete.
+    ``extra`` is added to the result file."""
     from hwbc.runner import run_episode
     from robots.io import atomic_write_json
 
@@ -354,6 +355,7 @@ def _run_and_finish(spec, args: argparse.Namespace) -> int:
     finally:
         if video_tmp is not None and video_tmp.exists():
             video_tmp.unlink()
+    result.update(extra or {})
     _print_result(result)
     if args.json:
         atomic_write_json(args.json, {k: v for k, v in result.items() if not k.startswith("_")}, indent=2)
@@ -392,6 +394,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
         options["policy"] = args.policy
     if getattr(args, "policy_spec", None):
         options["spec"] = args.policy_spec
+    extra = {}
+    if args.friction_model is not None:
+        if args.controller != "classical":
+            raise ValueError(f"--friction-model is for the classical controller, not {args.controller!r}")
+        options["friction_model"] = read_friction_model(args.friction_model)
+        extra["friction_compensation"] = options["friction_model"].to_dict()
     spec = EpisodeSpec(
         robot=args.robot,
         controller=args.controller,
@@ -402,7 +410,20 @@ def _cmd_run(args: argparse.Namespace) -> int:
         controller_options=options,
         dt=args.dt,
     )
-    return _run_and_finish(spec, args)
+    return _run_and_finish(spec, args, extra)
+
+
+def read_friction_model(path: Path):
+    """A ``wbc.classical.JointFrictionModel`` from JSON: its fields (``damping``, ``coulomb``, ``eps``), or
+    an ``hwbc identify`` result (the model under ``friction_model``)."""
+    from robots.dataclass_io import from_dict
+    from wbc.classical import JointFrictionModel
+
+    try:
+        data = _read_json(path)
+        return from_dict(JointFrictionModel, data.get("friction_model", data), where=str(path))
+    except (OSError, ValueError, TypeError, AttributeError) as e:
+        raise ValueError(f"cannot use --friction-model {path}: {e}") from e
 
 
 def _read_json(path: Path) -> dict:
@@ -551,6 +572,30 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from hwbc.identify import ChirpCfg, identify_joint_friction
+    from robots.io import atomic_write_json, check_output_file
+    from robots.sim import Perturbations
+
+    if args.json:
+        check_output_file(args.json, "--json file", overwrite=args.overwrite)
+    pert = Perturbations(**{k: v for k, v in plant_options_from_args(args).items() if k != "motor_strength"})
+    result = identify_joint_friction(args.robot, pert, ChirpCfg(duration_s=args.duration), dt=args.dt)
+    print(
+        f"{result['robot']}: {result['samples']} samples; per joint: damping [N m s/rad], friction [N m], "
+        "armature [kg m^2] (+- standard error)"
+    )
+    for j in result["joints"]:
+        print(
+            f"  {j['name']:28s} {j['damping']:8.4f} +- {j['damping_se']:.4f}  {j['coulomb']:8.4f} +- "
+            f"{j['coulomb_se']:.4f}  {j['armature']:8.5f} +- {j['armature_se']:.5f}"
+        )
+    if args.json:
+        atomic_write_json(args.json, result, indent=2)
+        print(f"wrote {args.json} (use it: hwbc run {args.robot} --friction-model {args.json})")
+    return 0
+
+
 def _cmd_export(args: argparse.Namespace) -> int:
     from rl_residual import export_checkpoint
 
@@ -602,6 +647,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="policy (.onnx / TorchScript .pt / checkpoint) for hybrid, pure_rl or external; default: the shipped one",
     )
     p.add_argument("--policy-spec", default=None, help="external-policy YAML (default for g1: unitree_g1)")
+    p.add_argument(
+        "--friction-model",
+        type=Path,
+        default=None,
+        metavar="JSON",
+        help="classical: compensate this joint friction model (D qd + F tanh(qd/eps); an `hwbc identify` result "
+        'or {"damping": D, "coulomb": F})',
+    )
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(
@@ -706,6 +759,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--dt", type=_DT, default=0.002, metavar="S", help="physics timestep [s]; must divide every controller's period"
     )
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser(
+        "identify",
+        parents=[_plant_parser()],
+        help="fit joint damping, friction and armature from a chirp on the robot in the air (the plant-model "
+        "options give the robot to identify)",
+        formatter_class=_HelpFormatter,
+    )
+    p.add_argument("robot", help="robot name ({robots})")
+    p.add_argument("--json", type=Path, metavar="OUT.json", help="write the fit (hwbc run --friction-model reads it)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
+    p.add_argument("--duration", type=_number(0.5, 600.0, unit="s"), default=4.0, metavar="S", help="chirp length [s]")
+    p.add_argument("--seed", type=_number(0, MAX_SEED, integer=True), default=0, help="seed of the random plant draws")
+    p.add_argument("--dt", type=_DT, default=0.002, metavar="S", help="physics timestep [s]")
+    p.set_defaults(func=_cmd_identify)
 
     p = sub.add_parser("export", help="export a training checkpoint's actor to ONNX and TorchScript")
     p.add_argument("checkpoint", type=Path, help="model_<it>.pt written by `hwbc train`")

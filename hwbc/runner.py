@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,10 +34,14 @@ def _stand(robot: Robot, **_: object):
     return StandController(robot)
 
 
-def _classical(robot: Robot, gait: str | None = None, **_: object):
-    from wbc import ClassicalController
+def _classical(robot: Robot, gait: str | None = None, friction_model: object | None = None, **_: object):
+    """``friction_model``: a ``wbc.classical.JointFrictionModel`` the controller compensates (feed-forward)."""
+    from wbc import ClassicalController, default_classical_config
 
-    return ClassicalController(robot, gait=gait)
+    if friction_model is None:
+        return ClassicalController(robot, gait=gait)
+    config = replace(default_classical_config(robot, gait), friction_compensation=friction_model)
+    return ClassicalController(robot, config=config)
 
 
 def _classical_rl_rate(robot: Robot, **_: object):

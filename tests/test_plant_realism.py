@@ -272,3 +272,79 @@ def test_cli_plant_options_reach_the_result_file(tmp_path, capsys):
         assert main(["stand", "go2", "--duration", "0.05", *bad]) == 2, bad
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and "Traceback" not in err, err
+
+
+# ---------------------------------------------------------------------------------------------- compensation
+def test_friction_feedforward_adds_exactly_the_model_and_nothing_by_default(go2):
+    from robots.plant import observe_state
+    from wbc import ClassicalController, default_classical_config
+    from wbc.classical import JointFrictionModel, friction_feedforward
+
+    plant = Plant(go2)
+    state = observe_state(go2, plant.model, plant.data, np.array([0.5, 0.0, 0.0]))
+    state.qd_joints = np.random.default_rng(2).uniform(-2.0, 2.0, go2.nj)  # a moving robot
+    model = JointFrictionModel(damping={".*calf.*": 1.5, ".*": 2.0}, coulomb=0.3, eps=0.05)
+    assert JointFrictionModel().damping == () and default_classical_config(go2).friction_compensation == (
+        JointFrictionModel()
+    )
+    plain = ClassicalController(go2)
+    compensated = ClassicalController(go2, config=replace(default_classical_config(go2), friction_compensation=model))
+    cmds = []
+    for ctrl in (plain, compensated):
+        ctrl.reset(state)
+        cmds.append(ctrl.compute(state, 0.0))
+    a, b = cmds
+    np.testing.assert_allclose(b.qd_des, a.qd_des, rtol=0, atol=1e-9)
+    calf = np.array(["calf" in n for n in go2.joint_names])
+    expected = np.where(calf, 1.5, 2.0) * a.qd_des + 0.3 * np.tanh(a.qd_des / 0.05)
+    np.testing.assert_allclose(b.tau_ff - a.tau_ff, expected, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(
+        friction_feedforward(a.qd_des, np.full(go2.nj, 2.0), np.zeros(go2.nj), 0.05, np.full(go2.nj, 0.1)),
+        np.clip(2.0 * a.qd_des, -0.1, 0.1),
+    )
+
+
+def test_friction_compensation_keeps_the_damped_trot_up(go2):
+    # Joint damping 2 N m s/rad and friction loss 0.3 N m topple the classical trot at ~3 s (vx 0.5); with
+    # the friction model as feed-forward it walks on.
+    from robots.sim import Simulator, constant_command
+    from wbc import ClassicalController, default_classical_config
+    from wbc.classical import JointFrictionModel
+
+    pert = Perturbations(joint_damping=2.0, joint_friction=0.3)
+    config = replace(default_classical_config(go2), friction_compensation=JointFrictionModel(2.0, 0.3))
+    runs = {}
+    for name, ctrl in (("plain", ClassicalController(go2)), ("compensated", ClassicalController(go2, config=config))):
+        sim = Simulator(go2, ctrl, pert, constant_command(0.5), seed=0)
+        log = sim.run(3.5)
+        runs[name] = (sim.fell, log.p_base_world[-1, 0])
+    assert runs["plain"][0] and not runs["compensated"][0]
+    assert runs["compensated"][1] > 1.0  # it walked (0.5 m/s for 3.5 s)
+
+
+def test_identify_recovers_known_joint_friction_and_armature(tmp_path, capsys):
+    from hwbc.cli import read_friction_model
+    from hwbc.identify import identify_joint_friction
+
+    true_damping = {".*calf.*": 1.5, ".*": 2.0}
+    pert = Perturbations(joint_damping=true_damping, joint_friction=0.3, armature_scale=1.5)
+    result = identify_joint_friction("go2", pert)
+    go2 = load_robot("go2")
+    for j, a0 in zip(result["joints"], go2.model.armature[6:], strict=True):
+        d = 1.5 if "calf" in j["name"] else 2.0
+        assert abs(j["damping"] - d) < 0.1 * d and abs(j["coulomb"] - 0.3) < 0.03, j
+        assert abs(j["armature"] - 1.5 * a0) < 0.1 * 1.5 * a0, j
+        assert j["damping_se"] < 0.05 and j["n_fit"] > 1000
+    # The nominal robot has nothing to find.
+    nominal = identify_joint_friction("go2", cfg=None)
+    assert max(abs(j["damping"]) + abs(j["coulomb"]) for j in nominal["joints"]) < 1e-3
+    # The file `hwbc identify --json` writes is what `hwbc run --friction-model` reads.
+    out = tmp_path / "fit.json"
+    assert main(["identify", "go2", "--joint-friction", "0.3", "--duration", "2", "--json", str(out)]) == 0
+    model = read_friction_model(out)
+    damping, coulomb = model.per_joint(go2)
+    np.testing.assert_allclose(coulomb, 0.3, atol=0.03)
+    np.testing.assert_allclose(damping, 0.0, atol=0.05)
+    capsys.readouterr()
+    assert main(["identify", "go2", "--json", str(out)]) == 2  # no silent overwrite
+    assert main(["run", "go2", "--controller", "stand", "--friction-model", str(out)]) == 2  # classical only

@@ -33,14 +33,60 @@ from mpc import (
     srb_state,
 )
 from robots import JointCommand, Robot
-from robots.dataclass_io import from_dict
+from robots.dataclass_io import from_dict, to_dict
+from robots.plant import joint_table
 from robots.profiles import get_profile
 from robots.rotations import rot_z
 from robots.sim import RobotState
 from wbc.stand import gravity_compensation
 from wbc.whole_body import WBCConfig, WBCReference, WholeBodyController
 
-__all__ = ["ClassicalConfig", "ClassicalController", "default_classical_config"]
+__all__ = ["ClassicalConfig", "ClassicalController", "JointFrictionModel", "default_classical_config"]
+
+
+@dataclass(frozen=True)
+class JointFrictionModel:
+    """Joint friction the classical controller compensates: ``tau_f(qd) = D qd + F tanh(qd / eps)``
+    per joint, added to the WBC torques (the rigid-body model the WBC solves has no joint friction).
+
+    Attributes:
+        damping: viscous coefficient D per joint [N m s/rad], a ``((joint regex, D), ...)`` table or a
+            ``{regex: D}`` mapping (first full match wins; unmatched joints 0), or one number for all.
+        coulomb: dry friction F per joint [N m], same forms.
+        eps: velocity scale of the smooth sign [rad/s] (``tanh(qd / eps)``: no chattering at rest).
+
+    The defaults (empty tables) compensate nothing and leave the command unchanged.
+    """
+
+    damping: float | dict[str, float] | tuple[tuple[str, float], ...] = ()
+    coulomb: float | dict[str, float] | tuple[tuple[str, float], ...] = ()
+    eps: float = 0.05
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "damping", joint_table(self.damping, "friction model damping"))
+        object.__setattr__(self, "coulomb", joint_table(self.coulomb, "friction model coulomb"))
+        if not (np.isfinite(self.eps) and self.eps > 0.0):
+            raise ValueError(f"friction model eps must be a positive number [rad/s], got {self.eps}")
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form (what ``hwbc run --friction-model`` reads)."""
+        return to_dict(self)
+
+    def per_joint(self, robot: Robot) -> tuple[np.ndarray, np.ndarray]:
+        """(D, F), each (nj,) in joint order."""
+        gain = robot.config.gain_for
+        return (
+            np.array([gain(self.damping, j, default=0.0) for j in robot.joint_names]),
+            np.array([gain(self.coulomb, j, default=0.0) for j in robot.joint_names]),
+        )
+
+
+def friction_feedforward(
+    qd: np.ndarray, damping: np.ndarray, coulomb: np.ndarray, eps: float, tau_max: np.ndarray
+) -> np.ndarray:
+    """(nj,) torque [N m] that cancels the joint friction ``D qd + F sign(qd)`` at joint velocity ``qd``
+    (nj,) [rad/s], with ``tanh(qd / eps)`` for the sign, clipped to the effort limits ``tau_max``."""
+    return np.clip(damping * qd + coulomb * np.tanh(qd / eps), -tau_max, tau_max)
 
 
 @dataclass(frozen=True)
@@ -80,6 +126,8 @@ class ClassicalConfig:
             previous period before they correct them with the measurement (a steady-state Kalman
             filter on ``v_dot = a``): the estimate follows the commanded motion without the lag of a
             plain low-pass, so the cutoff can be much lower.
+        friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
+            ``qd_des``); the default compensates nothing.
         mpc, wbc, footstep, swing: component configs.
     """
 
@@ -107,6 +155,7 @@ class ClassicalConfig:
     velocity_filter_hz: float | None = None
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
+    friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     mpc: MPCConfig = field(default_factory=MPCConfig)
     wbc: WBCConfig = field(default_factory=WBCConfig)
     footstep: FootstepConfig = field(default_factory=FootstepConfig)
@@ -221,6 +270,8 @@ class ClassicalController:
         for sl, hz in ((slice(0, 6), cfg.base_velocity_filter_hz), (slice(6, None), cfg.velocity_filter_hz)):
             if hz is not None:
                 self._v_alpha[sl] = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
+        fc = cfg.friction_compensation
+        self._friction = (*fc.per_joint(robot), fc.eps) if fc.damping or fc.coulomb else None
         self.reset_counters()
 
     # ------------------------------------------------------------------ protocol
@@ -445,9 +496,17 @@ class ClassicalController:
             self.wbc_failures += 1
         self._a_wbc = sol.a
         kp, kd = self._gains(contact)
-        out = JointCommand(sol.q_des, sol.qd_des, sol.tau, kp, kd)
+        out = JointCommand(sol.q_des, sol.qd_des, self._with_friction_feedforward(sol.tau, sol.qd_des), kp, kd)
         self._last_cmd = out
         return out
+
+    def _with_friction_feedforward(self, tau: np.ndarray, qd_des: np.ndarray) -> np.ndarray:
+        """The WBC torques plus the friction model's at the commanded velocity (unchanged without one)."""
+        if self._friction is None:
+            return tau
+        damping, coulomb, eps = self._friction
+        tau_max = self.robot.limits.tau_max
+        return np.clip(tau + friction_feedforward(qd_des, damping, coulomb, eps, tau_max), -tau_max, tau_max)
 
     def _solve_mpc(self, x0, cmd, yaw, tg, contact, footholds, p_contact_now, xy_error) -> None:
         robot, cfg = self.robot, self.config
