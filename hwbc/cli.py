@@ -161,6 +161,29 @@ def _add_plant_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_plant_mjcf(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--plant-mjcf",
+        type=Path,
+        default=None,
+        metavar="MJCF",
+        help="run the plant on this MuJoCo model of the robot (sim2sim; the controller keeps its own model): "
+        "joints, actuators, feet and floor mapped by name (optional name map MJCF-stem.hwbc.yaml beside it), "
+        "its actuators replaced by torque motors (README)",
+    )
+
+
+def _plant_mjcf(args: argparse.Namespace) -> str | None:
+    """``--plant-mjcf`` checked (mapped to the robot) before anything runs; None when not given."""
+    if args.plant_mjcf is None:
+        return None
+    from hwbc.runner import plant_model_of
+    from robots import load_robot
+
+    plant_model_of(load_robot(args.robot, dt=args.dt), args.plant_mjcf)
+    return str(args.plant_mjcf)
+
+
 def _plant_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(add_help=False)
     _add_plant_options(p)
@@ -375,6 +398,7 @@ def _cmd_stand(args: argparse.Namespace) -> int:
         perturbations=perturbations_from_args(args),
         seed=args.seed,
         dt=args.dt,
+        plant_mjcf=_plant_mjcf(args),
     )
     return _run_and_finish(spec, args)
 
@@ -409,6 +433,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         seed=args.seed,
         controller_options=options,
         dt=args.dt,
+        plant_mjcf=_plant_mjcf(args),
     )
     return _run_and_finish(spec, args, extra)
 
@@ -565,6 +590,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         dt=args.dt,
         overwrite=args.overwrite,
+        plant_mjcf=args.plant_mjcf,
     )
     print((Path(args.out) / "results.md").read_text())
     for f in results["files"]:
@@ -627,6 +653,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=_HelpFormatter,
     )
     p.add_argument("robot", help="robot name ({robots})")
+    _add_plant_mjcf(p)
     p.set_defaults(func=_cmd_stand)
 
     p = sub.add_parser(
@@ -655,6 +682,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="classical: compensate this joint friction model (D qd + F tanh(qd/eps); an `hwbc identify` result "
         'or {"damping": D, "coulomb": F})',
     )
+    _add_plant_mjcf(p)
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(
@@ -755,6 +783,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="worker processes, >= 1 (1: in-process; default: one per core)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_plant_mjcf(p)
     p.add_argument(
         "--dt", type=_DT, default=0.002, metavar="S", help="physics timestep [s]; must divide every controller's period"
     )

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hwbc.runner import CONTROLLERS, EpisodeSpec, check_control_rate, make_controller, run_episode
+from hwbc.runner import CONTROLLERS, EpisodeSpec, check_control_rate, make_controller, plant_model_of, run_episode
 from hwbc.scenarios import Scenario, scenarios_for
 from robots import load_robot
 from robots.io import atomic_write_json, atomic_write_text, ignore_sigint, staged_dir
@@ -122,6 +122,7 @@ class EpisodeJob:
         controller_options: passed to the controller factory. dt: physics timestep [s].
         trace: return a downsampled velocity trace under ``"_trace"``. video: MP4 path or None.
         video_only: an extra, shortened run for the video, left out of the results.
+        plant_mjcf: the plant's MJCF model (``EpisodeSpec.plant_mjcf``), or None for the robot's own.
     """
 
     index: int
@@ -134,6 +135,7 @@ class EpisodeJob:
     trace: bool = False
     video: str | None = None
     video_only: bool = False
+    plant_mjcf: str | None = None
 
 
 def run_job(job: EpisodeJob) -> dict:
@@ -152,6 +154,7 @@ def run_job(job: EpisodeJob) -> dict:
         seed=job.seed,
         controller_options=dict(job.controller_options),
         dt=job.dt,
+        plant_mjcf=job.plant_mjcf,
     )
     result = run_episode(spec, video=job.video, return_log=True)
     log: RunLog = result.pop("_log")
@@ -396,6 +399,7 @@ def compare(
     plots: bool = True,
     dt: float = 0.002,
     overwrite: bool = False,
+    plant_mjcf: str | os.PathLike | None = None,
 ) -> dict:
     """Run every controller on every scenario for every seed and write the comparison to ``out_dir``.
 
@@ -421,6 +425,8 @@ def compare(
         duration_s: run every scenario for this long instead (quick runs; later events do not happen).
         plots: write the PNG plots.
         dt: physics timestep [s]; must divide every controller's period.
+        plant_mjcf: run every episode's plant on this MJCF model of the robot (the controllers keep their
+            model; :meth:`robots.plant_model.PlantModel.from_mjcf`); checked before anything runs.
         overwrite: replace a non-empty ``out_dir`` that holds an earlier comparison
             (:data:`OUTPUT_MARKERS`). Its contents are replaced as a whole once the comparison is
             complete (staging folder beside it): never a mix of two runs, and an error or Ctrl-C leaves
@@ -469,6 +475,9 @@ def compare(
     # controller's period, is reported before any episode runs.
     for c in controllers:
         check_control_rate(make_controller(c, rob, **opts[c]), rob.dt)
+    plant_mjcf = None if plant_mjcf is None else str(plant_mjcf)
+    if plant_mjcf is not None:
+        plant_model_of(rob, plant_mjcf)  # an unmappable model is reported before any episode runs
     # Everything is written to a staging folder that replaces out_dir once complete: out_dir holds the
     # previous comparison or this one, never a mix, and a Ctrl-C leaves it as it was.
     with staged_dir(out, overwrite=overwrite, markers=OUTPUT_MARKERS) as stage:
@@ -489,6 +498,7 @@ def compare(
             workers,
             progress,
             plots,
+            plant_mjcf,
         )
     results["files"] = [str(out / Path(f).relative_to(stage)) for f in files]
     return results
@@ -511,6 +521,7 @@ def _run_and_write(
     workers: int | None,
     progress: bool,
     plots: bool,
+    plant_mjcf: str | None = None,
 ) -> tuple[dict, list[Path]]:
     """Run the episodes and write results, plots and videos into the staging folder ``out``, which becomes
     ``final_out`` afterwards."""
@@ -522,12 +533,27 @@ def _run_and_write(
                 with_video = video and not short_video and first and sc.name == video_sc
                 vid = str(out / "videos" / f"{sc.name}_{c}.mp4") if with_video else None
                 trace = first and sc.name == trace_sc
-                jobs.append(EpisodeJob(len(jobs), name, c, sc, seed, opts[c], dt, trace=trace, video=vid))
+                jobs.append(
+                    EpisodeJob(len(jobs), name, c, sc, seed, opts[c], dt, trace=trace, video=vid, plant_mjcf=plant_mjcf)
+                )
     if short_video:
         clip = scs[video_sc].with_duration(float(video_duration_s))
         for c in controllers:
             vid = str(out / "videos" / f"{video_sc}_{c}.mp4")
-            jobs.append(EpisodeJob(len(jobs), name, c, clip, seed_list[0], opts[c], dt, video=vid, video_only=True))
+            jobs.append(
+                EpisodeJob(
+                    len(jobs),
+                    name,
+                    c,
+                    clip,
+                    seed_list[0],
+                    opts[c],
+                    dt,
+                    video=vid,
+                    video_only=True,
+                    plant_mjcf=plant_mjcf,
+                )
+            )
     if video:
         (out / "videos").mkdir(parents=True, exist_ok=True)
     n_workers = min(os.cpu_count() or 1, len(jobs)) if workers is None else max(1, min(int(workers), len(jobs)))
@@ -543,6 +569,7 @@ def _run_and_write(
             "dt": dt,
             "scenarios": {k: s.to_dict() for k, s in scs.items()},
             "trace_scenario": trace_sc,
+            **({"plant_mjcf": plant_mjcf} if plant_mjcf is not None else {}),
         },
         "episodes": episodes,
         "aggregates": aggregate(episodes),

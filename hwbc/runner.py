@@ -16,6 +16,7 @@ import numpy as np
 from hwbc.policies import POLICIES_DIR
 from robots import Robot, load_robot
 from robots.metrics import compute_metrics
+from robots.plant_model import PlantModel
 from robots.sim import CommandSchedule, Perturbations, Simulator, constant_command
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "available_controllers",
     "check_control_rate",
     "make_controller",
+    "plant_model_of",
     "run_episode",
 ]
 
@@ -117,6 +119,8 @@ class EpisodeSpec:
         perturbations: see :class:`robots.sim.Perturbations`. seed: noise seed.
         controller_options: passed to the controller factory (e.g. ``gait``, ``policy``).
         dt: physics timestep [s].
+        plant_mjcf: run the plant on this MJCF model of the robot instead of the robot's own scene
+            (:meth:`robots.plant_model.PlantModel.from_mjcf`; the controller keeps its model).
     """
 
     robot: str
@@ -128,6 +132,7 @@ class EpisodeSpec:
     seed: int = 0
     controller_options: dict = field(default_factory=dict)
     dt: float = 0.002
+    plant_mjcf: str | None = None
 
 
 def check_control_rate(controller: object, dt: float) -> None:
@@ -146,6 +151,24 @@ def check_control_rate(controller: object, dt: float) -> None:
         )
 
 
+_PLANT_MODELS: dict[tuple, tuple[Robot, PlantModel]] = {}
+
+
+def plant_model_of(robot: Robot, mjcf: str | Path) -> PlantModel:
+    """:meth:`PlantModel.from_mjcf` of ``robot`` and ``mjcf``, built once per process (a comparison runs
+    many episodes on it); a file changed since is read again.
+
+    Raises:
+        ValueError: see :meth:`PlantModel.from_mjcf`.
+    """
+    path = Path(mjcf)
+    stamp = path.stat().st_mtime_ns if path.is_file() else None
+    key = (robot.config.name, robot.dt, str(path.resolve()), stamp)
+    if key not in _PLANT_MODELS or _PLANT_MODELS[key][0] is not robot:
+        _PLANT_MODELS[key] = (robot, PlantModel.from_mjcf(robot, path))
+    return _PLANT_MODELS[key][1]
+
+
 def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: bool = False) -> dict:
     """Simulate one episode and return its result dict (and the log under ``"_log"`` if asked)."""
     if not spec.duration_s > 0.0:
@@ -153,12 +176,14 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
     robot = load_robot(spec.robot, dt=spec.dt)
     controller = make_controller(spec.controller, robot, **spec.controller_options)
     check_control_rate(controller, robot.dt)
-    sim = Simulator(robot, controller, spec.perturbations, spec.command, seed=spec.seed)
+    plant_model = plant_model_of(robot, spec.plant_mjcf) if spec.plant_mjcf else None
+    sim = Simulator(robot, controller, spec.perturbations, spec.command, seed=spec.seed, plant_model=plant_model)
     recorder = None
     if video:
         from robots.render import VideoRecorder
 
         recorder = VideoRecorder(robot, sim.model, video)
+        recorder.camera.trackbodyid = sim.plant.plant_model.base_body
     t0 = time.perf_counter()
     log = sim.run(
         spec.duration_s,
@@ -189,6 +214,8 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
         "wall_time_s": wall,
         "realtime_factor": simulated / wall if wall > 0 else None,
     }
+    if plant_model is not None:
+        result["plant"] = plant_model.summary()
     if video:
         result["video"] = str(video)
     if return_log:

@@ -38,10 +38,12 @@ import numpy as np
 from robots.actuator import JointCommand, apply_actuator_law
 from robots.dataclass_io import to_dict
 from robots.model import Robot, quat_wxyz_to_xyzw
+from robots.plant_model import PlantModel
 
 __all__ = [
     "Perturbations",
     "Plant",
+    "PlantModel",
     "Push",
     "RobotState",
     "base_yaw",
@@ -280,9 +282,11 @@ _FLOAT_FIELDS = (
 )
 
 
-def contact_point_of_geom(robot: Robot) -> dict[int, int]:
-    """MuJoCo geom id of each contact sphere -> contact point index."""
-    return {int(g): i for i, g in enumerate(robot.mj_contact_geom)}
+def contact_point_of_geom(robot: Robot, plant_model: PlantModel | None = None) -> dict[int, int]:
+    """MuJoCo geom id of each contact geom -> contact point index (of ``plant_model``; default the robot's
+    own scene)."""
+    geoms = robot.mj_contact_geom if plant_model is None else plant_model.contact_geom
+    return {int(g): i for i, g in enumerate(geoms)}
 
 
 # The free joint is the scene's first joint (robots.model adds it to the base); its qpos is
@@ -299,10 +303,12 @@ def observe_state(
     data: mujoco.MjData,
     command: np.ndarray,
     geom_to_point: dict[int, int] | None = None,
+    plant_model: PlantModel | None = None,
 ) -> RobotState:
     """True :class:`RobotState` of ``data`` (what :meth:`Plant.observe` returns, for any MjData).
 
     ``geom_to_point`` is :func:`contact_point_of_geom` (computed if not given; pass it when calling often).
+    ``plant_model`` gives the name maps of ``model`` when it is not the robot's own scene.
     """
     qpos, qvel = data.qpos, data.qvel
     quat = qpos[_BASE_QUAT].copy()
@@ -315,8 +321,10 @@ def observe_state(
     point_contact = np.zeros(nc, dtype=bool)
     f_world = np.zeros((nc, 3))
     wrench = np.zeros(6)
-    geom_to_point = contact_point_of_geom(robot) if geom_to_point is None else geom_to_point
-    floor = robot.mj_floor_geom
+    geom_to_point = contact_point_of_geom(robot, plant_model) if geom_to_point is None else geom_to_point
+    floor = robot.mj_floor_geom if plant_model is None else plant_model.floor_geom
+    qpos_idx = robot.mj_qpos_idx if plant_model is None else plant_model.qpos_idx
+    qvel_idx = robot.mj_qvel_idx if plant_model is None else plant_model.qvel_idx
     for i in range(data.ncon):
         con = data.contact[i]
         g1, g2 = int(con.geom1), int(con.geom2)
@@ -341,8 +349,8 @@ def observe_state(
         v_base_body=R.T @ v_world,
         w_base_body=w_body,
         gravity_body=-R[2, :].copy(),
-        q_joints=qpos[robot.mj_qpos_idx].copy(),
-        qd_joints=qvel[robot.mj_qvel_idx].copy(),
+        q_joints=qpos[qpos_idx].copy(),
+        qd_joints=qvel[qvel_idx].copy(),
         foot_contact=foot_contact,
         point_contact=point_contact,
         f_contact_world=f_world,
@@ -387,6 +395,9 @@ class Plant:
         perturbations: see :class:`Perturbations` (``obs_noise`` is the caller's business).
         q0: (nq,) initial Pinocchio configuration (default: the nominal pose).
         v0: (nv,) initial Pinocchio velocity (default: zero).
+        plant_model: the MuJoCo model to step and its name maps (default: the robot's own scene,
+            :meth:`PlantModel.own`; another MJCF model: :meth:`PlantModel.from_mjcf`). Its model is
+            the nominal one the perturbations start from.
     """
 
     def __init__(
@@ -395,13 +406,17 @@ class Plant:
         perturbations: Perturbations | None = None,
         q0: np.ndarray | None = None,
         v0: np.ndarray | None = None,
+        plant_model: PlantModel | None = None,
     ) -> None:
         self.robot = robot
-        self.model = copy.copy(robot.mj_model)
+        #: The plant's MuJoCo model and name maps (``self.model`` is a perturbed copy of its ``mj_model``).
+        self.plant_model = PlantModel.own(robot) if plant_model is None else plant_model
+        pm = self.plant_model
+        self.model = copy.copy(pm.mj_model)
         self.data = mujoco.MjData(self.model)
-        self._base = robot.mj_base_body
-        self._geom_to_point = contact_point_of_geom(robot)
-        self._qpos_idx, self._qvel_idx, self._ctrl_idx = robot.mj_qpos_idx, robot.mj_qvel_idx, robot.mj_ctrl_idx
+        self._base = pm.base_body
+        self._geom_to_point = contact_point_of_geom(robot, pm)
+        self._qpos_idx, self._qvel_idx, self._ctrl_idx = pm.qpos_idx, pm.qvel_idx, pm.ctrl_idx
         self._tau_max = robot.limits.tau_max
         self.reset(perturbations, q0, v0)
 
@@ -432,7 +447,7 @@ class Plant:
         self.steps = 0
         mujoco.mj_resetData(m, d)
         q0 = r.q_nominal if q0 is None else q0
-        d.qpos[:], d.qvel[:] = r.pin_to_mj(q0, v0)
+        d.qpos[:], d.qvel[:] = self.plant_model.pin_to_mj(q0, v0)
         mujoco.mj_forward(m, d)
 
     def _apply_to_model(self, pert: Perturbations) -> None:
@@ -449,7 +464,7 @@ class Plant:
             ValueError: the payload would make the base mass non-positive; a joint-table regex that
                 matches no joint.
         """
-        m, nominal, b = self.model, self.robot.mj_model, self._base
+        m, nominal, b = self.model, self.plant_model.mj_model, self._base
         for name in _PERTURBED_FIELDS:
             getattr(m, name)[:] = getattr(nominal, name)
         if pert.link_mass_scale != 0.0:
@@ -497,7 +512,7 @@ class Plant:
     # ------------------------------------------------------------------ observation
     def observe(self, command: np.ndarray) -> RobotState:
         """True state now (no noise), with ``command`` (3,) as its velocity command."""
-        return observe_state(self.robot, self.model, self.data, command, self._geom_to_point)
+        return observe_state(self.robot, self.model, self.data, command, self._geom_to_point, self.plant_model)
 
     @property
     def time(self) -> float:

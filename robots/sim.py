@@ -17,7 +17,16 @@ import numpy as np
 
 from robots.actuator import JointCommand
 from robots.model import Robot
-from robots.plant import Perturbations, Plant, Push, RobotState, base_yaw, contact_point_of_geom, observe_state
+from robots.plant import (
+    Perturbations,
+    Plant,
+    PlantModel,
+    Push,
+    RobotState,
+    base_yaw,
+    contact_point_of_geom,
+    observe_state,
+)
 
 __all__ = [
     "CommandSchedule",
@@ -130,6 +139,8 @@ class Simulator:
         command: velocity command schedule ``t -> (vx, vy, yaw_rate)``.
         seed: seeds the observation noise.
         q0: initial Pinocchio configuration (default: the nominal pose).
+        plant_model: the MuJoCo model the plant steps and its name maps (default: the robot's own scene;
+            :meth:`robots.plant_model.PlantModel.from_mjcf` for another model of the robot).
 
     Attributes:
         plant: the :class:`~robots.plant.Plant` (``model`` and ``data`` are its MjModel and MjData).
@@ -146,20 +157,22 @@ class Simulator:
         command: CommandSchedule | None = None,
         seed: int = 0,
         q0: np.ndarray | None = None,
+        plant_model: PlantModel | None = None,
     ) -> None:
         self.robot = robot
         self.controller = controller
         self.command = command or constant_command()
         self.rng = np.random.default_rng(seed)
-        self.plant = Plant(robot, perturbations, q0)
+        self.plant = Plant(robot, perturbations, q0, plant_model=plant_model)
+        pm = self.plant.plant_model
         self.model, self.data = self.plant.model, self.plant.data
         if controller.control_dt < robot.dt - 1e-12:
             raise ValueError(f"control_dt {controller.control_dt} is shorter than the physics dt {robot.dt}")
         self.decimation = max(1, int(round(controller.control_dt / robot.dt)))
-        self._floor = robot.mj_floor_geom
+        self._floor = pm.floor_geom
         # geom id -> contact point index (-1: not a foot geom), for vectorised contact lookups.
         self._point_of_geom = -np.ones(self.model.ngeom, dtype=int)
-        self._point_of_geom[robot.mj_contact_geom] = np.arange(len(robot.mj_contact_geom))
+        self._point_of_geom[pm.contact_geom] = np.arange(len(pm.contact_geom))
         self.invalid_commands = 0
         self.nonfinite_states = 0
         self.fell = False
@@ -240,21 +253,21 @@ class Simulator:
         return cmd
 
     def _record(self, log: RunLog, tau: np.ndarray, cmd: JointCommand) -> None:
-        r, d, i = self.robot, self.data, log.n
+        r, d, i = self.plant.plant_model, self.data, log.n
         log.t[i] = d.time
         log.p_base_world[i] = d.qpos[:3]
         log.v_base_world[i] = d.qvel[:3]
         quat = d.qpos[3:7]
         log.yaw[i] = base_yaw(d.qpos)
         log.tilt[i] = np.arccos(np.clip(1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2), -1.0, 1.0))
-        R = d.xmat[r.mj_base_body].reshape(3, 3)
+        R = d.xmat[r.base_body].reshape(3, 3)
         log.w_base_world[i] = R @ d.qvel[3:6]
         log.command[i] = self.command(float(d.time))
         log.tau[i] = tau
-        log.q_joints[i] = d.qpos[r.mj_qpos_idx]
-        log.qd_joints[i] = d.qvel[r.mj_qvel_idx]
+        log.q_joints[i] = d.qpos[r.qpos_idx]
+        log.qd_joints[i] = d.qvel[r.qvel_idx]
         log.q_des[i] = cmd.q_des
-        log.p_contact_world[i] = d.site_xpos[r.mj_contact_site]
+        log.p_contact_world[i] = d.site_xpos[r.contact_site]
         pc = self._floor_contacts()
         if pc is not None:
             log.point_contact[i, pc] = True
