@@ -128,9 +128,16 @@ class PlantModel:
         # Joints and the free joint.
         jnames = [names["joints"].get(j, prefix + j) for j in robot.joint_names]
         jids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, n) for n in jnames]
+        missing = [
+            f"{ours}" + (f" (as {theirs!r})" if theirs != ours else "")
+            for ours, theirs, i in zip(robot.joint_names, jnames, jids, strict=True)
+            if i < 0
+        ]
+        if missing:
+            problems.append(f"joint{'s' if len(missing) > 1 else ''} {', '.join(missing)} not found")
         for ours, theirs, i in zip(robot.joint_names, jnames, jids, strict=True):
             if i < 0:
-                problems.append(f"joint {ours} (looked for {theirs!r})")
+                continue
             elif int(model.jnt_type[i]) not in (_HINGE, _SLIDE):
                 problems.append(f"joint {ours} ({theirs!r} is not a hinge)")
         free = [i for i in range(model.njnt) if int(model.jnt_type[i]) == _FREE]

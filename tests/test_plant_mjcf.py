@@ -8,6 +8,8 @@ motors). The controller keeps the project's Pinocchio model.
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
 import mujoco
@@ -119,11 +121,15 @@ def test_mapping_finds_everything_and_keeps_the_variants_physics(variant: Path) 
     np.testing.assert_allclose(plant.data.qfrc_actuator[pm.qvel_idx], np.eye(robot.nj)[2] * 5.0, atol=1e-12)
 
 
-def test_feet_found_by_position(tmp_path: Path) -> None:
-    robot = load_robot("go2")
-    pm = PlantModel.from_mjcf(robot, write_variant(tmp_path, anonymous_feet=True))
+@pytest.mark.parametrize("robot_name", ["go2", "g1"])
+def test_feet_found_by_position(tmp_path: Path, robot_name: str) -> None:
+    """Unnamed feet (Menagerie's G1 soles) are the nearest collision geoms to the contact points: Go2's
+    ball centres, G1's corner spheres one radius above the sole corners."""
+    robot = load_robot(robot_name)
+    pm = PlantModel.from_mjcf(robot, write_variant(tmp_path, robot_name, anonymous_feet=True))
     names = [mujoco.mj_id2name(pm.mj_model, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in pm.contact_geom]
     assert names == [f"sole_{k}" for k in range(len(robot.contact_names))]
+    assert len(pm.qpos_idx) == robot.nj == len(set(pm.ctrl_idx.tolist()))
 
 
 def test_classical_trots_on_the_variant(variant: Path) -> None:
@@ -145,13 +151,13 @@ def test_classical_trots_on_the_variant(variant: Path) -> None:
 @pytest.mark.parametrize(
     ("kwargs", "named"),
     [
-        ({"drop_joint": "FR_thigh_joint"}, "joint FR_thigh_joint"),
+        ({"drop_joint": "FR_thigh_joint"}, "joint FR_thigh_joint (as 'v_FR_thigh_joint') not found"),
         ({"drop_contact": "RL_contact"}, "contact RL_contact"),
     ],
 )
 def test_unmappable_variant_is_one_clear_error(tmp_path: Path, capsys, kwargs: dict, named: str) -> None:
     path = write_variant(tmp_path, **kwargs)
-    with pytest.raises(ValueError, match=named):
+    with pytest.raises(ValueError, match=re.escape(named)):
         PlantModel.from_mjcf(load_robot("go2"), path)
     out = tmp_path / "out.json"
     argv = ["run", "go2", "--controller", "stand", "--duration", "0.1", "--plant-mjcf", str(path), "--json", str(out)]
@@ -162,8 +168,6 @@ def test_unmappable_variant_is_one_clear_error(tmp_path: Path, capsys, kwargs: d
 
 
 def test_cli_run_on_the_variant(variant: Path, tmp_path: Path) -> None:
-    import json
-
     out = tmp_path / "run.json"
     argv = [
         "run",
@@ -180,3 +184,14 @@ def test_cli_run_on_the_variant(variant: Path, tmp_path: Path) -> None:
     assert main(argv) == 0
     result = json.loads(out.read_text())
     assert not result["fell"] and result["plant"]["mjcf"] == str(variant)
+
+
+def test_cli_compare_on_the_variant(variant: Path, tmp_path: Path) -> None:
+    out = tmp_path / "cmp"
+    argv = ["compare", "go2", "--controllers", "stand", "--scenarios", "nominal", "--seeds", "1", "--duration", "0.5"]
+    argv += ["--workers", "1", "--no-progress", "--plant-mjcf", str(variant), "--out", str(out)]
+    assert main(argv) == 0
+    results = json.loads((out / "results.json").read_text())
+    assert results["meta"]["plant_mjcf"] == str(variant)
+    (episode,) = results["episodes"]
+    assert not episode["fell"] and episode["plant"]["mjcf"] == str(variant)
