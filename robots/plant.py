@@ -14,9 +14,10 @@ physics, at physics rate:
 
 Payload, friction and the plant-model errors (joint damping and friction loss, rotor armature, link
 masses, base CoM, contact softness: what makes the real robot differ from the controller's model) are
-written into the plant's own copy of the robot's MjModel (the robot's model stays nominal);
+written into the plant's own copy of its MjModel (the robot's model stays nominal);
 :meth:`Plant.reset` restores the nominal values before applying new perturbations, so one plant serves
-many randomised episodes without rebuilding or accumulating.
+many randomised episodes without rebuilding or accumulating. That MjModel is the robot's own scene, or
+another MuJoCo model of the robot with its own name maps (:class:`robots.plant_model.PlantModel`, sim2sim).
 
 This module also holds what the true state of a plant looks like (:class:`RobotState`,
 :func:`observe_state`); :mod:`robots.sim` re-exports all of it.
@@ -368,7 +369,7 @@ def _yaw_of(quat_wxyz: np.ndarray) -> float:
     return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
-#: The MjModel fields :meth:`Plant.reset` restores from the robot's model before perturbing them.
+#: The MjModel fields :meth:`Plant.reset` restores from the nominal plant model before perturbing them.
 _PERTURBED_FIELDS = (
     "body_mass",
     "body_inertia",
