@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -107,6 +108,11 @@ def make_controller(name: str, robot: Robot, **options: object):
     return CONTROLLERS[name](robot, **options)
 
 
+#: What a controller reads by default (``EpisodeSpec.state``, ``hwbc run --state``).
+DEFAULT_STATE = "truth"
+STATE_SOURCES = ("truth", "estimated")
+
+
 @dataclass
 class EpisodeSpec:
     """Everything that defines one episode.
@@ -117,6 +123,9 @@ class EpisodeSpec:
         perturbations: see :class:`robots.sim.Perturbations`. seed: noise seed.
         controller_options: passed to the controller factory (e.g. ``gait``, ``policy``).
         dt: physics timestep [s].
+        state: what the controller reads: ``truth`` (the simulator's state) or ``estimated`` (the
+            ``estimation`` package's filter on the robot's sensors).
+        sensors: the sensor preset of an estimated state (``ideal`` or ``realistic``, robots.sensors).
     """
 
     robot: str
@@ -128,6 +137,22 @@ class EpisodeSpec:
     seed: int = 0
     controller_options: dict = field(default_factory=dict)
     dt: float = 0.002
+    state: str = DEFAULT_STATE
+    sensors: str = "realistic"
+
+
+def make_state_source(spec: EpisodeSpec, robot: Robot):
+    """``None`` (the truth) or an ``estimation.EstimatedStateSource`` on the robot's sensors; the sensor
+    noise is seeded from the episode seed (its own stream: the observation-noise stream is unchanged)."""
+    if spec.state not in STATE_SOURCES:
+        raise ValueError(f"unknown state source {spec.state!r}; available: {', '.join(STATE_SOURCES)}")
+    if spec.state == "truth":
+        return None
+    from estimation import EstimatedStateSource
+    from robots.sensors import sensor_model
+
+    rng = np.random.default_rng([spec.seed, zlib.crc32(b"sensors")])
+    return EstimatedStateSource(robot, sensor_model(robot.config.name, spec.sensors, robot.dt), rng)
 
 
 def check_control_rate(controller: object, dt: float) -> None:
@@ -153,7 +178,8 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
     robot = load_robot(spec.robot, dt=spec.dt)
     controller = make_controller(spec.controller, robot, **spec.controller_options)
     check_control_rate(controller, robot.dt)
-    sim = Simulator(robot, controller, spec.perturbations, spec.command, seed=spec.seed)
+    source = make_state_source(spec, robot)
+    sim = Simulator(robot, controller, spec.perturbations, spec.command, seed=spec.seed, state_source=source)
     recorder = None
     if video:
         from robots.render import VideoRecorder
@@ -189,6 +215,10 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
         "wall_time_s": wall,
         "realtime_factor": simulated / wall if wall > 0 else None,
     }
+    if source is not None:
+        result["state"], result["sensors"] = spec.state, spec.sensors
+        result["metrics"].update(source.metrics())
+        result["estimator"] = source.info()
     if video:
         result["video"] = str(video)
     if return_log:

@@ -13,7 +13,9 @@ in a profile fails with the valid keys listed:
 * ``env``, ``train``: partial ``EnvCfg`` / ``TrainCfg`` (``rl_residual.EnvCfg/TrainCfg.for_robot``);
 * ``scenario_scaling``: ``RobotScaling`` fields (``hwbc.scenarios.robot_scaling``);
 * ``external_policy_spec``: the default policy YAML of the ``external`` controller
-  (``hwbc.external_policy.external_factory``).
+  (``hwbc.external_policy.external_factory``);
+* ``sensors``: ``SensorModel`` fields over its defaults (``robots.sensors.sensor_model``: the IMU,
+  encoder and contact characteristics of the ``realistic`` preset).
 
 Values that depend on the model are written in a small vocabulary that the reading layer resolves
 (``classical``): ``base_height_offset_m`` (commanded base height = nominal + offset [m]),
@@ -48,7 +50,7 @@ class RobotProfile:
         based_on: name of a registered profile to inherit from.
         robot_overrides: ``RobotConfig`` fields changed from ``robot`` (or the parent's), e.g.
             ``{"link_mass_scale": (("base", 1.1),)}``.
-        classical, training_base, env, train, scenario_scaling: partial configs (nested dicts).
+        classical, training_base, env, train, scenario_scaling, sensors: partial configs (nested dicts).
         external_policy_spec: default external-policy YAML (or bundled name) for the ``external``
             controller; ``None``: none (inherited from the parent when ``None``).
     """
@@ -63,6 +65,7 @@ class RobotProfile:
     train: dict[str, object] = field(default_factory=dict)
     scenario_scaling: dict[str, object] = field(default_factory=dict)
     external_policy_spec: str | None = None
+    sensors: dict[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.name or self.name != self.name.lower():
@@ -101,6 +104,7 @@ def _resolve(profile: RobotProfile) -> RobotProfile:
         train=_merge(parent.train, profile.train),
         scenario_scaling=_merge(parent.scenario_scaling, profile.scenario_scaling),
         external_policy_spec=profile.external_policy_spec or parent.external_policy_spec,
+        sensors=_merge(parent.sensors, profile.sensors),
     )
 
 
@@ -169,6 +173,8 @@ GO2_PROFILE = RobotProfile(
     # the MPC/WBC's assumed mu (0.4) is part of training.
     env={"residual_kp": 20.0, "domain_rand": {"friction": (0.25, 1.25)}},
     scenario_scaling={"speed": 1.0, "yaw_rate": 1.0},
+    # The SensorModel defaults are the Go2's (foot force sensors, 15-bit encoders behind a 6.33:1 gear).
+    sensors={},
 )
 
 G1_PROFILE = RobotProfile(
@@ -241,6 +247,10 @@ G1_PROFILE = RobotProfile(
     scenario_scaling={"speed": 0.8, "yaw_rate": 0.8},
     # unitree_rl_gym's pretrained walking policy (hwbc/policies/unitree_g1.yaml).
     external_policy_spec="unitree_g1",
+    # No foot force sensors: the contact flags stand for a contact estimator (a threshold on the simulated
+    # sole-corner force; 10 N per corner, assumption: ~1/8 of the weight on four corners of a stance sole).
+    # Encoder step 1e-4 rad: assumption (Unitree publishes no G1 encoder resolution).
+    sensors={"foot_force_sensor": False, "contact_force_threshold_n": 10.0, "encoder_resolution_rad": 1e-4},
 )
 
 for _p in (GO2_PROFILE, G1_PROFILE):

@@ -28,6 +28,7 @@ __all__ = [
     "RobotState",
     "RunLog",
     "Simulator",
+    "StateSource",
     "add_observation_noise",
     "base_yaw",
     "constant_command",
@@ -82,6 +83,18 @@ class Controller(Protocol):
     def info(self) -> dict: ...
 
 
+@runtime_checkable
+class StateSource(Protocol):
+    """What the controller reads instead of the true state (e.g. ``estimation.EstimatedStateSource``: a
+    state estimator on the robot's sensors). ``step`` runs after every physics step."""
+
+    def reset(self, plant: Plant) -> None: ...
+
+    def step(self, plant: Plant) -> None: ...
+
+    def state(self, truth: RobotState) -> RobotState: ...
+
+
 class RunLog:
     """Per-physics-step arrays of one run (see :meth:`as_arrays`), plus per-control-step compute times."""
 
@@ -130,6 +143,7 @@ class Simulator:
         command: velocity command schedule ``t -> (vx, vy, yaw_rate)``.
         seed: seeds the observation noise.
         q0: initial Pinocchio configuration (default: the nominal pose).
+        state_source: what the controller reads (default ``None``: the true state), see :class:`StateSource`.
 
     Attributes:
         plant: the :class:`~robots.plant.Plant` (``model`` and ``data`` are its MjModel and MjData).
@@ -146,8 +160,10 @@ class Simulator:
         command: CommandSchedule | None = None,
         seed: int = 0,
         q0: np.ndarray | None = None,
+        state_source: StateSource | None = None,
     ) -> None:
         self.robot = robot
+        self.state_source = state_source
         self.controller = controller
         self.command = command or constant_command()
         self.rng = np.random.default_rng(seed)
@@ -180,6 +196,11 @@ class Simulator:
         """True state of the simulation (no noise)."""
         return self.plant.observe(self.command(self.plant.time))
 
+    def _controller_state(self) -> RobotState:
+        """What the controller reads now: the true state, or the state source's."""
+        truth = self.observe()
+        return truth if self.state_source is None else self.state_source.state(truth)
+
     def _noisy(self, state: RobotState) -> RobotState:
         return add_observation_noise(state, self.perturbations.obs_noise, self.rng)
 
@@ -200,16 +221,21 @@ class Simulator:
         plant, d = self.plant, self.data
         n_steps = int(round(duration_s / self.robot.dt))
         log = RunLog(self.robot, n_steps)
-        state = self.observe()
+        source = self.state_source
+        if source is not None:
+            source.reset(plant)
+        state = self._controller_state()
         self.controller.reset(state)
         plant.set_command(self._safe_compute(state, log))
         for step in range(n_steps):
             if step % self.decimation == 0 and step > 0:
-                plant.set_command(self._safe_compute(self.observe(), log))
+                plant.set_command(self._safe_compute(self._controller_state(), log))
             tau = plant.actuate()
             self._record(log, tau, plant.applied_command)
             t = plant.time
             plant.integrate()
+            if source is not None:
+                source.step(plant)
             if plant.diverged():
                 self._mark_fall(t)
                 break

@@ -1,0 +1,232 @@
+"""Linear Kalman filter on body position, velocity and contact-point positions (MIT Cheetah style).
+
+State ``x = [p_world (3), v_world (3), p_point_world (3 nc)]`` of one point of the base (the estimator
+tracks the IMU: the accelerometer measures that point's acceleration) (Go2: 4 feet, 18 states; G1: 8
+sole corners, 30 states). Following Cheetah-Software's ``LinearKFPositionVelocityEstimator`` and
+legged_control's ``LinearKalmanFilter`` (Flayols et al. 2017):
+
+* prediction: constant acceleration over the sample, ``a_world = R a_imu + g`` (the accelerometer's
+  specific force rotated to the world, gravity added back), points constant;
+* process noise: white acceleration on p and v, a small random walk on stance points (slip) and a
+  large one on swing points (they are free until their next touchdown re-anchors them);
+* measurement, per stance point ``i``: its position relative to the base
+  ``p_i - p = R r_i(q)`` (forward kinematics of the measured joints, IMU orientation), the base
+  velocity ``v = -R (J_i(q) qd + w x r_i)`` (the point does not move), and its height on the flat
+  floor ``p_i,z = h`` (``h`` = the point's height when standing: the foot-ball radius of the Go2);
+* gating: a stance point whose innovation has a squared Mahalanobis distance (its own 7-row block)
+  above the ``gate_probability`` chi-square quantile is left out of the update (a slipping foot, an
+  impact); counted. If every stance point is left out for ``max_gated_samples`` samples in a row, the
+  next update takes them all (so a real, large change cannot lock the filter out).
+
+Units: SI throughout; noise densities are continuous-time (``sigma * sqrt(dt)`` per sample of length dt).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+from scipy.stats import chi2
+
+__all__ = ["GRAVITY_WORLD", "KalmanConfig", "LinearKalmanFilter"]
+
+#: (3,) gravity acceleration in the world frame [m/s^2].
+GRAVITY_WORLD = np.array([0.0, 0.0, -9.81])
+
+#: Measurement rows per stance point: position (3), velocity (3), height (1).
+_ROWS = 7
+
+
+@dataclass(frozen=True)
+class KalmanConfig:
+    """Noise levels of the filter (MIT / legged_control defaults where they exist).
+
+    Attributes:
+        process_pos: white noise on the base position [m/sqrt(s)].
+        process_vel: white acceleration noise on the base velocity [m/s/sqrt(s)] (accelerometer noise plus
+            what the model leaves out: the accelerometer bias). 0.02: MIT Cheetah-Software's
+            imu_process_noise_velocity; 0.5 doubled the velocity error of a Go2 trot (its kinematic
+            velocity is noisy, 0.04-0.09 m/s RMS: soft contacts, impacts).
+        process_point_stance: random walk of a stance point [m/sqrt(s)] (rolling, slip).
+        process_point_swing: random walk of a swing point [m/sqrt(s)] (large: a swing foot is free).
+        meas_pos: std of the kinematic position of a point [m] (legged_control: 0.005).
+        meas_vel: std of the kinematic base velocity from one point [m/s] (legged_control: 0.1).
+        meas_height: std of a stance point's height on the floor [m] (legged_control: 0.01).
+        init_pos_std / init_vel_std: initial standard deviations [m], [m/s].
+        gate_probability: chi-square quantile of the per-point innovation gate (1: no gating).
+        max_gated_samples: consecutive samples with every stance point gated before all are taken.
+    """
+
+    process_pos: float = 0.02
+    process_vel: float = 0.02
+    process_point_stance: float = 0.01
+    process_point_swing: float = 2.0
+    meas_pos: float = 0.005
+    meas_vel: float = 0.1
+    meas_height: float = 0.01
+    init_pos_std: float = 0.01
+    init_vel_std: float = 0.1
+    gate_probability: float = 0.9999
+    max_gated_samples: int = 10
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"KalmanConfig.{f.name} must be a finite positive number, got {v!r}")
+        if self.gate_probability > 1.0:
+            raise ValueError(f"KalmanConfig.gate_probability must be in (0, 1], got {self.gate_probability}")
+
+    @property
+    def gate_threshold(self) -> float:
+        """Squared Mahalanobis distance above which a point's 7-row innovation is rejected."""
+        return math.inf if self.gate_probability >= 1.0 else float(chi2.ppf(self.gate_probability, _ROWS))
+
+
+class LinearKalmanFilter:
+    """The filter itself: :meth:`predict` with the world acceleration, :meth:`update` with kinematics.
+
+    Args:
+        n_points: contact points carried in the state.
+        point_height_m: height of a stance point above the floor [m] (the height measurement).
+        config: noise levels.
+
+    Attributes:
+        x: (6 + 3 n_points,) state; P: its covariance.
+        gated_points: point measurements left out by the gate so far; forced_updates: updates that took
+            every point after ``max_gated_samples`` gated samples.
+        last_nis: squared Mahalanobis distance of the last accepted innovation (NaN if none), and
+            last_dof its number of rows (normalised innovation squared, for consistency checks).
+    """
+
+    def __init__(self, n_points: int, point_height_m: float = 0.0, config: KalmanConfig | None = None) -> None:
+        self.n_points = int(n_points)
+        self.n = 6 + 3 * self.n_points
+        self.point_height_m = float(point_height_m)
+        self.config = config or KalmanConfig()
+        self._gate = self.config.gate_threshold
+        self.x = np.zeros(self.n)
+        self.P = np.eye(self.n)
+        self.gated_points = 0
+        self.forced_updates = 0
+        self._gated_run = 0
+        self.last_nis = math.nan
+        self.last_dof = 0
+
+    # ------------------------------------------------------------------ views
+    @property
+    def p_world(self) -> np.ndarray:
+        """(3,) position of the tracked point [m], world frame."""
+        return self.x[0:3]
+
+    @property
+    def v_world(self) -> np.ndarray:
+        """(3,) velocity of the tracked point [m/s], world frame."""
+        return self.x[3:6]
+
+    @property
+    def p_points_world(self) -> np.ndarray:
+        """(n_points, 3) point positions [m]."""
+        return self.x[6:].reshape(self.n_points, 3)
+
+    # ------------------------------------------------------------------ filter
+    def reset(self, p_world: np.ndarray, v_world: np.ndarray, p_points_world: np.ndarray) -> None:
+        """Start from a position/velocity and point positions (n_points, 3), with the initial covariances."""
+        c = self.config
+        self.x = np.concatenate([p_world, v_world, np.asarray(p_points_world, float).reshape(-1)])
+        diag = np.concatenate(
+            [np.full(3, c.init_pos_std**2), np.full(3, c.init_vel_std**2), np.full(3 * self.n_points, c.meas_pos**2)]
+        )
+        self.P = np.diag(diag)
+        self._gated_run = 0
+
+    def predict(self, a_world: np.ndarray, dt: float, stance: np.ndarray) -> None:
+        """Propagate over ``dt`` [s] with the base acceleration ``a_world`` (3,) [m/s^2] (gravity included);
+        ``stance`` (n_points,) bool chooses each point's process noise."""
+        c, x = self.config, self.x
+        x[0:3] += x[3:6] * dt + 0.5 * dt * dt * a_world
+        x[3:6] += a_world * dt
+        # F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]: only the p-rows and p-columns change.
+        P = self.P
+        P[0:3, :] += dt * P[3:6, :]
+        P[:, 0:3] += dt * P[:, 3:6]
+        q = np.empty(self.n)
+        q[0:3] = c.process_pos**2 * dt
+        q[3:6] = c.process_vel**2 * dt
+        point_q = np.where(np.asarray(stance, bool), c.process_point_stance**2, c.process_point_swing**2) * dt
+        q[6:] = np.repeat(point_q, 3)
+        P[np.diag_indices(self.n)] += q
+
+    def update(self, stance: np.ndarray, p_rel_world: np.ndarray, v_base_meas_world: np.ndarray) -> tuple[int, int]:
+        """Correct with the stance points' kinematics.
+
+        Args:
+            stance: (n_points,) bool, the points that count.
+            p_rel_world: (n_points, 3) point position relative to the tracked point, world axes [m] (``R r_i``).
+            v_base_meas_world: (n_points, 3) velocity of the tracked point that each point's kinematics
+                implies [m/s].
+
+        Returns:
+            (points used, points gated).
+        """
+        idx = np.flatnonzero(np.asarray(stance, bool))
+        if idx.size == 0:
+            return 0, 0
+        H, z, r = self._rows(idx, p_rel_world, v_base_meas_world)
+        y = z - H @ self.x
+        S = H @ self.P @ H.T + np.diag(r)
+        keep = np.ones(idx.size, dtype=bool)
+        if math.isfinite(self._gate):
+            for k in range(idx.size):
+                block = slice(_ROWS * k, _ROWS * (k + 1))
+                yk = y[block]
+                keep[k] = float(yk @ np.linalg.solve(S[block, block], yk)) <= self._gate
+        n_gated = int((~keep).sum())
+        if not keep.any():
+            self._gated_run += 1
+            if self._gated_run <= self.config.max_gated_samples:
+                self.gated_points += n_gated
+                self.last_nis, self.last_dof = math.nan, 0
+                return 0, n_gated
+            self.forced_updates += 1
+            keep[:] = True
+            n_gated = 0
+        self.gated_points += n_gated
+        self._gated_run = 0
+        if n_gated:
+            rows = np.concatenate([np.arange(_ROWS * k, _ROWS * (k + 1)) for k in np.flatnonzero(keep)])
+            H, y, r, S = H[rows], y[rows], r[rows], S[np.ix_(rows, rows)]
+        PHt = self.P @ H.T
+        K = np.linalg.solve(S, PHt.T).T
+        self.last_nis = float(y @ np.linalg.solve(S, y))
+        self.last_dof = y.size
+        self.x = self.x + K @ y
+        # Joseph form: stays symmetric positive definite with the gated, badly scaled rows.
+        IKH = np.eye(self.n) - K @ H
+        self.P = IKH @ self.P @ IKH.T + (K * r) @ K.T
+        self.P = 0.5 * (self.P + self.P.T)
+        return int(keep.sum()), n_gated
+
+    def _rows(
+        self, idx: np.ndarray, p_rel_world: np.ndarray, v_base_meas_world: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """H (7k, n), z (7k,), measurement variances r (7k,) of the points ``idx`` (7 rows each)."""
+        c, k = self.config, idx.size
+        H = np.zeros((_ROWS * k, self.n))
+        z = np.empty(_ROWS * k)
+        r = np.empty(_ROWS * k)
+        eye = np.eye(3)
+        for j, i in enumerate(idx):
+            o, col = _ROWS * j, 6 + 3 * i
+            H[o : o + 3, 0:3] = -eye  # p_i - p
+            H[o : o + 3, col : col + 3] = eye
+            H[o + 3 : o + 6, 3:6] = eye  # v
+            H[o + 6, col + 2] = 1.0  # p_i,z
+            z[o : o + 3] = p_rel_world[i]
+            z[o + 3 : o + 6] = v_base_meas_world[i]
+            z[o + 6] = self.point_height_m
+            r[o : o + 3] = c.meas_pos**2
+            r[o + 3 : o + 6] = c.meas_vel**2
+            r[o + 6] = c.meas_height**2
+        return H, z, r

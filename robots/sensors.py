@@ -1,0 +1,281 @@
+"""What a real robot measures: IMU (gyro, accelerometer, orientation estimate), joint encoders, foot contact.
+
+A :class:`SensorModel` is the robot's sensor data sheet (noise densities, bias random walks, encoder
+resolution, rate, delay); :class:`Sensors` reads MuJoCo's sensors at the scene's ``imu`` site
+(``imu_gyro``, ``imu_acc``, ``imu_quat``, :mod:`robots.model`) and the joint state of a plant's MjData,
+and corrupts them with that model into a :class:`SensorReading`, in the base frame.
+
+The noise model is Kalibr's continuous-time IMU model (per axis): measurement = truth + bias + white
+noise, the white noise of density ``sigma`` [unit/sqrt(Hz)] sampled at rate ``f`` has standard
+deviation ``sigma * sqrt(f)``, and the bias is a random walk of density ``sigma_b`` (increment std
+``sigma_b * sqrt(1/f)`` per sample), starting from a residual turn-on bias.
+
+Presets (:func:`sensor_model`): ``ideal`` (no noise, no bias, no delay, the physics rate) and
+``realistic`` (the defaults of :class:`SensorModel`, with the robot profile's ``sensors`` dict over
+them). Where each default comes from is written beside it; numbers without a datasheet are marked as
+assumptions.
+
+Timing: MuJoCo computes ``sensordata`` in the ``mj_forward`` part of ``mj_step``, i.e. on the state
+before the integration, so the IMU channels are one physics step older than the joint encoders (read
+from ``qpos``/``qvel``); ``delay_s`` adds a transport delay to the whole reading.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, fields, replace
+
+import mujoco
+import numpy as np
+
+from robots.dataclass_io import from_dict
+from robots.model import Robot
+from robots.plant import contact_point_of_geom, observe_state
+
+__all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sensor_model"]
+
+PRESETS = ("ideal", "realistic")
+
+
+@dataclass(frozen=True)
+class SensorModel:
+    """One robot's sensor characteristics (the ``realistic`` defaults; ``ideal`` zeroes every noise term).
+
+    Attributes:
+        rate_hz: sample rate of the whole reading [Hz]. 500 Hz: the rate of Unitree's low-level state
+            (``LowState``) on Go2 and G1 (Unitree SDK2 documentation).
+        delay_s: transport delay of a reading [s] (rounded to physics steps). 2 ms: assumption (one
+            low-level state message behind).
+        gyro_noise_density: [rad/s/sqrt(Hz)]. 1.7e-4: the ADIS16448 figure of the EuRoC data set / Kalibr's
+            example IMU (a typical MEMS gyro; Unitree publishes no IMU data sheet for Go2/G1).
+        gyro_bias_random_walk: [rad/s^2/sqrt(Hz)]. 1.9e-5: same source.
+        gyro_bias_init: std of the residual gyro bias after the start-up calibration [rad/s]. 1e-3:
+            assumption.
+        acc_noise_density: [m/s^2/sqrt(Hz)]. 2.0e-3: same source as the gyro (EuRoC/Kalibr).
+        acc_bias_random_walk: [m/s^3/sqrt(Hz)]. 3.0e-3: same source.
+        acc_bias_init: std of the residual accelerometer bias [m/s^2]. 0.02: assumption (about 2 mg after
+            calibration; MEMS turn-on offsets are up to ~20 mg before).
+        orientation_noise_rad: white noise of the IMU's orientation estimate per axis [rad]. 2e-3:
+            assumption (an AHRS's short-term attitude noise).
+        yaw_drift_rad_per_s: drift rate of the orientation estimate's yaw [rad/s] (a 6-axis AHRS has no
+            absolute heading), random sign. 3e-4 (about 1 deg/min): assumption.
+        encoder_resolution_rad: joint position quantisation step [rad]. 3e-5: assumption, a 15-bit rotor
+            encoder behind a 6.33:1 gear (Go2's motor gear ratio) is 2 pi / 2^15 / 6.33 = 3.0e-5 rad.
+        joint_velocity_noise: white noise on the joint velocities [rad/s]. 0.02: assumption (a finite
+            difference of the quantised position at 500 Hz is 3e-5 * 500 = 0.015 rad/s).
+        foot_force_sensor: whether the feet measure force (Go2: yes; G1: no, its contact flags stand for
+            a contact estimator, see :class:`Sensors`).
+        foot_force_noise_n: white noise on a measured foot force [N]. 2.0: assumption.
+        contact_force_threshold_n: a contact point is in contact when its (measured) normal force
+            exceeds this [N] (a 16 kg Go2 trotting carries ~80 N per stance foot).
+    """
+
+    rate_hz: float = 500.0
+    delay_s: float = 0.002
+    gyro_noise_density: float = 1.7e-4
+    gyro_bias_random_walk: float = 1.9e-5
+    gyro_bias_init: float = 1e-3
+    acc_noise_density: float = 2.0e-3
+    acc_bias_random_walk: float = 3.0e-3
+    acc_bias_init: float = 0.02
+    orientation_noise_rad: float = 2e-3
+    yaw_drift_rad_per_s: float = 3e-4
+    encoder_resolution_rad: float = 3e-5
+    joint_velocity_noise: float = 0.02
+    foot_force_sensor: bool = True
+    foot_force_noise_n: float = 2.0
+    contact_force_threshold_n: float = 15.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool):
+                continue
+            if not (isinstance(v, int | float) and math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"SensorModel.{f.name} must be a finite number >= 0, got {v!r}")
+        if self.rate_hz <= 0.0:
+            raise ValueError(f"SensorModel.rate_hz must be positive, got {self.rate_hz}")
+
+    @property
+    def noise_fields(self) -> tuple[str, ...]:
+        """The fields that ``ideal`` sets to zero."""
+        keep = {"rate_hz", "foot_force_sensor", "contact_force_threshold_n"}
+        return tuple(f.name for f in fields(self) if f.name not in keep)
+
+
+def sensor_model(robot_name: str, preset: str = "realistic", physics_dt: float | None = None) -> SensorModel:
+    """The sensor model of a robot: its profile's ``sensors`` dict over the :class:`SensorModel` defaults.
+
+    ``ideal`` zeroes every noise, bias and delay term and samples at the physics rate ``1/physics_dt``
+    (if given); the contact flags keep the robot's threshold (a decision, not a noise).
+
+    Raises:
+        ValueError: unknown preset or robot, or a wrong key in the profile's ``sensors`` dict.
+    """
+    from robots.profiles import get_profile
+
+    if preset not in PRESETS:
+        raise ValueError(f"unknown sensor preset {preset!r}; available: {', '.join(PRESETS)}")
+    model = from_dict(SensorModel, dict(get_profile(robot_name).sensors), where=f"robot profile {robot_name!r} sensors")
+    if preset == "ideal":
+        model = replace(model, **{k: 0.0 for k in model.noise_fields})
+        if physics_dt is not None:
+            model = replace(model, rate_hz=1.0 / physics_dt)
+    return model
+
+
+@dataclass
+class SensorReading:
+    """One sample of the robot's sensors, base frame (the IMU's mounting rotation is removed).
+
+    Attributes:
+        t: time the sample was taken [s] (simulated time; older than "now" by the delay).
+        gyro_body: (3,) angular velocity of the base, base frame [rad/s] (with bias and noise).
+        acc_body: (3,) specific force (acceleration minus gravity) at the IMU, base frame [m/s^2]: a robot
+            at rest reads (0, 0, +9.81) when level.
+        quat_imu_wxyz: (4,) the IMU's orientation estimate of the base, world_R_base, ``wxyz``.
+        q_joints / qd_joints: (nj,) encoder readings, joint order [rad], [rad/s].
+        point_contact: (nc,) bool, contact point in contact (measured force over the threshold).
+        foot_contact: (n_feet,) bool, any of the foot's points in contact.
+        f_foot: (n_feet,) measured normal force per foot [N], or ``None`` (no force sensors).
+    """
+
+    t: float
+    gyro_body: np.ndarray
+    acc_body: np.ndarray
+    quat_imu_wxyz: np.ndarray
+    q_joints: np.ndarray
+    qd_joints: np.ndarray
+    point_contact: np.ndarray
+    foot_contact: np.ndarray
+    f_foot: np.ndarray | None = None
+
+    def is_finite(self) -> bool:
+        arrays = [self.gyro_body, self.acc_body, self.quat_imu_wxyz, self.q_joints, self.qd_joints]
+        return math.isfinite(self.t) and all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def _sensor_adr(model: mujoco.MjModel, name: str) -> int:
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SENSOR, name)
+    if sid < 0:
+        raise RuntimeError(f"sensor {name!r} missing in the MuJoCo scene")
+    return int(model.sensor_adr[sid])
+
+
+def _axis_angle_quat(axis_angle: np.ndarray) -> np.ndarray:
+    """(4,) wxyz quaternion of a rotation vector [rad]."""
+    q = np.empty(4)
+    angle = float(np.linalg.norm(axis_angle))
+    if angle < 1e-12:
+        return np.array([1.0, 0.0, 0.0, 0.0])
+    mujoco.mju_axisAngle2Quat(q, axis_angle / angle, angle)
+    return q
+
+
+class Sensors:
+    """Samples a plant's MuJoCo data through a :class:`SensorModel`.
+
+    Call :meth:`step` after every physics step: it takes a sample when one is due (every
+    ``round(1 / (rate_hz * dt))`` steps), advances the biases, and returns the reading that the delay
+    lets through now (``None`` when none is due). The noise comes from ``rng`` only, so a run is
+    reproducible from its seed.
+
+    Args:
+        robot: the robot (physics timestep ``robot.dt``).
+        model: the plant's MjModel (perturbations included: the contact forces are the plant's).
+        sensor_model: the sensor characteristics.
+        rng: the noise source.
+    """
+
+    def __init__(self, robot: Robot, model: mujoco.MjModel, sensor_model: SensorModel, rng: np.random.Generator):
+        self.robot, self.model, self.config, self.rng = robot, model, sensor_model, rng
+        self.every = max(1, round(1.0 / (sensor_model.rate_hz * robot.dt)))
+        self.sample_dt = self.every * robot.dt
+        self._adr_gyro = _sensor_adr(model, "imu_gyro")
+        self._adr_acc = _sensor_adr(model, "imu_acc")
+        self._adr_quat = _sensor_adr(model, "imu_quat")
+        self._site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "imu")
+        self._geom_to_point = contact_point_of_geom(robot)
+        self._delay_samples = round(sensor_model.delay_s / self.sample_dt)
+        self.reset()
+
+    def reset(self) -> None:
+        """New biases and yaw-drift sign, empty delay line; the step counter restarts."""
+        c, rng = self.config, self.rng
+        self.gyro_bias = rng.normal(0.0, c.gyro_bias_init, 3) if c.gyro_bias_init > 0 else np.zeros(3)
+        self.acc_bias = rng.normal(0.0, c.acc_bias_init, 3) if c.acc_bias_init > 0 else np.zeros(3)
+        self._yaw_drift_sign = 1.0 if rng.random() < 0.5 else -1.0
+        self._steps = 0
+        self._queue: deque[SensorReading] = deque()
+
+    def step(self, data: mujoco.MjData) -> SensorReading | None:
+        """After a physics step: the reading released now (``None`` if no sample is due)."""
+        due = self._steps % self.every == 0
+        self._steps += 1
+        if not due:
+            return None
+        self._queue.append(self.sample(data))
+        if len(self._queue) > self._delay_samples:
+            return self._queue.popleft()
+        return None
+
+    def sample(self, data: mujoco.MjData) -> SensorReading:
+        """One corrupted sample of ``data`` now (advances the biases by one sample period)."""
+        c, rng, r, dt = self.config, self.rng, self.robot, self.sample_dt
+        sd = data.sensordata
+        # The IMU site's frame -> the base frame (the site's mounting rotation, constant).
+        R_world_base = data.xmat[r.mj_base_body].reshape(3, 3)
+        R_world_imu = data.site_xmat[self._site].reshape(3, 3)
+        R_base_imu = R_world_base.T @ R_world_imu
+        gyro = R_base_imu @ sd[self._adr_gyro : self._adr_gyro + 3]
+        acc = R_base_imu @ sd[self._adr_acc : self._adr_acc + 3]
+        quat_imu = sd[self._adr_quat : self._adr_quat + 4].copy()
+        sq = math.sqrt(c.rate_hz)
+        if c.gyro_bias_random_walk > 0:
+            self.gyro_bias = self.gyro_bias + rng.normal(0.0, c.gyro_bias_random_walk * math.sqrt(dt), 3)
+        if c.acc_bias_random_walk > 0:
+            self.acc_bias = self.acc_bias + rng.normal(0.0, c.acc_bias_random_walk * math.sqrt(dt), 3)
+        gyro = gyro + self.gyro_bias + (rng.normal(0.0, c.gyro_noise_density * sq, 3) if c.gyro_noise_density else 0)
+        acc = acc + self.acc_bias + (rng.normal(0.0, c.acc_noise_density * sq, 3) if c.acc_noise_density else 0)
+        # Orientation estimate of the base: the IMU's quaternion times the mounting rotation, then the
+        # AHRS error (white noise, and a yaw drift about world z).
+        R_imu_base = np.empty(4)
+        mujoco.mju_mat2Quat(R_imu_base, R_base_imu.T.reshape(-1).copy())
+        quat = np.empty(4)
+        mujoco.mju_mulQuat(quat, quat_imu, R_imu_base)
+        err = np.zeros(3)
+        if c.orientation_noise_rad > 0:
+            err += rng.normal(0.0, c.orientation_noise_rad, 3)
+        err[2] += self._yaw_drift_sign * c.yaw_drift_rad_per_s * float(data.time)
+        if err.any():
+            mujoco.mju_mulQuat(quat, _axis_angle_quat(err), quat.copy())
+        q = data.qpos[r.mj_qpos_idx].copy()
+        if c.encoder_resolution_rad > 0:
+            q = np.round(q / c.encoder_resolution_rad) * c.encoder_resolution_rad
+        qd = data.qvel[r.mj_qvel_idx].copy()
+        if c.joint_velocity_noise > 0:
+            qd = qd + rng.normal(0.0, c.joint_velocity_noise, qd.shape)
+        # Contact: the floor's normal force on each contact point (the plant's contact solution).
+        f_point = observe_state(r, self.model, data, np.zeros(3), self._geom_to_point).f_contact_world[:, 2]
+        if c.foot_force_noise_n > 0:
+            f_point = f_point + rng.normal(0.0, c.foot_force_noise_n, f_point.shape)
+        point_contact = f_point > c.contact_force_threshold_n
+        n_feet = len(r.config.feet)
+        foot_contact = np.zeros(n_feet, dtype=bool)
+        np.logical_or.at(foot_contact, r.contact_foot_index, point_contact)
+        f_foot = None
+        if c.foot_force_sensor:
+            f_foot = np.zeros(n_feet)
+            np.add.at(f_foot, r.contact_foot_index, f_point)
+        return SensorReading(
+            t=float(data.time),
+            gyro_body=gyro,
+            acc_body=acc,
+            quat_imu_wxyz=quat / np.linalg.norm(quat),
+            q_joints=q,
+            qd_joints=qd,
+            point_contact=point_contact,
+            foot_contact=foot_contact,
+            f_foot=f_foot,
+        )
