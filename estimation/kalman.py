@@ -97,7 +97,8 @@ class LinearKalmanFilter:
         gated_points: point measurements left out by the gate so far; forced_updates: updates that took
             every point after ``max_gated_samples`` gated samples.
         last_nis: squared Mahalanobis distance of the last accepted innovation (NaN if none), and
-            last_dof its number of rows (normalised innovation squared, for consistency checks).
+            last_dof its number of rows (normalised innovation squared, for consistency checks);
+            last_innovation / last_innovation_cov: that innovation (last_dof,) and its covariance.
     """
 
     def __init__(self, n_points: int, point_height_m: float = 0.0, config: KalmanConfig | None = None) -> None:
@@ -113,6 +114,8 @@ class LinearKalmanFilter:
         self._gated_run = 0
         self.last_nis = math.nan
         self.last_dof = 0
+        self.last_innovation = np.zeros(0)
+        self.last_innovation_cov = np.zeros((0, 0))
 
     # ------------------------------------------------------------------ views
     @property
@@ -158,7 +161,13 @@ class LinearKalmanFilter:
         q[6:] = np.repeat(point_q, 3)
         P[np.diag_indices(self.n)] += q
 
-    def update(self, stance: np.ndarray, p_rel_world: np.ndarray, v_base_meas_world: np.ndarray) -> tuple[int, int]:
+    def update(
+        self,
+        stance: np.ndarray,
+        p_rel_world: np.ndarray,
+        v_base_meas_world: np.ndarray,
+        height_world: np.ndarray | None = None,
+    ) -> tuple[int, int]:
         """Correct with the stance points' kinematics.
 
         Args:
@@ -166,6 +175,8 @@ class LinearKalmanFilter:
             p_rel_world: (n_points, 3) point position relative to the tracked point, world axes [m] (``R r_i``).
             v_base_meas_world: (n_points, 3) velocity of the tracked point that each point's kinematics
                 implies [m/s].
+            height_world: (n_points,) floor height under each point [m] (default: ``point_height_m``,
+                a flat floor).
 
         Returns:
             (points used, points gated).
@@ -173,7 +184,8 @@ class LinearKalmanFilter:
         idx = np.flatnonzero(np.asarray(stance, bool))
         if idx.size == 0:
             return 0, 0
-        H, z, r = self._rows(idx, p_rel_world, v_base_meas_world)
+        heights = np.full(self.n_points, self.point_height_m) if height_world is None else height_world
+        H, z, r = self._rows(idx, p_rel_world, v_base_meas_world, heights)
         y = z - H @ self.x
         S = H @ self.P @ H.T + np.diag(r)
         keep = np.ones(idx.size, dtype=bool)
@@ -201,6 +213,7 @@ class LinearKalmanFilter:
         K = np.linalg.solve(S, PHt.T).T
         self.last_nis = float(y @ np.linalg.solve(S, y))
         self.last_dof = y.size
+        self.last_innovation, self.last_innovation_cov = y, S
         self.x = self.x + K @ y
         # Joseph form: stays symmetric positive definite with the gated, badly scaled rows.
         IKH = np.eye(self.n) - K @ H
@@ -209,7 +222,7 @@ class LinearKalmanFilter:
         return int(keep.sum()), n_gated
 
     def _rows(
-        self, idx: np.ndarray, p_rel_world: np.ndarray, v_base_meas_world: np.ndarray
+        self, idx: np.ndarray, p_rel_world: np.ndarray, v_base_meas_world: np.ndarray, heights: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """H (7k, n), z (7k,), measurement variances r (7k,) of the points ``idx`` (7 rows each)."""
         c, k = self.config, idx.size
@@ -225,7 +238,7 @@ class LinearKalmanFilter:
             H[o + 6, col + 2] = 1.0  # p_i,z
             z[o : o + 3] = p_rel_world[i]
             z[o + 3 : o + 6] = v_base_meas_world[i]
-            z[o + 6] = self.point_height_m
+            z[o + 6] = heights[i]
             r[o : o + 3] = c.meas_pos**2
             r[o + 3 : o + 6] = c.meas_vel**2
             r[o + 6] = c.meas_height**2

@@ -379,6 +379,32 @@ def _cmd_stand(args: argparse.Namespace) -> int:
     return _run_and_finish(spec, args)
 
 
+def _add_state_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--state",
+        choices=("truth", "estimated"),
+        default=None,
+        help="what the controller reads: the simulator's true state, or the state estimator on the robot's "
+        "sensors (default: hwbc.runner.DEFAULT_STATE, truth)",
+    )
+    p.add_argument(
+        "--sensors",
+        choices=("ideal", "realistic"),
+        default=None,
+        help="sensor preset of --state estimated (robots.sensors; default: realistic)",
+    )
+
+
+def _state_options(args: argparse.Namespace) -> dict:
+    """``EpisodeSpec`` fields of ``--state`` / ``--sensors`` (``--sensors`` needs an estimated state)."""
+    from hwbc.runner import DEFAULT_STATE
+
+    state = args.state or DEFAULT_STATE
+    if args.sensors is not None and state != "estimated":
+        raise ValueError("--sensors is for --state estimated (the true state reads no sensors)")
+    return {"state": state, "sensors": args.sensors or "realistic"}
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from hwbc.runner import EpisodeSpec
     from robots.sim import constant_command
@@ -409,6 +435,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         seed=args.seed,
         controller_options=options,
         dt=args.dt,
+        **_state_options(args),
     )
     return _run_and_finish(spec, args, extra)
 
@@ -655,6 +682,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="classical: compensate this joint friction model (D qd + F tanh(qd/eps); an `hwbc identify` result "
         'or {"damping": D, "coulomb": F})',
     )
+    _add_state_options(p)
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(

@@ -1,0 +1,267 @@
+"""Sensors (robots.sensors) and the state estimator (estimation): filter consistency on synthetic
+trajectories, outlier gating, NaN readings, a standing and a trotting Go2 in MuJoCo on estimated state."""
+
+import ast
+import zlib
+from dataclasses import replace
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from estimation import GRAVITY_WORLD, EstimatedStateSource, KalmanConfig, LinearKalmanFilter, StateEstimator
+from hwbc.cli import main
+from hwbc.runner import EpisodeSpec, run_episode
+from robots.plant import Plant
+from robots.sensors import SensorModel, Sensors, sensor_model
+from robots.sim import Simulator, constant_command
+from wbc import StandController
+
+ROOT = Path(__file__).resolve().parents[1]
+DT = 0.002
+
+# ---------------------------------------------------------------------------------------------- synthetic
+
+
+def _trajectory(kind: str, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(n, 3) position, velocity, acceleration of a base at 0.5 m/s: straight, or a 1 m radius turn."""
+    t = np.arange(n) * DT
+    if kind == "straight":
+        v = np.tile([0.5, 0.1, 0.0], (n, 1))
+        return np.stack([0.5 * t, 0.1 * t, np.full(n, 0.3)], 1), v, np.zeros((n, 3))
+    w, rad = 0.5, 1.0
+    p = np.stack([rad * np.sin(w * t), rad * (1 - np.cos(w * t)), np.full(n, 0.3)], 1)
+    v = np.stack([rad * w * np.cos(w * t), rad * w * np.sin(w * t), np.zeros(n)], 1)
+    a = np.stack([-rad * w * w * np.sin(w * t), rad * w * w * np.cos(w * t), np.zeros(n)], 1)
+    return p, v, a
+
+
+# The synthetic noise is the filter's own model (white acceleration, kinematic position/velocity/height
+# noise); the process noise of p and of stance points, absent from the truth, is kept tiny.
+SYNTH_CFG = KalmanConfig(process_pos=1e-4, process_vel=0.05, process_point_stance=1e-4, init_vel_std=0.3)
+HIP = np.array([[0.2, 0.15, -0.3], [0.2, -0.15, -0.3], [-0.2, 0.15, -0.3], [-0.2, -0.15, -0.3]])
+
+
+def _run_synthetic(kind: str, seed: int, cfg: KalmanConfig = SYNTH_CFG, n: int = 3000, outlier_at: int | None = None):
+    """Trot (diagonal pairs, 0.2 s phases) along a trajectory; returns the filter and per-step logs."""
+    rng = np.random.default_rng(seed)
+    p, v, a = _trajectory(kind, n)
+    kf = LinearKalmanFilter(4, point_height_m=0.0, config=cfg)
+    feet = p[0] + HIP
+    feet[:, 2] = 0.0
+    kf.reset(p[0], v[0] + np.array([0.3, -0.2, 0.0]), feet)  # a 0.36 m/s initial velocity error
+    phase_steps = 100
+    v_err, p_err, nis, dof, innov_vx = [], [], [], [], []
+    for k in range(1, n):
+        pair = (k // phase_steps) % 2
+        stance = np.array([pair == 0, pair == 1, pair == 1, pair == 0])
+        if k % phase_steps == 0:  # touchdown of the other pair: new footholds under the hips
+            land = stance
+            feet[land] = p[k] + HIP[land]
+            feet[land, 2] = 0.0
+        a_meas = a[k - 1] + rng.normal(0.0, cfg.process_vel / np.sqrt(DT), 3)
+        kf.predict(a_meas, DT, stance)
+        p_rel = feet - p[k] + rng.normal(0.0, cfg.meas_pos, (4, 3))
+        v_meas = v[k] + rng.normal(0.0, cfg.meas_vel, (4, 3))
+        height = rng.normal(0.0, cfg.meas_height, 4)
+        if k == outlier_at:
+            p_rel[np.flatnonzero(stance)[0]] += [0.08, 0.0, 0.0]  # a slipping foot: 8 cm jump
+            v_meas[np.flatnonzero(stance)[0]] += [1.0, 0.0, 0.0]
+        kf.update(stance, p_rel, v_meas, height)
+        v_err.append(kf.v_world - v[k])
+        p_err.append(kf.p_world - p[k])
+        nis.append(kf.last_nis)
+        dof.append(kf.last_dof)
+        if kf.last_dof:
+            innov_vx.append(kf.last_innovation[3] / np.sqrt(kf.last_innovation_cov[3, 3]))
+    return kf, np.array(v_err), np.array(nis), np.array(dof), np.array(innov_vx), p[-1], np.array(p_err)
+
+
+@pytest.mark.parametrize("kind", ["straight", "turn"])
+def test_filter_converges_and_innovation_is_white(kind):
+    kf, v_err, nis, dof, innov, p_end, _ = _run_synthetic(kind, seed=zlib.crc32(kind.encode()))
+    # Converges from a 0.36 m/s initial error within 0.5 s and stays there.
+    late_rmse = np.sqrt(np.mean(np.sum(v_err[250:] ** 2, axis=1)))
+    assert late_rmse < 0.03
+    assert np.linalg.norm(v_err[0]) > 3 * late_rmse  # after the first update, still far
+    # The error is what the filter's covariance says it is (steady state).
+    assert late_rmse**2 == pytest.approx(np.trace(kf.P[3:6, 3:6]), rel=0.3)
+    assert np.linalg.norm(kf.p_world - p_end) < 0.02
+    # Consistency: the normalised innovation squared, summed over the run, is chi-square with sum(dof)
+    # degrees of freedom (two-sided 99.9 % band).
+    ok = dof > 0
+    total, n_dof = nis[ok][250:].sum(), dof[ok][250:].sum()
+    assert chi2.ppf(0.0005, n_dof) < total < chi2.ppf(0.9995, n_dof), total / n_dof
+    # Whiteness: a normalised innovation component has no autocorrelation at lags 1..5.
+    x = innov[250:] - innov[250:].mean()
+    bound = 4.0 / np.sqrt(len(x))
+    for lag in range(1, 6):
+        rho = float(x[:-lag] @ x[lag:] / (x @ x))
+        assert abs(rho) < bound, (lag, rho)
+
+
+def test_slipping_foot_outlier_is_gated():
+    k_out = 1550
+    ref = _run_synthetic("straight", seed=7)
+    gated = _run_synthetic("straight", seed=7, outlier_at=k_out)
+    ungated = _run_synthetic("straight", seed=7, cfg=replace(SYNTH_CFG, gate_probability=1.0), outlier_at=k_out)
+    assert gated[0].gated_points == ref[0].gated_points + 1
+    after = slice(k_out - 1, k_out + 49)  # log indices of the outlier step and the 0.1 s after it
+    ref_u = _run_synthetic("straight", seed=7, cfg=replace(SYNTH_CFG, gate_probability=1.0))
+    for log, bound in ((1, 1e-3), (6, 2e-4)):  # velocity [m/s], position [m]
+        d_gated = np.abs(gated[log][after] - ref[log][after]).max()
+        d_ungated = np.abs(ungated[log][after] - ref_u[log][after]).max()
+        # Gated: only the information of the dropped foot is missing. Without the gate the jump pulls
+        # the estimate several times further (the foot state absorbs most of it either way).
+        assert d_gated < bound and d_ungated > 4 * d_gated, (log, d_gated, d_ungated)
+
+
+def test_kalman_config_is_validated():
+    with pytest.raises(ValueError, match="process_vel"):
+        KalmanConfig(process_vel=-1.0)
+    with pytest.raises(ValueError, match="gate_probability"):
+        KalmanConfig(gate_probability=1.5)
+
+
+# ---------------------------------------------------------------------------------------------- sensors
+
+
+def test_sensor_models_of_the_profiles():
+    ideal, real = sensor_model("go2", "ideal", DT), sensor_model("go2", "realistic")
+    assert all(getattr(ideal, k) == 0.0 for k in ideal.noise_fields) and ideal.rate_hz == pytest.approx(500.0)
+    assert real == SensorModel()
+    g1 = sensor_model("g1")
+    assert not g1.foot_force_sensor and g1.encoder_resolution_rad == 1e-4
+    with pytest.raises(ValueError, match="preset"):
+        sensor_model("go2", "perfect")
+    with pytest.raises(ValueError, match="rate_hz"):
+        SensorModel(rate_hz=0.0)
+
+
+def test_ideal_sensors_read_the_true_state(go2):
+    plant = Plant(go2)
+    plant.set_command(StandController(go2).compute(plant.observe(np.zeros(3)), 0.0))
+    for _ in range(20):
+        plant.step()
+    sensors = Sensors(go2, plant.model, sensor_model("go2", "ideal", DT), np.random.default_rng(0))
+    r = sensors.sample(plant.data)
+    truth = plant.observe(np.zeros(3))
+    # MuJoCo's sensordata is of the state before the last mj_step: recompute it for the current one.
+    mujoco.mj_forward(plant.model, plant.data)
+    mujoco.mj_rnePostConstraint(plant.model, plant.data)
+    r = sensors.sample(plant.data)
+    np.testing.assert_allclose(r.gyro_body, truth.w_base_body, atol=1e-9)
+    np.testing.assert_allclose(np.abs(r.quat_imu_wxyz @ truth.quat_base_wxyz), 1.0, atol=1e-9)
+    np.testing.assert_allclose(r.q_joints, truth.q_joints)
+    np.testing.assert_array_equal(r.foot_contact, truth.foot_contact)
+    # Standing still: the accelerometer reads gravity's reaction, +9.81 m/s^2 along world z.
+    np.testing.assert_allclose(truth.R_world_base @ r.acc_body, [0.0, 0.0, 9.81], atol=0.3)
+    assert r.f_foot.sum() == pytest.approx(go2.mass * 9.81, rel=0.05)
+
+
+def test_realistic_sensor_noise_and_quantisation(go2):
+    model = sensor_model("go2", "realistic")
+    plant = Plant(go2)
+    sensors = Sensors(go2, plant.model, model, np.random.default_rng(3))
+    gyro = np.array([sensors.sample(plant.data).gyro_body for _ in range(4000)])
+    # White noise of density sigma at 500 Hz: std sigma sqrt(500) (the bias walk adds ~1e-5 rad/s).
+    assert np.std(gyro - gyro.mean(0), axis=0) == pytest.approx(
+        np.full(3, model.gyro_noise_density * np.sqrt(500)), rel=0.1
+    )
+    r = sensors.sample(plant.data)
+    steps = r.q_joints / model.encoder_resolution_rad
+    np.testing.assert_allclose(steps, np.round(steps), atol=1e-6)
+
+
+# ---------------------------------------------------------------------------------------------- estimator
+
+
+def test_nan_reading_is_rejected_and_counted(go2):
+    plant = Plant(go2)
+    sensors = Sensors(go2, plant.model, sensor_model("go2", "realistic"), np.random.default_rng(0))
+    est = StateEstimator(go2, sensors.sample_dt)
+    est.reset(sensors.sample(plant.data), np.zeros(2))
+    good = sensors.sample(plant.data)
+    est.update(good)
+    x_before, P_before = est.kf.x.copy(), est.kf.P.copy()
+    bad = replace(good, gyro_body=np.array([np.nan, 0.0, 0.0]))
+    est.update(bad)
+    assert est.counters.rejected_readings == 1 and est.counters.readings == 2
+    assert np.all(np.isfinite(est.kf.x)) and np.trace(est.kf.P) > np.trace(P_before)  # prediction only
+    # Prediction only, with the last good acceleration; the contact points stay where they were.
+    dt = sensors.sample_dt
+    np.testing.assert_allclose(est.kf.x[3:6], x_before[3:6] + est._a_world * dt, atol=1e-12)
+    np.testing.assert_array_equal(est.kf.x[6:], x_before[6:])
+    s = est.state(0.1, np.zeros(3))
+    assert s.is_finite()
+    np.testing.assert_array_equal(s.w_base_body, good.gyro_body)  # the last good reading
+
+
+def test_initial_estimate_matches_the_standing_robot(robot):
+    plant = Plant(robot)
+    sensors = Sensors(robot, plant.model, sensor_model(robot.config.name, "ideal", DT), np.random.default_rng(0))
+    est = StateEstimator(robot, sensors.sample_dt)
+    est.reset(sensors.sample(plant.data), plant.data.qpos[:2])
+    p, v = est.base_position_velocity()
+    np.testing.assert_allclose(p, plant.data.qpos[:3], atol=2e-3)
+    np.testing.assert_allclose(v, 0.0)
+
+
+def test_standing_go2_has_no_velocity_drift(go2):
+    source = EstimatedStateSource(go2, sensor_model("go2", "realistic"), np.random.default_rng(11))
+    sim = Simulator(go2, StandController(go2), state_source=source)
+    v_est = []
+    step = source.step
+
+    def record(plant):
+        step(plant)
+        v_est.append(source.estimator.base_position_velocity()[1])
+
+    source.step = record
+    sim.run(2.0)
+    assert not sim.fell
+    speed = np.linalg.norm(np.array(v_est), axis=1)
+    assert speed[100:].max() < 0.02, speed.max()
+    assert source.info()["rejected_readings"] == 0
+
+
+@pytest.mark.slow
+def test_go2_trots_on_estimated_state():
+    spec = EpisodeSpec(
+        robot="go2",
+        controller="classical",
+        duration_s=3.0,
+        command=constant_command(0.5, 0.0, 0.0),
+        state="estimated",
+        sensors="realistic",
+    )
+    result = run_episode(spec)
+    assert not result["fell"]
+    m = result["metrics"]
+    assert m["estimator_vel_rmse"] < 0.05, m["estimator_vel_rmse"]
+    assert m["estimator_drift_per_m"] is not None and m["estimator_drift_per_m"] < 0.2
+    assert m["vx_rmse"] < 0.1
+    assert result["state"] == "estimated" and result["estimator"]["rejected_readings"] == 0
+
+
+def test_cli_state_flags(capsys):
+    assert main(["run", "go2", "--sensors", "ideal", "--duration", "0.1"]) == 2
+    assert "--state estimated" in capsys.readouterr().err
+
+
+def test_estimation_imports_only_robots():
+    allowed = {"estimation", "robots", "numpy", "scipy", "pinocchio", "mujoco", "math", "dataclasses", "__future__"}
+    imported = set()
+    for path in (ROOT / "estimation").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                imported |= {a.name.split(".")[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module:
+                imported.add(node.module.split(".")[0])
+    assert imported <= allowed, imported - allowed
+
+
+def test_gravity_constant():
+    assert GRAVITY_WORLD[2] == pytest.approx(-9.81)
