@@ -48,7 +48,11 @@ class KalmanConfig:
             what the model leaves out: the accelerometer bias). 0.02: MIT Cheetah-Software's
             imu_process_noise_velocity; 0.5 doubled the velocity error of a Go2 trot (its kinematic
             velocity is noisy, 0.04-0.09 m/s RMS: soft contacts, impacts).
-        process_point_stance: random walk of a stance point [m/sqrt(s)] (rolling, slip).
+        process_point_stance: random walk of a stance point [m/sqrt(s)] (rolling, slip). 0.2, not
+            MIT's small value: MuJoCo's feet slip (README's ``foot_slip``, ~0.05 m/s on a Go2 trot), and
+            tightly held stance points drag the base position with them: 6 s at 0.5 m/s (Go2) / 0.3 m/s
+            (G1), realistic sensors: 0.01 drifted 5.2 % / 2.0 % of the distance, 0.2 0.7 % / 0.7 %, with the
+            same velocity error.
         process_point_swing: random walk of a swing point [m/sqrt(s)] (large: a swing foot is free).
         meas_pos: std of the kinematic position of a point [m] (legged_control: 0.005).
         meas_vel: std of the kinematic base velocity from one point [m/s] (legged_control: 0.1).
@@ -60,7 +64,7 @@ class KalmanConfig:
 
     process_pos: float = 0.02
     process_vel: float = 0.02
-    process_point_stance: float = 0.01
+    process_point_stance: float = 0.2
     process_point_swing: float = 2.0
     meas_pos: float = 0.005
     meas_vel: float = 0.1

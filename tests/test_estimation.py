@@ -104,12 +104,13 @@ def test_filter_converges_and_innovation_is_white(kind):
 
 def test_slipping_foot_outlier_is_gated():
     k_out = 1550
-    ref = _run_synthetic("straight", seed=7)
-    gated = _run_synthetic("straight", seed=7, outlier_at=k_out)
-    ungated = _run_synthetic("straight", seed=7, cfg=replace(SYNTH_CFG, gate_probability=1.0), outlier_at=k_out)
+    ungated_cfg = replace(SYNTH_CFG, gate_probability=1.0)
+    ref = _run_synthetic("straight", seed=7, n=1700)
+    gated = _run_synthetic("straight", seed=7, n=1700, outlier_at=k_out)
+    ungated = _run_synthetic("straight", seed=7, cfg=ungated_cfg, n=1700, outlier_at=k_out)
     assert gated[0].gated_points == ref[0].gated_points + 1
     after = slice(k_out - 1, k_out + 49)  # log indices of the outlier step and the 0.1 s after it
-    ref_u = _run_synthetic("straight", seed=7, cfg=replace(SYNTH_CFG, gate_probability=1.0))
+    ref_u = _run_synthetic("straight", seed=7, cfg=ungated_cfg, n=1700)
     for log, bound in ((1, 1e-3), (6, 2e-4)):  # velocity [m/s], position [m]
         d_gated = np.abs(gated[log][after] - ref[log][after]).max()
         d_ungated = np.abs(ungated[log][after] - ref_u[log][after]).max()
