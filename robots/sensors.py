@@ -152,7 +152,10 @@ class SensorReading:
     f_foot: np.ndarray | None = None
 
     def is_finite(self) -> bool:
+        """Whether every number of the reading is finite (a NaN or inf reading is rejected downstream)."""
         arrays = [self.gyro_body, self.acc_body, self.quat_imu_wxyz, self.q_joints, self.qd_joints]
+        if self.f_foot is not None:
+            arrays.append(self.f_foot)
         return math.isfinite(self.t) and all(bool(np.all(np.isfinite(a))) for a in arrays)
 
 
@@ -188,7 +191,9 @@ class Sensors:
         rng: the noise source.
     """
 
-    def __init__(self, robot: Robot, model: mujoco.MjModel, sensor_model: SensorModel, rng: np.random.Generator):
+    def __init__(
+        self, robot: Robot, model: mujoco.MjModel, sensor_model: SensorModel, rng: np.random.Generator
+    ) -> None:
         self.robot, self.model, self.config, self.rng = robot, model, sensor_model, rng
         self.every = max(1, round(1.0 / (sensor_model.rate_hz * robot.dt)))
         self.sample_dt = self.every * robot.dt
