@@ -45,9 +45,12 @@ class KalmanConfig:
     Attributes:
         process_pos: white noise on the base position [m/sqrt(s)].
         process_vel: white acceleration noise on the base velocity [m/s/sqrt(s)] (accelerometer noise plus
-            what the model leaves out: the accelerometer bias). 0.02: MIT Cheetah-Software's
-            imu_process_noise_velocity; 0.5 doubled the velocity error of a Go2 trot (its kinematic
-            velocity is noisy, 0.04-0.09 m/s RMS: soft contacts, impacts).
+            what the model leaves out: the accelerometer bias). 0.01 (MIT Cheetah-Software's
+            imu_process_noise_velocity is 0.02): the IMU integrates the velocity to a few mm/s over 3 s
+            here, the kinematic velocity of a stance foot is the noisy part (0.04-0.09 m/s RMS: soft
+            contacts, impacts, slip). Measured, realistic sensors: 0.5 doubled the Go2 trot's velocity
+            error; 0.02 -> 0.01 took the G1 walk's vx RMSE from 0.060 to 0.035 m/s (10 s, truth 0.029),
+            the Go2 trot's unchanged.
         process_point_stance: random walk of a stance point [m/sqrt(s)] (rolling, slip). 0.2, not
             MIT's small value: MuJoCo's feet slip (README's ``foot_slip``, ~0.05 m/s on a Go2 trot), and
             tightly held stance points drag the base position with them: 6 s at 0.5 m/s (Go2) / 0.3 m/s
@@ -63,7 +66,7 @@ class KalmanConfig:
     """
 
     process_pos: float = 0.02
-    process_vel: float = 0.02
+    process_vel: float = 0.01
     process_point_stance: float = 0.2
     process_point_swing: float = 2.0
     meas_pos: float = 0.005
