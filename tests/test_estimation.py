@@ -266,3 +266,15 @@ def test_estimation_imports_only_robots():
 
 def test_gravity_constant():
     assert GRAVITY_WORLD[2] == pytest.approx(-9.81)
+
+
+def test_estimated_runs_are_reproducible():
+    spec = EpisodeSpec(
+        robot="go2", controller="classical", duration_s=0.6, command=constant_command(0.5, 0.0, 0.0), state="estimated"
+    )
+    a, b = run_episode(spec), run_episode(spec)
+    keys = ("lin_vel_rmse", "vx_rmse", "estimator_vel_rmse", "base_height_mean")
+    assert [a["metrics"][k] for k in keys] == [b["metrics"][k] for k in keys]
+    assert a["estimator"] == b["estimator"]
+    other = run_episode(replace(spec, seed=1))  # the seed reaches the sensor noise
+    assert other["metrics"]["estimator_vel_rmse"] != a["metrics"]["estimator_vel_rmse"]
