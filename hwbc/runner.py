@@ -17,7 +17,7 @@ import numpy as np
 from hwbc.policies import POLICIES_DIR
 from robots import Robot, load_robot
 from robots.metrics import compute_metrics
-from robots.sim import CommandSchedule, Perturbations, Simulator, constant_command
+from robots.sim import CommandSchedule, Perturbations, Simulator, StateSource, constant_command
 
 __all__ = [
     "CONTROLLERS",
@@ -141,7 +141,7 @@ class EpisodeSpec:
     sensors: str = "realistic"
 
 
-def make_state_source(spec: EpisodeSpec, robot: Robot):
+def make_state_source(spec: EpisodeSpec, robot: Robot) -> StateSource | None:
     """``None`` (the truth) or an ``estimation.EstimatedStateSource`` on the robot's sensors; the sensor
     noise is seeded from the episode seed (its own stream: the observation-noise stream is unchanged)."""
     if spec.state not in STATE_SOURCES:

@@ -32,6 +32,7 @@ import numpy as np
 from robots.dataclass_io import from_dict
 from robots.model import Robot
 from robots.plant import contact_point_of_geom, observe_state
+from robots.profiles import get_profile
 
 __all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sensor_model"]
 
@@ -113,8 +114,6 @@ def sensor_model(robot_name: str, preset: str = "realistic", physics_dt: float |
     Raises:
         ValueError: unknown preset or robot, or a wrong key in the profile's ``sensors`` dict.
     """
-    from robots.profiles import get_profile
-
     if preset not in PRESETS:
         raise ValueError(f"unknown sensor preset {preset!r}; available: {', '.join(PRESETS)}")
     model = from_dict(SensorModel, dict(get_profile(robot_name).sensors), where=f"robot profile {robot_name!r} sensors")
