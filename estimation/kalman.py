@@ -1,7 +1,9 @@
-"""Linear Kalman filter on body position, velocity and contact-point positions (MIT Cheetah style).
+"""Linear Kalman filter on body position, velocity, accelerometer bias and contact-point positions (MIT
+Cheetah style, plus the bias).
 
 State ``x = [p_world (3), v_world (3), p_point_world (3 nc)]`` of one point of the base (the estimator
-tracks the IMU: the accelerometer measures that point's acceleration) (Go2: 4 feet, 18 states; G1: 8
+tracks the IMU: the accelerometer measures that point's acceleration), with ``b_acc_world (3)`` after
+``v`` when ``KalmanConfig.acc_bias`` (Go2: 4 feet, 18 states; G1: 8
 sole corners, 30 states). Following Cheetah-Software's ``LinearKFPositionVelocityEstimator`` and
 legged_control's ``LinearKalmanFilter`` (Flayols et al. 2017):
 
@@ -63,6 +65,10 @@ class KalmanConfig:
         init_pos_std / init_vel_std: initial standard deviations [m], [m/s].
         gate_probability: chi-square quantile of the per-point innovation gate (1: no gating).
         max_gated_samples: consecutive samples with every stance point gated before all are taken.
+        acc_bias: also estimate the accelerometer bias (3 more states, world axes, a random walk of
+            ``process_acc_bias`` [m/s^2/sqrt(s)] from ``init_acc_bias_std`` [m/s^2]); the kinematic
+            velocity makes it observable. Not in MIT's filter. With the realistic sensors the G1 walk's
+            vx RMSE went from 0.075 to 0.045 m/s (10 s, truth 0.029), the Go2 trot's unchanged.
     """
 
     process_pos: float = 0.02
@@ -76,10 +82,15 @@ class KalmanConfig:
     init_vel_std: float = 0.1
     gate_probability: float = 0.9999
     max_gated_samples: int = 10
+    acc_bias: bool = True
+    process_acc_bias: float = 0.01
+    init_acc_bias_std: float = 0.05
 
     def __post_init__(self) -> None:
         for f in fields(self):
             v = getattr(self, f.name)
+            if isinstance(v, bool):
+                continue
             if not (math.isfinite(v) and v > 0.0):
                 raise ValueError(f"KalmanConfig.{f.name} must be a finite positive number, got {v!r}")
         if self.gate_probability > 1.0:
@@ -100,7 +111,7 @@ class LinearKalmanFilter:
         config: noise levels.
 
     Attributes:
-        x: (6 + 3 n_points,) state; P: its covariance.
+        x: (6 [+ 3 bias] + 3 n_points,) state; P: its covariance. o: index of the first point state.
         gated_points: point measurements left out by the gate so far; forced_updates: updates that took
             every point after ``max_gated_samples`` gated samples.
         last_nis: squared Mahalanobis distance of the last accepted innovation (NaN if none), and
@@ -110,9 +121,11 @@ class LinearKalmanFilter:
 
     def __init__(self, n_points: int, point_height_m: float = 0.0, config: KalmanConfig | None = None) -> None:
         self.n_points = int(n_points)
-        self.n = 6 + 3 * self.n_points
-        self.point_height_m = float(point_height_m)
         self.config = config or KalmanConfig()
+        #: Index of the first contact-point state (after p, v and, if estimated, the accelerometer bias).
+        self.o = 9 if self.config.acc_bias else 6
+        self.n = self.o + 3 * self.n_points
+        self.point_height_m = float(point_height_m)
         self._gate = self.config.gate_threshold
         self.x = np.zeros(self.n)
         self.P = np.eye(self.n)
@@ -138,15 +151,23 @@ class LinearKalmanFilter:
     @property
     def p_points_world(self) -> np.ndarray:
         """(n_points, 3) point positions [m]."""
-        return self.x[6:].reshape(self.n_points, 3)
+        return self.x[self.o :].reshape(self.n_points, 3)
+
+    @property
+    def acc_bias_world(self) -> np.ndarray:
+        """(3,) estimated accelerometer bias, world axes [m/s^2] (zeros when not estimated)."""
+        return self.x[6:9] if self.config.acc_bias else np.zeros(3)
 
     # ------------------------------------------------------------------ filter
     def reset(self, p_world: np.ndarray, v_world: np.ndarray, p_points_world: np.ndarray) -> None:
         """Start from a position/velocity and point positions (n_points, 3), with the initial covariances."""
         c = self.config
-        self.x = np.concatenate([p_world, v_world, np.asarray(p_points_world, float).reshape(-1)])
+        bias = [np.zeros(3)] if c.acc_bias else []
+        self.x = np.concatenate([p_world, v_world, *bias, np.asarray(p_points_world, float).reshape(-1)])
+        bias_var = [np.full(3, c.init_acc_bias_std**2)] if c.acc_bias else []
         diag = np.concatenate(
-            [np.full(3, c.init_pos_std**2), np.full(3, c.init_vel_std**2), np.full(3 * self.n_points, c.meas_pos**2)]
+            [np.full(3, c.init_pos_std**2), np.full(3, c.init_vel_std**2), *bias_var]
+            + [np.full(3 * self.n_points, c.meas_pos**2)]
         )
         self.P = np.diag(diag)
         self._gated_run = 0
@@ -155,17 +176,27 @@ class LinearKalmanFilter:
         """Propagate over ``dt`` [s] with the base acceleration ``a_world`` (3,) [m/s^2] (gravity included);
         ``stance`` (n_points,) bool chooses each point's process noise."""
         c, x = self.config, self.x
-        x[0:3] += x[3:6] * dt + 0.5 * dt * dt * a_world
-        x[3:6] += a_world * dt
-        # F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]: only the p-rows and p-columns change.
+        a = a_world - x[6:9] if c.acc_bias else a_world
+        x[0:3] += x[3:6] * dt + 0.5 * dt * dt * a
+        x[3:6] += a * dt
         P = self.P
-        P[0:3, :] += dt * P[3:6, :]
-        P[:, 0:3] += dt * P[:, 3:6]
+        if c.acc_bias:
+            F = np.eye(self.n)
+            F[0:3, 3:6] = dt * np.eye(3)
+            F[0:3, 6:9] = -0.5 * dt * dt * np.eye(3)
+            F[3:6, 6:9] = -dt * np.eye(3)
+            P = self.P = F @ P @ F.T
+        else:
+            # F = [[I, dt I, 0], [0, I, 0], [0, 0, I]]: only the p-rows and p-columns change.
+            P[0:3, :] += dt * P[3:6, :]
+            P[:, 0:3] += dt * P[:, 3:6]
         q = np.empty(self.n)
         q[0:3] = c.process_pos**2 * dt
         q[3:6] = c.process_vel**2 * dt
+        if c.acc_bias:
+            q[6:9] = c.process_acc_bias**2 * dt
         point_q = np.where(np.asarray(stance, bool), c.process_point_stance**2, c.process_point_swing**2) * dt
-        q[6:] = np.repeat(point_q, 3)
+        q[self.o :] = np.repeat(point_q, 3)
         P[np.diag_indices(self.n)] += q
 
     def update(
@@ -238,7 +269,7 @@ class LinearKalmanFilter:
         r = np.empty(_ROWS * k)
         eye = np.eye(3)
         for j, i in enumerate(idx):
-            o, col = _ROWS * j, 6 + 3 * i
+            o, col = _ROWS * j, self.o + 3 * i
             H[o : o + 3, 0:3] = -eye  # p_i - p
             H[o : o + 3, col : col + 3] = eye
             H[o + 3 : o + 6, 3:6] = eye  # v

@@ -40,11 +40,20 @@ def _trajectory(kind: str, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 # The synthetic noise is the filter's own model (white acceleration, kinematic position/velocity/height
 # noise); the process noise of p and of stance points, absent from the truth, is kept tiny.
-SYNTH_CFG = KalmanConfig(process_pos=1e-4, process_vel=0.05, process_point_stance=1e-4, init_vel_std=0.3)
+SYNTH_CFG = KalmanConfig(
+    process_pos=1e-4, process_vel=0.05, process_point_stance=1e-4, init_vel_std=0.3, acc_bias=False
+)
 HIP = np.array([[0.2, 0.15, -0.3], [0.2, -0.15, -0.3], [-0.2, 0.15, -0.3], [-0.2, -0.15, -0.3]])
 
 
-def _run_synthetic(kind: str, seed: int, cfg: KalmanConfig = SYNTH_CFG, n: int = 3000, outlier_at: int | None = None):
+def _run_synthetic(
+    kind: str,
+    seed: int,
+    cfg: KalmanConfig = SYNTH_CFG,
+    n: int = 3000,
+    outlier_at: int | None = None,
+    acc_bias: np.ndarray | None = None,
+):
     """Trot (diagonal pairs, 0.2 s phases) along a trajectory; returns the filter and per-step logs."""
     rng = np.random.default_rng(seed)
     p, v, a = _trajectory(kind, n)
@@ -62,6 +71,8 @@ def _run_synthetic(kind: str, seed: int, cfg: KalmanConfig = SYNTH_CFG, n: int =
             feet[land] = p[k] + HIP[land]
             feet[land, 2] = 0.0
         a_meas = a[k - 1] + rng.normal(0.0, cfg.process_vel / np.sqrt(DT), 3)
+        if acc_bias is not None:
+            a_meas = a_meas + acc_bias
         kf.predict(a_meas, DT, stance)
         p_rel = feet - p[k] + rng.normal(0.0, cfg.meas_pos, (4, 3))
         v_meas = v[k] + rng.normal(0.0, cfg.meas_vel, (4, 3))
@@ -117,6 +128,19 @@ def test_slipping_foot_outlier_is_gated():
         # Gated: only the information of the dropped foot is missing. Without the gate the jump pulls
         # the estimate several times further (the foot state absorbs most of it either way).
         assert d_gated < bound and d_ungated > 4 * d_gated, (log, d_gated, d_ungated)
+
+
+def test_accelerometer_bias_is_estimated():
+    bias = np.array([0.15, -0.1, 0.05])  # [m/s^2], world axes
+    with_bias = replace(SYNTH_CFG, acc_bias=True, process_acc_bias=1e-3, init_acc_bias_std=0.2)
+    kf, v_err, *_ = _run_synthetic("turn", seed=5, cfg=with_bias, acc_bias=bias)
+    std = np.sqrt(np.diag(kf.P)[6:9])
+    assert np.all(std < 0.03) and np.all(np.abs(kf.acc_bias_world - bias) < 3 * std), (kf.acc_bias_world, std)
+    _, v_err_plain, *_ = _run_synthetic("turn", seed=5, acc_bias=bias)
+    # Without the bias state the velocity is off by about bias x the filter's time constant.
+    mean_biased = np.abs(v_err_plain[1000:].mean(0))
+    mean_est = np.abs(v_err[1000:].mean(0))
+    assert mean_biased[0] > 3 * mean_est[0] and mean_est.max() < 0.005, (mean_biased, mean_est)
 
 
 def test_kalman_config_is_validated():
@@ -193,7 +217,8 @@ def test_nan_reading_is_rejected_and_counted(go2):
     assert np.all(np.isfinite(est.kf.x)) and np.trace(est.kf.P) > np.trace(P_before)  # prediction only
     # Prediction only, with the last good acceleration; the contact points stay where they were.
     dt = sensors.sample_dt
-    np.testing.assert_allclose(est.kf.x[3:6], x_before[3:6] + est._a_world * dt, atol=1e-12)
+    a = est._a_world - x_before[6:9]  # minus the estimated accelerometer bias
+    np.testing.assert_allclose(est.kf.x[3:6], x_before[3:6] + a * dt, atol=1e-12)
     np.testing.assert_array_equal(est.kf.x[6:], x_before[6:])
     s = est.state(0.1, np.zeros(3))
     assert s.is_finite()
