@@ -1,14 +1,14 @@
 """Linear Kalman filter on body position, velocity, accelerometer bias and contact-point positions (MIT
 Cheetah style, plus the bias).
 
-State ``x = [p_world (3), v_world (3), p_point_world (3 nc)]`` of one point of the base (the estimator
-tracks the IMU: the accelerometer measures that point's acceleration), with ``b_acc_world (3)`` after
-``v`` when ``KalmanConfig.acc_bias`` (Go2: 4 feet, 18 states; G1: 8
-sole corners, 30 states). Following Cheetah-Software's ``LinearKFPositionVelocityEstimator`` and
+State ``x = [p_world (3), v_world (3), b_acc_world (3), p_point_world (3 nc)]`` of one point of the base
+(the estimator tracks the IMU: the accelerometer measures that point's acceleration); the accelerometer
+bias ``b_acc_world`` only with ``KalmanConfig.acc_bias`` (default; MIT's filter has none). Go2: 4 feet,
+21 states (18 without the bias); G1: 8 sole corners, 33. Following Cheetah-Software's ``LinearKFPositionVelocityEstimator`` and
 legged_control's ``LinearKalmanFilter`` (Flayols et al. 2017):
 
-* prediction: constant acceleration over the sample, ``a_world = R a_imu + g`` (the accelerometer's
-  specific force rotated to the world, gravity added back), points constant;
+* prediction: constant acceleration over the sample, ``a_world = R a_imu + g - b_acc_world`` (the
+  accelerometer's specific force rotated to the world, gravity added back), points and bias constant;
 * process noise: white acceleration on p and v, a small random walk on stance points (slip) and a
   large one on swing points (they are free until their next touchdown re-anchors them);
 * measurement, per stance point ``i``: its position relative to the base
