@@ -4,8 +4,8 @@ Cheetah style, plus the bias).
 State ``x = [p_world (3), v_world (3), b_acc_world (3), p_point_world (3 nc)]`` of one point of the base
 (the estimator tracks the IMU: the accelerometer measures that point's acceleration); the accelerometer
 bias ``b_acc_world`` only with ``KalmanConfig.acc_bias`` (default; MIT's filter has none). Go2: 4 feet,
-21 states (18 without the bias); G1: 8 sole corners, 33. Following Cheetah-Software's ``LinearKFPositionVelocityEstimator`` and
-legged_control's ``LinearKalmanFilter`` (Flayols et al. 2017):
+21 states (18 without the bias); G1: 8 sole corners, 33. Following Cheetah-Software's
+``LinearKFPositionVelocityEstimator`` and legged_control's ``LinearKalmanFilter`` (Flayols et al. 2017):
 
 * prediction: constant acceleration over the sample, ``a_world = R a_imu + g - b_acc_world`` (the
   accelerometer's specific force rotated to the world, gravity added back), points and bias constant;
