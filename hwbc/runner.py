@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -17,7 +18,7 @@ from hwbc.policies import POLICIES_DIR
 from robots import Robot, load_robot
 from robots.metrics import compute_metrics
 from robots.plant_model import PlantModel
-from robots.sim import CommandSchedule, Perturbations, Simulator, constant_command
+from robots.sim import CommandSchedule, Perturbations, Simulator, StateSource, constant_command
 
 __all__ = [
     "CONTROLLERS",
@@ -109,6 +110,11 @@ def make_controller(name: str, robot: Robot, **options: object):
     return CONTROLLERS[name](robot, **options)
 
 
+#: What a controller reads by default (``EpisodeSpec.state``, ``hwbc run --state``).
+DEFAULT_STATE = "truth"
+STATE_SOURCES = ("truth", "estimated")
+
+
 @dataclass
 class EpisodeSpec:
     """Everything that defines one episode.
@@ -121,6 +127,9 @@ class EpisodeSpec:
         dt: physics timestep [s].
         plant_mjcf: run the plant on this MJCF model of the robot instead of the robot's own scene
             (:meth:`robots.plant_model.PlantModel.from_mjcf`; the controller keeps its model).
+        state: what the controller reads: ``truth`` (the simulator's state) or ``estimated`` (the
+            ``estimation`` package's filter on the robot's sensors).
+        sensors: the sensor preset of an estimated state (``ideal`` or ``realistic``, robots.sensors).
     """
 
     robot: str
@@ -133,6 +142,22 @@ class EpisodeSpec:
     controller_options: dict = field(default_factory=dict)
     dt: float = 0.002
     plant_mjcf: str | None = None
+    state: str = DEFAULT_STATE
+    sensors: str = "realistic"
+
+
+def make_state_source(spec: EpisodeSpec, robot: Robot) -> StateSource | None:
+    """``None`` (the truth) or an ``estimation.EstimatedStateSource`` on the robot's sensors; the sensor
+    noise is seeded from the episode seed (its own stream: the observation-noise stream is unchanged)."""
+    if spec.state not in STATE_SOURCES:
+        raise ValueError(f"unknown state source {spec.state!r}; available: {', '.join(STATE_SOURCES)}")
+    if spec.state == "truth":
+        return None
+    from estimation import EstimatedStateSource
+    from robots.sensors import sensor_model
+
+    rng = np.random.default_rng([spec.seed, zlib.crc32(b"sensors")])
+    return EstimatedStateSource(robot, sensor_model(robot.config.name, spec.sensors, robot.dt), rng)
 
 
 def check_control_rate(controller: object, dt: float) -> None:
@@ -177,7 +202,18 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
     controller = make_controller(spec.controller, robot, **spec.controller_options)
     check_control_rate(controller, robot.dt)
     plant_model = plant_model_of(robot, spec.plant_mjcf) if spec.plant_mjcf else None
-    sim = Simulator(robot, controller, spec.perturbations, spec.command, seed=spec.seed, plant_model=plant_model)
+    if plant_model is not None and spec.state != "truth":
+        raise ValueError("an estimated state cannot be combined with plant_mjcf yet (sensors of the own scene only)")
+    source = make_state_source(spec, robot)
+    sim = Simulator(
+        robot,
+        controller,
+        spec.perturbations,
+        spec.command,
+        seed=spec.seed,
+        plant_model=plant_model,
+        state_source=source,
+    )
     recorder = None
     if video:
         from robots.render import VideoRecorder
@@ -216,6 +252,10 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
     }
     if plant_model is not None:
         result["plant"] = plant_model.summary()
+    if source is not None:
+        result["state"], result["sensors"] = spec.state, spec.sensors
+        result["metrics"].update(source.metrics())
+        result["estimator"] = source.info()
     if video:
         result["video"] = str(video)
     if return_log:
