@@ -364,17 +364,51 @@ class ClassicalController:
         return self.scheduler.contact_state(tg) | self._holding
 
     def compute(self, state: RobotState, t: float) -> JointCommand:
+        """One control step: the joint command for ``state`` at time ``t`` [s].
+
+        The stages run in this order, each a private method (``benchmarks/profile_control.py`` times
+        them): state (velocity filters, kinematics), command filter, contact logic, reference
+        integrator, footholds, MPC (every ``mpc_every`` steps), swing references, WBC, output.
+        """
         self.n_calls += 1
-        robot, cfg = self.robot, self.config
         # Before anything reads the state: NaN/inf would otherwise enter the velocity filters (for good)
         # and the MPC/WBC problems.
         if _check_state(state, t):
             self.nonfinite_inputs += 1
             self.wbc_failures += 1
             return self._fallback(state)
+        state, q, v, x0, p_contact_now, p_swing_now = self._stage_state(state)
+        cmd = self._stage_command(state)
+        tg, contact, late = self._stage_contacts(state, t, cmd)
+        v_cmd_world = self._stage_reference(state, cmd)
+        footholds = self._stage_footholds(state, x0, cmd, v_cmd_world, tg, contact, p_contact_now)
+        # MPC at its own rate.
+        if self._k % self.config.mpc_every == 0 or self._f_mpc is None:
+            self._solve_mpc(
+                x0, cmd, state.yaw, tg, contact, footholds, p_contact_now, self._p_ref_xy - state.p_base_world[:2]
+            )
+        self._k += 1
+        p_sw, v_sw, a_sw = self._stage_swing(state, tg, contact, late, footholds, p_swing_now)
+        sol = self._stage_wbc(q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw)
+        return self._stage_output(sol, contact)
+
+    def _stage_state(self, state: RobotState):
+        """Filtered state, Pinocchio (q, v), the MPC state x0 (13,) and the contact and swing-frame
+        positions (nc, 3), (nfeet, 3) [m, world]."""
+        robot, cfg = self.robot, self.config
         if cfg.velocity_filter_hz is not None or cfg.base_velocity_filter_hz is not None:
             state = self._filter_velocities(state)
         q, v = state.q_pin(), state.v_pin()
+        x0 = srb_state(robot.model, self._data, q, v)
+        pin.framesForwardKinematics(robot.model, self._data, q)
+        oMf = self._data.oMf
+        p_contact_now = np.array([oMf[f].translation for f in robot.contact_frame_ids])
+        p_swing_now = np.array([oMf[f].translation for f in self.wbc.swing_frame_ids])
+        return state, q, v, x0, p_contact_now, p_swing_now
+
+    def _stage_command(self, state: RobotState) -> np.ndarray:
+        """The (vx, vy, yaw_rate) command, rate-limited when ``config.max_command_accel`` is set."""
+        cfg = self.config
         cmd = np.asarray(state.command, dtype=float)
         if cfg.max_command_accel is not None:
             # Rate-limited command (a biped cannot take a step change of velocity in one step).
@@ -384,6 +418,11 @@ class ClassicalController:
                 cmd = self._cmd_filtered
             else:
                 self._cmd_filtered = cmd.copy()
+        return cmd
+
+    def _stage_contacts(self, state: RobotState, t: float, cmd: np.ndarray):
+        """Gait time tg [s], effective contact flags (nfeet,) and late-touchdown flags (nfeet,)."""
+        cfg = self.config
         idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)
@@ -409,7 +448,11 @@ class ClassicalController:
             late = self._late.copy()
             contact = (contact | self._early) & ~late
         self._contact_eff = contact
+        return tg, contact, late
 
+    def _stage_reference(self, state: RobotState, cmd: np.ndarray) -> np.ndarray:
+        """Integrate the reference pose from the command; returns the commanded velocity (3,) [m/s, world]."""
+        cfg = self.config
         yaw = state.yaw
         c, s = np.cos(yaw), np.sin(yaw)
         v_cmd_world = np.array([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1], 0.0])
@@ -422,32 +465,29 @@ class ClassicalController:
         self._yaw_ref += cmd[2] * self.control_dt
         dyaw = (self._yaw_ref - yaw + np.pi) % (2 * np.pi) - np.pi
         self._yaw_ref = yaw + float(np.clip(dyaw, -cfg.max_yaw_error, cfg.max_yaw_error))
+        return v_cmd_world
 
-        x0 = srb_state(robot.model, self._data, q, v)
+    def _stage_footholds(self, state, x0, cmd, v_cmd_world, tg, contact, p_contact_now) -> np.ndarray:
+        """(nfeet, 3) footholds [m, world] of every foot for its next touchdown."""
+        cfg = self.config
+        yaw = state.yaw
         p_com, v_com = x0[3:6], x0[9:12]
-        # Footholds of every foot for its next touchdown.
         t_td = self.scheduler.time_to_touchdown(tg)
         p_hip = hip_positions_world(state.p_base_world, yaw, self._p_foot_base)
         footholds = raibert_footholds(
             p_hip, p_com, v_com, v_cmd_world, cmd[2], self.gait.stance_duration, t_td, self._z_foothold, cfg.footstep
         )
-        pin.framesForwardKinematics(robot.model, self._data, q)
-        p_contact_now = np.array([self._data.oMf[f].translation for f in robot.contact_frame_ids])
         if cfg.foothold == "capture_point":
             footholds = self._capture_point_footholds(
                 footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td, contact, p_contact_now
             )
-        p_swing_now = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
+        return footholds
 
-        # MPC at its own rate.
-        if self._k % cfg.mpc_every == 0 or self._f_mpc is None:
-            self._solve_mpc(
-                x0, cmd, yaw, tg, contact, footholds, p_contact_now, self._p_ref_xy - state.p_base_world[:2]
-            )
-        self._k += 1
-
-        # Swing trajectories: start at lift-off, re-target to the latest foothold.
-        R_yaw = rot_z(yaw)
+    def _stage_swing(self, state, tg, contact, late, footholds, p_swing_now):
+        """Swing references (p, v, a) (nfeet, 3) each [m, m/s, m/s^2, world]: a trajectory starts at
+        lift-off and is re-targeted to the latest foothold."""
+        cfg = self.config
+        R_yaw = rot_z(state.yaw)
         target_swing = footholds + self._swing_offset @ R_yaw.T
         n_feet = len(contact)
         p_sw = p_swing_now.copy()
@@ -473,7 +513,11 @@ class ClassicalController:
             ref = traj.evaluate(float(t_lift[i]))
             p_sw[i], v_sw[i], a_sw[i] = ref.p_world, ref.v_world, ref.a_world
         self._prev_contact = contact
+        return p_sw, v_sw, a_sw
 
+    def _stage_wbc(self, q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw):
+        """The WBC reference from the MPC forces and the swing references, and the WBC's solution."""
+        robot = self.robot
         stance_pts = contact[self._idx]
         f_ref = self._f_mpc * stance_pts[:, None]
         R_ref = pin.rpy.rpyToMatrix(0.0, 0.0, self._yaw_ref)
@@ -495,6 +539,10 @@ class ClassicalController:
         elif not sol.success:
             self.wbc_failures += 1
         self._a_wbc = sol.a
+        return sol
+
+    def _stage_output(self, sol, contact: np.ndarray) -> JointCommand:
+        """The joint command: the WBC's set-points and torques with the stance/swing PD gains."""
         kp, kd = self._gains(contact)
         out = JointCommand(sol.q_des, sol.qd_des, self._with_friction_feedforward(sol.tau, sol.qd_des), kp, kd)
         self._last_cmd = out
