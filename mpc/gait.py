@@ -114,6 +114,8 @@ class GaitScheduler:
     def __init__(self, gait: Gait) -> None:
         self.gait = gait
         self._offsets = np.asarray(gait.phase_offsets, dtype=float)  # (n_feet,)
+        self._last_t: float | None = None
+        self._last_phase = np.zeros(self._offsets.shape)
 
     @property
     def n_feet(self) -> int:
@@ -135,7 +137,14 @@ class GaitScheduler:
 
     def phase(self, t: float) -> np.ndarray:
         """(n_feet,) cycle phase of each foot in [0, 1); 0 at touchdown."""
-        return self._phase_times(t)
+        # A control step asks for the same instant several times (contacts, footholds, swing): the
+        # last one is kept (the same t gives the same phases; a copy, so callers may write to it).
+        if self._last_t is not None and isinstance(t, float) and t == self._last_t:
+            return self._last_phase.copy()
+        phi = self._phase_times(t)
+        if isinstance(t, float):
+            self._last_t, self._last_phase = t, phi.copy()
+        return phi
 
     def _phase_times(self, t: float | np.ndarray) -> np.ndarray:
         """(..., n_feet) phases at the times t (any shape)."""

@@ -676,7 +676,12 @@ def _check_state(state: RobotState, t: float) -> str:
     Every field the controller reads must be finite (one sum per array: NaN/inf anywhere, or overflow,
     makes it non-finite), and the base quaternion must be a rotation (norm within 0.1 of 1).
     """
-    bad = [name for name in _STATE_FIELDS if not math.isfinite(np.asarray(getattr(state, name), dtype=float).sum())]
+    arrays = [np.asarray(getattr(state, name), dtype=float) for name in _STATE_FIELDS]
+    # Fast path, one sum in all (this runs every control step); the names only when something is off.
+    if math.isfinite(t) and math.isfinite(np.concatenate([a.ravel() for a in arrays]).sum()):
+        bad = []
+    else:
+        bad = [name for name, a in zip(_STATE_FIELDS, arrays, strict=True) if not math.isfinite(a.sum())]
     if not math.isfinite(t):
         bad.append("t")
     if "quat_base_wxyz" not in bad and abs(float(np.linalg.norm(state.quat_base_wxyz)) - 1.0) > 0.1:

@@ -14,6 +14,7 @@ import math
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import NamedTuple
 
 import numpy as np
@@ -121,21 +122,21 @@ def build_qp(tasks: list[Task], constraints: list[Constraint], state: WBCState, 
     n = nv + nf
     rows: dict[str, list[np.ndarray]] = {"a": [], "f": []}
     rhs: dict[str, list[np.ndarray]] = {"a": [], "f": []}
-    weights: dict[str, list[float]] = {"a": [], "f": []}
+    weights: dict[str, list[tuple[float, int]]] = {"a": [], "f": []}
     for task in tasks:
         if task.weight == 0.0 or (task.block == "f" and nf == 0):
             continue
         A, b = task.compute(state, contacts)
         rows[task.block].append(A)
         rhs[task.block].append(b)
-        weights[task.block] += [task.weight] * len(b)
+        weights[task.block].append((task.weight, len(b)))
     H = np.zeros((n, n))
     g = np.zeros(n)
     for block, sl in (("a", slice(0, nv)), ("f", slice(nv, n))):
         if rows[block]:
             A = np.concatenate(rows[block])
             # One weighted product for all tasks of the block: fewer small numpy calls than scaling each.
-            WAt = A.T * np.array(weights[block])
+            WAt = A.T * _row_weights(tuple(weights[block]))
             H[sl, sl] = WAt @ A
             g[sl] = -(WAt @ np.concatenate(rhs[block]))
     eqs: list[EqualityTerm] = []
@@ -153,6 +154,14 @@ def build_qp(tasks: list[Task], constraints: list[Constraint], state: WBCState, 
     else:
         C, l, u = np.zeros((0, n)), np.zeros(0), np.zeros(0)
     return QPProblem(H, g, A_eq, b_eq, C, l, u)
+
+
+@lru_cache(maxsize=256)
+def _row_weights(weights: tuple[tuple[float, int], ...]) -> np.ndarray:
+    """(rows,) read-only weight per task row from ((weight, rows), ...) (a few layouts recur every step)."""
+    w = np.array([wt for wt, k in weights for _ in range(k)], dtype=float)
+    w.setflags(write=False)
+    return w
 
 
 @dataclass
@@ -273,10 +282,13 @@ class ProxQPSolver(QPSolver):
         s.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
         return qp
 
-    def solve(self, problem: QPProblem) -> QPResult:
-        bad = problem.nonfinite()
-        if bad:
-            return _rejected(problem, bad)
+    def solve(self, problem: QPProblem, *, checked: bool = False) -> QPResult:
+        """Solve ``problem``; ``checked=True``: the caller has just found ``problem.nonfinite()`` empty
+        (the WBC checks every problem it builds), so the check is not repeated."""
+        if not checked:
+            bad = problem.nonfinite()
+            if bad:
+                return _rejected(problem, bad)
         dims = problem.dims
         solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
         t0 = time.perf_counter()

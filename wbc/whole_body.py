@@ -33,7 +33,7 @@ from wbc.constraints import (
     FrictionPyramid,
     TorqueLimits,
 )
-from wbc.qp import QPProblem, QPResult, QPSolver, build_qp, make_solver
+from wbc.qp import ProxQPSolver, QPProblem, QPResult, QPSolver, build_qp, make_solver
 from wbc.tasks import (
     ComTask,
     ContactForceTask,
@@ -419,7 +419,9 @@ class WholeBodyController:
         bad = problem.nonfinite()
         if bad:
             return self._fallback(q, v, f"QP build produced non-finite terms ({bad})", t0, problem)
-        result = self.solver.solve(problem)
+        # ProxQP is told that the problem was checked just above (the check costs ~20 % of a solve call).
+        solver = self.solver
+        result = solver.solve(problem, checked=True) if isinstance(solver, ProxQPSolver) else solver.solve(problem)
         # Checked here, whatever the backend says: a solution that breaks the hard constraints is a failure.
         viol = problem.max_violation(result.x)
         if not result.success or viol > self.config.feasibility_tol:
