@@ -7,6 +7,7 @@ the contact points with :func:`footholds_to_contacts` (for the MPC's lever arms)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -92,33 +93,45 @@ def raibert_footholds(
     """
     p_hip_world = np.asarray(p_hip_world, dtype=float)
     n_feet = p_hip_world.shape[0]
-    v = np.array([v_com_world[0], v_com_world[1], 0.0])
-    v_cmd = np.array([v_cmd_world[0], v_cmd_world[1], 0.0])
-    t_td = np.broadcast_to(np.asarray(t_to_touchdown, dtype=float), (n_feet,))
+    t_td = t_to_touchdown
+    if not (isinstance(t_td, np.ndarray) and t_td.shape == (n_feet,) and t_td.dtype == float):
+        t_td = np.broadcast_to(np.asarray(t_td, dtype=float), (n_feet,))
     # A foot that never touches down (a standing gait: time_to_touchdown is inf) keeps the hip now.
     t_td = np.where(np.isfinite(t_td), t_td, 0.0)
-    z = np.broadcast_to(np.asarray(z_foothold, dtype=float), (n_feet,))
-
-    r_hip = p_hip_world - p_com_world  # (n_feet, 3)
-    # Rotation of each hip about world z by yaw_rate_cmd * t_td, written out (this runs every WBC tick).
-    c, s = np.cos(yaw_rate_cmd * t_td), np.sin(yaw_rate_cmd * t_td)
-    r_hip_td = np.empty_like(r_hip)
-    r_hip_td[:, 0] = c * r_hip[:, 0] - s * r_hip[:, 1]
-    r_hip_td[:, 1] = s * r_hip[:, 0] + c * r_hip[:, 1]
-    r_hip_td[:, 2] = r_hip[:, 2]
-    p_hip_td = p_com_world + r_hip_td + t_td[:, None] * v_cmd
-
-    height = np.maximum(p_com_world[2] - z, 0.0)  # (n_feet,)
-    v_cross_w = np.array([v[1] * yaw_rate_cmd, -v[0] * yaw_rate_cmd, 0.0])  # v x (0, 0, yaw_rate_cmd)
-    offset = np.empty((n_feet, 3))
-    offset[:] = 0.5 * t_stance * v + config.k_velocity * (v - v_cmd)
-    offset += (0.5 * height / config.gravity)[:, None] * v_cross_w
-    offset[:, 2] = 0.0
-    norm = np.linalg.norm(offset[:, :2], axis=1)
-    scale = np.minimum(1.0, config.max_offset / np.maximum(norm, 1e-12))
-    p_foothold = p_hip_td + scale[:, None] * offset
-    p_foothold[:, 2] = z
-    return p_foothold
+    if isinstance(z_foothold, float):
+        z = [z_foothold] * n_feet
+    else:
+        z = np.broadcast_to(np.asarray(z_foothold, dtype=float), (n_feet,)).tolist()
+    # Rotation of each hip about world z by yaw_rate_cmd * t_td (cos/sin stay numpy's).
+    cos, sin = np.cos(yaw_rate_cmd * t_td).tolist(), np.sin(yaw_rate_cmd * t_td).tolist()
+    # The rest is a few scalar operations per foot, written out in Python floats (IEEE double, the
+    # same operations in the same order as the array form, so the same bits; this runs every WBC tick
+    # and the array form cost ~25 small numpy calls).
+    px, py, pz = (float(x) for x in p_com_world[:3])
+    vx, vy = float(v_com_world[0]), float(v_com_world[1])
+    cx, cy = float(v_cmd_world[0]), float(v_cmd_world[1])
+    w = float(yaw_rate_cmd)
+    half_stance, k, g, max_offset = 0.5 * t_stance, config.k_velocity, config.gravity, config.max_offset
+    ox0 = half_stance * vx + k * (vx - cx)
+    oy0 = half_stance * vy + k * (vy - cy)
+    wx, wy = vy * w, -vx * w  # v x (0, 0, yaw_rate_cmd)
+    t_list = t_td.tolist()
+    out = []
+    for (hx, hy, _), c, s, t, zf in zip(p_hip_world.tolist(), cos, sin, t_list, z, strict=True):
+        r0, r1 = hx - px, hy - py
+        x_td = px + (c * r0 - s * r1) + t * cx
+        y_td = py + (s * r0 + c * r1) + t * cy
+        height = pz - zf
+        if height < 0.0:  # NaN passes through, as with np.maximum
+            height = 0.0
+        h = 0.5 * height / g
+        ox, oy = ox0 + h * wx, oy0 + h * wy
+        norm = math.sqrt(ox * ox + oy * oy)
+        scale = max_offset / (1e-12 if norm < 1e-12 else norm)
+        if scale > 1.0:  # min(1, scale) with NaN passed through, as np.minimum
+            scale = 1.0
+        out.append((x_td + scale * ox, y_td + scale * oy, zf))
+    return np.array(out)
 
 
 def hip_positions_world(p_base_world: np.ndarray, yaw: float, p_hip_base: np.ndarray) -> np.ndarray:

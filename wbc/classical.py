@@ -464,7 +464,8 @@ class ClassicalController:
             self._p_ref_xy = state.p_base_world[:2] + err * (cfg.max_position_error / n)
         self._yaw_ref += cmd[2] * self.control_dt
         dyaw = (self._yaw_ref - yaw + np.pi) % (2 * np.pi) - np.pi
-        self._yaw_ref = yaw + float(np.clip(dyaw, -cfg.max_yaw_error, cfg.max_yaw_error))
+        # min/max of Python scalars: np.clip's value (NaN included) without its ~4 us call.
+        self._yaw_ref = yaw + float(min(max(dyaw, -cfg.max_yaw_error), cfg.max_yaw_error))
         return v_cmd_world
 
     def _stage_footholds(self, state, x0, cmd, v_cmd_world, tg, contact, p_contact_now) -> np.ndarray:
