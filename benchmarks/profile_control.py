@@ -14,7 +14,7 @@ run, and the controller's arithmetic is untouched). Stages (exclusive times, mic
     MPC solve                ProxQP update + solve (only on MPC steps)
     WBC assembly             WBC reference, input checks, model terms, tasks, QP build, torques
     WBC solve                ProxQP (and a relaxed QP when one is needed)
-    command output           PD gains and the JointCommand
+    command output           PD gains, friction feed-forward (when configured) and the JointCommand
     other                    the rest of compute (state check, calls, the timing wrappers themselves)
 
 Medians and p99 are over the calls of a stage (MPC stages: the MPC steps only); ``mean_us_per_step``

@@ -543,7 +543,8 @@ class ClassicalController:
         return sol
 
     def _stage_output(self, sol, contact: np.ndarray) -> JointCommand:
-        """The joint command: the WBC's set-points and torques with the stance/swing PD gains."""
+        """The joint command: the WBC's set-points and torques (plus the friction feed-forward) with the
+        stance/swing PD gains."""
         kp, kd = self._gains(contact)
         out = JointCommand(sol.q_des, sol.qd_des, self._with_friction_feedforward(sol.tau, sol.qd_des), kp, kd)
         self._last_cmd = out
