@@ -232,3 +232,42 @@ def test_relaxed_qp_is_not_used_when_the_primary_succeeds(go2) -> None:
     wbc = WholeBodyController(go2)
     sol = wbc.solve(go2.q_nominal, np.zeros(go2.nv), WBCReference.standing(go2))
     assert sol.success and not sol.relaxed and sol.slack == 0.0 and "relaxed" not in sol.status
+
+
+STAND_CORRUPTIONS = {
+    "quaternion_nan": lambda s: setattr(s, "quat_base_wxyz", np.array([np.nan, 0.0, 0.0, 0.0])),
+    "quaternion_inf": lambda s: setattr(s, "quat_base_wxyz", np.array([np.inf, 0.0, 0.0, 0.0])),
+    "quaternion_zero": lambda s: setattr(s, "quat_base_wxyz", np.zeros(4)),
+    "p_base_nan": lambda s: setattr(s, "p_base_world", np.array([0.0, np.nan, 0.3])),
+    "q_joints_nan": lambda s: s.q_joints.__setitem__(0, np.nan),
+    "qd_joints_inf": lambda s: s.qd_joints.__setitem__(0, np.inf),
+}
+
+
+@pytest.mark.parametrize("corruption", list(STAND_CORRUPTIONS))
+def test_stand_controller_never_raises_on_nonfinite_input(robot, corruption: str) -> None:
+    """A corrupted base pose gives the damped stand (nominal pose gravity torques within the limits,
+    twice the default kd), counted; the next good state gets the same command as a fresh controller's.
+    Corrupted joint angles or velocities are not read: the command equals the good state's."""
+    from wbc import StandController
+
+    controller = StandController(robot)
+    good = Simulator(robot, controller).observe()
+    reference = StandController(robot).compute(good, 0.0)
+    bad = Simulator(robot, controller).observe()
+    STAND_CORRUPTIONS[corruption](bad)
+    cmd = controller.compute(bad, 0.0)
+    assert_safe(robot, cmd, good)
+    pose_bad = corruption.startswith(("quaternion", "p_base"))
+    assert controller.info()["nonfinite_inputs"] == int(pose_bad)
+    if pose_bad:
+        np.testing.assert_array_equal(cmd.kd, 2.0 * robot.kd_default)
+        tau_nominal = StandController(robot).compute(Simulator(robot, controller).observe(), 0.0).tau_ff
+        np.testing.assert_allclose(
+            cmd.tau_ff, np.clip(tau_nominal, -robot.limits.tau_max, robot.limits.tau_max), atol=1e-6
+        )
+    else:
+        np.testing.assert_array_equal(cmd.tau_ff, reference.tau_ff)
+    after = controller.compute(good, 0.0)
+    np.testing.assert_array_equal(after.tau_ff, reference.tau_ff)
+    np.testing.assert_array_equal(after.kd, reference.kd)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -58,16 +60,46 @@ class StandController:
         self.kd = robot.kd_default if kd is None else np.asarray(kd, float)
         self._data = robot.model.createData()
         self.q_target = robot.q_joints_nominal
+        self.nonfinite_inputs = 0  # calls whose base pose was NaN/inf or not a rotation (damped stand)
 
     def reset(self, state: RobotState) -> None:
         self.q_target = self.robot.q_joints_nominal
 
     def compute(self, state: RobotState, t: float) -> JointCommand:
+        """The PD hold of ``q_target`` with gravity compensation at the measured base orientation.
+
+        The command reads only the base pose (``p_base_world``, ``quat_base_wxyz``) from ``state``. If it
+        is NaN/inf or the quaternion is not a rotation (norm off 1 by more than 0.1), the call returns the
+        damped stand (as ``ClassicalController`` does: PD to the nominal joints with twice the default
+        kd, plus the nominal pose's gravity torques clipped to the limits) and counts it in
+        ``nonfinite_inputs``; the SVD in ``gravity_compensation`` would otherwise raise on NaN data.
+        """
+        nj = self.robot.nj
+        if not _base_pose_ok(state):
+            self.nonfinite_inputs += 1
+            tau = gravity_compensation(self.robot, self.robot.q_nominal, self._data)[0]
+            tau_max = self.robot.limits.tau_max
+            return JointCommand(
+                self.robot.q_joints_nominal,
+                np.zeros(nj),
+                np.clip(tau, -tau_max, tau_max),
+                self.kp.copy(),
+                2.0 * self.kd,
+            )
         q = state.q_pin()
         q[7:] = self.q_target  # compensate gravity at the target pose: smoother than at the noisy measured one
         tau_ff, _ = gravity_compensation(self.robot, q, self._data)
-        nj = self.robot.nj
         return JointCommand(self.q_target.copy(), np.zeros(nj), tau_ff, self.kp.copy(), self.kd.copy())
 
     def info(self) -> dict:
-        return {}
+        """``nonfinite_inputs``: calls answered by the damped stand because the base pose was unusable."""
+        return {"nonfinite_inputs": self.nonfinite_inputs}
+
+
+def _base_pose_ok(state: RobotState) -> bool:
+    """The base position is finite and the base quaternion (w, x, y, z) is a finite rotation."""
+    p = np.asarray(state.p_base_world, dtype=float)
+    quat = np.asarray(state.quat_base_wxyz, dtype=float)
+    if not (math.isfinite(p.sum()) and math.isfinite(quat.sum())):
+        return False
+    return abs(float(np.linalg.norm(quat)) - 1.0) <= 0.1
