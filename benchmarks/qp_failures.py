@@ -109,6 +109,8 @@ class Recorder:
             self.wbc[classify(sol.status)] += 1
             if getattr(sol, "relaxed", False):
                 self.wbc["relaxed"] += 1
+                if sol.status.startswith("torque-relaxed"):
+                    self.wbc["torque_relaxed"] += 1
                 self.slack_max = max(self.slack_max, float(sol.slack))
             else:
                 self.wbc["fallback"] += 1
@@ -170,6 +172,7 @@ def soak(robot_name: str, steps: int, episode_s: float, seed: int, wbc_overrides
         "wbc_primary_failures_per_1000": wbc_primary * per_k,
         "wbc_classes": {c: total[c] for c in classes},
         "wbc_relaxed": total["relaxed"],
+        "wbc_torque_relaxed": total["torque_relaxed"],
         "wbc_fallback_previous_torques": total["fallback"],
         "wbc_relaxed_rejected_large_slack": total["relaxed_rejected"],
         "wbc_fallback_per_1000": total["fallback"] * per_k,
@@ -196,6 +199,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, default=None, help="write the result here (must not exist)")
     p.add_argument("--wbc-max-iter", type=int, default=None, help="override WBCConfig.max_iter")
     p.add_argument("--wbc-max-iter-in", type=int, default=None, help="override WBCConfig.max_iter_in")
+    p.add_argument("--w-torque-slack", type=float, default=None, help="override WBCConfig.w_torque_slack")
     p.add_argument("--no-relaxed", action="store_true", help="WBCConfig.relaxed_fallback=False (the old behaviour)")
     p.add_argument(
         "--relaxed-max-slack", type=float, default=None, help="override WBCConfig.relaxed_max_slack (inf: always)"
@@ -214,6 +218,8 @@ def main(argv: list[str] | None = None) -> int:
         overrides["max_iter_in"] = args.wbc_max_iter_in
     if args.no_relaxed:
         overrides["relaxed_fallback"] = False
+    if args.w_torque_slack is not None:
+        overrides["w_torque_slack"] = args.w_torque_slack
     if args.relaxed_max_slack is not None:
         overrides["relaxed_max_slack"] = args.relaxed_max_slack
     try:

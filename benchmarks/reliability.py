@@ -19,12 +19,23 @@ Counted per robot and controller (the JSON's ``rows``; the markdown table is pri
 - ``invalid_commands``: commands the harness refused (NaN or wrong shape) and replaced by a PD hold;
 - ``qp_failures`` and ``qp_failures_per_1k``: from ``controller.info()`` (None: no QP);
 - ``exceptions``: episodes that raised (the first message of each kind is kept);
-- ``hangs``: control steps over ``--step-budget-ms`` (50 ms), the first call of an episode (solver
-  set-up) excepted, plus the steps the watchdog stopped; ``timeouts``: episodes the watchdog killed
-  (one control step over ``--step-timeout`` s, or the episode over ``--episode-timeout`` s), and
-  ``crashes``: workers that died;
+- ``hangs``: control steps whose CPU time (``time.thread_time`` around the controller's ``compute``)
+  is over ``--step-budget-ms`` (100 ms), the first call of an episode (solver set-up) excepted, plus
+  the steps the watchdog stopped; ``timeouts``: episodes the watchdog killed (one control step over
+  ``--step-timeout`` s, or the episode over ``--episode-timeout`` s), and ``crashes``: workers that died;
+- ``slow_wall_steps``: control steps over the budget in wall-clock time (``hwbc``'s own step timer),
+  which on a shared machine includes the time the worker waited for a core;
 - ``falls`` over ``episodes``, and ``control_steps``, ``nan_steps`` (steps with a corrupted state),
-  ``max_step_ms``.
+  ``max_step_ms`` (wall clock) and ``max_step_cpu_ms``.
+
+The hang budget, 100 ms of CPU time per control step, is 50 control periods (2 ms on both robots) and
+about 3x the worst control step measured on an idle core (the G1's, 20-35 ms: an MPC solve that
+fails at ProxQP's iteration limits and is retried from scratch, then a WBC call with its cold retry
+and relaxed QPs; docs/results/reliability.md). CPU time, not wall time: on the shared 2-core machine a
+worker can wait longer for a core than its step computes (wall-clock steps of 100-230 ms were seen
+with every CPU time under 40 ms), and that is not the controller's fault. A step over it is a
+controller that computed too long; a step that never returns is a true hang, and the watchdog
+(``--step-timeout``, wall clock) stops it and counts it here too.
 
 Episodes run in worker processes (``--workers``, default 2); a worker stuck in one episode is killed
 by the watchdog and replaced, so a true hang cannot block the soak. Control-step times are wall-clock
@@ -86,6 +97,7 @@ COUNT_KEYS = (
     "invalid_commands",
     "exceptions",
     "hangs",
+    "slow_wall_steps",
     "timeouts",
     "crashes",
     "falls",
@@ -103,7 +115,7 @@ class EpisodePlan:
         command: (vx [m/s], vy [m/s], yaw_rate [rad/s]). push: (start_s, duration_s, fx, fy) [s, s, N, N]
             in the heading frame. friction, latency_s, obs_noise, payload_kg: perturbations.
         bursts: ((start_step, n_steps, target, value), ...) NaN bursts in control steps.
-        step_budget_s: control steps longer than this count as hangs.
+        step_budget_s: control steps whose CPU time exceeds this [s] count as hangs.
     """
 
     robot: str
@@ -179,6 +191,7 @@ class NaNBurstController:
         self._bursts = tuple(bursts)
         self.calls = 0
         self.nan_steps = 0
+        self.cpu_s: list[float] = []  # CPU time [s] of each compute call (time.thread_time)
 
     def __getattr__(self, item: str):
         return getattr(self.inner, item)
@@ -186,6 +199,7 @@ class NaNBurstController:
     def reset(self, state) -> None:
         self.calls = 0
         self.nan_steps = 0
+        self.cpu_s = []
         self.inner.reset(state)
 
     def info(self) -> dict:
@@ -202,14 +216,20 @@ class NaNBurstController:
                 state = dataclasses.replace(state, **bad)
                 self.nan_steps += 1
                 break
-        return self.inner.compute(state, t)
+        t0 = time.thread_time()
+        try:
+            return self.inner.compute(state, t)
+        finally:
+            self.cpu_s.append(time.thread_time() - t0)
 
 
-def _wrapped_factory(name: str, bursts):
+def _wrapped_factory(name: str, bursts, built: list):
     def factory(robot, **options):
         from hwbc.runner import make_controller
 
-        return NaNBurstController(make_controller(name, robot, **options), bursts)
+        controller = NaNBurstController(make_controller(name, robot, **options), bursts)
+        built.append(controller)  # run_plan reads its CPU step times
+        return controller
 
     return factory
 
@@ -220,10 +240,11 @@ def run_plan(plan: EpisodePlan) -> dict:
     from robots.sim import Perturbations, Push, constant_command
 
     out = dict.fromkeys(COUNT_KEYS, 0)
-    out.update(episodes=1, qp_failures=None, max_step_ms=0.0, error=None)
+    out.update(episodes=1, qp_failures=None, max_step_ms=0.0, max_step_cpu_ms=0.0, error=None)
     # A registered name for the wrapped controller: run_episode builds it through the registry.
     key = f"reliability/{plan.controller}"
-    CONTROLLERS[key] = _wrapped_factory(plan.controller, plan.bursts)
+    built: list[NaNBurstController] = []
+    CONTROLLERS[key] = _wrapped_factory(plan.controller, plan.bursts, built)
     start, duration, fx, fy = plan.push
     pert = Perturbations(
         pushes=(Push(start, duration, (fx, fy, 0.0)),) if fx or fy else (),
@@ -256,16 +277,19 @@ def run_plan(plan: EpisodePlan) -> dict:
     tau = log.tau
     finite = np.isfinite(tau)
     step_s = np.asarray(log.control_time_s[1:], dtype=float)  # the first call sets up solvers
+    cpu_s = np.asarray(built[-1].cpu_s[1:] if built else [], dtype=float)
     out.update(
         control_steps=len(log.control_time_s),
         physics_steps=int(log.n),
         nonfinite_tau=int(np.count_nonzero(~finite.all(axis=1))),
         overlimit_tau=int(np.count_nonzero((np.where(finite, np.abs(tau), 0.0) > tau_max * (1 + 1e-9)).any(axis=1))),
         invalid_commands=int(result["invalid_commands"]),
-        hangs=int(np.count_nonzero(step_s > plan.step_budget_s)),
+        hangs=int(np.count_nonzero(cpu_s > plan.step_budget_s)),
+        slow_wall_steps=int(np.count_nonzero(step_s > plan.step_budget_s)),
         falls=int(bool(result["fell"])),
         nan_steps=_nan_steps(plan, len(log.control_time_s)),
         max_step_ms=float(1e3 * step_s.max()) if step_s.size else 0.0,
+        max_step_cpu_ms=float(1e3 * cpu_s.max()) if cpu_s.size else 0.0,
     )
     q = result["metrics"].get("qp_failures")
     out["qp_failures"] = None if q is None else int(q)
@@ -341,7 +365,9 @@ class _Worker:
 
 def _failed(plan: EpisodePlan, kind: str, message: str, control_steps: int = 0) -> dict:
     out = dict.fromkeys(COUNT_KEYS, 0)
-    out.update(episodes=1, qp_failures=None, max_step_ms=0.0, error=message, control_steps=control_steps)
+    out.update(
+        episodes=1, qp_failures=None, max_step_ms=0.0, max_step_cpu_ms=0.0, error=message, control_steps=control_steps
+    )
     out["nan_steps"] = _nan_steps(plan, control_steps)
     out[kind] = 1
     out["hangs"] = int(kind == "timeouts")  # the step the watchdog stopped is a step over the budget
@@ -454,6 +480,7 @@ def summarize(episodes: list[dict]) -> dict:
     row["qp_failures"] = int(sum(qp)) if qp else None
     row["qp_failures_per_1k"] = 1e3 * row["qp_failures"] / row["control_steps"] if qp and row["control_steps"] else None
     row["max_step_ms"] = max((e["max_step_ms"] for e in episodes), default=0.0)
+    row["max_step_cpu_ms"] = max((e.get("max_step_cpu_ms", 0.0) for e in episodes), default=0.0)
     errors: dict[str, int] = {}
     for e in episodes:
         if e.get("error"):
@@ -485,11 +512,13 @@ def markdown(rows: list[dict]) -> str:
         ("invalid_commands", "refused commands"),
         ("qp_failures_per_1k", "QP failures / 1k steps"),
         ("exceptions", "exceptions"),
-        ("hangs", "steps > budget"),
+        ("hangs", "steps > budget (CPU)"),
+        ("slow_wall_steps", "steps > budget (wall)"),
         ("timeouts", "watchdog kills"),
         ("crashes", "crashes"),
         ("falls", "falls"),
-        ("max_step_ms", "max step [ms]"),
+        ("max_step_ms", "max step wall [ms]"),
+        ("max_step_cpu_ms", "max step CPU [ms]"),
     ]
     lines = ["| " + " | ".join(h for _, h in cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
@@ -514,7 +543,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--step-timeout", type=float, default=None, metavar="S", help="watchdog per control step (and set-up)"
     )
-    parser.add_argument("--step-budget-ms", type=float, default=50.0, help="a control step over this is a hang")
+    parser.add_argument(
+        "--step-budget-ms", type=float, default=100.0, help="a control step over this much CPU time is a hang"
+    )
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
     if args.quick:

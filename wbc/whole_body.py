@@ -90,6 +90,11 @@ class WBCConfig:
         relaxed_solver: :func:`wbc.qp.make_solver` name for the relaxed QP. DAQP (dual active set, cold
             start) by default: the heavy contact rows make ProxQP reach its iteration limit on most
             relaxed G1 problems, while DAQP solves them all, to machine precision.
+        w_torque_slack: None (default): off. Else, when the relaxed QP is not used, a second relaxation
+            is tried before the previous torques: the QP with soft torque limits (slack of weight
+            ``w_torque_slack`` per (N m)^2; contacts, friction pyramids and dynamics hard), its torques
+            then clipped to the limits as the actuator clips any command
+            (:meth:`WholeBodyController.torque_relaxed_problem`).
     """
 
     dt: float = 0.002
@@ -123,6 +128,7 @@ class WBCConfig:
     w_contact_slack: float = 1e4
     relaxed_max_slack: float = 1.0
     relaxed_solver: str = "daqp"
+    w_torque_slack: float | None = None
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -156,6 +162,8 @@ class WBCConfig:
             raise ValueError("w_acc_reg and w_force_reg must be > 0 (strict convexity)")
         if not self.mu > 0.0:
             raise ValueError(f"mu must be > 0, got {self.mu}")
+        if self.w_torque_slack is not None and not self.w_torque_slack > 0.0:
+            raise ValueError(f"w_torque_slack must be > 0 or None, got {self.w_torque_slack}")
         if self.max_iter < 1 or self.max_iter_in < 1:
             raise ValueError(f"max_iter and max_iter_in must be >= 1, got {self.max_iter}, {self.max_iter_in}")
         if not 0.0 <= self.f_min <= self.f_max:
@@ -434,6 +442,10 @@ class WholeBodyController:
                     return relaxed
                 if math.isfinite(self._last_relaxed_slack):
                     status += f"; relaxed QP slack {self._last_relaxed_slack:.2e} > {self.config.relaxed_max_slack:g}"
+            if self._relaxed_solver is not None and self.config.w_torque_slack is not None:
+                soft = self._solve_torque_relaxed(q, v, problem, contacts, status, t0)
+                if soft is not None:
+                    return soft
             return self._fallback(q, v, status, t0, problem, result)
         sol = self._from_x(q, v, result.x, contacts, result.status)
         sol.solve_time = time.perf_counter() - t0
@@ -491,6 +503,44 @@ class WholeBodyController:
         sol.qp_time, sol.iterations = result.solve_time, result.iterations
         sol.primal_residual, sol.dual_residual = result.primal_residual, result.dual_residual
         sol.problem, sol.qp = relaxed, result
+        return sol
+
+    def torque_relaxed_problem(self, problem: QPProblem) -> QPProblem:
+        """The WBC problem with soft torque limits, for ``x' = [x, s]`` with ``s`` (nj,) [N m].
+
+        The torque-limit rows ``l <= C_tau x <= u`` (the last nj inequality rows, ``TorqueLimits``)
+        become ``l <= C_tau x - s <= u`` with ``w_torque_slack ||s||^2`` in the cost; the dynamics,
+        the held contacts and the friction pyramids stay hard. The commanded torques are then clipped
+        to the limits (``_from_x``), which is what the actuator does with any command.
+        """
+        H, g, A, b, C, l, u = problem
+        nx, nj = H.shape[0], self.nj
+        H2 = np.zeros((nx + nj, nx + nj))
+        H2[:nx, :nx] = H
+        H2[nx:, nx:] = self.config.w_torque_slack * np.eye(nj)
+        A2 = np.hstack([A, np.zeros((A.shape[0], nj))])
+        C2 = np.hstack([C, np.zeros((C.shape[0], nj))])
+        C2[-nj:, nx:] = -np.eye(nj)
+        return QPProblem(H2, np.concatenate([g, np.zeros(nj)]), A2, b, C2, l, u)
+
+    def _solve_torque_relaxed(
+        self, q: np.ndarray, v: np.ndarray, problem: QPProblem, contacts: ContactSet, why: str, t0: float
+    ) -> WBCSolution | None:
+        """The soft-torque-limit QP's solution (``relaxed=True``, slack 0: the contacts are held), or None."""
+        soft = self.torque_relaxed_problem(problem)
+        result = self._relaxed_solver.solve(soft)
+        if not result.success or soft.max_violation(result.x) > self.config.feasibility_tol:
+            return None
+        nx = problem.H.shape[0]
+        excess = float(np.max(np.abs(result.x[nx:]), initial=0.0))
+        sol = self._from_x(
+            q, v, result.x[:nx], contacts, f"torque-relaxed (torque excess {excess:.2e} N m) after {why}"
+        )
+        sol.success, sol.relaxed, sol.slack = False, True, 0.0
+        sol.solve_time = time.perf_counter() - t0
+        sol.qp_time, sol.iterations = result.solve_time, result.iterations
+        sol.primal_residual, sol.dual_residual = result.primal_residual, result.dual_residual
+        sol.problem, sol.qp = soft, result
         return sol
 
     # ------------------------------------------------------------------ internals
