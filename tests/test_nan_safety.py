@@ -271,3 +271,32 @@ def test_stand_controller_never_raises_on_nonfinite_input(robot, corruption: str
     after = controller.compute(good, 0.0)
     np.testing.assert_array_equal(after.tau_ff, reference.tau_ff)
     np.testing.assert_array_equal(after.kd, reference.kd)
+
+
+def test_torque_relaxed_qp_holds_the_contacts_and_exceeds_only_the_torque_limits(go2) -> None:
+    """The same infeasible problem (3 body weights per contact point) with ``w_torque_slack``: the contact
+    relaxation is rejected (its slack is far above 1 m/s^2), the soft-torque QP answers. Its dynamics,
+    held contacts and pyramids hold exactly; its slack is the torque beyond the limits, and the command
+    is the QP's torque clipped to the limits (as the actuator would)."""
+    robot = go2
+    f_min = 3.0 * robot.mass * 9.81
+    wbc = WholeBodyController(robot, WBCConfig(f_min=f_min, w_torque_slack=100.0))
+    q, v, ref = robot.q_nominal, np.zeros(robot.nv), WBCReference.standing(robot)
+    sol = wbc.solve(q, v, ref)
+    assert sol.relaxed and not sol.success and sol.status.startswith("torque-relaxed"), sol.status
+    assert "relaxed QP slack" in sol.status  # the contact relaxation came first and was rejected
+    problem, x = sol.problem, sol.qp.x
+    assert problem.max_violation(x) < TOL  # dynamics, held contacts, pyramids, tau - s within limits
+    nx = x.size - robot.nj
+    xa, s = x[:nx], x[nx:]
+    tau_qp = problem.C[-robot.nj :, :nx] @ xa + wbc.state.h[6:]
+    excess = tau_qp - np.clip(tau_qp, -wbc.tau_max, wbc.tau_max)
+    assert np.max(np.abs(excess)) > 1.0  # the limits bind: the problem was infeasible
+    np.testing.assert_allclose(s, excess, atol=1e-5)  # min ||s||^2: s is exactly the excess
+    np.testing.assert_allclose(sol.tau, np.clip(tau_qp, -wbc.tau_max, wbc.tau_max), atol=1e-9)
+    fs = sol.f_world[ref.stance]
+    assert np.all(fs[:, 2] >= f_min - TOL)
+    assert np.all(np.abs(fs[:, :2]) <= wbc.config.mu * fs[:, 2:3] + TOL)
+    # Off by default: the same problem falls back (static torques, no previous solution).
+    plain = WholeBodyController(robot, WBCConfig(f_min=f_min)).solve(q, v, ref)
+    assert not plain.relaxed and plain.slack == np.inf
