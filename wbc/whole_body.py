@@ -94,7 +94,10 @@ class WBCConfig:
             is tried before the previous torques: the QP with soft torque limits (slack of weight
             ``w_torque_slack`` per (N m)^2; contacts, friction pyramids and dynamics hard), its torques
             then clipped to the limits as the actuator clips any command
-            (:meth:`WholeBodyController.torque_relaxed_problem`).
+            (:meth:`WholeBodyController.torque_relaxed_problem`). Off because it loses survival: at 100
+            it answers every G1 soak failure (0 previous-torque answers per 1,000 steps against 17.8),
+            but falls in 7 of 12 G1 100 N push runs against 6 and loses a Go2 `combined` seed (README
+            "Failed QPs and non-finite input").
     """
 
     dt: float = 0.002
