@@ -28,12 +28,13 @@ Counted per robot and controller (the JSON's ``rows``; the markdown table is pri
 - ``falls`` over ``episodes``, and ``control_steps``, ``nan_steps`` (steps with a corrupted state),
   ``max_step_ms`` (wall clock) and ``max_step_cpu_ms``.
 
-The hang budget, 100 ms of CPU time per control step, is 50 control periods (2 ms on both robots) and
-about 3x the worst control step measured on an idle core (the G1's, 20-35 ms: an MPC solve that
-fails at ProxQP's iteration limits and is retried from scratch, then a WBC call with its cold retry
-and relaxed QPs; docs/results/reliability.md). CPU time, not wall time: on the shared 2-core machine a
-worker can wait longer for a core than its step computes (wall-clock steps of 100-230 ms were seen
-with every CPU time under 40 ms), and that is not the controller's fault. A step over it is a
+The hang budget, 100 ms of CPU time per control step, is 50 periods of the 2 ms control step
+(classical, hybrid, stand; 5 periods of the external policy's 20 ms) and about 3x the worst control
+step measured: 32 ms of CPU time (G1 hybrid: an MPC solve, then a WBC call with ProxQP's cold retry
+and the relaxed QP; G1 classical 23 ms, Go2 at most 7 ms; docs/results/reliability.md). CPU time, not
+wall time: on the shared 2-core machine a worker can wait longer for a core than its step computes
+(in that soak, at load ~12, 176 G1 steps took over 100 ms of wall time, up to 358 ms, while no step
+used more than 32 ms of CPU), and that is not the controller's fault. A step over it is a
 controller that computed too long; a step that never returns is a true hang, and the watchdog
 (``--step-timeout``, wall clock) stops it and counts it here too.
 
