@@ -95,11 +95,14 @@ class Recorder:
         self.mpc: Counter[str] = Counter()
         self.wbc_worst_s = self.mpc_worst_s = 0.0
         self.wbc_worst_iter = self.mpc_worst_iter = 0
+        self.wbc_worst_cpu_s = self.mpc_worst_cpu_s = 0.0  # time.thread_time: not the wait for a core
         self.slack_max = 0.0
         wbc_solve, mpc_solve = controller.wbc.solve, controller.mpc.solve
 
         def wbc(*args, **kwargs):
+            c0 = time.thread_time()
             sol = wbc_solve(*args, **kwargs)
+            self.wbc_worst_cpu_s = max(self.wbc_worst_cpu_s, time.thread_time() - c0)
             # The whole call: build, ProxQP (warm, then the cold retry) and the relaxed QP.
             self.wbc_worst_s = max(self.wbc_worst_s, sol.solve_time)
             self.wbc_worst_iter = max(self.wbc_worst_iter, sol.iterations)
@@ -119,7 +122,9 @@ class Recorder:
             return sol
 
         def mpc(*args, **kwargs):
+            c0 = time.thread_time()
             sol = mpc_solve(*args, **kwargs)
+            self.mpc_worst_cpu_s = max(self.mpc_worst_cpu_s, time.thread_time() - c0)
             self.mpc_worst_s = max(self.mpc_worst_s, sol.solve_time_s)
             self.mpc_worst_iter = max(self.mpc_worst_iter, sol.iterations)
             self.mpc["ok" if sol.success else classify(sol.status)] += 1
@@ -137,7 +142,15 @@ def soak(robot_name: str, steps: int, episode_s: float, seed: int, wbc_overrides
     total = Counter()
     mpc_total = Counter()
     n_steps = n_episodes = falls = 0
-    worst = {"wbc_s": 0.0, "mpc_s": 0.0, "wbc_iter": 0, "mpc_iter": 0, "slack_max": 0.0}
+    worst = {
+        "wbc_cpu_s": 0.0,
+        "mpc_cpu_s": 0.0,
+        "wbc_s": 0.0,
+        "mpc_s": 0.0,
+        "wbc_iter": 0,
+        "mpc_iter": 0,
+        "slack_max": 0.0,
+    }
     nonfinite_inputs = 0
     t0 = time.perf_counter()
     while n_steps < steps:
@@ -155,6 +168,8 @@ def soak(robot_name: str, steps: int, episode_s: float, seed: int, wbc_overrides
         mpc_total.update(rec.mpc)
         worst["wbc_s"] = max(worst["wbc_s"], rec.wbc_worst_s)
         worst["mpc_s"] = max(worst["mpc_s"], rec.mpc_worst_s)
+        worst["wbc_cpu_s"] = max(worst["wbc_cpu_s"], rec.wbc_worst_cpu_s)
+        worst["mpc_cpu_s"] = max(worst["mpc_cpu_s"], rec.mpc_worst_cpu_s)
         worst["wbc_iter"] = max(worst["wbc_iter"], rec.wbc_worst_iter)
         worst["mpc_iter"] = max(worst["mpc_iter"], rec.mpc_worst_iter)
         worst["slack_max"] = max(worst["slack_max"], rec.slack_max)
@@ -183,6 +198,8 @@ def soak(robot_name: str, steps: int, episode_s: float, seed: int, wbc_overrides
         "nonfinite_inputs": nonfinite_inputs,
         "worst_wbc_solve_ms": 1e3 * worst["wbc_s"],
         "worst_mpc_solve_ms": 1e3 * worst["mpc_s"],
+        "worst_wbc_cpu_ms": 1e3 * worst["wbc_cpu_s"],
+        "worst_mpc_cpu_ms": 1e3 * worst["mpc_cpu_s"],
         "worst_wbc_iterations": worst["wbc_iter"],
         "worst_mpc_iterations": worst["mpc_iter"],
         "relaxed_slack_max": worst["slack_max"],
@@ -238,7 +255,8 @@ def main(argv: list[str] | None = None) -> int:
         f"  MPC failures: {out['mpc_failures']} / {out['mpc_solves']} solves "
         f"({out['mpc_failures'] / k:.2f} / 1000 control steps) {out['mpc_classes']}\n"
         f"  worst call: WBC {out['worst_wbc_solve_ms']:.2f} ms ({out['worst_wbc_iterations']} it), "
-        f"MPC {out['worst_mpc_solve_ms']:.2f} ms ({out['worst_mpc_iterations']} it); "
+        f"MPC {out['worst_mpc_solve_ms']:.2f} ms ({out['worst_mpc_iterations']} it); CPU time: WBC "
+        f"{out['worst_wbc_cpu_ms']:.2f} ms, MPC {out['worst_mpc_cpu_ms']:.2f} ms; "
         f"max relaxed slack {out['relaxed_slack_max']:.3g}; wall {out['wall_s']:.0f} s"
     )
     if args.json is not None:
