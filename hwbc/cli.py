@@ -758,7 +758,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=tuple(TRAIN_BASES),
         default="classical",
         help="hybrid: the classical controller under the residual (classical = the comparison's full-rate "
-        "row; classical_100hz = Go2 WBC at 100 Hz, ~2x faster to train)",
+        "row; classical_100hz = Go2 WBC at 100 Hz, faster to train)",
     )
     p.set_defaults(func=_cmd_train)
 

@@ -417,7 +417,7 @@ def compare(
             default: the shipped one).
         video: also write ``<scenario>_side_by_side.mp4`` (first seed of ``video_scenario``, default
             ``nominal`` when run, else the first scenario), one panel per controller. CPU rendering is slow
-            (about 0.3 s per frame for the G1, 30 frames per simulated second): ``video_duration_s``
+            (docs/results/notes.md; 30 frames per simulated second): ``video_duration_s``
             renders only the first seconds, in extra runs left out of the results.
         workers: worker processes (default: one per CPU core, at most one per episode; 1 = in-process).
         progress: show a tqdm bar over episodes.

@@ -543,7 +543,8 @@ def build_mpc_qp(
     f_lo = np.broadcast_to(np.asarray(config.f_min if f_min is None else f_min, dtype=float), (nc,))
     f_hi = np.broadcast_to(np.asarray(config.f_max if f_max is None else f_max, dtype=float), (nc,))
     lo, hi = f_lo[contacts], f_hi[contacts]
-    # f_x, f_y are bounded by the pyramid only: finite (redundant) box bounds on them cost ProxQP ~20%.
+    # f_x, f_y are bounded by the pyramid only: finite (redundant) box bounds on them slow ProxQP down
+    # (docs/results/notes.md).
     inf = np.full(n_pairs, np.inf)
     lb = np.column_stack([-inf, -inf, lo]).ravel()
     ub = np.column_stack([inf, inf, hi]).ravel()

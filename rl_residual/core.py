@@ -71,8 +71,8 @@ def rl_classical_factory(robot: Robot) -> Controller:
     (``training_base`` in :mod:`robots.profiles`; ``hwbc train --base classical_100hz``; the default of
     :class:`~rl_residual.vec_env.ResidualVecEnv` when no factory is given).
 
-    Go2: WBC 100 Hz, MPC 33 Hz (the MPC step = its period, 0.03 s). The default 250 Hz WBC costs ~10x
-    the physics in the training loop (see ``benchmarks/env_throughput.py``). A profile without training
+    Go2: WBC 100 Hz, MPC 33 Hz (the MPC step = its period, 0.03 s). The default 250 Hz WBC costs many times
+    the physics in the training loop (``benchmarks/env_throughput.py``; README "Throughput"). A profile without training
     rates (G1: at 100 Hz the humanoid walk falls) gets the default rates.
     """
     from dataclasses import replace

@@ -281,7 +281,7 @@ def train(
             :class:`ResidualVecEnv`.
         torch_threads: torch intra-op threads during training (restored afterwards); ``None`` keeps
             torch's setting. 1 by default: the networks are small and the worker processes need the
-            cores; more threads oversubscribe the CPU and made PPO updates 10x slower here.
+            cores; more threads oversubscribe the CPU and slow PPO updates down (docs/results/notes.md).
         overwrite: replace a non-empty ``out_dir`` that holds an earlier run (:data:`RUN_MARKERS`), as a
             whole, once this run has finished.
 

@@ -40,6 +40,7 @@ from robots.actuator import JointCommand, apply_actuator_law
 from robots.dataclass_io import to_dict
 from robots.model import Robot, quat_wxyz_to_xyzw
 from robots.plant_model import PlantModel
+from robots.rotations import yaw_of, yaw_of_quat_wxyz
 
 __all__ = [
     "Perturbations",
@@ -248,8 +249,8 @@ class RobotState:
 
     @property
     def yaw(self) -> float:
-        R = self.R_world_base
-        return float(np.arctan2(R[1, 0], R[0, 0]))
+        """Heading [rad] of the base x axis in the world."""
+        return yaw_of(self.R_world_base)
 
     @property
     def tilt(self) -> float:
@@ -361,12 +362,7 @@ def observe_state(
 
 def base_yaw(qpos: np.ndarray) -> float:
     """Yaw [rad] of the base from a MuJoCo ``qpos`` (free joint first)."""
-    return _yaw_of(qpos[_BASE_QUAT])
-
-
-def _yaw_of(quat_wxyz: np.ndarray) -> float:
-    w, x, y, z = quat_wxyz
-    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+    return yaw_of_quat_wxyz(qpos[_BASE_QUAT])
 
 
 #: The MjModel fields :meth:`Plant.reset` restores from the nominal plant model before perturbing them.
@@ -581,7 +577,7 @@ class Plant:
             t = float(d.time)
             for push in pushes:
                 if push.active(t):
-                    yaw = _yaw_of(d.qpos[_BASE_QUAT])
+                    yaw = yaw_of_quat_wxyz(d.qpos[_BASE_QUAT])
                     c, s = np.cos(yaw), np.sin(yaw)
                     fx, fy, fz = push.force
                     d.xfrc_applied[base, :3] += (c * fx - s * fy, s * fx + c * fy, fz)

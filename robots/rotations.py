@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-__all__ = ["R_world_base_of", "quat_wxyz_to_xyzw", "quat_xyzw_to_wxyz", "rot_z", "yaw_of"]
+__all__ = ["R_world_base_of", "quat_wxyz_to_xyzw", "quat_xyzw_to_wxyz", "rot_z", "yaw_of", "yaw_of_quat_wxyz"]
 
 
 def quat_wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
@@ -37,6 +37,13 @@ def R_world_base_of(q: np.ndarray) -> np.ndarray:
 def yaw_of(R: np.ndarray) -> float:
     """Yaw [rad] of a (3, 3) rotation: heading of its x axis in the world xy plane."""
     return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def yaw_of_quat_wxyz(quat_wxyz: np.ndarray) -> float:
+    """Yaw [rad] of a (4,) MuJoCo quaternion ``(w, x, y, z)``: the same heading as :func:`yaw_of` of its
+    rotation matrix, computed from the quaternion directly (the plant's per-step push frame and log)."""
+    w, x, y, z = quat_wxyz
+    return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
 
 
 def rot_z(yaw: float | np.ndarray) -> np.ndarray:

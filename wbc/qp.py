@@ -247,11 +247,11 @@ class ProxQPSolver(QPSolver):
 
     The first solve at a size calls ``init`` (with preconditioner); later solves at that size call
     ``update`` and warm-start from the previous result, which is what makes ProxQP fast here (a fresh
-    init per solve costs about 6x more). A contact switch changes the size and selects another cached
-    solver, so switching back and forth between gaits keeps every size warm. A warm solve that fails is
-    retried once from scratch before failure is reported. ``max_iter`` (outer) and ``max_iter_in``
-    (inner, per outer iteration) bound the work of an attempt at ``max_iter * max_iter_in`` iterations;
-    an attempt that reaches them reports ``PROXQP_MAX_ITER_REACHED`` (a failure).
+    init per solve costs several times more: docs/results/notes.md). A contact switch changes the size
+    and selects another cached solver, so switching back and forth between gaits keeps every size warm.
+    A warm solve that fails is retried once from scratch before failure is reported. ``max_iter``
+    (outer) and ``max_iter_in`` (inner, per outer iteration) bound the work of an attempt at
+    ``max_iter * max_iter_in`` iterations; an attempt that reaches them reports ``PROXQP_MAX_ITER_REACHED`` (a failure).
     """
 
     name = "proxqp"

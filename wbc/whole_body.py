@@ -62,7 +62,7 @@ class WBCConfig:
         kp_swing, kd_swing: swing-foot PD gains (position and, for surface feet, orientation); w_swing.
         w_force: weight of the contact-force reference task [per N^2]. Keep it well below w_posture: a
             force reference inconsistent with the motion tasks is otherwise tracked by swinging the
-            joints the contacts do not pin (G1 arms and waist), which is unstable (seen at 1e-3).
+            joints the contacts do not pin (G1 arms and waist), which is unstable (docs/results/notes.md).
         kp_posture, kd_posture, w_posture: posture task; posture_joint_weights (nj,) or None (all 1).
         w_acc_reg, w_force_reg: regularisation of a and f (keeps the QP strictly convex).
         mu: friction coefficient of the pyramid; f_min, f_max: normal force bounds per point [N].
@@ -430,7 +430,7 @@ class WholeBodyController:
         bad = problem.nonfinite()
         if bad:
             return self._fallback(q, v, f"QP build produced non-finite terms ({bad})", t0, problem)
-        # ProxQP is told that the problem was checked just above (the check costs ~20 % of a solve call).
+        # ProxQP is told that the problem was checked just above (the check is a noticeable part of a solve call).
         solver = self.solver
         result = solver.solve(problem, checked=True) if isinstance(solver, ProxQPSolver) else solver.solve(problem)
         # Checked here, whatever the backend says: a solution that breaks the hard constraints is a failure.
