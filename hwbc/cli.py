@@ -453,6 +453,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise ValueError(f"--friction-model is for the classical controller, not {args.controller!r}")
         options["friction_model"] = read_friction_model(args.friction_model)
         extra["friction_compensation"] = options["friction_model"].to_dict()
+    if args.friction_observer:
+        if args.controller != "classical":
+            raise ValueError(f"--friction-observer is for the classical controller, not {args.controller!r}")
+        options["friction_observer"] = True
+        extra["friction_observer"] = True
     spec = EpisodeSpec(
         robot=args.robot,
         controller=args.controller,
@@ -711,6 +716,11 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="JSON",
         help="classical: compensate this joint friction model (D qd + F tanh(qd/eps); an `hwbc identify` result "
         'or {"damping": D, "coulomb": F})',
+    )
+    p.add_argument(
+        "--friction-observer",
+        action="store_true",
+        help="classical: estimate the joint friction online and compensate it (wbc/friction.py)",
     )
     _add_plant_mjcf(p)
     _add_state_options(p)

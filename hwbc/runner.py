@@ -37,13 +37,25 @@ def _stand(robot: Robot, **_: object):
     return StandController(robot)
 
 
-def _classical(robot: Robot, gait: str | None = None, friction_model: object | None = None, **_: object):
-    """``friction_model``: a ``wbc.classical.JointFrictionModel`` the controller compensates (feed-forward)."""
+def _classical(
+    robot: Robot,
+    gait: str | None = None,
+    friction_model: object | None = None,
+    friction_observer: bool = False,
+    **_: object,
+):
+    """``friction_model``: a ``wbc.classical.JointFrictionModel`` the controller compensates (feed-forward);
+    ``friction_observer``: it estimates the joint friction online (``wbc.friction``)."""
     from wbc import ClassicalController, default_classical_config
+    from wbc.friction import FrictionObserverConfig
 
-    if friction_model is None:
+    if friction_model is None and not friction_observer:
         return ClassicalController(robot, gait=gait)
-    config = replace(default_classical_config(robot, gait), friction_compensation=friction_model)
+    config = default_classical_config(robot, gait)
+    if friction_model is not None:
+        config = replace(config, friction_compensation=friction_model)
+    if friction_observer:
+        config = replace(config, friction_observer=FrictionObserverConfig(enabled=True))
     return ClassicalController(robot, config=config)
 
 

@@ -38,6 +38,7 @@ from robots.plant import joint_table
 from robots.profiles import get_profile
 from robots.rotations import rot_z
 from robots.sim import RobotState
+from wbc.friction import FrictionObserverConfig, JointFrictionObserver
 from wbc.stand import gravity_compensation
 from wbc.whole_body import WBCConfig, WBCReference, WholeBodyController
 
@@ -55,7 +56,8 @@ class JointFrictionModel:
         coulomb: dry friction F per joint [N m], same forms.
         eps: velocity scale of the smooth sign [rad/s] (``tanh(qd / eps)``: no chattering at rest).
 
-    The defaults (empty tables) compensate nothing and leave the command unchanged.
+    The defaults (empty tables) compensate nothing and leave the command unchanged. With the friction
+    observer on (``ClassicalConfig.friction_observer``) the model is its starting estimate.
     """
 
     damping: float | dict[str, float] | tuple[tuple[str, float], ...] = ()
@@ -128,6 +130,8 @@ class ClassicalConfig:
             plain low-pass, so the cutoff can be much lower.
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
+        friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
+            place of ``friction_compensation`` (which becomes its prior); off by default.
         mpc, wbc, footstep, swing: component configs.
     """
 
@@ -156,6 +160,7 @@ class ClassicalConfig:
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
+    friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
     wbc: WBCConfig = field(default_factory=WBCConfig)
     footstep: FootstepConfig = field(default_factory=FootstepConfig)
@@ -272,6 +277,9 @@ class ClassicalController:
                 self._v_alpha[sl] = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
         fc = cfg.friction_compensation
         self._friction = (*fc.per_joint(robot), fc.eps) if fc.damping or fc.coulomb else None
+        self._observer = None
+        if cfg.friction_observer.enabled:
+            self._observer = JointFrictionObserver(robot, cfg.friction_observer, *fc.per_joint(robot))
         self.reset_counters()
 
     # ------------------------------------------------------------------ protocol
@@ -304,6 +312,8 @@ class ClassicalController:
         self._f_mpc = None
         self._last_cmd: JointCommand | None = None
         self._k = 0
+        if self._observer is not None:
+            self._observer.reset()
 
     def info(self) -> dict:
         """Counters since the last reset.
@@ -312,7 +322,8 @@ class ClassicalController:
         torques, static torques or the damped stand; an MPC that kept its previous forces).
         ``wbc_relaxed``: WBC QP failures answered by the relaxed QP instead (not in ``qp_failures``).
         ``nonfinite_inputs``: calls whose state, command or time held NaN/inf (damped stand; also
-        counted in ``wbc_failures``).
+        counted in ``wbc_failures``). With the friction observer: ``friction_damping_est_mean``,
+        ``friction_coulomb_est_mean``, its current (D, F) averaged over the joints [N m s/rad, N m].
         """
         return {
             "qp_failures": self.wbc_failures + self.mpc_failures,
@@ -323,6 +334,14 @@ class ClassicalController:
             "mpc_solves": self.mpc_solves,
             "control_calls": self.n_calls,
             "gait": self.gait.name,
+            **(
+                {}
+                if self._observer is None
+                else {
+                    "friction_damping_est_mean": float(self._observer.damping.mean()),
+                    "friction_coulomb_est_mean": float(self._observer.coulomb.mean()),
+                }
+            ),
         }
 
     def gait_features(self, t: float) -> dict[str, np.ndarray]:
@@ -376,7 +395,10 @@ class ClassicalController:
         if _check_state(state, t):
             self.nonfinite_inputs += 1
             self.wbc_failures += 1
+            if self._observer is not None:
+                self._observer.skip()  # the damped stand is not the command the observer would model
             return self._fallback(state)
+        measured = state  # the friction observer differentiates the unfiltered velocities
         state, q, v, x0, p_contact_now, p_swing_now = self._stage_state(state)
         cmd = self._stage_command(state)
         tg, contact, late = self._stage_contacts(state, t, cmd)
@@ -390,7 +412,7 @@ class ClassicalController:
         self._k += 1
         p_sw, v_sw, a_sw = self._stage_swing(state, tg, contact, late, footholds, p_swing_now)
         sol = self._stage_wbc(q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw)
-        return self._stage_output(sol, contact)
+        return self._stage_output(sol, contact, measured, t)
 
     def _stage_state(self, state: RobotState):
         """Filtered state, Pinocchio (q, v), the MPC state x0 (13,) and the contact and swing-frame
@@ -542,11 +564,15 @@ class ClassicalController:
         self._a_wbc = sol.a
         return sol
 
-    def _stage_output(self, sol, contact: np.ndarray) -> JointCommand:
-        """The joint command: the WBC's set-points and torques (plus the friction feed-forward) with the
-        stance/swing PD gains."""
+    def _stage_output(self, sol, contact: np.ndarray, measured: RobotState, t: float) -> JointCommand:
+        """The joint command: the WBC's set-points and torques (plus the friction feed-forward: the given
+        model's, or the observer's estimate from the ``measured`` (unfiltered) state at ``t`` [s]) with
+        the stance/swing PD gains."""
         kp, kd = self._gains(contact)
-        out = JointCommand(sol.q_des, sol.qd_des, self._with_friction_feedforward(sol.tau, sol.qd_des), kp, kd)
+        if self._observer is None:
+            out = JointCommand(sol.q_des, sol.qd_des, self._with_friction_feedforward(sol.tau, sol.qd_des), kp, kd)
+        else:
+            out = self._with_observed_friction(measured, t, contact, sol, kp, kd)
         self._last_cmd = out
         return out
 
@@ -557,6 +583,23 @@ class ClassicalController:
         damping, coulomb, eps = self._friction
         tau_max = self.robot.limits.tau_max
         return np.clip(tau + friction_feedforward(qd_des, damping, coulomb, eps, tau_max), -tau_max, tau_max)
+
+    def _with_observed_friction(self, measured: RobotState, t: float, contact: np.ndarray, sol, kp, kd) -> JointCommand:
+        """The command with the observer's friction estimate fed forward (``config.friction_observer``).
+
+        Joints on the chain of a foot that is (scheduled or measured) in contact are not sampled: the
+        contact force enters their rows of the dynamics."""
+        obs = self._observer
+        foot = self._leg_joint_foot
+        loaded = contact | np.asarray(measured.foot_contact, dtype=bool)
+        free = (foot < 0) | ~loaded[np.maximum(foot, 0)]
+        q, v = measured.q_pin(), measured.v_pin()
+        obs.update(q, v, t, free)
+        tau_max = self.robot.limits.tau_max
+        ff = friction_feedforward(sol.qd_des, obs.damping, obs.coulomb, obs.config.eps, tau_max)
+        out = JointCommand(sol.q_des, sol.qd_des, np.clip(sol.tau + ff, -tau_max, tau_max), kp, kd)
+        obs.command(q, v, t, out, free)
+        return out
 
     def _solve_mpc(self, x0, cmd, yaw, tg, contact, footholds, p_contact_now, xy_error) -> None:
         robot, cfg = self.robot, self.config
