@@ -17,8 +17,9 @@ $(STAMP): pyproject.toml constraints.txt
 demo: install
 	MUJOCO_GL=egl $(VENV)/bin/hwbc demo
 
+# Two pytest workers (pytest-xdist): the suite is CPU-bound simulation and this machine has 2 cores.
 test: install
-	MUJOCO_GL=egl $(PY) -m pytest
+	MUJOCO_GL=egl $(PY) -m pytest -n 2
 
 lint: install
 	$(VENV)/bin/ruff check .
