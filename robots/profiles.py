@@ -192,6 +192,9 @@ G1_PROFILE = RobotProfile(
         "mpc": {
             "mu": 0.4,
             "f_max_per_weight": 1.0,
+            # 20 outer ProxQP iterations: a successful G1 MPC solve needs at most 9, and one outer
+            # iteration on its 240-variable QP costs ~2.5 ms, so a failing solve stops at ~50 ms, not ~250.
+            "max_iter": 20,
             "state_weights": (50.0, 50.0, 10.0, 2.0, 2.0, 50.0, 1.0, 1.0, 0.3, 5.0, 2.0, 0.1),
         },
         # Upper body (waist, arms) held to its posture 100x more than the legs: otherwise the WBC swings

@@ -37,8 +37,11 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
     # Changed on purpose since that dump (issue 18): the MPC's ProxQP outer-iteration limit, 1000 -> 100 (no
     # MPC solve in nominal runs or benchmarks/qp_failures.py needs more than 53 iterations in all). The
     # new fields (iteration limits, relaxed WBC fallback) are absent from the dump and take their defaults.
+    # The G1's is 20 (its profile: a failing 240-variable MPC solve then stops at ~50 ms of CPU; successful
+    # G1 solves need at most 9 outer iterations, so its runs are unchanged).
+    max_iter = 20 if name == "g1" else 100
     for key in ("classical", "rl_base"):
-        ref = {**ref, key: {**ref[key], "mpc": {**ref[key]["mpc"], "max_iter": 100}}}
+        ref = {**ref, key: {**ref[key], "mpc": {**ref[key]["mpc"], "max_iter": max_iter}}}
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
     assert rl_classical_factory(robot).config == from_dict(ClassicalConfig, ref["rl_base"], where=where)
