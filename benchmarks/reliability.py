@@ -34,10 +34,10 @@ step measured: 32 ms of CPU time (G1 hybrid: an MPC solve, then a WBC call with 
 and the relaxed QP; G1 classical 23 ms, Go2 at most 7 ms; docs/results/reliability.md). CPU time, not
 wall time: on the shared 2-core machine a worker can wait longer for a core than its step computes
 (in that soak, at load ~12, 176 G1 steps took over 100 ms of wall time, up to 358 ms, while no step
-used more than 32 ms of CPU), and that is not the controller's fault. A G1 MPC solve that fails at
-ProxQP's iteration limits can use about 300 ms of CPU (README, "Failed QPs and non-finite input") and
-would count here. A step over it is a
-controller that computed too long; a step that never returns is a true hang, and the watchdog
+used more than 32 ms of CPU), and that is not the controller's fault. A G1 MPC solve that failed at
+ProxQP's former 100 outer iterations used about 300 ms of CPU; the G1 profile's limit of 20 cuts that to
+about a fifth (README, "Failed QPs and non-finite input"). A step over the budget is a controller that
+computed too long; a step that never returns is a true hang, and the watchdog
 (``--step-timeout``, wall clock) stops it and counts it here too.
 
 Episodes run in worker processes (``--workers``, default 2); a worker stuck in one episode is killed
