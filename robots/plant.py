@@ -36,7 +36,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from robots.actuator import JointCommand, apply_actuator_law
+from robots.actuator import JointCommand
 from robots.dataclass_io import to_dict
 from robots.model import Robot, quat_wxyz_to_xyzw
 from robots.plant_model import PlantModel
@@ -89,6 +89,15 @@ def random_direction(rng: np.random.Generator) -> np.ndarray:
     """(3,) unit vector, uniform on the sphere (a normalised Gaussian draw)."""
     v = rng.normal(size=3)
     return v / np.linalg.norm(v)
+
+
+def _view_or_none(array: np.ndarray, idx: np.ndarray) -> np.ndarray | None:
+    """``array[idx]`` as a view (a basic slice) when ``idx`` is a contiguous increasing range, else None
+    (the caller gathers with ``array[idx]``)."""
+    idx = np.asarray(idx)
+    if idx.ndim == 1 and idx.size and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return array[int(idx[0]) : int(idx[0]) + idx.size]
+    return None
 
 
 def link_mass_factors(n_links: int, scale: float, seed: int) -> np.ndarray:
@@ -322,25 +331,31 @@ def observe_state(
     nc = len(robot.contact_names)
     point_contact = np.zeros(nc, dtype=bool)
     f_world = np.zeros((nc, 3))
-    wrench = np.zeros(6)
     geom_to_point = contact_point_of_geom(robot, plant_model) if geom_to_point is None else geom_to_point
-    floor = robot.mj_floor_geom if plant_model is None else plant_model.floor_geom
+    n_con = data.ncon
+    if n_con:
+        floor = robot.mj_floor_geom if plant_model is None else plant_model.floor_geom
+        # The contact arrays at once (a Python struct per contact costs more than the force itself).
+        contacts = data.contact
+        geoms = contacts.geom[:n_con].tolist()
+        frames = None
+        wrench = np.zeros(6)
+        for i, (g1, g2) in enumerate(geoms):
+            if g1 == floor and g2 in geom_to_point:
+                k, sign = geom_to_point[g2], 1.0
+            elif g2 == floor and g1 in geom_to_point:
+                k, sign = geom_to_point[g1], -1.0
+            else:
+                continue
+            if frames is None:
+                frames = contacts.frame
+            mujoco.mj_contactForce(model, data, i, wrench)
+            f_world[k] += sign * frames[i].reshape(3, 3).T @ wrench[:3]
+            point_contact[k] = True
     qpos_idx = robot.mj_qpos_idx if plant_model is None else plant_model.qpos_idx
     qvel_idx = robot.mj_qvel_idx if plant_model is None else plant_model.qvel_idx
-    for i in range(data.ncon):
-        con = data.contact[i]
-        g1, g2 = int(con.geom1), int(con.geom2)
-        if g1 == floor and g2 in geom_to_point:
-            k, sign = geom_to_point[g2], 1.0
-        elif g2 == floor and g1 in geom_to_point:
-            k, sign = geom_to_point[g1], -1.0
-        else:
-            continue
-        mujoco.mj_contactForce(model, data, i, wrench)
-        f_world[k] += sign * con.frame.reshape(3, 3).T @ wrench[:3]
-        point_contact[k] = True
     foot_contact = np.zeros(len(robot.config.feet), dtype=bool)
-    np.logical_or.at(foot_contact, robot.contact_foot_index, point_contact)
+    foot_contact[robot.contact_foot_index[point_contact]] = True  # a foot touches if one of its points does
     return RobotState(
         t=float(data.time),
         p_base_world=qpos[_BASE_POS].copy(),
@@ -415,6 +430,15 @@ class Plant:
         self._geom_to_point = contact_point_of_geom(robot, pm)
         self._qpos_idx, self._qvel_idx, self._ctrl_idx = pm.qpos_idx, pm.qvel_idx, pm.ctrl_idx
         self._tau_max = robot.limits.tau_max
+        # Per-physics-step fast path of :meth:`actuate`: views of the joint entries of the MjData (a slice
+        # when the indices are contiguous, as in every scene here; gathered otherwise) and the negated
+        # limit, so that a step allocates only its torque vector. The MjData of a plant is never replaced.
+        self._neg_tau_max = -self._tau_max
+        self._qpos_view = _view_or_none(self.data.qpos, self._qpos_idx)
+        self._qvel_view = _view_or_none(self.data.qvel, self._qvel_idx)
+        self._ctrl_view = _view_or_none(self.data.ctrl, self._ctrl_idx)
+        self._xfrc_base = self.data.xfrc_applied[self._base]
+        self._qpos_all, self._qvel_all = self.data.qpos, self.data.qvel
         self.reset(perturbations, q0, v0)
 
     # ------------------------------------------------------------------ episode
@@ -527,14 +551,13 @@ class Plant:
 
     def diverged(self) -> bool:
         """Whether the physics blew up (a non-finite position or velocity)."""
-        d = self.data
         # A sum is finite only if every entry is: one cheap check per step.
-        return not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum()))
+        return not math.isfinite(float(self._qpos_all.sum()) + float(self._qvel_all.sum()))
 
     def fallen(self) -> bool:
         """Base below the robot's ``fall_height`` or tilted beyond its ``fall_tilt``."""
         cfg = self.robot.config
-        qpos = self.data.qpos
+        qpos = self._qpos_all
         quat = qpos[_BASE_QUAT]
         cos_tilt = 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2)  # base z axis . world z axis
         return bool(qpos[2] < cfg.fall_height or cos_tilt < np.cos(cfg.fall_tilt))
@@ -554,6 +577,9 @@ class Plant:
     def actuate(self) -> np.ndarray:
         """Write this step's actuator torques and base pushes into the MjData; returns tau (nj,) [N m].
 
+        The torques are :func:`robots.actuator.apply_actuator_law`'s, bit for bit (the same operations in
+        the same order, tested), computed without its per-call temporaries: this runs at physics rate.
+
         Raises:
             RuntimeError: no command was set since :meth:`reset`.
         """
@@ -561,17 +587,36 @@ class Plant:
         if cmd is None:
             raise RuntimeError("Plant.actuate before any set_command")
         buffer, d = self._buffer, self.data
-        if not buffer:
-            # Before the first command has waited out the latency, the actuators hold it.
-            buffer.extend([cmd] * buffer.maxlen)
-        buffer.append(cmd)
-        applied = self.applied_command = buffer[0]
-        tau = apply_actuator_law(
-            applied, d.qpos[self._qpos_idx], d.qvel[self._qvel_idx], self._tau_max, self.perturbations.motor_strength
-        )
-        d.ctrl[self._ctrl_idx] = tau
-        base = self._base
-        d.xfrc_applied[base, :] = 0.0
+        if self.latency_steps:
+            if not buffer:
+                # Before the first command has waited out the latency, the actuators hold it.
+                buffer.extend([cmd] * buffer.maxlen)
+            buffer.append(cmd)
+            applied = buffer[0]
+        else:
+            applied = cmd  # no delay: the buffer would hold this command alone
+        self.applied_command = applied
+        q = d.qpos[self._qpos_idx] if self._qpos_view is None else self._qpos_view
+        qd = d.qvel[self._qvel_idx] if self._qvel_view is None else self._qvel_view
+        # kp (q_des - q) + kd (qd_des - qd) + tau_ff, then strength *, then the clip: as the shared law.
+        tau = applied.q_des - q
+        tau *= applied.kp
+        damp = applied.qd_des - qd
+        damp *= applied.kd
+        tau += damp
+        tau += applied.tau_ff
+        tau *= self.perturbations.motor_strength
+        np.maximum(tau, self._neg_tau_max, out=tau)
+        np.minimum(tau, self._tau_max, out=tau)
+        # A sum is finite only if every entry is (fast path); a NaN command gives zero torque.
+        if not math.isfinite(float(tau.sum())):
+            tau[~np.isfinite(tau)] = 0.0
+        if self._ctrl_view is None:
+            d.ctrl[self._ctrl_idx] = tau
+        else:
+            self._ctrl_view[:] = tau
+        xfrc = self._xfrc_base
+        xfrc[:] = 0.0
         pushes = self.perturbations.pushes
         if pushes:
             t = float(d.time)
@@ -580,7 +625,7 @@ class Plant:
                     yaw = yaw_of_quat_wxyz(d.qpos[_BASE_QUAT])
                     c, s = np.cos(yaw), np.sin(yaw)
                     fx, fy, fz = push.force
-                    d.xfrc_applied[base, :3] += (c * fx - s * fy, s * fx + c * fy, fz)
+                    xfrc[:3] += (c * fx - s * fy, s * fx + c * fy, fz)
         return tau
 
     def integrate(self) -> None:
