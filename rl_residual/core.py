@@ -16,7 +16,6 @@ from __future__ import annotations
 import re
 import time
 import warnings
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -302,6 +301,8 @@ class ResidualEnvCore:
         self.nonfinite_states = 0
         self.episode_step = 0
         self._last_obs: tuple[np.ndarray, np.ndarray] | None = None
+        self._privileged_fixed: tuple | None = None
+        self._slip_sites = [int(site) for site in robot.mj_contact_site]
 
     # ------------------------------------------------------------------ randomisation
     def sample_params(self) -> EpisodeParams:
@@ -364,12 +365,21 @@ class ResidualEnvCore:
 
     def privileged(self) -> PrivilegedInfo:
         p = self.params.perturbations
+        fixed = self._privileged_fixed
+        if fixed is None or fixed[0] is not p:
+            # Constant over an episode: computed once per perturbations (the push force is read per step).
+            fixed = self._privileged_fixed = (
+                p,
+                self.robot.config.friction * p.friction_scale,
+                np.asarray(p.payload_com_body) - self._ipos0,
+                np.array([p.motor_strength, p.kp_scale, p.kd_scale]),
+            )
         return PrivilegedInfo(
-            friction=self.robot.config.friction * p.friction_scale,
+            friction=fixed[1],
             payload_kg=p.payload_kg,
-            payload_com_body=np.asarray(p.payload_com_body) - self._ipos0,
+            payload_com_body=fixed[2],
             push_force_heading=self.plant.push_force_heading(),
-            gains=np.array([p.motor_strength, p.kp_scale, p.kd_scale]),
+            gains=fixed[3],
         )
 
     # ------------------------------------------------------------------ episode
@@ -404,7 +414,8 @@ class ResidualEnvCore:
             self._classical_step = 0
         # Trailing base velocities (vx, vy, wz; base frame) for the oscillation reward terms.
         window = max(1, int(round(self.cfg.rewards.oscillation_window_s / self.cfg.policy_dt)))
-        self._velocity_window: deque[np.ndarray] = deque([_planar_velocity(state)] * window, maxlen=window)
+        # (window, 3), oldest first (the order np.mean sums in, as over the deque this replaced).
+        self._velocity_window = np.tile(_planar_velocity(state), (window, 1))
         values = compute_sources(self._context(state), self._sources)
         obs = (
             self.policy_group.reset(values, rng, self.params.perturbations.obs_noise),
@@ -477,9 +488,12 @@ class ResidualEnvCore:
         t_phys = t_ctrl = 0.0
         classical_before = self.timing["classical_s"]
         applied_cmd = None
+        clock = time.perf_counter
+        actuate, integrate, diverged_now = plant.actuate, plant.integrate, plant.diverged
+        classical_every = self.ctrl_decimation if self.controller is not None else 0
         for _ in range(self.decimation):
-            t0 = time.perf_counter()
-            if self._classical_due():
+            t0 = clock()
+            if classical_every and plant.steps % classical_every == 0 and self._classical_step != plant.steps:
                 self._classical = self._classical_command()
                 self._classical_step = plant.steps
                 applied_cmd = None
@@ -487,14 +501,14 @@ class ResidualEnvCore:
                 # Recomposed only when the classical command changed: the action is held over the step.
                 applied_cmd = self._applied_command()
                 plant.set_command(applied_cmd)
-            tau = plant.actuate()
+            tau = actuate()
             torque_sq += float(tau @ tau)
-            t1 = time.perf_counter()
-            plant.integrate()
-            t2 = time.perf_counter()
+            t1 = clock()
+            integrate()
+            t2 = clock()
             t_ctrl += t1 - t0
             t_phys += t2 - t1
-            if plant.diverged():
+            if diverged_now():
                 diverged = True
                 break
         t_classical_loop = self.timing["classical_s"] - classical_before
@@ -518,7 +532,9 @@ class ResidualEnvCore:
             values = compute_sources(self._context(state), self._sources)
             obs_p = self.policy_group.compute(values, self.rng, p.perturbations.obs_noise)
             obs_c = self.critic_group.compute(values)
-            self._velocity_window.append(_planar_velocity(state))
+            vw = self._velocity_window
+            vw[:-1] = vw[1:].copy()
+            vw[-1] = _planar_velocity(state)
             ctx = RewardContext(
                 state=state,
                 action=self.action,
@@ -574,11 +590,12 @@ class ResidualEnvCore:
 
     def _contact_slip_sq(self) -> np.ndarray:
         """(nc,) squared horizontal world speed of each contact site."""
-        out = np.zeros(len(self.robot.contact_names))
+        out = np.zeros(len(self._slip_sites))
         v = np.zeros(6)
-        for i, site in enumerate(self.robot.mj_contact_site):
+        m, d, site_type = self.model, self.data, mujoco.mjtObj.mjOBJ_SITE
+        for i, site in enumerate(self._slip_sites):
             # mj_objectVelocity returns [angular, linear]; flg_local=0: world-aligned frame.
-            mujoco.mj_objectVelocity(self.model, self.data, mujoco.mjtObj.mjOBJ_SITE, int(site), v, 0)
+            mujoco.mj_objectVelocity(m, d, site_type, site, v, 0)
             out[i] = v[3] ** 2 + v[4] ** 2
         return out
 
