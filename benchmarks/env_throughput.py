@@ -1,22 +1,29 @@
 """Residual-RL environment throughput: env steps/s (50 Hz policy steps, 10 physics substeps each).
 
-python benchmarks/env_throughput.py [--robot go2] [--num-envs 16] [--steps 150] [--workers 1 2] [--json out.json]
+python benchmarks/env_throughput.py [--robots go2 g1] [--modes MODE ...] [--other-modes MODE ...]
+    [--num-envs 16] [--steps 150] [--max-seconds 5] [--workers 1 2] [--json out.json]
 
-Measured, each with 1 and 2 worker processes:
+Modes, each with 1 and 2 worker processes (``--workers``):
 
-* ``hybrid``: classical controller + residual + actuator law + physics + observations/reward,
-  actions from an rsl_rl-sized actor MLP (512, 256, 128) in the main process.
+* ``hybrid``: the classical controller of ``hwbc train``'s default base (``rl_classical_factory``;
+  Go2: WBC 100 Hz, MPC 33 Hz) + residual + actuator law + physics + observations/reward, actions
+  from an rsl_rl-sized actor MLP (512, 256, 128) in the main process.
+* ``hybrid_full_rate``: the same on the full-rate ``classical`` base (``full_rate_classical_factory``:
+  Go2 WBC 250 Hz, MPC 42 Hz), the one the shipped policies use.
+* ``hybrid_stand``: hybrid on ``wbc.StandController`` (50 Hz): the environment's own cost without MPC/QP.
 * ``pure_rl``: PD to nominal + action, no classical controller.
 * ``physics_only``: the same substeps of ``mj_step`` with the actuator law on a fixed PD command:
   no controller, no observation, no reward, no policy (the ceiling).
 
-The JSON holds ``<mode>_steps_per_s`` (best worker count), ``<mode>_parts_us`` and, per run, the
-CPU time per env step [us], summed over the workers: ``physics_us`` (mj_step), ``classical_us``
-(classical controller and its state), ``actuator_us`` (residual, latency buffer, actuator law,
-pushes), ``obs_reward_us``, ``policy_us`` (actor inference in the main process, amortised over the
-envs) and ``overhead_us`` (worker time not spent in those parts: IPC, waiting, batching); ``wall_us``
-is the wall time per env step (1e6 / steps_per_s). ``hybrid_stand`` (when ClassicalController
-exists) is hybrid on ``wbc.StandController``: the environment's own cost without MPC/QP.
+The first robot of ``--robots`` runs ``--modes`` (default: all) and its keys are unsuffixed; every
+other robot runs ``--other-modes`` (default: ``hybrid_full_rate physics_only``) with keys suffixed
+``_<robot>`` (``hybrid_full_rate_steps_per_s_g1``). The JSON holds ``<mode>_steps_per_s`` (best
+worker count), ``<mode>_best_workers``, ``<mode>_parts_us`` and, per run, the CPU time per env step
+[us], summed over the workers: ``physics_us`` (mj_step), ``classical_us`` (classical controller and
+its state), ``actuator_us`` (residual, latency buffer, actuator law, pushes), ``obs_reward_us``,
+``policy_us`` (actor inference in the main process, amortised over the envs) and ``overhead_us``
+(worker time not spent in those parts: IPC, waiting, batching); ``wall_us`` is the wall time per env
+step (1e6 / steps_per_s).
 """
 
 from __future__ import annotations
@@ -35,7 +42,13 @@ import mujoco
 import numpy as np
 import torch
 
-from rl_residual.core import ClassicalFactory, default_classical_factory, factory_name, stand_factory
+from rl_residual.core import (
+    ClassicalFactory,
+    default_classical_factory,
+    factory_name,
+    full_rate_classical_factory,
+    stand_factory,
+)
 from rl_residual.vec_env import ResidualVecEnv, split_envs
 from robots import apply_actuator_law, load_robot
 from robots.io import atomic_write_json
@@ -89,6 +102,7 @@ def bench_env(
     busy = sum(parts.values()) / workers
     return {
         "mode": label or mode,
+        "robot": robot_name,
         "num_envs": num_envs,
         "num_workers": num_workers,
         "timed_steps": done,
@@ -132,6 +146,7 @@ def bench_physics(robot_name: str, num_envs: int, num_workers: int, steps: int, 
     n = num_envs * steps
     return {
         "mode": "physics_only",
+        "robot": robot_name,
         "num_envs": num_envs,
         "num_workers": num_workers,
         "steps_per_s": n / wall,
@@ -139,59 +154,92 @@ def bench_physics(robot_name: str, num_envs: int, num_workers: int, steps: int, 
     }
 
 
+#: The benchmark modes (see the module docstring).
+MODES = ("hybrid", "hybrid_full_rate", "hybrid_stand", "pure_rl", "physics_only")
+
+
+def mode_factory(label: str) -> ClassicalFactory | None:
+    """The classical factory of a benchmark mode (None: no classical controller)."""
+    return {
+        "hybrid": default_classical_factory(),
+        "hybrid_full_rate": full_rate_classical_factory,
+        "hybrid_stand": stand_factory,
+    }.get(label)
+
+
+def run_mode(robot: str, label: str, args: argparse.Namespace, workers: int) -> dict:
+    """One benchmark run of mode ``label`` on ``robot`` with ``workers`` worker processes."""
+    if label == "physics_only":
+        decimation = int(round(0.02 / load_robot(robot).dt))
+        return bench_physics(robot, args.num_envs, workers, args.steps, decimation)
+    mode = "hybrid" if label.startswith("hybrid") else label
+    return bench_env(robot, mode, args.num_envs, workers, args.steps, args.max_seconds, mode_factory(label), label)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--robot", default="go2")
+    parser.add_argument(
+        "--robots", nargs="+", default=["go2", "g1"], help="the first gets --modes, the others --other-modes"
+    )
+    parser.add_argument("--robot", default=None, help="shorthand for --robots ROBOT (one robot, all --modes)")
+    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
+    parser.add_argument("--other-modes", nargs="+", default=["hybrid_full_rate", "physics_only"], choices=MODES)
     parser.add_argument("--num-envs", type=int, default=16)
     parser.add_argument("--steps", type=int, default=150, help="timed env steps per run (at most)")
     parser.add_argument("--max-seconds", type=float, default=5.0, help="time box of one run [s]")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--json", default=None, help="write the results here")
     args = parser.parse_args()
+    robots = [args.robot] if args.robot else args.robots
+    for name in robots:
+        try:
+            load_robot(name)
+        except Exception as e:  # unknown robot name: one line, non-zero exit
+            parser.error(f"--robots: {e}")
+    if args.num_envs < 1 or args.steps < 1 or min(args.workers) < 1:
+        parser.error("--num-envs, --steps and --workers must be >= 1")
 
     torch.set_num_threads(1)  # the workers use the other cores
     factory = default_classical_factory()
-    fallback = factory is stand_factory
-    if fallback:
-        print(
-            "NOTE: wbc.ClassicalController not found: hybrid uses wbc.StandController (50 Hz) as classical controller"
-        )
-    else:
-        print(f"hybrid uses {factory_name(factory)}; hybrid_stand uses wbc.StandController (50 Hz): the env's own cost")
-    robot = load_robot(args.robot)
-    decimation = int(round(0.02 / robot.dt))
+    print(
+        f"hybrid uses {factory_name(factory)}, hybrid_full_rate {factory_name(full_rate_classical_factory)}, "
+        "hybrid_stand wbc.StandController (50 Hz): the env's own cost"
+    )
     runs = []
-    modes = [("hybrid", factory), ("pure_rl", None)]
-    if not fallback:
-        modes.insert(1, ("hybrid_stand", stand_factory))
+    plan = [(robots[0], m) for m in args.modes] + [(r, m) for r in robots[1:] for m in args.other_modes]
     for w in args.workers:
-        for label, fac in modes:
-            mode = "hybrid" if label.startswith("hybrid") else label
-            runs.append(bench_env(args.robot, mode, args.num_envs, w, args.steps, args.max_seconds, fac, label))
-        runs.append(bench_physics(args.robot, args.num_envs, w, args.steps, decimation))
+        for robot, label in plan:
+            runs.append(run_mode(robot, label, args, w))
+    first = robots[0]
     result: dict = {
-        "robot": args.robot,
+        "robot": first,
+        "robots": robots,
         "policy_hz": 50,
-        "substeps": decimation,
+        "substeps": int(round(0.02 / load_robot(first).dt)),
+        "num_envs": args.num_envs,
         "classical": factory_name(factory),
-        "classical_is_stand_fallback": fallback,
         "cpu_count": mp.cpu_count(),
         "platform": platform.platform(),
         "runs": runs,
     }
     cols = ("physics_us", "classical_us", "actuator_us", "obs_reward_us", "policy_us", "overhead_us")
-    print(f"{'mode':>13} {'workers':>7} {'steps/s':>9} " + " ".join(f"{c[:-3]:>11}" for c in cols) + "  (us/env step)")
+    print(
+        f"{'robot':>5} {'mode':>16} {'workers':>7} {'steps/s':>9} "
+        + " ".join(f"{c[:-3]:>11}" for c in cols)
+        + "  (us/env step)"
+    )
     for r in runs:
         print(
-            f"{r['mode']:>13} {r['num_workers']:>7} {r['steps_per_s']:>9.0f} "
+            f"{r['robot']:>5} {r['mode']:>16} {r['num_workers']:>7} {r['steps_per_s']:>9.0f} "
             + " ".join(f"{r.get(c, 0.0):>11.1f}" for c in cols)
         )
-    for mode in sorted({r["mode"] for r in runs}):
-        best = max((r for r in runs if r["mode"] == mode), key=lambda r: r["steps_per_s"])
-        result[f"{mode}_steps_per_s"] = best["steps_per_s"]
-        result[f"{mode}_best_workers"] = best["num_workers"]
-        result[f"{mode}_parts_us"] = {k: v for k, v in best.items() if k.endswith("_us")}
-        print(f"{mode}: {best['steps_per_s']:.0f} env steps/s (best: {best['num_workers']} workers)")
+    for robot, label in plan:
+        best = max((r for r in runs if r["mode"] == label and r["robot"] == robot), key=lambda r: r["steps_per_s"])
+        suffix = "" if robot == first else f"_{robot}"
+        result[f"{label}_steps_per_s{suffix}"] = best["steps_per_s"]
+        result[f"{label}_best_workers{suffix}"] = best["num_workers"]
+        result[f"{label}_parts_us{suffix}"] = {k: v for k, v in best.items() if k.endswith("_us")}
+        print(f"{label}{suffix}: {best['steps_per_s']:.0f} env steps/s (best: {best['num_workers']} workers)")
     if args.json:
         atomic_write_json(args.json, result)
         print(f"wrote {args.json}")
