@@ -1,9 +1,12 @@
 """rsl_rl ``VecEnv`` (rsl-rl-lib 6.1, tested): N residual-RL environments stepped in worker processes.
 
 Each worker owns a contiguous block of environments (:class:`rl_residual.core.ResidualEnvCore`,
-each with its own MjModel copy and classical controller) and steps them sequentially; the main
-process sends one action block per worker over a pipe, then gathers the results, so the workers
-run in parallel. ``num_workers=0`` steps every environment in-process (tests, debugging).
+each with its own MjModel copy and classical controller) and steps them sequentially. The actions
+and the per-environment results (observations, rewards, terms, ends, episode steps) live in
+shared-memory arrays of all ``num_envs`` rows (:class:`_SharedArrays`), each worker reading and
+writing its own rows; a step is one short message to every worker and one back (the episodes that
+ended and counters), so the workers run in parallel and nothing per-environment is pickled.
+``num_workers=0`` steps every environment in-process (tests, debugging) on the same arrays.
 
 Environment ``i`` draws from ``SeedSequence(seed).spawn(num_envs)[i]``: a rollout depends on the
 seed only, not on how the environments are split across workers.
@@ -17,6 +20,7 @@ Environments that end are reset inside ``step`` and the returned observation is 
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import traceback
 from dataclasses import dataclass
@@ -55,57 +59,103 @@ class _BatchSpec:
     cfg: EnvCfg
     factory: ClassicalFactory | None
     seeds: tuple[np.random.SeedSequence, ...]
+    rows: tuple[int, int]  # [start, stop) of this block in the shared arrays
+
+
+class _SharedArrays:
+    """The per-environment arrays of a step, ``num_envs`` rows each, in shared memory (raw buffers made
+    before the workers start; with ``fork`` they are inherited, with ``spawn`` passed at start).
+
+    Fields: ``actions`` (num_envs, nj) float64 (main -> workers); ``policy`` (num_envs, P) and
+    ``critic`` (num_envs, C) float32, ``reward`` float32, ``terminated``/``truncated`` bool, ``terms``
+    (num_envs, n_terms) float64, ``episode_step`` int64 (workers -> main).
+    """
+
+    def __init__(self, ctx: mp.context.BaseContext | None, num_envs: int, nj: int, p: int, c: int, n_terms: int):
+        self.layout = {
+            "actions": (np.float64, (num_envs, nj)),
+            "policy": (np.float32, (num_envs, p)),
+            "critic": (np.float32, (num_envs, c)),
+            "reward": (np.float32, (num_envs,)),
+            "terminated": (np.bool_, (num_envs,)),
+            "truncated": (np.bool_, (num_envs,)),
+            "terms": (np.float64, (num_envs, n_terms)),
+            "episode_step": (np.int64, (num_envs,)),
+        }
+        self.raw = {}
+        for name, (dtype, shape) in self.layout.items():
+            nbytes = max(1, int(np.prod(shape)) * np.dtype(dtype).itemsize)
+            # In-process (ctx None): a plain buffer; otherwise lock-free shared memory (each row has one writer).
+            self.raw[name] = bytearray(nbytes) if ctx is None else ctx.RawArray(ctypes.c_char, nbytes)
+        self._arrays: dict[str, np.ndarray] | None = None
+
+    def __getstate__(self) -> dict:
+        return {"layout": self.layout, "raw": self.raw, "_arrays": None}
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """name -> numpy view of the shared buffer (all rows)."""
+        if self._arrays is None:
+            self._arrays = {
+                name: np.frombuffer(self.raw[name], dtype=dtype, count=int(np.prod(shape))).reshape(shape)
+                for name, (dtype, shape) in self.layout.items()
+            }
+        return self._arrays
 
 
 class _EnvBatch:
-    """A block of environments with auto-reset; the same code runs in-process and in a worker."""
+    """A block of environments with auto-reset; the same code runs in-process and in a worker.
 
-    def __init__(self, spec: _BatchSpec) -> None:
+    It reads its actions from, and writes its results into, its rows of the :class:`_SharedArrays`.
+    """
+
+    def __init__(self, spec: _BatchSpec, shared: _SharedArrays) -> None:
         robot = load_robot(spec.robot, dt=spec.dt)
         self.cores = [
             ResidualEnvCore(robot, spec.mode, spec.cfg, spec.factory, np.random.default_rng(s)) for s in spec.seeds
         ]
         self.term_names = spec.cfg.rewards.names
+        a, b = spec.rows
+        self.io = {name: array[a:b] for name, array in shared.arrays().items()}
 
-    def reset(self) -> dict:
-        obs = [c.reset() for c in self.cores]
-        return {
-            "policy": np.stack([o[0] for o in obs]),
-            "critic": np.stack([o[1] for o in obs]),
-            "episode_step": np.zeros(len(self.cores), dtype=np.int64),
-        }
+    def reset(self) -> None:
+        io = self.io
+        for i, core in enumerate(self.cores):
+            io["policy"][i], io["critic"][i] = core.reset()
+        io["episode_step"][:] = 0
 
-    def step(self, actions: np.ndarray) -> dict:
-        n = len(self.cores)
-        out = {
-            "policy": np.empty((n, self.cores[0].policy_group.size), np.float32),
-            "critic": np.empty((n, self.cores[0].critic_group.size), np.float32),
-            "reward": np.empty(n, np.float32),
-            "terminated": np.empty(n, bool),
-            "truncated": np.empty(n, bool),
-            "terms": np.empty((n, len(self.term_names))),
-            "episode_step": np.empty(n, np.int64),
-            "controller_errors": 0,
-            "qp_failures": 0,
-            "episodes": [],
-        }
+    def step(self) -> dict:
+        """Step every environment with its row of ``actions``; returns the episodes that ended
+        (``{return, length_s, fell}`` each), ``controller_errors`` (totals) and ``qp_failures`` (of the
+        ended episodes)."""
+        io = self.io
+        actions, policy, critic, terms = io["actions"], io["policy"], io["critic"], io["terms"]
+        reward, terminated, truncated, episode_step = (
+            io["reward"],
+            io["terminated"],
+            io["truncated"],
+            io["episode_step"],
+        )
+        names = self.term_names
+        episodes: list[dict] = []
+        controller_errors = qp_failures = 0
         for i, core in enumerate(self.cores):
             res = core.step(actions[i])
-            out["reward"][i] = res.reward
-            out["terminated"][i] = res.terminated
-            out["truncated"][i] = res.truncated
-            out["terms"][i] = [res.terms[k] for k in self.term_names]
+            reward[i] = res.reward
+            terminated[i] = res.terminated
+            truncated[i] = res.truncated
+            t = res.terms
+            terms[i] = [t[k] for k in names]
             if res.terminated or res.truncated:
-                out["episodes"].append(res.info["episode"])
-                out["qp_failures"] += res.info.get("qp_failures", 0)
+                episodes.append(res.info["episode"])
+                qp_failures += res.info.get("qp_failures", 0)
                 obs_p, obs_c = core.reset()
             else:
                 obs_p, obs_c = res.obs_policy, res.obs_critic
-            out["controller_errors"] += core.controller_errors
-            out["policy"][i] = obs_p
-            out["critic"][i] = obs_c
-            out["episode_step"][i] = core.episode_step
-        return out
+            controller_errors += core.controller_errors
+            policy[i] = obs_p
+            critic[i] = obs_c
+            episode_step[i] = core.episode_step
+        return {"controller_errors": controller_errors, "qp_failures": qp_failures, "episodes": episodes}
 
     def set_episode_steps(self, steps: np.ndarray) -> None:
         for core, s in zip(self.cores, steps):
@@ -124,7 +174,7 @@ class _EnvBatch:
 
     def handle(self, cmd: str, payload: object) -> object:
         if cmd == "step":
-            return self.step(payload)
+            return self.step()
         if cmd == "reset":
             return self.reset()
         if cmd == "set_episode_steps":
@@ -136,9 +186,9 @@ class _EnvBatch:
         raise ValueError(f"unknown worker command {cmd!r}")
 
 
-def _worker_main(conn: Connection, spec: _BatchSpec) -> None:
+def _worker_main(conn: Connection, spec: _BatchSpec, shared: _SharedArrays) -> None:
     try:
-        batch = _EnvBatch(spec)
+        batch = _EnvBatch(spec, shared)
         conn.send(("ok", None))
     except Exception:
         conn.send(("error", traceback.format_exc()))
@@ -224,7 +274,13 @@ class ResidualVecEnv(VecEnv):
         for n in self.envs_per_worker:
             specs.append(
                 _BatchSpec(
-                    robot.config.name, robot.dt, mode, self.env_cfg, classical_factory, tuple(seeds[start : start + n])
+                    robot.config.name,
+                    robot.dt,
+                    mode,
+                    self.env_cfg,
+                    classical_factory,
+                    tuple(seeds[start : start + n]),
+                    (start, start + n),
                 )
             )
             start += n
@@ -241,13 +297,22 @@ class ResidualVecEnv(VecEnv):
         self.step_dt = self.env_cfg.policy_dt
         self.reward_terms = self.env_cfg.rewards.names
         del probe
-        if self.num_workers == 0:
-            self._local = _EnvBatch(specs[0])
+        ctx = None if self.num_workers == 0 else mp.get_context(start_method)
+        self._shared = _SharedArrays(
+            ctx,
+            self.num_envs,
+            self.num_actions,
+            self.obs_dims["policy"],
+            self.obs_dims["critic"],
+            len(self.reward_terms),
+        )
+        self._io = self._shared.arrays()
+        if ctx is None:
+            self._local = _EnvBatch(specs[0], self._shared)
         else:
-            ctx = mp.get_context(start_method)
             for spec in specs:
                 parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker_main, args=(child, spec), daemon=True)
+                proc = ctx.Process(target=_worker_main, args=(child, spec, self._shared), daemon=True)
                 proc.start()
                 child.close()
                 self._conns.append(parent)
@@ -344,10 +409,10 @@ class ResidualVecEnv(VecEnv):
 
     def reset(self) -> TensorDict:
         """Reset every environment (new randomisation); returns the observations."""
-        outs = self._call("reset")
-        self._obs = self._to_obs(
-            np.concatenate([o["policy"] for o in outs]), np.concatenate([o["critic"] for o in outs])
-        )
+        self._call("reset")
+        io = self._io
+        # Copies: the shared arrays are overwritten by the next step.
+        self._obs = self._to_obs(io["policy"].copy(), io["critic"].copy())
         self._episode_length_buf = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
         return self._obs
 
@@ -367,10 +432,12 @@ class ResidualVecEnv(VecEnv):
             raise ValueError(f"actions must have shape ({self.num_envs}, {self.num_actions}), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise ValueError("actions contain NaN or inf")
-        outs = self._call("step", self._split(a))
+        io = self._io
+        io["actions"][:] = a
+        outs = self._call("step")
+        # Copies: the shared arrays are overwritten by the next step.
         cat = {
-            k: np.concatenate([o[k] for o in outs])
-            for k in ("policy", "critic", "reward", "terminated", "truncated", "terms", "episode_step")
+            k: io[k].copy() for k in ("policy", "critic", "reward", "terminated", "truncated", "terms", "episode_step")
         }
         self._obs = self._to_obs(cat["policy"], cat["critic"])
         self._episode_length_buf = torch.from_numpy(cat["episode_step"]).to(self.device)
