@@ -270,12 +270,17 @@ class RobotState:
         """Whether every number a controller may read (time, base pose and velocities in both frames,
         projected gravity, joints, contact forces, command) is finite."""
         values = [getattr(self, name) for name in _FLOAT_FIELDS]
-        # A sum is finite only if every term is (fast path); an overflow falls through to the exact test.
-        total = float(self.t) + sum(float(np.sum(v)) for v in values)
+        # A sum is finite only if every term is (fast path; the ufunc's reduce directly: np.sum's wrapper
+        # costs more than the sum of these small arrays); an overflow falls through to the exact test.
+        total = float(self.t)
+        for v in values:
+            total += float(_add_reduce(v, axis=None))
         return math.isfinite(total) or (
             math.isfinite(float(self.t)) and all(bool(np.all(np.isfinite(v))) for v in values)
         )
 
+
+_add_reduce = np.add.reduce
 
 _FLOAT_FIELDS = (
     "p_base_world",
@@ -457,6 +462,12 @@ class Plant:
         pert = Perturbations() if perturbations is None else perturbations
         self._apply_to_model(pert)
         self.perturbations = pert
+        # The union of the push windows, each end as Push.active computes it (None: no pushes).
+        self._push_span = (
+            (min(p.start_s for p in pert.pushes), max(p.start_s + p.duration_s for p in pert.pushes))
+            if pert.pushes
+            else None
+        )
         r, m, d = self.robot, self.model, self.data
         #: Physics steps of delay between :meth:`set_command` and the actuators.
         self.latency_steps = int(round(pert.latency_s / r.dt))
@@ -617,15 +628,16 @@ class Plant:
             self._ctrl_view[:] = tau
         xfrc = self._xfrc_base
         xfrc[:] = 0.0
-        pushes = self.perturbations.pushes
-        if pushes:
+        if self._push_span is not None:
             t = float(d.time)
-            for push in pushes:
-                if push.active(t):
-                    yaw = yaw_of_quat_wxyz(d.qpos[_BASE_QUAT])
-                    c, s = np.cos(yaw), np.sin(yaw)
-                    fx, fy, fz = push.force
-                    xfrc[:3] += (c * fx - s * fy, s * fx + c * fy, fz)
+            # Outside [first start, last end) no push acts: most steps skip the per-push test.
+            if self._push_span[0] <= t < self._push_span[1]:
+                for push in self.perturbations.pushes:
+                    if push.active(t):
+                        yaw = yaw_of_quat_wxyz(self._qpos_all[_BASE_QUAT])
+                        c, s = np.cos(yaw), np.sin(yaw)
+                        fx, fy, fz = push.force
+                        xfrc[:3] += (c * fx - s * fy, s * fx + c * fy, fz)
         return tau
 
     def integrate(self) -> None:
