@@ -382,7 +382,8 @@ def group_size(terms: tuple[ObsTermCfg, ...], robot: Robot) -> int:
 
 def compute_sources(ctx: ObsContext, names: tuple[str, ...] | set[str]) -> dict[str, np.ndarray]:
     """Raw (noiseless, unscaled) values of the named terms, float arrays."""
-    return {n: np.asarray(OBS_TERMS[n].fn(ctx), dtype=float) for n in names}
+    terms = OBS_TERMS
+    return {n: np.asarray(terms[n].fn(ctx), dtype=float) for n in names}
 
 
 def observation_table() -> str:
@@ -462,6 +463,7 @@ class ObservationGroup:
         self._scale = np.concatenate(scale)  # (n_cur,)
         self._noise_std = np.concatenate(noise)
         self._clip = np.concatenate(clip)
+        self._neg_clip = -self._clip
         self._noisy = bool(self._noise_std.any())
         self._h_max = max(t.history for t in terms)
         self._ring = np.zeros((self._h_max, cur))  # row 0 = newest
@@ -489,7 +491,10 @@ class ObservationGroup:
         v = np.concatenate([values[src] for src in self.sources])
         if rng is not None and self._noisy and level > 0.0:
             v = v + rng.standard_normal(v.shape) * (self._noise_std * level)
-        return np.clip(v * self._scale, -self._clip, self._clip)
+        v *= self._scale
+        # np.clip(v, -clip, clip) without its wrapper (the same min(max(v, lo), hi)), in place.
+        np.maximum(v, self._neg_clip, out=v)
+        return np.minimum(v, self._clip, out=v)
 
     def reset(
         self, values: Mapping[str, np.ndarray], rng: np.random.Generator | None = None, noise_level: float = 0.0

@@ -224,7 +224,10 @@ def compute_reward(ctx: RewardContext, cfg: RewardCfg, dt: float) -> tuple[float
     Returns:
         (reward, terms) with ``reward == sum(terms.values())``.
     """
-    terms = {name: weight * REWARD_TERMS[name].fn(ctx) * dt for name, weight in cfg.weights}
+    # A zero weight contributes 0 without its raw value being computed (every raw value is finite and
+    # >= 0, so 0 * raw * dt is 0 too).
+    registry = REWARD_TERMS
+    terms = {name: weight * registry[name].fn(ctx) * dt if weight != 0.0 else 0.0 for name, weight in cfg.weights}
     return float(sum(terms.values())), terms
 
 

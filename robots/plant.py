@@ -563,7 +563,7 @@ class Plant:
     def diverged(self) -> bool:
         """Whether the physics blew up (a non-finite position or velocity)."""
         # A sum is finite only if every entry is: one cheap check per step.
-        return not math.isfinite(float(self._qpos_all.sum()) + float(self._qvel_all.sum()))
+        return not math.isfinite(float(_add_reduce(self._qpos_all)) + float(_add_reduce(self._qvel_all)))
 
     def fallen(self) -> bool:
         """Base below the robot's ``fall_height`` or tilted beyond its ``fall_tilt``."""
@@ -620,7 +620,7 @@ class Plant:
         np.maximum(tau, self._neg_tau_max, out=tau)
         np.minimum(tau, self._tau_max, out=tau)
         # A sum is finite only if every entry is (fast path); a NaN command gives zero torque.
-        if not math.isfinite(float(tau.sum())):
+        if not math.isfinite(float(_add_reduce(tau))):
             tau[~np.isfinite(tau)] = 0.0
         if self._ctrl_view is None:
             d.ctrl[self._ctrl_idx] = tau
