@@ -261,3 +261,33 @@ def test_state_is_finite_checks_every_field_a_controller_reads(go2):
     state.f_contact_world[0, 2] = 1e308  # an overflowing sum of finite values is still finite
     state.f_contact_world[1, 2] = 1e308
     assert state.is_finite()
+
+
+def test_actuate_is_the_shared_actuator_law_bit_for_bit(go2):
+    # The plant's per-step law (in place, on views of the MjData) against robots.actuator's, on commands
+    # that saturate, with motor strength, a NaN entry (zero torque) and both index paths: the views of
+    # this scene's contiguous joints and the gather used for a model whose joints are not contiguous.
+    rng = np.random.default_rng(5)
+    plant = Plant(go2, Perturbations(motor_strength=0.83))
+    nj = go2.nj
+    for gather in (False, True):
+        if gather:
+            plant._qpos_view = plant._qvel_view = plant._ctrl_view = None
+        for k in range(20):
+            cmd = JointCommand(
+                go2.q_joints_nominal + rng.normal(0.0, 0.5, nj),
+                rng.normal(0.0, 3.0, nj),
+                rng.normal(0.0, 30.0, nj),  # beyond the effort limits for some joints
+                rng.uniform(0.0, 80.0, nj),
+                rng.uniform(0.0, 3.0, nj),
+            )
+            if k % 5 == 4:
+                cmd.tau_ff[k % nj] = np.nan
+            plant.set_command(cmd)
+            q, qd = plant.data.qpos[go2.mj_qpos_idx].copy(), plant.data.qvel[go2.mj_qvel_idx].copy()
+            tau = plant.actuate()
+            expected = apply_actuator_law(cmd, q, qd, go2.limits.tau_max, 0.83)
+            np.testing.assert_array_equal(tau, expected)
+            np.testing.assert_array_equal(plant.data.ctrl[go2.mj_ctrl_idx], expected)
+            assert np.all(np.abs(tau) <= go2.limits.tau_max) and (k % 5 != 4 or tau[k % nj] == 0.0)
+            plant.integrate()
