@@ -23,7 +23,8 @@ worker count), ``<mode>_best_workers``, ``<mode>_parts_us`` and, per run, the CP
 its state), ``actuator_us`` (residual, latency buffer, actuator law, pushes), ``obs_reward_us``,
 ``policy_us`` (actor inference in the main process, amortised over the envs) and ``overhead_us``
 (worker time not spent in those parts: IPC, waiting, batching); ``wall_us`` is the wall time per env
-step (1e6 / steps_per_s).
+step (1e6 / steps_per_s) and ``cpu_us`` the CPU time of the main process and the workers together
+per env step (``/proc``), the figure to compare when other jobs share the cores.
 """
 
 from __future__ import annotations
@@ -83,6 +84,8 @@ def bench_env(
             obs, *_ = env.step(actor(obs["policy"]))
         env.reset_timing()
         t_policy = 0.0
+        pids = [os.getpid(), *(proc.pid for proc in env._procs)]
+        cpu0 = _cpu_seconds(pids)
         t0 = time.perf_counter()
         done = 0
         while done < steps and (done < 5 or time.perf_counter() - t0 < max_seconds):
@@ -92,6 +95,7 @@ def bench_env(
             obs, *_ = env.step(actions)
             done += 1
         wall = time.perf_counter() - t0
+        cpu1 = _cpu_seconds(pids)
     parts = env.timing()
     classical = env.classical_name
     env.close()
@@ -111,13 +115,30 @@ def bench_env(
         "wall_us": wall / n * 1e6,
         **per_env,
         "policy_us": t_policy / n * 1e6,
+        # CPU time of the main process and the workers per env step (None off Linux): unlike the wall
+        # time it hardly moves when other jobs share the cores.
+        "cpu_us": None if cpu0 is None or cpu1 is None else (cpu1 - cpu0) / n * 1e6,
         "overhead_us": max(0.0, wall - busy - t_policy) / n * 1e6 * workers,
         "classical": classical if mode == "hybrid" else None,
     }
 
 
-def _physics_chunk(args: tuple[str, int, int, int]) -> float:
-    """Seconds for ``n_envs`` scenes x ``steps`` env steps x ``substeps`` of mj_step + actuator law."""
+def _cpu_seconds(pids: list[int]) -> float | None:
+    """User + system CPU seconds consumed so far by the processes ``pids`` (``/proc``; None elsewhere)."""
+    try:
+        tick = os.sysconf("SC_CLK_TCK")
+        total = 0
+        for pid in pids:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            total += int(fields[11]) + int(fields[12])  # utime, stime (fields 14, 15 of proc(5))
+        return total / tick
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _physics_chunk(args: tuple[str, int, int, int]) -> tuple[float, float]:
+    """Wall and CPU seconds for ``n_envs`` scenes x ``steps`` env steps x ``substeps`` of mj_step + actuator law."""
     robot_name, n_envs, steps, substeps = args
     robot = load_robot(robot_name)
     controller = stand_factory(robot)
@@ -127,13 +148,13 @@ def _physics_chunk(args: tuple[str, int, int, int]) -> float:
 
     cmd = controller.compute(Simulator(robot, controller).observe(), 0.0)  # one fixed PD command
     qi, vi, ci, tau_max = robot.mj_qpos_idx, robot.mj_qvel_idx, robot.mj_ctrl_idx, robot.limits.tau_max
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(steps):
         for m, d in zip(models, datas):
             for _ in range(substeps):
                 d.ctrl[ci] = apply_actuator_law(cmd, d.qpos[qi], d.qvel[vi], tau_max)
                 mujoco.mj_step(m, d)
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def bench_physics(robot_name: str, num_envs: int, num_workers: int, steps: int, substeps: int) -> dict:
@@ -141,7 +162,7 @@ def bench_physics(robot_name: str, num_envs: int, num_workers: int, steps: int, 
     with mp.get_context("fork").Pool(len(chunks)) as pool:
         pool.map(_physics_chunk, [(robot_name, 1, 2, substeps)] * len(chunks))  # warm-up the workers
         t0 = time.perf_counter()
-        busy = pool.map(_physics_chunk, chunks)
+        busy, cpu = zip(*pool.map(_physics_chunk, chunks))
         wall = time.perf_counter() - t0
     n = num_envs * steps
     return {
@@ -151,6 +172,7 @@ def bench_physics(robot_name: str, num_envs: int, num_workers: int, steps: int, 
         "num_workers": num_workers,
         "steps_per_s": n / wall,
         "physics_us": sum(busy) / n * 1e6,
+        "cpu_us": sum(cpu) / n * 1e6,
     }
 
 
@@ -222,7 +244,7 @@ def main() -> None:
         "platform": platform.platform(),
         "runs": runs,
     }
-    cols = ("physics_us", "classical_us", "actuator_us", "obs_reward_us", "policy_us", "overhead_us")
+    cols = ("physics_us", "classical_us", "actuator_us", "obs_reward_us", "policy_us", "overhead_us", "cpu_us")
     print(
         f"{'robot':>5} {'mode':>16} {'workers':>7} {'steps/s':>9} "
         + " ".join(f"{c[:-3]:>11}" for c in cols)
@@ -231,7 +253,7 @@ def main() -> None:
     for r in runs:
         print(
             f"{r['robot']:>5} {r['mode']:>16} {r['num_workers']:>7} {r['steps_per_s']:>9.0f} "
-            + " ".join(f"{r.get(c, 0.0):>11.1f}" for c in cols)
+            + " ".join(f"{r.get(c) or 0.0:>11.1f}" for c in cols)
         )
     for robot, label in plan:
         best = max((r for r in runs if r["mode"] == label and r["robot"] == robot), key=lambda r: r["steps_per_s"])
