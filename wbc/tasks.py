@@ -48,30 +48,39 @@ class WBCState:
         h: (nv,) nonlinear effects C(q, v) v + g(q) [N, N m].
     """
 
-    def __init__(self, model: pin.Model, data: pin.Data | None = None) -> None:
+    def __init__(
+        self,
+        model: pin.Model,
+        data: pin.Data | None = None,
+        M: np.ndarray | None = None,
+        h: np.ndarray | None = None,
+    ) -> None:
         self.model = model
         self.data = model.createData() if data is None else data
         self.nv = model.nv
         self.q = np.zeros(model.nq)
         self.v = np.zeros(model.nv)
-        self.M = np.zeros((model.nv, model.nv))
-        self.h = np.zeros(model.nv)
+        # M and h are written in place (they may be views into a caller's batch arrays: wbc.assembly).
+        self.M = np.zeros((model.nv, model.nv)) if M is None else M
+        self.h = np.zeros(model.nv) if h is None else h
         self._tril = np.tril_indices(model.nv, -1)
+        self._mirror = _crba_fills_upper_only(model)
         self._jac: dict[int, np.ndarray] = {}
         self._drift: dict[int, np.ndarray] = {}
         self._com: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def update(self, q: np.ndarray, v: np.ndarray) -> None:
-        """Recompute the model terms at (q (nq,), v (nv,))."""
+        """Recompute the model terms at (q (nq,), v (nv,)): one ``computeAllTerms`` (kinematics, frame
+        placements, M, h, joint Jacobians, CoM position/velocity/Jacobian, the a = 0 drift)."""
         model, data = self.model, self.data
         self.q, self.v = q, v
         pin.computeAllTerms(model, data, q, v)
         pin.updateFramePlacements(model, data)
-        # crba fills the upper triangle only: mirror it.
-        M = data.M.copy()
-        M[self._tril] = M.T[self._tril]
-        self.M = M
-        self.h = data.nle.copy()
+        M = self.M
+        M[:] = data.M
+        if self._mirror:  # older Pinocchio: crba fills the upper triangle only
+            M[self._tril] = M.T[self._tril]
+        self.h[:] = data.nle
         self._jac.clear()
         self._drift.clear()
         self._com = None
@@ -113,6 +122,19 @@ class WBCState:
             J = data.Jcom.copy()
             self._com = (data.com[0].copy(), J @ self.v, J, data.acom[0].copy())
         return self._com
+
+
+def _crba_fills_upper_only(model: pin.Model) -> bool:
+    """True when ``computeAllTerms`` leaves M's strict lower triangle unset (it must then be mirrored).
+
+    Pinocchio 3 returns the full symmetric M; checked once per model at a random state, because the
+    mirror costs about 8 us per call for the G1."""
+    data = model.createData()
+    rng = np.random.default_rng(0)
+    q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+    pin.computeAllTerms(model, data, q, rng.standard_normal(model.nv))
+    M = data.M
+    return not np.array_equal(M, M.T)
 
 
 class Task(ABC):

@@ -25,6 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 from robots.rotations import R_world_base_of, rot_z, yaw_of
+from wbc.assembly import FrameTerms, TaskGrid, TaskTargets, WBCLayout, assemble, gather_frame_terms
 from wbc.constraints import (
     Constraint,
     ContactAcceleration,
@@ -313,7 +314,11 @@ class WholeBodyController:
         model = robot.model
         self.nv, self.nq, self.nj = model.nv, model.nq, model.nv - 6
         self.nc = len(robot.contact_frame_ids)
-        self.state = WBCState(model)
+        self._init_frame_slots(robot)
+        # Batch-of-one arrays of the fast assembly (wbc.assembly); WBCState writes M and h into them.
+        self.terms = FrameTerms(1, self.nq, self.nv, len(self._slot_frame_ids))
+        self.targets = TaskTargets.zeros(1, 1 + len(self._swing_slots), self.nj, self.nc)
+        self.state = WBCState(model, M=self.terms.M[0], h=self.terms.h[0])
         if solver is None:
             solver = cfg.solver
         if isinstance(solver, str):
@@ -368,6 +373,8 @@ class WholeBodyController:
             ("f_world", (self.nc, 3), False),
         )
         self._contact_sets: dict[bytes, ContactSet] = {}
+        self._layouts: dict[bytes, tuple[WBCLayout, ContactSet]] = {}
+        self._grid = self._task_grid()
         self._previous: WBCSolution | None = None
         # Its own solver (never the primary's: the primary QP's warm starts must not see relaxed problems).
         self._relaxed_solver = make_solver(cfg.relaxed_solver) if cfg.relaxed_fallback else None
@@ -385,10 +392,37 @@ class WholeBodyController:
             self._contact_sets[key] = cs
         return cs
 
-    def build(self, q: np.ndarray, v: np.ndarray, reference: WBCReference) -> tuple[QPProblem, ContactSet]:
-        """Update the model at (q, v), set the task targets from ``reference``, assemble the QP."""
+    def update_state(self, q: np.ndarray, v: np.ndarray) -> None:
+        """Run this step's Pinocchio pass at (q (nq,), v (nv,)) (``computeAllTerms``, frame placements).
+
+        A caller that needs the kinematics before the WBC (the classical controller's state stage:
+        CoM, contact positions) calls this once and then ``solve(..., state_ready=True)`` with the same
+        q and v, so a control step makes one Pinocchio pass; ``self.state.data`` holds its results.
+        """
+        self.state.update(q, v)
+        self.terms.q[0] = q
+        self.terms.v[0] = v
+
+    def build(
+        self, q: np.ndarray, v: np.ndarray, reference: WBCReference, *, state_ready: bool = False
+    ) -> tuple[QPProblem, ContactSet]:
+        """Update the model at (q, v) (unless ``state_ready``: :meth:`update_state` was called with them),
+        write the task targets of ``reference`` and assemble the QP in the layout's preallocated arrays
+        (:mod:`wbc.assembly`). The returned arrays are overwritten by the next build of the same layout."""
+        if not state_ready:
+            self.update_state(q, v)
+        layout, contacts = self.layout(reference.stance)
+        self._set_targets(reference, contacts)
+        gather_frame_terms(self.robot.model, self.state.data, self._slot_frame_ids, self._com_slot, layout, self.terms)
+        assemble(layout, self.terms, self.targets)
+        contacts.Jc = layout.Jc[0]
+        return QPProblem(*layout.problem_arrays()), contacts
+
+    def build_reference(self, q: np.ndarray, v: np.ndarray, reference: WBCReference) -> tuple[QPProblem, ContactSet]:
+        """The same QP from the task and constraint objects (:mod:`wbc.tasks`, :mod:`wbc.constraints`)
+        summed by :func:`wbc.qp.build_qp`: the readable reference the fast :meth:`build` is tested against."""
         state = self.state
-        state.update(q, v)
+        self.update_state(q, v)
         contacts = self.contact_set(reference.stance)
         contacts.update(state)
         ref = reference
@@ -415,15 +449,149 @@ class WholeBodyController:
         tasks += [self.posture_task, self.force_task, *self.regularization]
         return build_qp(tasks, self.constraints, state, contacts), contacts
 
-    def solve(self, q: np.ndarray, v: np.ndarray, reference: WBCReference) -> WBCSolution:
+    def layout(self, stance: np.ndarray) -> tuple[WBCLayout, ContactSet]:
+        """The (cached) preallocated :class:`wbc.assembly.WBCLayout` and :class:`ContactSet` of a stance
+        mask (nc,) bool."""
+        stance = np.asarray(stance, dtype=bool)
+        key = stance.tobytes()
+        hit = self._layouts.get(key)
+        if hit is None:
+            contacts = self.contact_set(stance)
+            hit = (self._make_layout(contacts, batch=1), contacts)
+            self._layouts[key] = hit
+        return hit
+
+    def _init_frame_slots(self, robot: Robot) -> None:
+        """Frame slots of the fast assembly: base, each foot's swing frame, the contact points, the feet
+        held as surfaces (deduplicated), then the CoM pseudo-slot for ``position_task == "com"``."""
+        model = robot.model
+        base = model.getFrameId(robot.config.base_link)
+        ids: list[int] = []
+
+        def slot(fid: int) -> int:
+            if fid not in ids:
+                ids.append(fid)
+            return ids.index(fid)
+
+        self._base_slot = slot(base)
+        self._swing_slots = tuple(slot(f) for f in _swing_frame_ids(robot))
+        self._contact_slots = tuple(slot(f) for f in robot.contact_frame_ids)
+        self._foot_slots = tuple(slot(f) for f in robot.foot_frame_ids)
+        self._com_slot: int | None = None
+        if self.config.position_task == "com":
+            self._com_slot = len(ids)
+            ids.append(-1)
+        self._slot_frame_ids = tuple(ids)
+        self._slot_of_frame = {f: i for i, f in enumerate(ids) if f >= 0}
+
+    def _task_grid(self) -> TaskGrid:
+        """The (target slot, component) grid of the motion tasks (:class:`wbc.assembly.TaskGrid`)."""
+        cfg = self.config
+        n_slots = 1 + len(self._swing_slots)
+        pos_slot = self._base_slot if self._com_slot is None else self._com_slot
+        frame = np.zeros((n_slots, 6), dtype=int)
+        frame[0, :3], frame[0, 3:] = pos_slot, self._base_slot
+        frame[1:] = np.array(self._swing_slots)[:, None]
+        kp, kd, w = (np.zeros((n_slots, 6)) for _ in range(3))
+        kp[0, :3], kd[0, :3], w[0, :3] = cfg.kp_base, cfg.kd_base, cfg.w_base
+        kp[0, 3:], kd[0, 3:], w[0, 3:] = cfg.kp_base_rot, cfg.kd_base_rot, cfg.w_base_rot
+        kp[1:], kd[1:], w[1:] = cfg.kp_swing, cfg.kd_swing, cfg.w_swing
+        ang = [0] + [1 + f for f in range(len(self._swing_slots)) if self._swing_is_surface[f]]
+        return TaskGrid(
+            frame=frame,
+            comp=np.tile(np.arange(6), (n_slots, 1)),
+            lin_frame=frame[:, 0].copy(),
+            kp=kp,
+            kd=kd,
+            w=w,
+            ang_slot=np.array(ang, dtype=int),
+            ang_frame=frame[ang, 3].copy(),
+        )
+
+    def _make_layout(self, contacts: ContactSet, batch: int) -> WBCLayout:
+        """The :class:`WBCLayout` of a contact set (task rows, slots, constants) for ``batch`` robots."""
+        cfg, nv = self.config, self.nv
+        pos_slot = self._base_slot if self._com_slot is None else self._com_slot
+        # Task rows, in build_qp's order: base position, base orientation, then each swing foot's rows.
+        rows = list(range(6))
+        for foot in contacts.swing_feet:
+            rows += [6 * (1 + foot) + c for c in range(6 if self._swing_is_surface[foot] else 3)]
+        held = [(self._slot_of_frame[fid], c) for fid, k in contacts.held for c in range(k)]
+        point_slots = [self._contact_slots[i] for i in contacts.stance_idx]
+        swing = [self._swing_slots[f] for f in contacts.swing_feet]
+        jac = [self._base_slot, pos_slot, *swing, *point_slots, *(f for f, _ in held)]
+        drift = [self._base_slot, pos_slot, *swing, *(f for f, _ in held)]
+        post_w = np.ones(self.nj) if cfg.posture_joint_weights is None else np.asarray(cfg.posture_joint_weights)
+        # The posture task's rows are sqrt(w_j) (a_j - a_des_j): its Hessian is w_posture w_j on the joints.
+        sqrt_w = np.sqrt(post_w)
+        posture_w = cfg.w_posture * sqrt_w * sqrt_w
+        diag_a = np.full(nv, cfg.w_acc_reg)
+        diag_a[6:] += posture_w
+        return WBCLayout(
+            batch=batch,
+            nv=nv,
+            nc=self.nc,
+            stance_idx=contacts.stance_idx,
+            grid=self._grid,
+            rows=np.array(rows, dtype=int),
+            jac_slots=tuple(dict.fromkeys(jac)),
+            drift_slots=tuple(dict.fromkeys(drift)),
+            point_slots=np.array(point_slots, dtype=int),
+            held_frame=np.array([f for f, _ in held], dtype=int),
+            held_comp=np.array([c for _, c in held], dtype=int),
+            diag_a=diag_a,
+            posture_w=posture_w,
+            kp_posture=cfg.kp_posture,
+            kd_posture=cfg.kd_posture,
+            w_force=cfg.w_force,
+            w_force_reg=cfg.w_force_reg,
+            contact_kd=cfg.contact_kd,
+            mu=cfg.mu,
+            f_min=cfg.f_min,
+            f_max=cfg.f_max,
+            tau_max=self.tau_max,
+        )
+
+    def _set_targets(self, ref: WBCReference, contacts: ContactSet) -> None:
+        """Write ``ref`` into the batch-of-one :class:`wbc.assembly.TaskTargets` (slot 0: base, 1 + i: foot i)."""
+        T = self.targets
+        p, v, a = T.p_ref[0], T.v_ref[0], T.a_ref[0]
+        p[0] = ref.p_base_world
+        v[0, :3], v[0, 3:] = ref.v_base_world, ref.w_base_world
+        a[0, :3], a[0, 3:] = ref.a_base_world, ref.dw_base_world
+        T.R_ref[0, 0] = ref.R_base_world
+        p[1:] = ref.p_swing_world
+        # Swing feet: angular velocity and acceleration targets are zero (rows 3: of v_ref, a_ref stay 0).
+        if ref.v_swing_world is None:
+            v[1:, :3] = 0.0
+        else:
+            v[1:, :3] = ref.v_swing_world
+        if ref.a_swing_world is None:
+            a[1:, :3] = 0.0
+        else:
+            a[1:, :3] = ref.a_swing_world
+        surface = [f for f in contacts.swing_feet if self._swing_is_surface[f]]
+        if surface:
+            R_flat = _yaw_only(ref.R_base_world) if ref.R_swing_world is None else None
+            for foot in surface:
+                T.R_ref[0, 1 + foot] = R_flat if R_flat is not None else ref.R_swing_world[foot]
+        T.q_joints[0] = ref.q_joints
+        T.f_ref[0] = ref.f_world
+
+    def solve(
+        self, q: np.ndarray, v: np.ndarray, reference: WBCReference, *, state_ready: bool = False
+    ) -> WBCSolution:
         """One WBC step at state (q (nq,), v (nv,)) toward ``reference``. Never raises on bad numbers:
-        NaN/inf inputs, an infeasible QP or a backend failure give ``success=False`` and a finite fallback."""
+        NaN/inf inputs, an infeasible QP or a backend failure give ``success=False`` and a finite fallback.
+
+        ``state_ready``: :meth:`update_state` was just called with these q and v (one Pinocchio pass per
+        control step); the solution's ``problem`` arrays are overwritten by the next solve of its layout."""
         t0 = time.perf_counter()
         bad = self._check_inputs(q, v, reference)
         if bad:
             return self._fallback(q, v, f"invalid input: {bad}", t0)
         try:
-            problem, contacts = self.build(q, v, reference)
+            problem, contacts = self.build(q, v, reference, state_ready=state_ready)
         except (ValueError, IndexError, TypeError, RuntimeError) as exc:
             return self._fallback(q, v, f"QP build failed: {exc}", t0)
         # Every array is checked (the solvers check again): NaN/inf never reaches a backend.
@@ -550,7 +718,9 @@ class WholeBodyController:
     def _from_x(self, q: np.ndarray, v: np.ndarray, x: np.ndarray, contacts: ContactSet, status: str) -> WBCSolution:
         nv, state = self.nv, self.state
         a, f = x[:nv], x[nv:]
-        tau = state.M[6:] @ a + state.h[6:] - contacts.Jc[:, 6:].T @ f
+        tau = state.M[6:] @ a + state.h[6:]
+        if f.size:
+            tau -= contacts.Jc[:, 6:].T @ f
         # The backend meets the limits to its tolerance only; the command must meet them exactly.
         tau = np.minimum(np.maximum(tau, -self.tau_max), self.tau_max)
         f_world = np.zeros((self.nc, 3))
