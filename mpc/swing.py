@@ -85,18 +85,32 @@ def quintic_coefficients(
     return c
 
 
-def _basis(tau: float) -> np.ndarray:
-    """(3, 6) rows: powers of tau and their first and second derivatives."""
-    t2 = tau * tau
-    t3 = t2 * tau
-    t4 = t3 * tau
-    return np.array(
-        [
-            [1.0, tau, t2, t3, t4, t4 * tau],
-            [0.0, 1.0, 2.0 * tau, 3.0 * t2, 4.0 * t3, 5.0 * t4],
-            [0.0, 0.0, 2.0, 6.0 * tau, 12.0 * t2, 20.0 * t3],
-        ]
+def _quintic(p0: float, v0: float, a0: float, pf: float, T: float) -> tuple[float, ...]:
+    """The 6 coefficients of :func:`quintic_coefficients` for one column, in Python floats (a swing
+    evaluation per foot and control tick: scalar arithmetic costs less than a dozen tiny numpy calls)."""
+    h = pf - p0
+    vT = v0 * T
+    aT2 = a0 * T * T
+    inv3 = 0.5 / T**3
+    inv4 = inv3 / T
+    inv5 = inv4 / T
+    return (
+        p0,
+        v0,
+        0.5 * a0,
+        (20.0 * h - 12.0 * vT - 3.0 * aT2) * inv3,
+        (-30.0 * h + 16.0 * vT + 3.0 * aT2) * inv4,
+        (12.0 * h - 6.0 * vT - aT2) * inv5,
     )
+
+
+def _eval(c: tuple[float, ...], tau: float) -> tuple[float, float, float]:
+    """(p, v, a) of ``sum_i c_i tau^i`` (Horner)."""
+    c0, c1, c2, c3, c4, c5 = c
+    p = c0 + tau * (c1 + tau * (c2 + tau * (c3 + tau * (c4 + tau * c5))))
+    v = c1 + tau * (2.0 * c2 + tau * (3.0 * c3 + tau * (4.0 * c4 + tau * 5.0 * c5)))
+    a = 2.0 * c2 + tau * (6.0 * c3 + tau * (12.0 * c4 + tau * 20.0 * c5))
+    return p, v, a
 
 
 class SwingTrajectory:
@@ -125,58 +139,50 @@ class SwingTrajectory:
         self.config = config
         self.duration_s = float(duration_s)
         self.t_apex = config.apex_fraction * self.duration_s
-        p0 = np.asarray(p_liftoff_world, dtype=float)
-        v0 = np.zeros(3) if v_liftoff_world is None else np.asarray(v_liftoff_world, dtype=float)
-        a0 = np.zeros(3) if a_liftoff_world is None else np.asarray(a_liftoff_world, dtype=float)
-        self.z_liftoff = float(p0[2])
+        p0 = [float(x) for x in p_liftoff_world]
+        v0 = [0.0] * 3 if v_liftoff_world is None else [float(x) for x in v_liftoff_world]
+        a0 = [0.0] * 3 if a_liftoff_world is None else [float(x) for x in a_liftoff_world]
+        self.z_liftoff = p0[2]
         self.p_touchdown_world = np.asarray(p_touchdown_world, dtype=float).copy()
+        self._pf = [float(x) for x in self.p_touchdown_world]
         self._plan(0.0, p0, v0, a0)
 
     @property
     def z_apex(self) -> float:
         """Apex height [m]."""
-        return max(self.z_liftoff, float(self.p_touchdown_world[2])) + self.config.lift_height
+        return max(self.z_liftoff, self._pf[2]) + self.config.lift_height
 
-    def _plan(self, t: float, p: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
-        """Re-plan every segment that has not ended from the state (p, v, a) at time t."""
+    def _plan(self, t: float, p, v, a) -> None:
+        """Re-plan every segment that has not ended from the state (p, v, a) (3 floats each) at time t."""
         T, t_apex = self.duration_s, self.t_apex
-        pf = self.p_touchdown_world
-        z_apex = self.z_apex
+        pf = self._pf
         if T - t <= _MIN_REPLAN_TIME:
             return
-        # One vectorised solve for the columns x, y, z-up, z-down (see the module docstring).
+        # Columns x, y, z-up, z-down (see the module docstring).
         if t < t_apex - _MIN_REPLAN_TIME:
-            p0 = np.array([p[0], p[1], p[2], z_apex])
-            v0 = np.array([v[0], v[1], v[2], 0.0])
-            a0 = np.array([a[0], a[1], a[2], 0.0])
-            p1 = np.array([pf[0], pf[1], z_apex, pf[2]])
-            dur = np.array([T - t, T - t, t_apex - t, T - t_apex])
-            c = quintic_coefficients(p0, v0, a0, p1, dur)
-            self._c_up, self._t0_up = c[:, 2], t
-            self._c_down, self._t0_down = c[:, 3], t_apex
-        else:
-            p0 = np.array([p[0], p[1], p[2]])
-            v0 = np.array([v[0], v[1], v[2]])
-            a0 = np.array([a[0], a[1], a[2]])
-            c = quintic_coefficients(p0, v0, a0, pf, np.full(3, T - t))
-            if t >= t_apex:
-                self._c_down, self._t0_down = c[:, 2], t
-        self._c_xy, self._t0_xy = c[:, :2], t
+            z_apex = self.z_apex
+            self._c_up, self._t0_up = _quintic(p[2], v[2], a[2], z_apex, t_apex - t), t
+            self._c_down, self._t0_down = _quintic(z_apex, 0.0, 0.0, pf[2], T - t_apex), t_apex
+        elif t >= t_apex:
+            self._c_down, self._t0_down = _quintic(p[2], v[2], a[2], pf[2], T - t), t
+        self._c_x = _quintic(p[0], v[0], a[0], pf[0], T - t)
+        self._c_y = _quintic(p[1], v[1], a[1], pf[1], T - t)
+        self._t0_xy = t
+
+    def _state(self, t: float) -> tuple[tuple[float, float, float], ...]:
+        """((px, py, pz), (vx, vy, vz), (ax, ay, az)) at t (already clamped)."""
+        tau = t - self._t0_xy
+        x, y = _eval(self._c_x, tau), _eval(self._c_y, tau)
+        z = _eval(self._c_up, t - self._t0_up) if t < self.t_apex else _eval(self._c_down, t - self._t0_down)
+        return (x[0], y[0], z[0]), (x[1], y[1], z[1]), (x[2], y[2], z[2])
 
     def evaluate(self, t: float) -> SwingState:
         """Foot reference at time ``t`` since lift-off [s]; clamped to [0, duration_s].
 
         After touchdown it holds the foothold with zero velocity and acceleration.
         """
-        t = min(max(float(t), 0.0), self.duration_s)
-        B_xy = _basis(t - self._t0_xy)
-        out = np.empty((3, 3))  # rows p, v, a; columns x, y, z
-        out[:, :2] = B_xy @ self._c_xy
-        if t < self.t_apex:
-            out[:, 2] = _basis(t - self._t0_up) @ self._c_up
-        else:
-            out[:, 2] = _basis(t - self._t0_down) @ self._c_down
-        return SwingState(out[0], out[1], out[2])
+        p, v, a = self._state(min(max(float(t), 0.0), self.duration_s))
+        return SwingState(np.array(p), np.array(v), np.array(a))
 
     def retarget(self, t: float, p_touchdown_world: np.ndarray) -> bool:
         """Move the foothold at time ``t`` since lift-off, continuously in position, velocity, acceleration.
@@ -185,10 +191,19 @@ class SwingTrajectory:
             True if the trajectory was re-planned; False if the request came within
             ``config.retarget_freeze_s`` of touchdown (the old foothold is kept).
         """
+        return self.retarget_evaluate(t, p_touchdown_world)[0]
+
+    def retarget_evaluate(self, t: float, p_touchdown_world) -> tuple[bool, tuple[tuple[float, float, float], ...]]:
+        """:meth:`retarget` at ``t``, then the reference at ``t`` as ((p), (v), (a)) float triples [world].
+
+        The re-planned trajectory starts from the state at ``t``, so its value there is that state: one
+        evaluation serves both (what the classical controller calls every tick for every swing foot).
+        """
         t = min(max(float(t), 0.0), self.duration_s)
+        state = self._state(t)
         if self.duration_s - t < self.config.retarget_freeze_s:
-            return False
-        state = self.evaluate(t)
+            return False, state
         self.p_touchdown_world = np.asarray(p_touchdown_world, dtype=float).copy()
-        self._plan(t, state.p_world, state.v_world, state.a_world)
-        return True
+        self._pf = [float(x) for x in self.p_touchdown_world]
+        self._plan(t, *state)
+        return True, state

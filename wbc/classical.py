@@ -14,11 +14,13 @@ import numpy as np
 import pinocchio as pin
 
 from mpc import (
+    STATE_DIM,
     ConvexMPC,
     FootstepConfig,
     GaitScheduler,
     MPCConfig,
     SRBModel,
+    StateIndex,
     SwingConfig,
     SwingTrajectory,
     contact_offsets_foot,
@@ -30,13 +32,12 @@ from mpc import (
     lever_arm_positions,
     raibert_footholds,
     reference_trajectory,
-    srb_state,
 )
 from robots import JointCommand, Robot
 from robots.dataclass_io import from_dict, to_dict
 from robots.plant import joint_table
 from robots.profiles import get_profile
-from robots.rotations import rot_z
+from robots.rotations import R_world_base_of, rot_z
 from robots.sim import RobotState
 from wbc.friction import FrictionObserverConfig, JointFrictionObserver
 from wbc.stand import gravity_compensation
@@ -275,6 +276,12 @@ class ClassicalController:
         for sl, hz in ((slice(0, 6), cfg.base_velocity_filter_hz), (slice(6, None), cfg.velocity_filter_hz)):
             if hz is not None:
                 self._v_alpha[sl] = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
+        self._filtered = cfg.velocity_filter_hz is not None or cfg.base_velocity_filter_hz is not None
+        # Frames whose positions the state stage reads (contact points and swing frames, each once).
+        ids = list(dict.fromkeys((*robot.contact_frame_ids, *self.wbc.swing_frame_ids)))
+        self._state_frame_ids = tuple(ids)
+        self._contact_rows = np.array([ids.index(f) for f in robot.contact_frame_ids])
+        self._swing_rows = np.array([ids.index(f) for f in self.wbc.swing_frame_ids])
         fc = cfg.friction_compensation
         self._friction = (*fc.per_joint(robot), fc.eps) if fc.damping or fc.coulomb else None
         self._observer = None
@@ -416,17 +423,20 @@ class ClassicalController:
 
     def _stage_state(self, state: RobotState):
         """Filtered state, Pinocchio (q, v), the MPC state x0 (13,) and the contact and swing-frame
-        positions (nc, 3), (nfeet, 3) [m, world]."""
-        robot, cfg = self.robot, self.config
-        if cfg.velocity_filter_hz is not None or cfg.base_velocity_filter_hz is not None:
+        positions (nc, 3), (nfeet, 3) [m, world].
+
+        The control step's one Pinocchio pass: the WBC's ``computeAllTerms`` at (q, v)
+        (:meth:`WholeBodyController.update_state`), whose CoM and frame placements the MPC state,
+        footholds and swing references read here and the WBC reuses (``solve(state_ready=True)``)."""
+        if self._filtered:
             state = self._filter_velocities(state)
         q, v = state.q_pin(), state.v_pin()
-        x0 = srb_state(robot.model, self._data, q, v)
-        pin.framesForwardKinematics(robot.model, self._data, q)
-        oMf = self._data.oMf
-        p_contact_now = np.array([oMf[f].translation for f in robot.contact_frame_ids])
-        p_swing_now = np.array([oMf[f].translation for f in self.wbc.swing_frame_ids])
-        return state, q, v, x0, p_contact_now, p_swing_now
+        self.wbc.update_state(q, v)
+        data = self.wbc.state.data
+        x0 = _srb_state_from_data(q, v, data)
+        oMf = data.oMf
+        p_frames = np.array([oMf[f].translation for f in self._state_frame_ids])
+        return state, q, v, x0, p_frames[self._contact_rows], p_frames[self._swing_rows]
 
     def _stage_command(self, state: RobotState) -> np.ndarray:
         """The (vx, vy, yaw_rate) command, rate-limited when ``config.max_command_accel`` is set."""
@@ -510,13 +520,14 @@ class ClassicalController:
         """Swing references (p, v, a) (nfeet, 3) each [m, m/s, m/s^2, world]: a trajectory starts at
         lift-off and is re-targeted to the latest foothold."""
         cfg = self.config
-        R_yaw = rot_z(state.yaw)
-        target_swing = footholds + self._swing_offset @ R_yaw.T
         n_feet = len(contact)
         p_sw = p_swing_now.copy()
         v_sw = np.zeros((n_feet, 3))
         a_sw = np.zeros((n_feet, 3))
-        t_lift = self.scheduler.time_since_liftoff(tg)
+        swinging = [i for i in range(n_feet) if not contact[i] or late[i]]
+        if swinging:
+            target_swing = footholds + self._swing_offset @ rot_z(state.yaw).T
+            t_lift = self.scheduler.time_since_liftoff(tg)
         for i in range(n_feet):
             if late[i] and self._swing[i] is not None:
                 # Late touchdown: keep going down from the foothold until the foot touches.
@@ -531,10 +542,7 @@ class ClassicalController:
                 continue
             if self._swing[i] is None:
                 self._swing[i] = SwingTrajectory(p_swing_now[i], target_swing[i], self.gait.swing_duration, cfg.swing)
-            traj = self._swing[i]
-            traj.retarget(float(t_lift[i]), target_swing[i])
-            ref = traj.evaluate(float(t_lift[i]))
-            p_sw[i], v_sw[i], a_sw[i] = ref.p_world, ref.v_world, ref.a_world
+            _, (p_sw[i], v_sw[i], a_sw[i]) = self._swing[i].retarget_evaluate(float(t_lift[i]), target_swing[i])
         self._prev_contact = contact
         return p_sw, v_sw, a_sw
 
@@ -556,7 +564,7 @@ class ClassicalController:
             a_swing_world=a_sw,
             f_world=f_ref,
         )
-        sol = self.wbc.solve(q, v, ref)
+        sol = self.wbc.solve(q, v, ref, state_ready=True)  # the state stage ran update_state(q, v)
         if sol.relaxed:
             self.wbc_relaxed += 1
         elif not sol.success:
@@ -732,6 +740,20 @@ def _check_state(state: RobotState, t: float) -> str:
     if "quat_base_wxyz" not in bad and abs(float(np.linalg.norm(state.quat_base_wxyz)) - 1.0) > 0.1:
         bad.append("quat_base_wxyz (not a unit quaternion)")
     return ", ".join(bad)
+
+
+def _srb_state_from_data(q: np.ndarray, v: np.ndarray, data: pin.Data, gravity: float = 9.81) -> np.ndarray:
+    """(13,) MPC state as :func:`mpc.srb_state`, from the CoM position and velocity that
+    ``computeAllTerms`` left in ``data`` at (q, v) (``srb_state`` runs its own ``centerOfMass`` pass;
+    the two CoMs agree to 1e-15 m, ``tests/test_wbc_assembly.py``)."""
+    R = R_world_base_of(q)
+    x = np.empty(STATE_DIM)
+    x[StateIndex.RPY] = pin.rpy.matrixToRpy(R)
+    x[StateIndex.POS] = data.com[0]
+    x[StateIndex.ANG_VEL] = R @ v[3:6]
+    x[StateIndex.LIN_VEL] = data.vcom[0]
+    x[StateIndex.GRAVITY] = gravity
+    return x
 
 
 def _joints_supporting(robot: Robot, link: str) -> list[int]:
