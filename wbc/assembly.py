@@ -139,7 +139,8 @@ class WBCLayout:
         batch: B. nv: velocity dimension. nc: number of contact points.
         stance_idx: (ns,) stance contact points.
         grid: the robot's :class:`TaskGrid`; rows: (k,) flat indices into its ``nS * 6`` pairs.
-        jac_slots, drift_slots: frame slots whose Jacobians / drifts the layout reads.
+        jac_slots, drift_slots: frame slots whose Jacobians / drifts the layout reads (placements: those
+            of the grid's ``lin_frame`` and ``ang_frame``).
         point_slots: (ns,) frame slot of each stance point (rows of ``Jc``).
         held_frame, held_comp: (n_held,) frame slot and component of each held-contact row.
         diag_a: (nv,) diagonal added to H_aa (posture weights on the joints + acceleration regularisation).
@@ -186,6 +187,8 @@ class WBCLayout:
         self.row_comp = grid.comp.reshape(-1)[self.rows]
         self.row_w = grid.w.reshape(-1)[self.rows]
         self.jac_slots, self.drift_slots = tuple(jac_slots), tuple(drift_slots)
+        # Placements are read for the frames the task errors use (not for contact points / held feet).
+        self.pose_slots = tuple(dict.fromkeys((*grid.lin_frame.tolist(), *grid.ang_frame.tolist())))
         self.point_slots = np.asarray(point_slots, dtype=int)
         self.held_frame, self.held_comp = np.asarray(held_frame, dtype=int), np.asarray(held_comp, dtype=int)
         self.n_held = int(self.held_frame.size)
@@ -278,9 +281,10 @@ def gather_frame_terms(
             J[s, :3] = data.Jcom
             T[s, :3, 3] = data.com[0]
             continue
-        fid = frame_ids[s]
-        J[s] = pin.getFrameJacobian(model, data, fid, _LWA)
-        T[s] = oMf[fid].homogeneous
+        J[s] = pin.getFrameJacobian(model, data, frame_ids[s], _LWA)
+    for s in layout.pose_slots:
+        if s != com_slot:
+            T[s] = oMf[frame_ids[s]].homogeneous
     for s in layout.drift_slots:
         if s == com_slot:
             # computeAllTerms left the a = 0 drift in data.a: the ACCELERATION level reuses it.

@@ -326,6 +326,7 @@ class WholeBodyController:
             solver = make_solver(solver, **limits)
         self.solver = solver
         self.tau_max = np.asarray(robot.limits.tau_max, dtype=float) * cfg.tau_limit_scale
+        self._neg_tau_max = -self.tau_max
         self.base_frame_id = model.getFrameId(robot.config.base_link)
         self.swing_frame_ids = _swing_frame_ids(robot)
         counts = np.bincount(robot.contact_foot_index, minlength=len(robot.foot_frame_ids))
@@ -722,7 +723,7 @@ class WholeBodyController:
         if f.size:
             tau -= contacts.Jc[:, 6:].T @ f
         # The backend meets the limits to its tolerance only; the command must meet them exactly.
-        tau = np.minimum(np.maximum(tau, -self.tau_max), self.tau_max)
+        tau = np.minimum(np.maximum(tau, self._neg_tau_max), self.tau_max)
         f_world = np.zeros((self.nc, 3))
         f_world[contacts.stance_idx] = f.reshape(-1, 3)
         dt = self.config.dt
