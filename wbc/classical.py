@@ -276,6 +276,7 @@ class ClassicalController:
         for sl, hz in ((slice(0, 6), cfg.base_velocity_filter_hz), (slice(6, None), cfg.velocity_filter_hz)):
             if hz is not None:
                 self._v_alpha[sl] = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
+        self._gain_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         self._filtered = cfg.velocity_filter_hz is not None or cfg.base_velocity_filter_hz is not None
         # Frames whose positions the state stage reads (contact points and swing frames, each once).
         ids = list(dict.fromkeys((*robot.contact_frame_ids, *self.wbc.swing_frame_ids)))
@@ -558,6 +559,8 @@ class ClassicalController:
             v_base_world=v_cmd_world,
             R_base_world=R_ref,
             w_base_world=np.array([0.0, 0.0, cmd[2]]),
+            a_base_world=_ZERO3,
+            dw_base_world=_ZERO3,
             q_joints=robot.q_joints_nominal,
             p_swing_world=p_sw,
             v_swing_world=v_sw,
@@ -677,6 +680,15 @@ class ClassicalController:
         return out
 
     def _gains(self, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Joint PD gains (nj,) each for the contact flags (nfeet,): cached per contact state (a few
+        recur every step), returned as copies (the command owns its arrays)."""
+        key = contact.tobytes()
+        hit = self._gain_cache.get(key)
+        if hit is None:
+            hit = self._gain_cache[key] = self._gains_uncached(contact)
+        return hit[0].copy(), hit[1].copy()
+
+    def _gains_uncached(self, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         robot, cfg = self.robot, self.config
         kp, kd = robot.kp_default.copy(), robot.kd_default.copy()
         legs = self._is_leg
@@ -707,6 +719,10 @@ class ClassicalController:
         tau = np.clip(tau, -tau_max, tau_max)
         return JointCommand(robot.q_joints_nominal, np.zeros(robot.nj), tau, robot.kp_default, 2.0 * robot.kd_default)
 
+
+#: (3,) read-only zeros: the reference's feed-forward base accelerations (no per-step allocation).
+_ZERO3 = np.zeros(3)
+_ZERO3.setflags(write=False)
 
 #: Every RobotState field the controller reads (foot_contact is a bool array).
 _STATE_FIELDS = (
