@@ -7,12 +7,15 @@ robot's default config and rates, forward command ``--vx``) and times every cont
 wrapping the controller's stage methods on the instance (nothing is timed when this script does not
 run, and the controller's arithmetic is untouched). Stages (exclusive times, microseconds):
 
-    state + kinematics       velocity filters, q/v, MPC state (CoM), contact and swing-frame positions
+    state + kinematics       velocity filters, q/v, the step's one Pinocchio pass (computeAllTerms: CoM,
+                             frames, M, h, joint Jacobians; shared with the WBC), MPC state, contact
+                             and swing-frame positions
     command + contacts       command rate limit, gait contact logic, reference pose integrator
     footholds + swing        footholds (Raibert / capture point), swing trajectories
     MPC assembly             MPC reference, contact plan, lever arms, condensed QP, warm start, wrap-up
     MPC solve                ProxQP update + solve (only on MPC steps)
-    WBC assembly             WBC reference, input checks, model terms, tasks, QP build, torques
+    WBC assembly             WBC reference, input checks, frame Jacobians and drifts, QP assembly into
+                             preallocated arrays (wbc/assembly.py), torques
     WBC solve                ProxQP (and a relaxed QP when one is needed)
     command output           PD gains, friction feed-forward (when configured) and the JointCommand
     other                    the rest of compute (state check, calls, the timing wrappers themselves)

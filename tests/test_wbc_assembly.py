@@ -126,7 +126,9 @@ def test_log3_batch_matches_pinocchio() -> None:
     rng = np.random.default_rng(0)
     axes = rng.standard_normal((40, 3))
     axes /= np.linalg.norm(axes, axis=1, keepdims=True)
-    angles = np.concatenate([[0.0, 1e-9, 1e-5, 1e-4], rng.uniform(0, np.pi, 30), np.pi - np.array([1e-3, 1e-5, 1e-7, 0, 0, 0])])
+    angles = np.concatenate(
+        [[0.0, 1e-9, 1e-5, 1e-4], rng.uniform(0, np.pi, 30), np.pi - np.array([1e-3, 1e-5, 1e-7, 0, 0, 0])]
+    )
     R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes, strict=True)]).reshape(2, 20, 3, 3)
     expected = np.array([pin.log3(r) for r in R.reshape(-1, 3, 3)]).reshape(2, 20, 3)
     got = log3_batch(R)

@@ -315,7 +315,9 @@ def assemble(layout: WBCLayout, terms: FrameTerms, targets: TaskTargets) -> None
         e[:, G.ang_slot, 3:] = log3_batch(R_err)
     V = np.matmul(J, v[:, None, :, None])  # (B, nF, 6, 1) frame velocities (LOCAL_WORLD_ALIGNED)
     # b = a_ref + kp e + kd (v_ref - J v) - Jdot v on the grid.
-    b_grid = targets.a_ref + G.kp * e + G.kd * (targets.v_ref - V[:, G.frame, G.comp, 0]) - terms.drift[:, G.frame, G.comp]
+    b_grid = (
+        targets.a_ref + G.kp * e + G.kd * (targets.v_ref - V[:, G.frame, G.comp, 0]) - terms.drift[:, G.frame, G.comp]
+    )
     b_t = b_grid.reshape(B, -1)[:, L.rows]  # (B, k)
     Jt = J[:, L.row_frame, L.row_comp]  # (B, k, nv) stacked task Jacobian
     WJt = np.swapaxes(Jt * L.row_w[:, None], -1, -2)  # (B, nv, k)

@@ -579,9 +579,7 @@ class WholeBodyController:
         T.q_joints[0] = ref.q_joints
         T.f_ref[0] = ref.f_world
 
-    def solve(
-        self, q: np.ndarray, v: np.ndarray, reference: WBCReference, *, state_ready: bool = False
-    ) -> WBCSolution:
+    def solve(self, q: np.ndarray, v: np.ndarray, reference: WBCReference, *, state_ready: bool = False) -> WBCSolution:
         """One WBC step at state (q (nq,), v (nv,)) toward ``reference``. Never raises on bad numbers:
         NaN/inf inputs, an infeasible QP or a backend failure give ``success=False`` and a finite fallback.
 
