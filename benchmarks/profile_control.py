@@ -62,7 +62,10 @@ STAGES = (
     "other",
 )
 
-_clock = time.perf_counter_ns
+#: Stage clock [ns]: wall time by default; ``--clock cpu`` uses this thread's CPU time, which a
+#: shared, overloaded machine inflates far less (time waiting for a core is not counted).
+_CLOCKS = {"wall": time.perf_counter_ns, "cpu": time.thread_time_ns}
+_clock = _CLOCKS["wall"]
 
 
 class _StepProfile:
@@ -206,6 +209,7 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0, help="closed-loop simulated time [s]")
     parser.add_argument("--vx", type=float, default=None, help="forward command [m/s] (go2 0.5, g1 0.3)")
     parser.add_argument("--repeats", type=int, default=1, help="closed loops; the lowest figures are kept")
+    parser.add_argument("--clock", choices=sorted(_CLOCKS), default="wall", help="stage clock (cpu: thread CPU time)")
     parser.add_argument("--json", help="write the figures to this file (not overwritten without --overwrite)")
     parser.add_argument("--overwrite", action="store_true")
     args = parser.parse_args()
@@ -222,9 +226,11 @@ def main() -> None:
         print(f"profile_control: {args.json} exists (use --overwrite)", file=sys.stderr)
         sys.exit(2)
 
+    global _clock
+    _clock = _CLOCKS[args.clock]
     phys = time_mj_step(args.robot, steps=2000, repeats=3)
     runs = [profile_once(args.robot, args.duration, vx) for _ in range(args.repeats)]
-    out = {"robot": args.robot, "vx": vx, "duration_s": args.duration, "repeats": args.repeats}
+    out = {"robot": args.robot, "vx": vx, "duration_s": args.duration, "repeats": args.repeats, "clock": args.clock}
     out["mj_step_us_median"] = phys["mj_step_us_median"]
     out["mj_step_us_p99"] = phys["mj_step_us_p99"]
     out.update(_lowest(runs))
