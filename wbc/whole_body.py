@@ -7,6 +7,10 @@ held contacts, friction pyramids with ``f_z >= f_min``, joint torque limits. Wei
 CoM) position, base orientation, swing feet, contact forces toward a reference, posture, small
 regularisation. Torques are recovered as ``tau = (M a + h - Jc^T f)[6:]``.
 
+The QP is assembled by :mod:`wbc.assembly` into arrays preallocated per contact layout (batch-ready);
+the task and constraint objects of :mod:`wbc.tasks` / :mod:`wbc.constraints` summed by
+:func:`wbc.qp.build_qp` are the same QP in readable form (:meth:`WholeBodyController.build_reference`).
+
 Failures: NaN/inf in the state, the reference or any QP array never reaches a solver. A QP that fails
 (infeasible, or at ProxQP's iteration limits) is answered by a relaxed QP with the held contacts' rows
 as a heavy least-squares task (always feasible: :meth:`WholeBodyController.relaxed_problem`) when its
@@ -265,7 +269,9 @@ class WBCSolution:
         status: human-readable status (backend status or the reason of failure).
         solve_time: build + QP wall time [s]; qp_time: QP backend only [s].
         iterations: backend iterations (-1 unknown); primal_residual, dual_residual: KKT infinity norms.
-        problem, qp: the QP and its raw result (None for input failures), for inspection and tests.
+        problem, qp: the QP and its raw result (None for input failures), for inspection and tests. The
+            primary QP's arrays are the layout's preallocated buffers: valid until the next solve with
+            the same stance (copy them to keep them).
     """
 
     a: np.ndarray
