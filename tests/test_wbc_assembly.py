@@ -102,7 +102,7 @@ def test_batch_assembly_equals_single_robots(robots, robot_name: str) -> None:
     B = 5
     stance = STANCES[robot_name][1]
     _, contacts = wbc.layout(np.array(stance, dtype=bool))
-    batch = wbc._make_layout(contacts, batch=B)
+    batch = wbc.make_layout(contacts, batch=B)
     terms = FrameTerms(B, wbc.nq, wbc.nv, len(wbc._slot_frame_ids))
     targets = TaskTargets.zeros(B, wbc.targets.p_ref.shape[1], wbc.nj, wbc.nc)
     singles = []
@@ -114,9 +114,7 @@ def test_batch_assembly_equals_single_robots(robots, robot_name: str) -> None:
         wbc.update_state(q, v)
         terms.M[i], terms.h[i], terms.q[i], terms.v[i] = wbc.state.M, wbc.state.h, q, v
         gather_frame_terms(robot.model, wbc.state.data, wbc._slot_frame_ids, wbc._com_slot, batch, terms, i)
-        wbc._set_targets(ref, contacts)
-        for name in ("p_ref", "R_ref", "v_ref", "a_ref", "q_joints", "f_ref"):
-            getattr(targets, name)[i] = getattr(wbc.targets, name)[0]
+        wbc.write_targets(ref, contacts, targets, i)
     assemble(batch, terms, targets)  # B * n_angular > 4: the vectorised log3
     for i in range(B):
         assert_same_problem(batch.problem_arrays(i), singles[i], tol=1e-12)

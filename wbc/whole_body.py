@@ -419,7 +419,7 @@ class WholeBodyController:
         if not state_ready:
             self.update_state(q, v)
         layout, contacts = self.layout(reference.stance)
-        self._set_targets(reference, contacts)
+        self.write_targets(reference, contacts)
         gather_frame_terms(self.robot.model, self.state.data, self._slot_frame_ids, self._com_slot, layout, self.terms)
         assemble(layout, self.terms, self.targets)
         contacts.Jc = layout.Jc[0]
@@ -464,7 +464,7 @@ class WholeBodyController:
         hit = self._layouts.get(key)
         if hit is None:
             contacts = self.contact_set(stance)
-            hit = (self._make_layout(contacts, batch=1), contacts)
+            hit = (self.make_layout(contacts, batch=1), contacts)
             self._layouts[key] = hit
         return hit
 
@@ -515,8 +515,9 @@ class WholeBodyController:
             ang_frame=frame[ang, 3].copy(),
         )
 
-    def _make_layout(self, contacts: ContactSet, batch: int) -> WBCLayout:
-        """The :class:`WBCLayout` of a contact set (task rows, slots, constants) for ``batch`` robots."""
+    def make_layout(self, contacts: ContactSet, batch: int) -> WBCLayout:
+        """A new :class:`WBCLayout` of a contact set (task rows, slots, constants) for ``batch`` robots
+        (the batched controller builds one per contact layout and group of robots)."""
         cfg, nv = self.config, self.nv
         pos_slot = self._base_slot if self._com_slot is None else self._com_slot
         # Task rows, in build_qp's order: base position, base orientation, then each swing foot's rows.
@@ -559,14 +560,17 @@ class WholeBodyController:
             tau_max=self.tau_max,
         )
 
-    def _set_targets(self, ref: WBCReference, contacts: ContactSet) -> None:
-        """Write ``ref`` into the batch-of-one :class:`wbc.assembly.TaskTargets` (slot 0: base, 1 + i: foot i)."""
-        T = self.targets
-        p, v, a = T.p_ref[0], T.v_ref[0], T.a_ref[0]
+    def write_targets(
+        self, ref: WBCReference, contacts: ContactSet, targets: TaskTargets | None = None, i: int = 0
+    ) -> None:
+        """Write ``ref`` into row ``i`` of ``targets`` (default: this controller's batch of one)
+        (:class:`wbc.assembly.TaskTargets`; slot 0: base, 1 + f: foot f)."""
+        T = self.targets if targets is None else targets
+        p, v, a = T.p_ref[i], T.v_ref[i], T.a_ref[i]
         p[0] = ref.p_base_world
         v[0, :3], v[0, 3:] = ref.v_base_world, ref.w_base_world
         a[0, :3], a[0, 3:] = ref.a_base_world, ref.dw_base_world
-        T.R_ref[0, 0] = ref.R_base_world
+        T.R_ref[i, 0] = ref.R_base_world
         p[1:] = ref.p_swing_world
         # Swing feet: angular velocity and acceleration targets are zero (rows 3: of v_ref, a_ref stay 0).
         if ref.v_swing_world is None:
@@ -581,9 +585,9 @@ class WholeBodyController:
         if surface:
             R_flat = _yaw_only(ref.R_base_world) if ref.R_swing_world is None else None
             for foot in surface:
-                T.R_ref[0, 1 + foot] = R_flat if R_flat is not None else ref.R_swing_world[foot]
-        T.q_joints[0] = ref.q_joints
-        T.f_ref[0] = ref.f_world
+                T.R_ref[i, 1 + foot] = R_flat if R_flat is not None else ref.R_swing_world[foot]
+        T.q_joints[i] = ref.q_joints
+        T.f_ref[i] = ref.f_world
 
     def solve(self, q: np.ndarray, v: np.ndarray, reference: WBCReference, *, state_ready: bool = False) -> WBCSolution:
         """One WBC step at state (q (nq,), v (nv,)) toward ``reference``. Never raises on bad numbers:
