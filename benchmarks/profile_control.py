@@ -117,10 +117,9 @@ def _instrument(controller: ClassicalController) -> _StepProfile:
         ("_stage_output", "output"),
     ):
         prof.wrap(controller, attr, key)
-    if controller.mpc._proxqp is not None:
-        prof.wrap(controller.mpc._proxqp, "solve", "mpc_qp")
-    else:  # a qpsolvers backend: the module function is the solve
+    if controller.mpc.config.backend != "proxqp":
         raise SystemExit("profile_control: only the ProxQP MPC backend is profiled")
+    prof.wrap(controller.mpc._solver, "solve", "mpc_qp")
     prof.wrap(controller.wbc.solver, "solve", "wbc_qp")
     if controller.wbc._relaxed_solver is not None:
         prof.wrap(controller.wbc._relaxed_solver, "solve", "wbc_qp")

@@ -20,6 +20,8 @@ lift-off, then ``retarget(t_swing, p_foothold)`` and ``evaluate(t_swing)`` with
 ``t_swing = sched.time_since_liftoff(t)``.
 """
 
+# Importing qp first loads proxsuite's portable build before anything else can (qp/proxsuite_build.py).
+import qp  # noqa: F401  (isort: keep first)
 from mpc.convex_mpc import (
     BIPED_STATE_WEIGHTS,
     MIT_STATE_WEIGHTS,
@@ -28,15 +30,12 @@ from mpc.convex_mpc import (
     ConvexMPC,
     MPCConfig,
     MPCSolution,
-    QPResult,
     SRBModel,
     StateIndex,
     build_mpc_qp,
     continuous_dynamics,
     discretize,
-    kkt_residuals,
     reference_trajectory,
-    solve_qp,
     srb_state,
 )
 from mpc.footstep import (
@@ -50,12 +49,7 @@ from mpc.footstep import (
     raibert_footholds,
 )
 from mpc.gait import GAITS, Gait, GaitScheduler, available_gaits, get_gait
-from mpc.proxsuite_build import load_proxqp
 from mpc.swing import SwingConfig, SwingState, SwingTrajectory, quintic_coefficients
-
-# On import, before anything else (qpsolvers included) can import proxsuite: its portable build, whose
-# results do not depend on memory alignment, so that runs are bit-identical (mpc/proxsuite_build.py).
-load_proxqp()
 
 __all__ = [
     "BIPED_STATE_WEIGHTS",
@@ -69,7 +63,6 @@ __all__ = [
     "GaitScheduler",
     "MPCConfig",
     "MPCSolution",
-    "QPResult",
     "SRBModel",
     "StateIndex",
     "SwingConfig",
@@ -85,11 +78,9 @@ __all__ = [
     "footholds_to_contacts",
     "get_gait",
     "hip_positions_world",
-    "kkt_residuals",
     "lever_arm_positions",
     "quintic_coefficients",
     "raibert_footholds",
     "reference_trajectory",
-    "solve_qp",
     "srb_state",
 ]

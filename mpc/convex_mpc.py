@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections import OrderedDict
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 from typing import TYPE_CHECKING, NamedTuple
@@ -35,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg import expm
 
+from qp import ProxQPSolver, QPProblem, QPResult, QpsolversSolver, kkt_residuals
 from robots.rotations import R_world_base_of, rot_z
 
 if TYPE_CHECKING:
@@ -48,15 +48,12 @@ __all__ = [
     "ConvexMPC",
     "MPCConfig",
     "MPCSolution",
-    "QPResult",
     "SRBModel",
     "StateIndex",
     "build_mpc_qp",
     "continuous_dynamics",
     "discretize",
-    "kkt_residuals",
     "reference_trajectory",
-    "solve_qp",
     "srb_state",
 ]
 
@@ -368,6 +365,40 @@ class MPCQP(NamedTuple):
         F[self.stance_steps, self.stance_contacts] = u.reshape(-1, 3)
         return F
 
+    def problem(self, scale: float = 1.0) -> QPProblem:
+        """This QP in the shared form (:class:`qp.QPProblem`), objective times ``scale``:
+        no equalities, ``-inf <= G u <= h`` as the C rows, ``lb <= u <= ub`` as the box.
+
+        Duals of the scaled problem are ``scale`` times the duals of this one.
+        """
+        n, m = self.n_variables, self.G.shape[0]
+        H, g = (self.H, self.g) if scale == 1.0 else (scale * self.H, scale * self.g)
+        return QPProblem(H, g, _no_rows(n), _zeros_ro(0), self.G, _free_below(m), self.h, self.lb, self.ub)
+
+
+@lru_cache(maxsize=64)
+def _no_rows(n: int) -> np.ndarray:
+    """(0, n) read-only: the MPC QP has no equality rows."""
+    a = np.zeros((0, n))
+    a.setflags(write=False)
+    return a
+
+
+@lru_cache(maxsize=64)
+def _free_below(m: int) -> np.ndarray:
+    """(m,) read-only -inf: the friction rows are one-sided (``G u <= h``)."""
+    a = np.full(m, -np.inf)
+    a.setflags(write=False)
+    return a
+
+
+@lru_cache(maxsize=64)
+def _zeros_ro(m: int) -> np.ndarray:
+    """(m,) read-only zeros (the friction rows' right-hand side)."""
+    a = np.zeros(m)
+    a.setflags(write=False)
+    return a
+
 
 @lru_cache(maxsize=64)
 def _friction_block(n_pairs: int, mu: float) -> np.ndarray:
@@ -553,7 +584,7 @@ def build_mpc_qp(
         H=H,
         g=g,
         G=G,
-        h=np.zeros(G.shape[0]),
+        h=_zeros_ro(G.shape[0]),
         lb=lb,
         ub=ub,
         cost_const=cost_const,
@@ -571,44 +602,6 @@ def build_mpc_qp(
 # --------------------------------------------------------------------------- solve
 
 
-class QPResult(NamedTuple):
-    """Raw solver output: primal x (n,), duals z (m,) of G x <= h and z_box (n,) of the bounds."""
-
-    x: np.ndarray
-    z: np.ndarray
-    z_box: np.ndarray
-    success: bool
-    status: str
-    iterations: int
-    solve_time_s: float
-    primal_residual: float | None = None  # solver-reported, unscaled; None: compute with kkt_residuals
-    dual_residual: float | None = None
-
-
-def kkt_residuals(qp: MPCQP, x: np.ndarray, z: np.ndarray, z_box: np.ndarray) -> tuple[float, float, float]:
-    """(primal, dual, complementarity) infinity-norm residuals of the KKT conditions.
-
-    Convention (ProxQP's and qpsolvers'): ``H x + g + G^T z + z_box = 0``, ``z >= 0`` on ``G x <= h``,
-    ``z_box > 0`` at an upper bound and ``< 0`` at a lower bound.
-    """
-    if x.size == 0:
-        return 0.0, 0.0, 0.0
-    primal = max(
-        float(np.max(qp.G @ x - qp.h, initial=0.0)),
-        float(np.max(qp.lb - x, initial=0.0)),
-        float(np.max(x - qp.ub, initial=0.0)),
-    )
-    dual = float(np.max(np.abs(qp.H @ x + qp.g + qp.G.T @ z + z_box)))
-    up, lo = z_box > 0.0, z_box < 0.0  # bound multipliers; only these meet (possibly infinite) bounds
-    comp = max(
-        float(np.max(np.abs(z * (qp.G @ x - qp.h)), initial=0.0)),
-        float(np.max(z_box[up] * (qp.ub[up] - x[up]), initial=0.0)),
-        float(np.max(-z_box[lo] * (x[lo] - qp.lb[lo]), initial=0.0)),
-        float(np.max(-z, initial=0.0)),
-    )
-    return primal, dual, comp
-
-
 def _objective_scale(qp: MPCQP) -> float:
     """Factor that brings the mean Hessian diagonal to 1 before a solve.
 
@@ -620,139 +613,9 @@ def _objective_scale(qp: MPCQP) -> float:
     return 1.0 / d if d > 0.0 else 1.0
 
 
-class _ProxQPCache:
-    """One ProxQP dense solver per problem size (n, m), kept alive between solves (LRU, bounded)."""
-
-    def __init__(self, eps_abs: float, max_iter: int, max_iter_in: int = 1500) -> None:
-        from mpc.proxsuite_build import load_proxqp
-
-        self._proxqp = load_proxqp()
-        self.eps_abs = eps_abs
-        self.max_iter = max_iter
-        self.max_iter_in = max_iter_in
-        self._solvers: OrderedDict[tuple[int, int], object] = OrderedDict()
-
-    def _new_solver(self, qp: MPCQP, H: np.ndarray, g: np.ndarray, l_in: np.ndarray):
-        n, m = qp.n_variables, qp.G.shape[0]
-        solver = self._proxqp.dense.QP(n, 0, m, True)
-        solver.settings.eps_abs = self.eps_abs
-        solver.settings.eps_rel = 0.0
-        solver.settings.max_iter = self.max_iter
-        solver.settings.max_iter_in = self.max_iter_in
-        solver.settings.verbose = False
-        # The MPC QP is feasible by construction once its bounds are (checked before the solve), and
-        # ProxQP's infeasibility test at its default 1e-4 has fired on such problems: make it strict.
-        solver.settings.eps_primal_inf = _PROXQP_EPS_INFEASIBLE
-        solver.settings.eps_dual_inf = _PROXQP_EPS_INFEASIBLE
-        solver.init(H, g, None, None, qp.G, l_in, qp.h, qp.lb, qp.ub)
-        return solver
-
-    def solve(self, qp: MPCQP, x_init: np.ndarray | None) -> QPResult:
-        n, m = qp.n_variables, qp.G.shape[0]
-        key = (n, m)
-        l_in = np.full(m, -np.inf)
-        scale = _objective_scale(qp)
-        H, g = scale * qp.H, scale * qp.g
-        solver = self._solvers.get(key)
-        t0 = time.perf_counter()
-        if solver is None:
-            solver = self._new_solver(qp, H, g, l_in)
-            self._solvers[key] = solver
-            if len(self._solvers) > _MAX_CACHED_SOLVERS:
-                self._solvers.popitem(last=False)
-        else:
-            # G depends only on (n, mu): same size, same matrix, so only H, g and the bounds change.
-            solver.update(H, g, None, None, None, None, None, qp.lb, qp.ub)
-            self._solvers.move_to_end(key)
-        ok = self._run(solver, x_init)
-        if not ok:
-            # A stale preconditioner or a poor warm start can make ProxQP stop early (it has even
-            # reported this always-feasible QP as primal infeasible): retry once from scratch.
-            solver = self._new_solver(qp, H, g, l_in)
-            self._solvers[key] = solver
-            ok = self._run(solver, None)
-        elapsed = time.perf_counter() - t0
-        res = solver.results
-        z_all = np.array(res.z) / scale
-        return QPResult(
-            x=np.array(res.x),
-            z=z_all[:m],
-            z_box=z_all[m:],
-            success=ok,
-            status=str(res.info.status).split(".")[-1],
-            iterations=int(res.info.iter),
-            solve_time_s=elapsed,
-            primal_residual=float(res.info.pri_res),
-            dual_residual=float(res.info.dua_res) / scale,
-        )
-
-    def _run(self, solver, x_init: np.ndarray | None) -> bool:
-        proxqp = self._proxqp
-        if x_init is not None:
-            solver.settings.initial_guess = proxqp.InitialGuess.WARM_START
-            solver.solve(x_init, None, None)
-        else:
-            # Not NO_INITIAL_GUESS: with box constraints, proxsuite 0.8 has reported feasible MPC
-            # problems as primal infeasible from that start.
-            solver.settings.initial_guess = proxqp.InitialGuess.EQUALITY_CONSTRAINED_INITIAL_GUESS
-            solver.solve()
-        return bool(solver.results.info.status == proxqp.PROXQP_SOLVED)
-
-
-def solve_qp(qp: MPCQP, backend: str, eps_abs: float = 1e-8, x_init: np.ndarray | None = None, **settings) -> QPResult:
-    """Solve a built :class:`MPCQP` with a qpsolvers backend by name (a fresh solve, no caching).
-
-    ``settings`` are passed to the backend (e.g. ``eps_rel`` for OSQP); ``eps_abs`` is mapped to each
-    backend's absolute tolerance where it has one.
-
-    Raises:
-        ValueError: unknown backend (the message lists the installed ones).
-    """
-    import qpsolvers
-
-    _check_backend(backend)
-    n, m = qp.n_variables, qp.G.shape[0]
-    opts = dict(_tolerance_settings(backend, eps_abs))
-    opts.update(settings)
-    scale = _objective_scale(qp)
-    H, G = scale * qp.H, np.array(qp.G)  # a writable G: some backends (daqp) reject read-only buffers
-    if backend in qpsolvers.sparse_solvers and backend not in qpsolvers.dense_solvers:
-        import scipy.sparse as sp
-
-        H, G = sp.csc_matrix(H), sp.csc_matrix(G)
-    problem = qpsolvers.Problem(H, scale * qp.g, G, qp.h, None, None, qp.lb, qp.ub)
-    t0 = time.perf_counter()
-    try:
-        sol = qpsolvers.solve_problem(problem, solver=backend, initvals=x_init, **opts)
-    except Exception as exc:  # a backend's own error must not escape a control loop
-        return QPResult(np.zeros(n), np.zeros(m), np.zeros(n), False, f"error: {exc}", 0, time.perf_counter() - t0)
-    elapsed = time.perf_counter() - t0
-    ok = bool(sol.found) and sol.x is not None and bool(np.all(np.isfinite(sol.x)))
-    x = np.asarray(sol.x, dtype=float) if ok else np.zeros(n)
-    z = np.asarray(sol.z, dtype=float) / scale if sol.z is not None else np.zeros(m)
-    z_box = np.asarray(sol.z_box, dtype=float) / scale if sol.z_box is not None else np.zeros(n)
-    iters = _iterations(sol.extras)
-    return QPResult(x, z, z_box, ok, "solved" if ok else "not_found", iters, elapsed)
-
-
-def _tolerance_settings(backend: str, eps_abs: float) -> dict:
-    if backend == "osqp":
-        return {"eps_abs": eps_abs, "eps_rel": 0.0, "polishing": True, "max_iter": 100000}
-    if backend == "proxqp":
-        return {"eps_abs": eps_abs, "eps_rel": 0.0}
-    if backend == "clarabel":
-        return {"tol_gap_abs": eps_abs, "tol_gap_rel": 0.0, "tol_feas": eps_abs}
-    return {}
-
-
-def _iterations(extras: dict) -> int:
-    info = extras.get("info") if isinstance(extras, dict) else None
-    for obj in (info, extras):
-        for attr in ("iter", "iterations", "nb_iter"):
-            val = getattr(obj, attr, None) if not isinstance(obj, dict) else obj.get(attr)
-            if isinstance(val, int | np.integer):
-                return int(val)
-    return 0
+def _failed_result(n: int, m: int, status: str) -> QPResult:
+    """A failed :class:`qp.QPResult` of a problem never handed to a backend."""
+    return QPResult(np.zeros(n), np.zeros(0), np.zeros(m), False, status, 0, math.inf, math.inf, 0.0, np.zeros(n))
 
 
 @dataclass
@@ -817,8 +680,22 @@ class ConvexMPC:
         self.model = model
         self.config = config
         self.n_contacts = int(n_contacts)
-        self._proxqp = (
-            _ProxQPCache(config.eps_abs, config.max_iter, config.max_iter_in) if config.backend == "proxqp" else None
+        # The shared QP layer: ProxQP kept warm per problem size and started from the shifted previous
+        # solution (x0), or a qpsolvers backend (cold). The MPC QP is feasible by construction once its
+        # bounds are (checked before the solve), and ProxQP's infeasibility test at its default 1e-4 has
+        # fired on such problems: it is made strict.
+        self._solver = (
+            ProxQPSolver(
+                config.eps_abs,
+                0.0,
+                config.max_iter,
+                config.max_iter_in,
+                warm_start="given",
+                eps_infeasible=_PROXQP_EPS_INFEASIBLE,
+                max_cached=_MAX_CACHED_SOLVERS,
+            )
+            if config.backend == "proxqp"
+            else QpsolversSolver(config.backend, config.eps_abs)
         )
         self._prev_forces: np.ndarray | None = None  # (N, nc, 3) last successful solution
 
@@ -885,33 +762,30 @@ class ConvexMPC:
 
     def solve_qp(self, qp: MPCQP, build_time_s: float = 0.0) -> MPCSolution:
         """Solve a built problem with the configured backend and wrap it as an :class:`MPCSolution`."""
-        n = qp.n_variables
+        n, m = qp.n_variables, qp.G.shape[0]
         backend = self.config.backend
+        scale = 1.0
         if n == 0:
-            result = QPResult(np.zeros(0), np.zeros(0), np.zeros(0), False, "no_stance_contacts", 0, 0.0)
+            result = _failed_result(0, 0, "no_stance_contacts")
         elif not qp.bounds_feasible:
-            result = QPResult(np.zeros(n), np.zeros(0), np.zeros(n), False, "infeasible_bounds", 0, 0.0)
+            result = _failed_result(n, m, "infeasible_bounds")
         elif bad := _nonfinite_qp(qp):
             # Never handed to a backend: ProxQP iterates on NaN until its limits (seconds).
-            result = QPResult(np.zeros(n), np.zeros(0), np.zeros(n), False, f"nonfinite_data: {bad}", 0, 0.0)
+            result = _failed_result(n, m, f"nonfinite_data: {bad}")
         else:
             x_init = self._shifted_previous(qp) if self.config.warm_start else None
-            if self._proxqp is not None:
-                try:
-                    result = self._proxqp.solve(qp, x_init)
-                except Exception as exc:  # a solver error must not escape a control loop
-                    result = QPResult(np.zeros(n), np.zeros(0), np.zeros(n), False, f"error: {exc}", 0, 0.0)
-            else:
-                result = solve_qp(qp, backend, self.config.eps_abs, x_init)
+            scale = _objective_scale(qp)
+            try:
+                result = self._solver.solve(qp.problem(scale), checked=True, x0=x_init)
+            except Exception as exc:  # a solver error must not escape a control loop
+                result = _failed_result(n, m, f"error: {exc}")
         success = result.success and bool(np.all(np.isfinite(result.x)))
         if success:
             u = result.x
             forces = qp.forces_world(u)
             self._prev_forces = forces
-            if result.primal_residual is not None and result.dual_residual is not None:
-                primal, dual = result.primal_residual, result.dual_residual
-            else:
-                primal, dual, _ = kkt_residuals(qp, u, result.z, result.z_box)
+            # The solver's residuals are those of the scaled problem: stationarity scales with it.
+            primal, dual = result.primal_residual, result.dual_residual / scale
         else:
             forces = self._fallback_forces(qp)
             u = forces[qp.stance_steps, qp.stance_contacts].ravel()
@@ -920,7 +794,8 @@ class ConvexMPC:
             if result.status.startswith("nonfinite_data"):
                 primal = dual = math.inf
             else:
-                primal, dual, _ = kkt_residuals(qp, u, np.zeros(qp.G.shape[0]), np.zeros(n))
+                kkt = kkt_residuals(qp.problem(), u, np.zeros(0), np.zeros(m), np.zeros(n))
+                primal, dual = kkt.primal, kkt.dual
         x_pred = qp.predicted_states(u)
         return MPCSolution(
             forces_world=forces,
@@ -928,7 +803,7 @@ class ConvexMPC:
             x_pred=x_pred,
             success=success,
             status=result.status,
-            solve_time_s=result.solve_time_s,
+            solve_time_s=result.solve_time,
             build_time_s=build_time_s,
             iterations=result.iterations,
             primal_residual=primal,

@@ -3,7 +3,7 @@
 Two sources made runs differ in their last bits, growing to 1e-4 after 20 s of a perturbed closed loop:
 
 - proxsuite's AVX2/AVX512 builds: results depend on where the heap puts ProxQP's work arrays
-  (``mpc/proxsuite_build.py``). The second process here starts with its heap shifted by one malloc
+  (``qp/proxsuite_build.py``). The second process here starts with its heap shifted by one malloc
   and another hash seed, which changed the Go2 result after 3 s before the portable build was used.
 - OpenBLAS's thread count: the CLI set it after numpy was imported, so a serial ``hwbc compare``
   ran two BLAS threads and its workers one (the MPC Hessian differed from 0.2 s on). The commands

@@ -29,13 +29,12 @@ from mpc import (
     footholds_to_contacts,
     get_gait,
     hip_positions_world,
-    kkt_residuals,
     lever_arm_positions,
     raibert_footholds,
     reference_trajectory,
-    solve_qp,
     srb_state,
 )
+from qp import kkt_residuals, make_solver
 
 # OSQP 1.x announces a future change of its own default.
 pytestmark = pytest.mark.filterwarnings("ignore:The default value of raise_error:PendingDeprecationWarning")
@@ -169,8 +168,10 @@ def test_standing_forces_carry_weight_with_zero_moment(robot):
     np.testing.assert_allclose(sol.x_pred[:, :12], x_ref[:, :12], atol=1e-6)
     # KKT residuals: the ones ProxQP reports, and recomputed from the QP with its duals.
     assert sol.primal_residual < 1e-8 and sol.dual_residual < 1e-8
-    res = mpc._proxqp.solve(sol.qp, None)
-    primal, dual, comp = kkt_residuals(sol.qp, res.x, res.z, res.z_box)
+    # Through the shared layer: solve the scaled problem as ConvexMPC does, scale its duals back.
+    scale = 1.0 / float(np.mean(np.diag(sol.qp.H)))
+    res = mpc._solver.solve(sol.qp.problem(scale))
+    dual, primal, comp = kkt_residuals(sol.qp.problem(), res.x, res.y / scale, res.z / scale, res.z_box / scale)
     assert primal < 1e-8 and dual < 1e-8 and comp < 1e-6, (primal, dual, comp)
 
 
@@ -209,11 +210,13 @@ def test_backends_agree(go2):
     backends = [b for b in ("daqp", "osqp", "clarabel", "proxqp") if b in qpsolvers.available_solvers]
     assert len(backends) >= 3
     for backend in backends:
-        res = solve_qp(qp, backend, eps_abs=1e-9)
+        # Through the shared QP layer, on the problem scaled to a unit mean Hessian diagonal as ConvexMPC does.
+        scale = 1.0 / float(np.mean(np.diag(qp.H)))
+        res = make_solver(backend, eps_abs=1e-9).solve(qp.problem(scale))
         assert res.success, backend
         np.testing.assert_allclose(res.x, u_ref, atol=1e-5, err_msg=backend)
         assert qp.objective(res.x) == pytest.approx(ref.objective, abs=1e-5), backend
-        primal, dual, comp = kkt_residuals(qp, res.x, res.z, res.z_box)
+        dual, primal, comp = kkt_residuals(qp.problem(scale), res.x, res.y, res.z, res.z_box)
         assert primal < 1e-7 and dual < 1e-6 and comp < 1e-6, (backend, primal, dual, comp)
         # Same answer through ConvexMPC's backend option.
         sol = ConvexMPC(srb, MPCConfig(**{**config.__dict__, "backend": backend}), 4).solve_qp(qp)
@@ -300,7 +303,7 @@ def test_solver_cache_and_warm_start_over_a_trot(go2):
         iters_warm.append(sol.iterations)
         iters_cold.append(ref.iterations)
     # One solver per problem size: a trot with dt = period / 20 has few distinct sizes.
-    assert 1 <= len(mpc._proxqp._solvers) <= 10
+    assert 1 <= len(mpc._solver._cache) <= 10
     # ProxQP's default cold start (the unconstrained minimiser) already needs ~1 iteration here and the
     # shifted warm start ~2: both stay small.
     assert np.mean(iters_warm) <= 3 and np.mean(iters_cold) <= 3

@@ -125,7 +125,7 @@ def test_mpc_rejects_nonfinite_inputs_and_data_before_proxqp(go2) -> None:
     ok = mpc.solve(x0, x_ref, plan, p)
     assert ok.success
     np.testing.assert_allclose(ok.f_world_now[:, 2].sum(), srb.mass * 9.81, rtol=1e-3)
-    n_cached = len(mpc._proxqp._solvers)
+    n_cached = len(mpc._solver._cache)
     for name, args in {
         "x0": (np.where(np.arange(13) == 2, np.nan, x0), x_ref, plan, p),
         "x_ref": (x0, np.where(np.arange(13) == 9, np.inf, x_ref), plan, p),
@@ -141,7 +141,7 @@ def test_mpc_rejects_nonfinite_inputs_and_data_before_proxqp(go2) -> None:
     sol = mpc.solve_qp(qp._replace(g=g))
     assert not sol.success and sol.status == "nonfinite_data: g" and sol.iterations == 0
     assert np.all(np.isfinite(sol.forces_world))
-    assert len(mpc._proxqp._solvers) == n_cached
+    assert len(mpc._solver._cache) == n_cached
 
 
 def check_relaxed(

@@ -11,7 +11,7 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-RUNTIME_PACKAGES = ("robots", "estimation", "mpc", "wbc", "rl_residual", "hwbc")
+RUNTIME_PACKAGES = ("robots", "estimation", "qp", "mpc", "wbc", "rl_residual", "hwbc")
 HEAVY_MODULES = ("mujoco", "pinocchio", "torch")
 
 

@@ -650,7 +650,7 @@ class WholeBodyController:
         into the cost as ``w_contact_slack ||A_c x - b_c||^2``; everything else is unchanged. Returns the
         relaxed problem and (A_c, b_c), whose residual at a solution is the slack.
         """
-        H, g, A, b, C, l, u = problem
+        H, g, A, b, C, l, u = problem[:7]  # the WBC problems have no box bounds
         # Rows: FloatingBaseDynamics (6) first, then ContactAcceleration (self.constraints' order).
         if A.shape[0] != 6 + contacts.n_held_rows:
             raise ValueError(f"expected {6 + contacts.n_held_rows} equality rows, got {A.shape[0]}")
@@ -693,7 +693,7 @@ class WholeBodyController:
         the held contacts and the friction pyramids stay hard. The commanded torques are then clipped
         to the limits (``_from_x``), which is what the actuator does with any command.
         """
-        H, g, A, b, C, l, u = problem
+        H, g, A, b, C, l, u = problem[:7]  # the WBC problems have no box bounds
         nx, nj = H.shape[0], self.nj
         H2 = np.zeros((nx + nj, nx + nj))
         H2[:nx, :nx] = H
