@@ -376,6 +376,25 @@ class MPCQP(NamedTuple):
         return QPProblem(H, g, _no_rows(n), _zeros_ro(0), self.G, _free_below(m), self.h, self.lb, self.ub)
 
 
+@lru_cache(maxsize=8)
+def _weighted_rows(horizon: int, weights: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of the weighted rows of the stacked (N 13,) state error and the square roots of their
+    weights (the gravity state is never weighted); constant per config, so built once."""
+    s = np.tile(np.append(np.asarray(weights, dtype=float), 0.0), horizon)
+    rows = np.flatnonzero(s)
+    sqrt_s = np.sqrt(s[rows])
+    rows.setflags(write=False)
+    sqrt_s.setflags(write=False)
+    return rows, sqrt_s
+
+
+def _contact_bounds(f: np.ndarray | float, contacts: np.ndarray, nc: int) -> np.ndarray:
+    """(n_pairs,) bound per stance contact-step from a scalar or (nc,) per-contact bound [N]."""
+    if isinstance(f, float | int):
+        return np.full(contacts.size, float(f))
+    return np.broadcast_to(np.asarray(f, dtype=float), (nc,))[contacts]
+
+
 @lru_cache(maxsize=64)
 def _no_rows(n: int) -> np.ndarray:
     """(0, n) read-only: the MPC QP has no equality rows."""
@@ -553,17 +572,15 @@ def build_mpc_qp(
         if c1 > c0:
             B_qp[k * STATE_DIM :, c0:c1] = W[: (N - k) * STATE_DIM, c0:c1]
 
-    s = np.tile(np.append(np.asarray(config.state_weights, dtype=float), 0.0), N)  # (N 13,)
     e = A_qp @ x0 - x_ref.ravel()  # free-response tracking error
     # Only weighted rows count (MIT leaves w_x, w_y and g unweighted: 30% of the rows), and
     # H = Bw^T Bw with Bw = sqrt(S) B_qp is a symmetric rank-k product (half a general GEMM).
-    rows = np.flatnonzero(s)
-    sqrt_s = np.sqrt(s[rows])
+    rows, sqrt_s = _weighted_rows(N, tuple(config.state_weights))
     Bw = sqrt_s[:, None] * B_qp[rows]
     ew = sqrt_s * e[rows]
     H = Bw.T @ Bw
     H *= 2.0
-    H[np.diag_indices(n)] += 2.0 * config.alpha
+    H.flat[:: n + 1] += 2.0 * config.alpha  # the diagonal, without building index arrays
     g = 2.0 * (Bw.T @ ew)
     cost_const = float(ew @ ew)
     if config.regularize_to_gravity and n:
@@ -571,14 +588,15 @@ def build_mpc_qp(
         g -= 2.0 * config.alpha * u_ref
         cost_const += config.alpha * float(u_ref @ u_ref)
 
-    f_lo = np.broadcast_to(np.asarray(config.f_min if f_min is None else f_min, dtype=float), (nc,))
-    f_hi = np.broadcast_to(np.asarray(config.f_max if f_max is None else f_max, dtype=float), (nc,))
-    lo, hi = f_lo[contacts], f_hi[contacts]
+    lo = _contact_bounds(config.f_min if f_min is None else f_min, contacts, nc)
+    hi = _contact_bounds(config.f_max if f_max is None else f_max, contacts, nc)
     # f_x, f_y are bounded by the pyramid only: finite (redundant) box bounds on them slow ProxQP down
     # (docs/results/notes.md).
-    inf = np.full(n_pairs, np.inf)
-    lb = np.column_stack([-inf, -inf, lo]).ravel()
-    ub = np.column_stack([inf, inf, hi]).ravel()
+    lb = np.full((n_pairs, 3), -np.inf)
+    ub = np.full((n_pairs, 3), np.inf)
+    lb[:, 2] = lo
+    ub[:, 2] = hi
+    lb, ub = lb.ravel(), ub.ravel()
     G = _friction_block(n_pairs, float(config.mu))
     return MPCQP(
         H=H,
