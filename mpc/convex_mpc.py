@@ -448,14 +448,37 @@ def _zoh_at_yaw(dt: float, yaw: float) -> tuple[np.ndarray, np.ndarray]:
     B_k is constant within a step, ``B_d,k = Phi B_k`` equals the top-right block of
     ``expm([[A, B_k], [0, 0]] dt)`` for every k.
     """
+    P, Phi = _powers_at_yaw(dt, 1, yaw)
+    return P[1], Phi
+
+
+@lru_cache(maxsize=8)
+def _powers_yaw0(dt: float, horizon: int) -> np.ndarray:
+    """(horizon + 1, 13, 13) read-only A_d^0 .. A_d^horizon at yaw 0."""
+    A_d, _ = _zoh_yaw0(dt)
+    P = np.empty((horizon + 1, STATE_DIM, STATE_DIM))
+    P[0] = np.eye(STATE_DIM)
+    for k in range(horizon):
+        P[k + 1] = A_d @ P[k]
+    P.setflags(write=False)
+    return P
+
+
+def _powers_at_yaw(dt: float, horizon: int, yaw: float) -> tuple[np.ndarray, np.ndarray]:
+    """(A_d(yaw)^0 .. A_d(yaw)^horizon (horizon + 1, 13, 13), Phi(yaw) (13, 13)).
+
+    ``A_d(yaw)^k = T^-1 A_d(0)^k T`` (see :func:`_zoh_at_yaw`): the yaw-0 powers are built once per
+    (dt, horizon) and only their w rows and columns are rotated per solve, for all k in two products
+    (batch-friendly: a leading batch of yaws would add one axis).
+    """
     Rz = rot_z(yaw)
-    out = []
-    for M0 in _zoh_yaw0(dt):
-        M = M0.copy()
-        M[:, 6:9] = M[:, 6:9] @ Rz.T
-        M[6:9, :] = Rz @ M[6:9, :]
-        out.append(M)
-    return out[0], out[1]
+    P = _powers_yaw0(dt, horizon).copy()
+    P[:, :, 6:9] = P[:, :, 6:9] @ Rz.T
+    P[:, 6:9, :] = Rz @ P[:, 6:9, :]
+    Phi = _zoh_yaw0(dt)[1].copy()
+    Phi[:, 6:9] = Phi[:, 6:9] @ Rz.T
+    Phi[6:9, :] = Rz @ Phi[6:9, :]
+    return P, Phi
 
 
 def _gravity_force_reference(r: np.ndarray, steps: np.ndarray, horizon: int, weight: float) -> np.ndarray:
@@ -463,25 +486,27 @@ def _gravity_force_reference(r: np.ndarray, steps: np.ndarray, horizon: int, wei
 
     The least-norm correction of an even share ``weight / n_stance`` such that ``sum f_z = weight`` and
     ``sum r x f = 0`` (least squares where no such split exists, e.g. two diagonal feet off the CoM).
+    Per step k with ``M_k`` the (3, n_k) rows (1, r_y, -r_x) of its contacts, ``M_k M_k^T`` and
+    ``M_k f_z0`` are sums over the step's contacts: one (N, n_pairs) one-hot product gives them all.
     """
     n_pairs = steps.size
-    n_stance = np.bincount(steps, minlength=horizon)
+    S = (steps[None, :] == np.arange(horizon)[:, None]).astype(float)  # (N, n_pairs) step membership
+    n_stance = S.sum(axis=1)
     fz0 = weight / n_stance[steps]  # (n_pairs,)
-    # Rows of M_k f_z: total force, moment x (r_y f_z), moment y (-r_x f_z), per step.
-    M = np.zeros((horizon, 3, n_pairs))
-    cols = np.arange(n_pairs)
-    M[steps, 0, cols] = 1.0
-    M[steps, 1, cols] = r[:, 1]
-    M[steps, 2, cols] = -r[:, 0]
-    b = np.zeros((horizon, 3))
-    b[:, 0] = weight
-    resid = b - M @ fz0  # (N, 3)
-    MMt = M @ M.transpose(0, 2, 1)
+    rx, ry = r[:, 0], r[:, 1]
+    R = np.empty((n_pairs, 3))  # columns of M: (1, r_y, -r_x) per contact-step
+    R[:, 0] = 1.0
+    R[:, 1] = ry
+    R[:, 2] = -rx
+    MMt = (S @ (R[:, :, None] * R[:, None, :]).reshape(n_pairs, 9)).reshape(horizon, 3, 3)
+    resid = -(S @ (R * fz0[:, None]))  # b - M f_z0 with b = (weight, 0, 0)
+    resid[:, 0] += weight
     # A tiny Tikhonov term keeps rank-deficient steps (one or collinear contacts) solvable; it moves
     # the result by ~1e-9 relative, well below any solver tolerance.
-    MMt += 1e-9 * (1.0 + np.trace(MMt, axis1=1, axis2=2))[:, None, None] * np.eye(3)
-    lam = np.linalg.solve(MMt, resid[..., None])[..., 0]
-    fz = fz0 + np.einsum("kij,ki->j", M, lam)
+    diag = MMt.reshape(horizon, 9)[:, ::4]  # a view on the diagonals
+    diag += 1e-9 * (1.0 + diag.sum(axis=1))[:, None]
+    lam = np.linalg.solve(MMt, resid[..., None])[..., 0][steps]  # (n_pairs, 3)
+    fz = fz0 + lam[:, 0] + ry * lam[:, 1] - rx * lam[:, 2]
     # A step whose contacts all lie on one side of the CoM (a biped's single support off the CoM) has
     # no moment-free vertical split: the least-squares one pulls on the far contacts and pushes
     # several body weights on the near ones, and the MPC follows that reference up to f_max (it
@@ -544,11 +569,7 @@ def build_mpc_qp(
     p_contact = np.broadcast_to(np.asarray(p_contact_world, dtype=float), (N, nc, 3))
 
     yaw = float(x0[StateIndex.YAW])
-    A_d, Phi = _zoh_at_yaw(dt, yaw)
-    P = np.empty((N + 1, STATE_DIM, STATE_DIM))  # A_d^0 .. A_d^N
-    P[0] = np.eye(STATE_DIM)
-    for k in range(N):
-        P[k + 1] = A_d @ P[k]
+    P, Phi = _powers_at_yaw(dt, N, yaw)  # A_d^0 .. A_d^N (N + 1, 13, 13), Phi (13, 13)
     A_qp = P[1:].reshape(N * STATE_DIM, STATE_DIM)
 
     steps, contacts = np.nonzero(stance)  # row-major (step, contact): pairs sorted by step
