@@ -16,15 +16,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
+
+# One BLAS thread (as hwbc sets): the only threads measured here are solve_in_parallel's.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from qp import BatchProxQP, ProxQPSolver, QPProblem  # noqa: E402
+from qp import BatchProxQP, ProxQPSolver, QPProblem
 
 
 def capture(robot_name: str, duration: float) -> tuple[list[QPProblem], list[tuple[QPProblem, np.ndarray | None]]]:
@@ -78,7 +82,8 @@ def bench(stream: list, n: int, steps: int, settings: dict, given: bool) -> dict
         problems = [p for p, _ in items]
         x0s = [x for _, x in items] if given else None
         t0 = time.perf_counter()
-        ref = [s.solve(p, checked=True, x0=None if x0s is None else x0s[i]) for i, (s, p) in enumerate(zip(seq, problems))]
+        starts = x0s if x0s is not None else [None] * n
+        ref = [s.solve(p, checked=True, x0=x) for s, p, x in zip(seq, problems, starts)]
         times["sequential"].append(time.perf_counter() - t0)
         for t, batch in batches.items():
             t0 = time.perf_counter()
