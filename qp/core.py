@@ -232,8 +232,10 @@ def tolerance_settings(backend: str, eps_abs: float | None = None) -> dict:
     """The one tolerance table: qpsolvers keyword settings of ``backend`` for absolute tolerance ``eps_abs``.
 
     ``eps_abs=None`` takes :data:`DEFAULT_EPS_ABS`. Relative tolerances are 0 (the MPC scales its QP so
-    that absolute tolerances mean something, the WBC's QP is O(1)). Backends without a tolerance setting
-    (DAQP: an active-set method, exact up to rounding) get none.
+    that absolute tolerances mean something, the WBC's QP is O(1)). At Clarabel's default 1e-11 some
+    MPC QPs end "almost solved" (reported as not found); callers that need a verdict pass a looser
+    eps_abs. Backends without a tolerance setting (DAQP: an active-set method, exact up to rounding) get
+    none.
     """
     eps = DEFAULT_EPS_ABS.get(backend, 1e-9) if eps_abs is None else float(eps_abs)
     if backend == "osqp":

@@ -76,13 +76,13 @@ def test_dual_sign_convention_on_a_problem_solved_by_hand() -> None:
 
 
 @pytest.mark.parametrize("robot", ["go2", "g1"])
-def test_proxqp_and_a_qpsolvers_backend_agree_on_captured_mpc_and_wbc_qps(captured, robot) -> None:
+def test_proxqp_and_daqp_agree_on_captured_mpc_and_wbc_qps(captured, robot) -> None:
     wbc_problems, mpc_problems = captured[robot]
     picks = [("wbc", p) for p in wbc_problems[::40]] + [("mpc", p) for p, _ in mpc_problems[::5]]
     assert len(picks) >= 8
     for kind, problem in picks:
         ref = ProxQPSolver(eps_abs=1e-10, max_iter=1000).solve(problem)
-        other = make_solver("clarabel").solve(problem)
+        other = make_solver("daqp").solve(problem)  # dual active set: exact up to rounding
         assert ref.success and other.success, kind
         scale = max(1.0, float(np.max(np.abs(ref.x))))
         np.testing.assert_allclose(other.x, ref.x, atol=1e-5 * scale, err_msg=kind)
