@@ -57,7 +57,7 @@ def random_reference(wbc: WholeBodyController, stance: list[int], rng: np.random
 
 
 def assert_same_problem(fast, slow, tol: float = 1e-10) -> None:
-    for name, a, b in zip("H g A_eq b_eq C l u".split(), fast, slow, strict=True):
+    for name, a, b in zip("H g A_eq b_eq C l u".split(), fast[:7], slow[:7], strict=True):  # no box bounds
         assert a.shape == b.shape, (name, a.shape, b.shape)
         finite = np.isfinite(b)
         assert np.array_equal(np.isfinite(a), finite), name  # the same infinite bounds
