@@ -23,6 +23,7 @@ import pinocchio as pin
 
 from robots.config import RobotConfig, erd_share_dir, get_config
 from robots.rotations import R_world_base_of, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
+from robots.visual_meshes import add_visual_geoms
 
 __all__ = ["Robot", "load_robot", "quat_wxyz_to_xyzw", "quat_xyzw_to_wxyz"]
 
@@ -114,8 +115,10 @@ class Robot:
         cfg = self.config
         share = str(erd_share_dir())
         text = urdf_text.replace("package://example-robot-data/", share + "/")
-        # MuJoCo reads no COLLADA: robots whose visuals are .dae are shown with their collision meshes.
+        # MuJoCo reads no COLLADA: .dae visuals are removed here and added back after the collision
+        # geoms as converted visual-only meshes (robots.visual_meshes; the collision meshes if that fails).
         has_dae = ".dae" in text
+        urdf_with_visuals = text
         if has_dae:
             text = re.sub(r"<visual>.*?</visual>", "", text, flags=re.S)
         root = ET.fromstring(text)
@@ -146,6 +149,11 @@ class Robot:
                 geom.group = 2 if has_dae else 3
             if has_dae:
                 geom.rgba = [0.75, 0.75, 0.78, 1.0]
+        if has_dae:
+            shown = [g for g in spec.geoms if g.group == 2]
+            if add_visual_geoms(spec, urdf_with_visuals):
+                for g in shown:  # collision meshes hidden (group 3) behind the visuals, as for the G1
+                    g.group = 3
         for c in cfg.contact_points:
             body = spec.body(c.parent_link)
             p = np.array(c.p_point_link, dtype=float)
