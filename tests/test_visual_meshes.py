@@ -8,7 +8,8 @@ from robots.visual_meshes import VISUAL_GROUP, _quat_wxyz_of_rpy, dae_parts
 
 
 def _visual_geoms(model: mujoco.MjModel) -> np.ndarray:
-    return np.array([g for g in range(model.ngeom) if model.geom_group[g] == VISUAL_GROUP and model.geom_dataid[g] >= 0])
+    ids = [g for g in range(model.ngeom) if model.geom_group[g] == VISUAL_GROUP and model.geom_dataid[g] >= 0]
+    return np.array(ids)
 
 
 def test_visual_geoms_are_contact_free_and_massless(go2):
@@ -36,7 +37,7 @@ def test_physics_identical_without_the_visuals(go2):
     np.testing.assert_array_equal(bare.body_inertia, full.body_inertia)
     rng = np.random.default_rng(0)
     datas = [go2.make_mj_data() for _ in range(2)]
-    for (model, d) in zip((bare, full), datas):
+    for d in datas:
         d.qpos[2] += 0.05
     for _ in range(300):
         ctrl = rng.uniform(-5.0, 5.0, full.nu)
