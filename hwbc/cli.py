@@ -342,6 +342,10 @@ def _print_result(result: dict) -> None:
         f"{result['robot']} / {result['controller']}: {status} over {result['simulated_s']:.2f} s "
         f"(real-time factor {result['realtime_factor']:.1f}x)"
     )
+    if result.get("metrics_phase"):  # operating modes (--start, --sit-down-at): metrics over locomotion only
+        ph = result["metrics_phase"]
+        modes = " -> ".join(f"{m['mode']} {m['start_s']:.2f} s" for m in result["modes"]["timeline"])
+        print(f"  modes: {modes}; metrics over the {ph['phase']} phase")
     for k, v in m.items():
         if v is not None:
             print(f"  {k:20s} {v:.4g}" if isinstance(v, float) else f"  {k:20s} {v}")
@@ -469,6 +473,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         dt=args.dt,
         plant_mjcf=_plant_mjcf(args),
         **_state_options(args),
+        start=args.start,
+        sit_down_at_s=args.sit_down_at,
     )
     return _run_and_finish(spec, args, extra)
 
@@ -724,6 +730,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_plant_mjcf(p)
     _add_state_options(p)
+    # Operating modes (wbc.modes): start from a pose of the robot's profile, stand up, walk; sit down.
+    p.add_argument(
+        "--start",
+        default=None,
+        metavar="POSE",
+        help="start in this pose of the robot's profile (go2: lying, g1: crouched), stand up, then run the "
+        "controller; metrics over the locomotion phase (default: standing)",
+    )
+    p.add_argument(
+        "--sit-down-at",
+        type=_number(0.0, MAX_DURATION_S, unit="s"),
+        default=None,
+        metavar="S",
+        help="end locomotion at this time and sit down (go2: to lying, then damped)",
+    )
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser(

@@ -142,6 +142,9 @@ class EpisodeSpec:
         state: what the controller reads: ``truth`` (the simulator's state) or ``estimated`` (the
             ``estimation`` package's filter on the robot's sensors).
         sensors: the sensor preset of an estimated state (``ideal`` or ``realistic``, robots.sensors).
+        start: a pose of the robot's profile (``modes.poses``, e.g. the Go2's ``lying``) the run starts in:
+            it stands up, then runs the controller (``wbc.modes.ModeController``); ``None``: standing.
+        sit_down_at_s: the robot sits down (its profile's ``modes.sit_pose``) at this time [s].
     """
 
     robot: str
@@ -156,6 +159,8 @@ class EpisodeSpec:
     plant_mjcf: str | None = None
     state: str = DEFAULT_STATE
     sensors: str = "realistic"
+    start: str | None = None
+    sit_down_at_s: float | None = None
 
 
 def make_state_source(spec: EpisodeSpec, robot: Robot) -> StateSource | None:
@@ -212,6 +217,13 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
         raise ValueError(f"duration must be positive, got {spec.duration_s}")
     robot = load_robot(spec.robot, dt=spec.dt)
     controller = make_controller(spec.controller, robot, **spec.controller_options)
+    # Operating modes (wbc.modes): start from a pose and stand up, or sit down; the command applies during
+    # locomotion only, and the metrics are computed over it.
+    modes = None
+    if spec.start is not None or spec.sit_down_at_s is not None:
+        from wbc.modes import ModeController
+
+        controller = modes = ModeController(robot, controller, start=spec.start, sit_down_at_s=spec.sit_down_at_s)
     check_control_rate(controller, robot.dt)
     plant_model = plant_model_of(robot, spec.plant_mjcf) if spec.plant_mjcf else None
     if plant_model is not None and spec.state != "truth":
@@ -225,7 +237,10 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
         seed=spec.seed,
         plant_model=plant_model,
         state_source=source,
+        q0=None if modes is None else modes.q_start,
     )
+    if modes is not None:
+        sim.command = modes.gate(spec.command)
     recorder = None
     if video:
         from robots.render import VideoRecorder
@@ -270,6 +285,24 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
         result["estimator"] = source.info()
     if video:
         result["video"] = str(video)
+    if modes is not None:
+        result.update(_modes_result(modes, log, info))
     if return_log:
         result["_log"] = log
     return result
+
+
+def _modes_result(modes, log, info: dict) -> dict:
+    """The mode timeline, and the metrics recomputed over the locomotion phase (``metrics_phase``)."""
+    t0, t1 = modes.locomotion_start_s, modes.locomotion_end_s
+    out = {"modes": {**modes.summary(), "command_applies": "during locomotion only (zero before and after)"}}
+    if t0 is None:
+        out["metrics_phase"] = {"phase": "none: locomotion was not reached", "start_s": None, "end_s": None}
+        return out
+    end = float(log.t[-1]) + log.dt if t1 is None else t1
+    window = log.window(t0, t1)
+    out["metrics"] = compute_metrics(window, qp_failures=info.get("qp_failures")) if window.n else {}
+    out["metrics_phase"] = {"phase": "locomotion", "start_s": t0, "end_s": end}
+    out["final_q_joints"] = log.q_joints[-1].tolist()
+    out["final_base_height_m"] = float(log.p_base_world[-1, 2])
+    return out

@@ -15,7 +15,9 @@ in a profile fails with the valid keys listed:
 * ``external_policy_spec``: the default policy YAML of the ``external`` controller
   (``hwbc.external_policy.external_factory``);
 * ``sensors``: ``SensorModel`` fields over its defaults (``robots.sensors.sensor_model``: the IMU,
-  encoder and contact characteristics of the ``realistic`` preset).
+  encoder and contact characteristics of the ``realistic`` preset);
+* ``modes``: a partial ``wbc.modes.ModesConfig`` (named poses such as ``lying``, the ruckig velocity,
+  acceleration and jerk limits of the stand-up / sit-down transitions, their gains).
 
 Values that depend on the model are written in a small vocabulary that the reading layer resolves
 (``classical``): ``base_height_offset_m`` (commanded base height = nominal + offset [m]),
@@ -50,7 +52,7 @@ class RobotProfile:
         based_on: name of a registered profile to inherit from.
         robot_overrides: ``RobotConfig`` fields changed from ``robot`` (or the parent's), e.g.
             ``{"link_mass_scale": (("base", 1.1),)}``.
-        classical, training_base, env, train, scenario_scaling, sensors: partial configs (nested dicts).
+        classical, training_base, env, train, scenario_scaling, sensors, modes: partial configs (nested dicts).
         external_policy_spec: default external-policy YAML (or bundled name) for the ``external``
             controller; ``None``: none (inherited from the parent when ``None``).
     """
@@ -66,6 +68,7 @@ class RobotProfile:
     scenario_scaling: dict[str, object] = field(default_factory=dict)
     external_policy_spec: str | None = None
     sensors: dict[str, object] = field(default_factory=dict)
+    modes: dict[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if not self.name or self.name != self.name.lower():
@@ -105,6 +108,7 @@ def _resolve(profile: RobotProfile) -> RobotProfile:
         scenario_scaling=_merge(parent.scenario_scaling, profile.scenario_scaling),
         external_policy_spec=profile.external_policy_spec or parent.external_policy_spec,
         sensors=_merge(parent.sensors, profile.sensors),
+        modes=_merge(parent.modes, profile.modes),
     )
 
 
@@ -175,6 +179,29 @@ GO2_PROFILE = RobotProfile(
     scenario_scaling={"speed": 1.0, "yaw_rate": 1.0},
     # The SensorModel defaults are the Go2's (foot force sensors, 15-bit encoders behind a 6.33:1 gear).
     sensors={},
+    # Lying on its belly, legs folded under the hips (unitree_guide's passive pose; calf 0.07 rad inside its
+    # -2.72 rad limit) and splayed 0.3 rad: the belly, not the folded legs, carries the weight, so a damped
+    # robot lying there does not press its calves into their limits (with the hips at 0 the lowest points
+    # are the feet, 2 cm below the belly, and the damped legs fold onto the calf limit).
+    # Transitions at 1.5 rad/s, 10 rad/s^2, 100 rad/s^3: a stand-up of ~1.1 s.
+    modes={
+        "poses": {
+            "lying": {
+                **{f"{leg}_hip_joint": (0.3 if leg[1] == "L" else -0.3) for leg in ("FL", "FR", "RL", "RR")},
+                **{f"{leg}_thigh_joint": 1.36 for leg in ("FL", "FR", "RL", "RR")},
+                **{f"{leg}_calf_joint": -2.65 for leg in ("FL", "FR", "RL", "RR")},
+            }
+        },
+        "floor_poses": ("lying",),
+        "sit_pose": "lying",
+        "after_sit": "damping",
+        "max_velocity": 1.5,
+        "max_acceleration": 10.0,
+        "max_jerk": 100.0,
+        "kp": 60.0,
+        "kd": 3.0,
+        "damping_kd": 1.0,
+    },
 )
 
 G1_PROFILE = RobotProfile(
@@ -254,6 +281,25 @@ G1_PROFILE = RobotProfile(
     # sole-corner force; 10 N per corner, assumption: ~1/8 of the weight on four corners of a stance sole).
     # Encoder step 1e-4 rad: assumption (Unitree publishes no G1 encoder resolution).
     sensors={"foot_force_sensor": False, "contact_force_threshold_n": 10.0, "encoder_resolution_rad": 1e-4},
+    # Crouched: hips, knees and ankles bent with hip + knee + ankle pitch = 0 (the torso upright over flat
+    # soles). It cannot be damped in a crouch: no damping phase before standing up (damping_s 0). No sit pose
+    # yet: switching from the walk to a crouch mid-step falls (measured: 1.2 s into a crouch from a 0.3 m/s
+    # walk; it needs the walk to stop in double support first). Slower transitions
+    # than the Go2's (0.5 rad/s): the CoM must stay over the soles. Gains: the robot's defaults.
+    modes={
+        "poses": {
+            "crouched": {
+                **{f"{side}_hip_pitch_joint": -0.6 for side in ("left", "right")},
+                **{f"{side}_knee_joint": 1.2 for side in ("left", "right")},
+                **{f"{side}_ankle_pitch_joint": -0.6 for side in ("left", "right")},
+            }
+        },
+        "floor_poses": (),
+        "damping_s": 0.0,
+        "max_velocity": 0.5,
+        "max_acceleration": 2.0,
+        "max_jerk": 20.0,
+    },
 )
 
 for _p in (GO2_PROFILE, G1_PROFILE):

@@ -8,6 +8,7 @@ friction) at physics rate. :class:`Perturbations`, :class:`Push`, :class:`RobotS
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
@@ -128,6 +129,21 @@ class RunLog:
         self.q_des = np.zeros((capacity, nj))
         self.control_time_s: list[float] = []
         self.actions: list[np.ndarray] = []
+
+    def window(self, t_start: float, t_end: float | None = None) -> RunLog:
+        """A copy of the samples with ``t_start <= t < t_end`` [s] (control times: the calls in that span)."""
+        out = copy.copy(self)
+        keep = (self.t[: self.n] >= t_start - 1e-9) & (self.t[: self.n] < (np.inf if t_end is None else t_end - 1e-9))
+        idx = np.flatnonzero(keep)
+        for k, v in vars(self).items():
+            if isinstance(v, np.ndarray) and v.shape and v.shape[0] >= self.n:
+                setattr(out, k, v[idx].copy())
+        out.n = len(idx)
+        per_call = self.n / max(1, len(self.control_time_s))  # physics steps per control call
+        lo, hi = (int(round(idx[0] / per_call)), int(round((idx[-1] + 1) / per_call))) if len(idx) else (0, 0)
+        out.control_time_s = list(self.control_time_s[lo:hi])
+        out.actions = list(self.actions[lo:hi])
+        return out
 
     def trim(self) -> RunLog:
         for k, v in list(vars(self).items()):
@@ -252,7 +268,8 @@ class Simulator:
             if plant.diverged():
                 self._mark_fall(t)
                 break
-            if plant.fallen():
+            # A controller may say the robot is not meant to be upright now (wbc.modes: lying on the floor).
+            if plant.fallen() and getattr(self.controller, "upright", True):
                 self._mark_fall(plant.time)
                 if stop_on_fall:
                     break
