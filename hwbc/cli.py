@@ -671,6 +671,22 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    from hwbc.viewer import check_display, view
+
+    check_display()  # before the robot models load: a headless machine gets its one-line error at once
+    result = view(
+        args.robot, args.controller, (args.vx, args.vy, args.yaw_rate), duration_s=args.duration, gait=args.gait
+    )
+    vx, vy, wz = result["command"]
+    fell = ", fell" if result["fell"] else ""
+    print(
+        f"viewer closed after {result['simulated_s']:.2f} s simulated (last command vx {vx:+.2f} vy {vy:+.2f} "
+        f"yaw {wz:+.2f}{fell})"
+    )
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from hwbc.demo import demo
 
@@ -871,6 +887,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <run>/exported)")
     p.add_argument("--overwrite", action="store_true", help="replace policy.onnx / policy.pt already in the folder")
     p.set_defaults(func=_cmd_export)
+
+    p = sub.add_parser(
+        "view",
+        help="run a controller live in MuJoCo's interactive viewer (keys: arrows/WASD velocity, Q/E yaw, X stop, "
+        "G gait, P push; needs a display)",
+        formatter_class=_HelpFormatter,
+    )
+    p.add_argument("robot", help="robot name ({robots})")
+    p.add_argument("--controller", default="classical", help="controller ({controllers})")
+    p.add_argument("--gait", default=None, help="gait name (default: the robot's walking gait)")
+    p.add_argument("--vx", type=_symmetric(MAX_SPEED_MPS, "m/s"), default=0.0, help="initial forward command [m/s]")
+    p.add_argument("--vy", type=_symmetric(MAX_SPEED_MPS, "m/s"), default=0.0, help="initial lateral command [m/s]")
+    p.add_argument("--yaw-rate", type=_symmetric(MAX_YAW_RATE, "rad/s"), default=0.0, help="initial yaw rate [rad/s]")
+    p.add_argument(
+        "--duration",
+        type=_DURATION,
+        default=None,
+        metavar="S",
+        help="stop after S simulated seconds (default: until the window is closed)",
+    )
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("demo", help="the main job: a short demonstration run (what `make demo` runs)")
     p.set_defaults(func=_cmd_demo)

@@ -1,0 +1,146 @@
+"""``hwbc view``: MuJoCo's interactive viewer under Xvfb (a screenshot shows the robot, keys change the
+command), the keyboard map, and the one-line error of a headless machine."""
+
+import os
+import queue
+import shutil
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hwbc.cli import main
+from hwbc.viewer import KeyboardCommand
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def xvfb_display():
+    """A virtual X display (Xvfb) on a free display number; skipped where Xvfb or xwd is missing (.ci/run
+    installs them with apt-get when it can)."""
+    missing = [tool for tool in ("Xvfb", "xwd") if shutil.which(tool) is None]
+    if missing:
+        pytest.skip(f"{' and '.join(missing)} not installed (apt-get install xvfb x11-apps): no X server to test on")
+    number = next(
+        n for n in range(90, 300) if not Path(f"/tmp/.X11-unix/X{n}").exists() and not Path(f"/tmp/.X{n}-lock").exists()
+    )
+    proc = subprocess.Popen(
+        ["Xvfb", f":{number}", "-screen", "0", "1024x768x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    deadline = time.monotonic() + 10.0
+    while not Path(f"/tmp/.X11-unix/X{number}").exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            proc.kill()
+            pytest.skip(f"Xvfb did not start on :{number}")
+        time.sleep(0.05)
+    yield f":{number}"
+    proc.terminate()
+    proc.wait(timeout=10)
+
+
+def read_xwd(data: bytes) -> np.ndarray:
+    """(H, W, 3) uint8 RGB of an ``xwd`` dump (ZPixmap, 24/32 bits per pixel)."""
+    h = struct.unpack(">25I", data[:100])
+    header_size, byte_order, bits_per_pixel, bytes_per_line, ncolors = h[0], h[7], h[11], h[12], h[19]
+    width, height = h[4], h[5]
+    offset = header_size + 12 * ncolors
+    rows = np.frombuffer(data[offset : offset + bytes_per_line * height], dtype=np.uint8).reshape(
+        height, bytes_per_line
+    )
+    px = rows[:, : width * bits_per_pixel // 8].reshape(height, width, bits_per_pixel // 8)
+    return px[..., [2, 1, 0]] if byte_order == 0 else px[..., [1, 2, 3]]  # LSBFirst: B G R x
+
+
+@pytest.mark.slow
+def test_view_under_xvfb_shows_the_robot_and_takes_keys(xvfb_display, tmp_path):
+    env = {**os.environ, "DISPLAY": xvfb_display, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "hwbc.cli",
+            "view",
+            "go2",
+            "--controller",
+            "classical",
+            "--vx",
+            "0.3",
+            "--duration",
+            "1.6",
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()
+    out, shot = [], None
+    try:
+        deadline = time.monotonic() + 240.0
+        while (proc.poll() is None or not lines.empty()) and time.monotonic() < deadline:
+            try:
+                line = lines.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            out.append(line)
+            if line.startswith("time 1.") and shot is None:
+                # The simulation has run 1 s in the window: grab the screen, then press Up twice.
+                shot = subprocess.run(["xwd", "-root", "-silent"], env=env, capture_output=True, check=True).stdout
+                if shutil.which("xdotool"):
+                    win = subprocess.run(
+                        ["xdotool", "search", "--name", "MuJoCo"], env=env, capture_output=True, text=True
+                    ).stdout.split()
+                    subprocess.run(["xdotool", "windowfocus", "--sync", win[0], "key", "Up", "Up"], env=env, check=True)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = "".join(out)
+    assert proc.returncode == 0, text[-2000:]
+    assert "viewer closed after 1.60 s simulated" in text
+    status = [x for x in out if x.startswith("time ")]
+    assert "command vx +0.30" in status[0] and "classical time" in status[0]
+    assert shot is not None, text[-2000:]
+    img = read_xwd(shot).astype(float)
+    # Not a uniform (black or empty) frame, and the Go2's light grey shell is in it: pixels of low
+    # saturation and high brightness (the floor is blue, the background black).
+    assert img.reshape(-1, 3).std(axis=0).min() > 10.0
+    grey = (img.min(axis=2) > 110) & (img.max(axis=2) - img.min(axis=2) < 40)
+    assert grey.mean() > 0.005
+    if shutil.which("xdotool"):  # two Up presses: +0.2 m/s on the forward command
+        assert "last command vx +0.50" in text, text[-500:]
+
+
+def test_keyboard_command_map():
+    import glfw
+
+    k = KeyboardCommand()
+    for key in (glfw.KEY_UP, glfw.KEY_UP, glfw.KEY_W, glfw.KEY_A, glfw.KEY_Q):
+        k.on_key(key)
+    np.testing.assert_allclose(k.command, [0.3, 0.1, 0.2])
+    assert k.on_key(glfw.KEY_P) == "push" and k.push_requests == 1
+    assert k.on_key(glfw.KEY_G) == "gait" and k.gait_requests == 1
+    assert k.on_key(glfw.KEY_Z) is None
+    k.on_key(glfw.KEY_X)
+    assert not k.command.any()
+    for _ in range(50):
+        k.on_key(glfw.KEY_DOWN)
+    assert k.command[0] == -k.max_speed
+
+
+def test_view_without_display_is_one_line(monkeypatch, capsys):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert main(["view", "go2"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith("hwbc: error: hwbc view needs a display (DISPLAY is not set")
