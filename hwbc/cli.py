@@ -676,7 +676,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
     check_display()  # before the robot models load: a headless machine gets its one-line error at once
     result = view(
-        args.robot, args.controller, (args.vx, args.vy, args.yaw_rate), duration_s=args.duration, gait=args.gait
+        args.robot,
+        args.controller,
+        (args.vx, args.vy, args.yaw_rate),
+        duration_s=args.duration,
+        gait=args.gait,
+        start=args.start,
     )
     vx, vy, wz = result["command"]
     fell = ", fell" if result["fell"] else ""
@@ -907,6 +912,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="stop after S simulated seconds (default: until the window is closed)",
     )
+    p.add_argument("--start", default=None, metavar="POSE", help="start in this pose and stand up (as hwbc run)")
     p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser("demo", help="the main job: a short demonstration run (what `make demo` runs)")

@@ -131,6 +131,11 @@ class _TimedController:
     def info(self) -> dict:
         return self.inner.info() if hasattr(self.inner, "info") else {}
 
+    @property
+    def upright(self) -> bool:
+        """The inner controller's (an operating-mode controller lying on the floor: False)."""
+        return getattr(self.inner, "upright", True)
+
 
 def _yaw(qpos: np.ndarray) -> float:
     w, x, y, z = qpos[3:7]
@@ -151,9 +156,11 @@ def view(
     push_dv: float = 0.5,
     realtime: bool = True,
     controller_options: dict | None = None,
+    start: str | None = None,
 ) -> dict:
     """Run ``controller`` on ``robot_name`` in the interactive viewer until the window closes (or
-    ``duration_s`` simulated seconds, or a fall).
+    ``duration_s`` simulated seconds, or a fall). ``start``: a pose of the robot's profile to start in
+    (``wbc.modes``: it stands up first; the keys' command applies once it walks).
 
     Returns:
         ``{"simulated_s", "fell", "command", "status"}``: the last status line, for scripts and tests.
@@ -174,12 +181,19 @@ def view(
     options = dict(controller_options or {})
     if gait:
         options["gait"] = gait
-    timed = _TimedController(make_controller(controller, robot, **options))
+    locomotion = make_controller(controller, robot, **options)
+    modes = None
+    if start is not None:
+        from wbc.modes import ModeController
+
+        modes = ModeController(robot, locomotion, start=start)
+    timed = _TimedController(modes or locomotion)
     check_control_rate(timed, robot.dt)
     keys = KeyboardCommand(command=np.array(command, dtype=float))
-    sim = Simulator(robot, timed, command=lambda t: keys.command)
+    schedule = (lambda t: keys.command) if modes is None else modes.gate(lambda t: keys.command)
+    sim = Simulator(robot, timed, command=schedule, q0=None if modes is None else modes.q_start)
     gaits = list(available_gaits(len(robot.config.feet)))
-    gait_now = gait or getattr(getattr(timed.inner, "config", None), "gait", None)
+    gait_now = gait or getattr(getattr(locomotion, "config", None), "gait", None)
     if not isinstance(gait_now, str):
         gait_now = getattr(gait_now, "name", None)
     frame_every = max(1, int(round(1.0 / (60.0 * robot.dt))))  # 60 frames per simulated second
@@ -226,8 +240,14 @@ def view(
             keys.push_requests = 0
             if keys.gait_requests and gait_now in gaits and "gait" in _gait_options(controller):
                 gait_now = gaits[(gaits.index(gait_now) + keys.gait_requests) % len(gaits)]
-                timed.inner = make_controller(controller, robot, **{**options, "gait": gait_now})
-                timed.inner.reset(sim.observe())
+                switched = make_controller(controller, robot, **{**options, "gait": gait_now})
+                if modes is None:
+                    timed.inner = switched
+                    switched.reset(sim.observe())
+                else:  # the locomotion mode's controller; reset when (or if already) walking
+                    modes.locomotion = switched
+                    if modes.locomotion_start_s is not None:
+                        switched.reset(sim.observe())
             keys.gait_requests = 0
             labels, values = status(d)
             state["line"] = "  ".join(
