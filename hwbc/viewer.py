@@ -118,8 +118,17 @@ class _TimedController:
         self.inner = inner
         self.name, self.control_dt = inner.name, inner.control_dt
         self.times_s: deque[float] = deque(maxlen=250)
+        self._started = False
 
     def reset(self, state: object) -> None:
+        """The first reset goes to the controller; a later one (the next harness chunk) restarts only a
+        walking controller: an operating-mode machine goes on where it is (it would lie down and stand up
+        again)."""
+        if self._started and hasattr(self.inner, "timeline"):
+            if self.inner.locomotion_start_s is not None and self.inner.locomotion_end_s is None:
+                self.inner.locomotion.reset(state)
+            return
+        self._started = True
         self.inner.reset(state)
 
     def compute(self, state: object, t: float) -> object:
