@@ -520,6 +520,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     from rl_residual.training import RUN_MARKERS
     from robots.io import check_output_dir
 
+    _check_backend_options(args)
     check_output_dir(args.out, "--out folder", overwrite=args.overwrite, markers=RUN_MARKERS)
     env_cfg = None
     if args.env_cfg is not None:
@@ -557,6 +558,8 @@ def _cmd_train(args: argparse.Namespace) -> int:
         env_cfg=env_cfg,
         train_cfg=train_cfg,
         overwrite=args.overwrite,
+        backend=args.backend,
+        ray_address=args.ray_address,
     )
     print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
     print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
@@ -603,6 +606,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from hwbc.compare import OUTPUT_MARKERS, compare
     from robots.io import check_output_dir
 
+    _check_backend_options(args)
     scenarios = _chosen_scenarios(args.scenarios, args.scenario_file)  # inputs first, then the output folder
     plant = _given_plant_options(args)
     if plant:
@@ -632,10 +636,15 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         dt=args.dt,
         overwrite=args.overwrite,
         plant_mjcf=args.plant_mjcf,
+        backend=args.backend,
+        ray_address=args.ray_address,
     )
     print((Path(args.out) / "results.md").read_text())
     for f in results["files"]:
         print(f"wrote {f}")
+    if results.get("errors"):
+        print(f"hwbc: {len(results['errors'])} episode(s) failed twice (error rows in results.json)", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -696,6 +705,32 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from hwbc.demo import demo
 
     return demo()
+
+
+def _add_backend_options(p: argparse.ArgumentParser, what: str) -> None:
+    """``--backend local|ray`` and ``--ray-address`` (hwbc.backends)."""
+    p.add_argument(
+        "--backend",
+        choices=("local", "ray"),
+        default="local",
+        help=f"where the {what} run: local processes, or Ray (pip install 'hybrid-wbc[ray]')",
+    )
+    p.add_argument(
+        "--ray-address",
+        default=None,
+        metavar="ADDR",
+        help="--backend ray: the cluster to join (auto, HOST:6379, ray://HOST:10001; see `ray start --head`); "
+        "default: a Ray instance on this machine",
+    )
+
+
+def _check_backend_options(args: argparse.Namespace) -> None:
+    if args.ray_address is not None and args.backend != "ray":
+        raise ValueError("--ray-address needs --backend ray")
+    if args.backend == "ray":
+        from hwbc.backends import require_ray
+
+        require_ray()
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -812,6 +847,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="hybrid: the classical controller under the residual (classical = the comparison's full-rate "
         "row; classical_100hz = Go2 WBC at 100 Hz, faster to train)",
     )
+    _add_backend_options(p, "environment workers (--workers of them)")
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser(
@@ -870,6 +906,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--dt", type=_DT, default=0.002, metavar="S", help="physics timestep [s]; must divide every controller's period"
     )
+    _add_backend_options(p, "episodes (on Ray: --workers = CPUs started here, or episodes in flight on a cluster)")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(

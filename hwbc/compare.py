@@ -8,7 +8,9 @@ and writes ``results.json``, ``results.md``, PNG plots and optionally a side-by-
 Episodes run in parallel in spawned worker processes; each episode builds its own robot, controller and
 simulator from (robot, controller, scenario, seed), so a parallel run gives the same numbers as a serial
 one (except wall-clock timings). Scripts calling :func:`compare` with ``workers > 1`` need the usual
-``if __name__ == "__main__":`` guard (spawn start method).
+``if __name__ == "__main__":`` guard (spawn start method). ``backend="ray"`` runs the same episodes as Ray
+tasks instead (:mod:`hwbc.backends`: a local Ray instance or a cluster), with the same numbers; an episode
+that fails twice there becomes an error row (``"error"``) in ``episodes`` and ``errors``.
 """
 
 from __future__ import annotations
@@ -247,9 +249,10 @@ def aggregate(episodes: list[dict]) -> dict:
 
     Every metric is averaged over the episodes where it is defined (e.g. cost of transport needs 0.2 m
     travelled; runs that fell count with the part they ran). ``fall_time_s`` averages the falls only.
+    Error rows (episodes that did not run, ``"error"``) are left out; ``results["errors"]`` lists them.
     """
     groups: dict[str, dict[str, list[dict]]] = {}
-    for ep in episodes:
+    for ep in (e for e in episodes if "error" not in e):
         groups.setdefault(ep["scenario"], {}).setdefault(ep["controller"], []).append(ep)
     out: dict = {}
     for sc, by_ctrl in groups.items():
@@ -314,7 +317,12 @@ def _results_markdown(results: dict) -> str:
     ]
     for name, sc in meta["scenarios"].items():
         head.append(f"| {name} | {sc['duration_s']:g} | {sc['description']} |")
-    return "\n".join(head) + "\n\n" + markdown_table(results["aggregates"], meta["controllers"])
+    table = markdown_table(results["aggregates"], meta["controllers"])
+    errors = results.get("errors", [])
+    if errors:
+        table += f"\n**{len(errors)} episode(s) failed and are left out of the table:**\n\n"
+        table += "".join(f"- {e['scenario']} / {e['controller']} / seed {e['seed']}: {e['error']}\n" for e in errors)
+    return "\n".join(head) + "\n\n" + table
 
 
 # ---------------------------------------------------------------------------------------------- parallel run
@@ -328,15 +336,31 @@ def _init_worker() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_all(jobs: list[EpisodeJob], workers: int, progress: bool) -> list[dict]:
+def _run_all(
+    jobs: list[EpisodeJob],
+    workers: int | None,
+    progress: bool,
+    backend: str = "local",
+    ray_address: str | None = None,
+) -> list[dict]:
     from tqdm import tqdm
 
     results: list[dict | None] = [None] * len(jobs)
     # Rendering episodes are the longest: start them first so the others fill the remaining workers.
     order = sorted(jobs, key=lambda j: j.video is None)
     bar = tqdm(total=len(jobs), desc="episodes", unit="ep", disable=not progress)
+    if workers is None and backend == "local":
+        workers = min(os.cpu_count() or 1, len(jobs))
     try:
-        if workers <= 1:
+        if backend == "ray":
+            from hwbc.backends import TaskFailure, ray_map, ray_session
+
+            # Locally started: one CPU per worker; on a cluster, --workers caps the tasks in flight.
+            with ray_session(ray_address, num_cpus=workers):
+                ran = ray_map(run_job, order, max_in_flight=workers, on_done=lambda _: bar.update())
+            for res, job in zip(ran, order, strict=True):
+                results[job.index] = _error_row(job, res) if isinstance(res, TaskFailure) else res
+        elif workers <= 1:
             for job in order:
                 results[job.index] = run_job(job)
                 bar.update()
@@ -351,6 +375,19 @@ def _run_all(jobs: list[EpisodeJob], workers: int, progress: bool) -> list[dict]
     finally:
         bar.close()
     return [r for r in results if r is not None]
+
+
+def _error_row(job: EpisodeJob, failure: object) -> dict:
+    """The row of an episode whose task failed on every attempt (``hwbc.backends.TaskFailure``)."""
+    return {
+        "robot": job.robot,
+        "controller": job.controller,
+        "scenario": job.scenario.name,
+        "seed": job.seed,
+        "error": failure.error,
+        "attempts": failure.attempts,
+        "metrics": {},
+    }
 
 
 def _controller_options(
@@ -400,6 +437,8 @@ def compare(
     dt: float = 0.002,
     overwrite: bool = False,
     plant_mjcf: str | os.PathLike | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> dict:
     """Run every controller on every scenario for every seed and write the comparison to ``out_dir``.
 
@@ -419,7 +458,13 @@ def compare(
             ``nominal`` when run, else the first scenario), one panel per controller. CPU rendering is slow
             (docs/results/notes.md; 30 frames per simulated second): ``video_duration_s``
             renders only the first seconds, in extra runs left out of the results.
-        workers: worker processes (default: one per CPU core, at most one per episode; 1 = in-process).
+        workers: worker processes (default: one per CPU core, at most one per episode; 1 = in-process);
+            with ``backend="ray"``: the CPUs of a Ray instance started here, or the episodes in flight on a
+            cluster (default: all).
+        backend: ``local`` (worker processes here) or ``ray`` (Ray tasks, :mod:`hwbc.backends`; same
+            numbers; an episode failing twice becomes an error row).
+        ray_address: the Ray cluster of ``backend="ray"`` (e.g. ``auto``, ``HOST:6379``); None starts a
+            Ray instance on this machine.
         progress: show a tqdm bar over episodes.
         controller_options: ``{controller: {option: value}}`` for the factories.
         duration_s: run every scenario for this long instead (quick runs; later events do not happen).
@@ -434,13 +479,21 @@ def compare(
 
     Raises:
         ValueError: unknown controllers or scenarios, no seeds, a dt that does not divide a controller's
-            period, a bad policy; :class:`robots.io.OutputError` (a ValueError): ``out_dir`` is not empty
-            and ``overwrite`` is False, or cannot be written.
+            period, a bad policy, an unknown backend or Ray not installed; :class:`robots.io.OutputError`
+            (a ValueError): ``out_dir`` is not empty and ``overwrite`` is False, or cannot be written.
 
     Returns:
         The results dict written to ``results.json`` (``meta``, ``episodes``, ``aggregates``, ``traces``)
         plus ``files`` (paths written).
     """
+    if backend not in ("local", "ray"):
+        raise ValueError(f"unknown backend {backend!r}; available backends: local, ray")
+    if backend == "ray":
+        from hwbc.backends import require_ray
+
+        require_ray()  # before any work: a one-line error when Ray is not installed
+    elif ray_address is not None:
+        raise ValueError("ray_address is for backend='ray'")
     if not controllers:
         raise ValueError("give at least one controller")
     unknown = [c for c in controllers if c not in CONTROLLERS]
@@ -499,6 +552,8 @@ def compare(
             progress,
             plots,
             plant_mjcf,
+            backend,
+            ray_address,
         )
     results["files"] = [str(out / Path(f).relative_to(stage)) for f in files]
     return results
@@ -522,6 +577,8 @@ def _run_and_write(
     progress: bool,
     plots: bool,
     plant_mjcf: str | None = None,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> tuple[dict, list[Path]]:
     """Run the episodes and write results, plots and videos into the staging folder ``out``, which becomes
     ``final_out`` afterwards."""
@@ -556,9 +613,10 @@ def _run_and_write(
             )
     if video:
         (out / "videos").mkdir(parents=True, exist_ok=True)
-    n_workers = min(os.cpu_count() or 1, len(jobs)) if workers is None else max(1, min(int(workers), len(jobs)))
-    ran = _run_all(jobs, n_workers, progress)
+    n_workers = None if workers is None else max(1, min(int(workers), len(jobs)))
+    ran = _run_all(jobs, n_workers, progress, backend, ray_address)
     episodes = [ep for ep, job in zip(ran, jobs, strict=True) if not job.video_only]
+    errors = [{k: ep[k] for k in ("scenario", "controller", "seed", "error")} for ep in ran if "error" in ep]
 
     traces = {ep["controller"]: ep.pop("_trace") for ep in episodes if "_trace" in ep}
     results = {
@@ -574,6 +632,7 @@ def _run_and_write(
         "episodes": episodes,
         "aggregates": aggregate(episodes),
         "traces": {"scenario": trace_sc, "seed": seed_list[0], "controllers": traces},
+        **({"errors": errors} if errors else {}),
     }
     for ep in episodes:  # the paths the videos will have once the staging folder is final_out
         if "video" in ep:
@@ -585,10 +644,10 @@ def _run_and_write(
         from hwbc import plots as plotting
 
         files += plotting.plot_all(results, out)
-    if video:
+    if video and any(j.video and "error" not in ep for j, ep in zip(jobs, ran, strict=True)):
         from hwbc.plots import side_by_side_video
 
-        rendered = [(Path(j.video), ep) for j, ep in zip(jobs, ran, strict=True) if j.video]
+        rendered = [(Path(j.video), ep) for j, ep in zip(jobs, ran, strict=True) if j.video and "error" not in ep]
         labels = [
             f"{ep['controller']}: fell at {ep['fall_time_s']:.1f} s" if ep["fell"] else ep["controller"]
             for _, ep in rendered
