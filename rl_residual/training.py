@@ -268,6 +268,8 @@ def train(
     device: str = "cpu",
     torch_threads: int | None = 1,
     overwrite: bool = False,
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> TrainResult:
     """Train a policy with rsl_rl PPO; write checkpoints, TensorBoard logs and the exported actor.
 
@@ -284,6 +286,9 @@ def train(
             cores; more threads oversubscribe the CPU and slow PPO updates down (docs/results/notes.md).
         overwrite: replace a non-empty ``out_dir`` that holds an earlier run (:data:`RUN_MARKERS`), as a
             whole, once this run has finished.
+        backend: ``local`` (worker processes here) or ``ray``: the ``num_workers`` env workers are Ray
+            actors (:class:`rl_residual.ray_vec_env.RayResidualVecEnv`, same observations and rewards), on
+            the cluster at ``ray_address`` or on a Ray instance started here (None); PPO runs here.
 
     The run is written to a staging folder beside ``out_dir`` that replaces ``out_dir`` when training and
     export are done, so ``out_dir`` holds either the previous run or this one. On a KeyboardInterrupt the
@@ -292,9 +297,45 @@ def train(
 
     Raises:
         OutputError: ``out_dir`` is not empty and ``overwrite`` is False, or cannot be written.
-        ValueError: bad mode / iterations. FileNotFoundError, PolicyLoadError: bad ``resume``.
+        ValueError: bad mode / iterations / backend, or Ray not installed.
+        FileNotFoundError, PolicyLoadError: bad ``resume``.
         ObservationSizeError: ``resume`` has another observation size than this environment.
     """
+    args = (robot, mode, iterations, num_envs, num_workers, out_dir, resume, seed, env_cfg, train_cfg)
+    kwargs = {"classical_factory": classical_factory, "device": device, "torch_threads": torch_threads}
+    if backend == "local":
+        return _train(*args, **kwargs, overwrite=overwrite, env_cls=ResidualVecEnv)
+    if backend != "ray":
+        raise ValueError(f"unknown backend {backend!r}; available backends: local, ray")
+    from hwbc.backends import ray_session
+
+    if num_workers < 1:
+        raise ValueError("backend 'ray' needs num_workers >= 1 (the Ray actors that step the environments)")
+    with ray_session(ray_address, num_cpus=num_workers):  # Ray lives as long as the training: its actors
+        from rl_residual.ray_vec_env import RayResidualVecEnv
+
+        return _train(*args, **kwargs, overwrite=overwrite, env_cls=RayResidualVecEnv)
+
+
+def _train(
+    robot: Robot | str,
+    mode: str,
+    iterations: int,
+    num_envs: int,
+    num_workers: int,
+    out_dir: str | Path,
+    resume: str | Path | None,
+    seed: int,
+    env_cfg: EnvCfg | None,
+    train_cfg: TrainCfg | None,
+    *,
+    classical_factory: ClassicalFactory | None,
+    device: str,
+    torch_threads: int | None,
+    overwrite: bool,
+    env_cls: type[ResidualVecEnv],
+) -> TrainResult:
+    """:func:`train` with the environment class of its backend."""
     if validate_mode(mode) == "classical":
         raise ValueError("nothing to train in 'classical' mode (the action is ignored); use 'hybrid' or 'pure_rl'")
     if iterations < 1:
@@ -308,7 +349,7 @@ def train(
     # Worker processes inherit an ignored SIGINT: a Ctrl-C then reaches the trainer alone (one clean
     # stop, not a traceback per worker).
     with ignore_sigint():
-        env = ResidualVecEnv(robot, num_envs, mode, env_cfg, num_workers, classical_factory, seed=seed, device=device)
+        env = env_cls(robot, num_envs, mode, env_cfg, num_workers, classical_factory, seed=seed, device=device)
     threads = torch.get_num_threads()
     if torch_threads is not None:
         torch.set_num_threads(torch_threads)

@@ -298,27 +298,12 @@ class ResidualVecEnv(VecEnv):
         self.reward_terms = self.env_cfg.rewards.names
         del probe
         ctx = None if self.num_workers == 0 else mp.get_context(start_method)
-        self._shared = _SharedArrays(
-            ctx,
-            self.num_envs,
-            self.num_actions,
-            self.obs_dims["policy"],
-            self.obs_dims["critic"],
-            len(self.reward_terms),
-        )
+        self._shared = self._make_shared(ctx)
         self._io = self._shared.arrays()
         if ctx is None:
             self._local = _EnvBatch(specs[0], self._shared)
         else:
-            for spec in specs:
-                parent, child = ctx.Pipe()
-                proc = ctx.Process(target=_worker_main, args=(child, spec, self._shared), daemon=True)
-                proc.start()
-                child.close()
-                self._conns.append(parent)
-                self._procs.append(proc)
-            for conn in self._conns:
-                self._receive(conn)
+            self._start_workers(specs, ctx)
         self.cfg = {
             "robot": robot.config.name,
             "mode": mode,
@@ -332,6 +317,26 @@ class ResidualVecEnv(VecEnv):
         self._obs = self.reset()
 
     # ------------------------------------------------------------------ workers
+    # Two seams for other transports (rl_residual.ray_vec_env: Ray actors, with no memory shared).
+    def _make_shared(self, ctx: mp.context.BaseContext | None) -> _SharedArrays:
+        """The step's arrays of all ``num_envs`` rows: shared memory of ``ctx`` (a plain buffer for None)."""
+        dims = (self.obs_dims["policy"], self.obs_dims["critic"], len(self.reward_terms))
+        return _SharedArrays(ctx, self.num_envs, self.num_actions, *dims)
+
+    def _start_workers(self, specs: list[_BatchSpec], ctx: mp.context.BaseContext) -> None:
+        """One worker process per block (:func:`_worker_main`); fills ``_conns`` and ``_procs``. A worker is
+        anything with ``send((cmd, payload))`` / ``recv() -> (status, payload)`` / ``close()`` that keeps
+        its rows of ``self._shared`` up to date, beside a process-like ``join``/``is_alive``/``terminate``."""
+        for spec in specs:
+            parent, child = ctx.Pipe()
+            proc = ctx.Process(target=_worker_main, args=(child, spec, self._shared), daemon=True)
+            proc.start()
+            child.close()
+            self._conns.append(parent)
+            self._procs.append(proc)
+        for conn in self._conns:
+            self._receive(conn)
+
     def _receive(self, conn: Connection) -> object:
         try:
             status, payload = conn.recv()

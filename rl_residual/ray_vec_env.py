@@ -1,0 +1,137 @@
+"""The residual-RL ``VecEnv`` with its env workers as Ray actors (``hwbc train --backend ray``).
+
+:class:`RayResidualVecEnv` is :class:`rl_residual.vec_env.ResidualVecEnv` with one change: each block of
+environments lives in a Ray actor (one CPU, anywhere in the cluster) instead of a local worker process.
+The actor runs the very same per-worker code (``vec_env._EnvBatch``: its cores, classical controllers and
+auto-reset), built from the same block spec (robot, mode, config, classical factory, the block's seed
+sequences), so observations and rewards equal the local workers' for the same seed; the PPO learner stays
+in the calling process. Every ``step`` sends each actor its action block and gathers the results: the
+actors step in parallel, like the local workers.
+
+A dead actor (its process or node gone) is reported as a RuntimeError naming the actor and its
+environments at the next call; Ray never restarts it (a restarted actor would silently start new
+episodes from new seeds).
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any
+
+from rl_residual.vec_env import ResidualVecEnv, _BatchSpec, _EnvBatch
+
+__all__ = ["RayResidualVecEnv"]
+
+
+class _BatchWorker:
+    """The body of one Ray actor: a block of environments (``_EnvBatch``) and its command dispatch."""
+
+    def __init__(self, spec: _BatchSpec) -> None:
+        self.batch = _EnvBatch(spec)
+
+    def ready(self) -> None:
+        """A no-op whose result says that the block was built."""
+
+    def handle(self, cmd: str, payload: object) -> object:
+        return self.batch.handle(cmd, payload)
+
+
+class _ActorConnection:
+    """A Ray actor behind the pipe protocol of ``vec_env._worker_main``: ``send((cmd, payload))`` submits
+    the call, ``recv()`` returns ``("ok", result)`` or ``("error", text)``."""
+
+    def __init__(self, ray: Any, actor: Any, label: str) -> None:
+        self._ray = ray
+        self.actor = actor
+        self.label = label
+        self._ref = actor.ready.remote()  # the first recv() waits for the block to be built
+        self.alive = True
+
+    def send(self, message: tuple[str, object]) -> None:
+        cmd, payload = message
+        if cmd == "close":
+            self.kill()
+            return
+        self._ref = self.actor.handle.remote(cmd, payload)
+
+    def recv(self) -> tuple[str, object]:
+        ref, self._ref = self._ref, None
+        if ref is None:
+            return ("error", f"nothing was sent to the Ray env worker {self.label}")
+        exceptions = self._ray.exceptions
+        try:
+            return ("ok", self._ray.get(ref))
+        except exceptions.RayActorError as e:  # the actor's process or node is gone (or its __init__ raised)
+            self.alive = False
+            first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            return ("error", f"the Ray env worker {self.label} died ({type(e).__name__}: {first})")
+        except exceptions.RayTaskError as e:  # the block raised: the worker's traceback
+            return ("error", f"Ray env worker {self.label}:\n{e}")
+
+    def kill(self) -> None:
+        if self.alive:
+            self.alive = False
+            try:
+                self._ray.kill(self.actor, no_restart=True)
+            except Exception:  # already gone, or Ray already shut down: nothing left to stop
+                pass
+
+    def close(self) -> None:
+        """The pipe's close(): nothing to release (``send(("close", None))`` ends the actor)."""
+
+    # The process-like side (ResidualVecEnv.close joins, then terminates what is still alive).
+    def join(self, timeout: float | None = None) -> None:
+        """Nothing to wait for: ``ray.kill`` ends the actor."""
+
+    def is_alive(self) -> bool:
+        return self.alive
+
+    def terminate(self) -> None:
+        self.kill()
+
+
+class RayResidualVecEnv(ResidualVecEnv):
+    """:class:`ResidualVecEnv` whose ``num_workers`` env workers are Ray actors in the running Ray instance.
+
+    Takes :class:`ResidualVecEnv`'s arguments (``start_method`` is ignored); ``num_workers`` must be >= 1.
+    Start or join Ray first (``hwbc.backends.ray_session``).
+
+    Raises:
+        ValueError: Ray is not installed or not running, or ``num_workers`` < 1.
+        RuntimeError: an actor could not build its environments, or died (at the call that finds it).
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        from hwbc.backends import require_ray
+
+        ray = require_ray()
+        if not ray.is_initialized():
+            raise ValueError("RayResidualVecEnv needs a running Ray instance (hwbc.backends.ray_session)")
+        bound = inspect.signature(ResidualVecEnv.__init__).bind(self, *args, **kwargs)
+        if bound.arguments.get("num_workers", 0) < 1:
+            raise ValueError("RayResidualVecEnv needs num_workers >= 1 (0 steps the environments in-process)")
+        self._ray = ray
+        super().__init__(*args, **kwargs)
+
+    def _start_workers(self, specs: list[_BatchSpec], start_method: str) -> None:
+        ray = self._ray
+        # max_restarts=0: a restarted actor would start new episodes from new seeds; a death is an error.
+        actor_cls = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(_BatchWorker)
+        start = 0
+        for i, spec in enumerate(specs):
+            n = len(spec.seeds)
+            label = f"{i} (envs {start}..{start + n - 1})"
+            conn = _ActorConnection(ray, actor_cls.remote(spec), label)
+            self._conns.append(conn)
+            self._procs.append(conn)
+            start += n
+        try:
+            for conn in self._conns:
+                self._receive(conn)
+        except BaseException:
+            self.close()
+            raise
+
+    def kill_worker(self, index: int) -> None:
+        """Kill env worker ``index``'s actor (as a crash would): the next call reports it (fault tests)."""
+        self._ray.kill(self._conns[index].actor, no_restart=True)
