@@ -18,8 +18,9 @@ demo: install
 	MUJOCO_GL=egl $(VENV)/bin/hwbc demo
 
 # Two pytest workers (pytest-xdist): the suite is CPU-bound simulation and this machine has 2 cores.
+# loadgroup: the tests of one xdist_group (the Ray backend's, which share one Ray instance) stay on one worker.
 test: install
-	MUJOCO_GL=egl $(PY) -m pytest -n 2
+	MUJOCO_GL=egl $(PY) -m pytest -n 2 --dist loadgroup
 
 lint: install
 	$(VENV)/bin/ruff check .

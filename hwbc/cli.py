@@ -713,6 +713,7 @@ def _add_backend_options(p: argparse.ArgumentParser, what: str) -> None:
         "--backend",
         choices=("local", "ray"),
         default="local",
+        metavar="local|ray",
         help=f"where the {what} run: local processes, or Ray (pip install 'hybrid-wbc[ray]')",
     )
     p.add_argument(
