@@ -708,10 +708,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _add_backend_options(p: argparse.ArgumentParser, what: str) -> None:
-    """``--backend local|ray`` and ``--ray-address`` (hwbc.backends)."""
+    """``--backend local|ray`` and ``--ray-address`` (robots.cluster)."""
     p.add_argument(
         "--backend",
-        choices=("local", "ray"),
+        choices=("local", "ray"),  # robots.cluster.BACKENDS (not imported: parsing stays light)
         default="local",
         metavar="local|ray",
         help=f"where the {what} run: local processes, or Ray (pip install 'hybrid-wbc[ray]')",
@@ -729,7 +729,7 @@ def _check_backend_options(args: argparse.Namespace) -> None:
     if args.ray_address is not None and args.backend != "ray":
         raise ValueError("--ray-address needs --backend ray")
     if args.backend == "ray":
-        from hwbc.backends import require_ray
+        from robots.cluster import require_ray
 
         require_ray()
 

@@ -9,7 +9,7 @@ Episodes run in parallel in spawned worker processes; each episode builds its ow
 simulator from (robot, controller, scenario, seed), so a parallel run gives the same numbers as a serial
 one (except wall-clock timings). Scripts calling :func:`compare` with ``workers > 1`` need the usual
 ``if __name__ == "__main__":`` guard (spawn start method). ``backend="ray"`` runs the same episodes as Ray
-tasks instead (:mod:`hwbc.backends`: a local Ray instance or a cluster), with the same numbers; an episode
+tasks instead (:mod:`robots.cluster`: a local Ray instance or a cluster), with the same numbers; an episode
 that fails twice there becomes an error row (``"error"``) in ``episodes`` and ``errors``.
 """
 
@@ -27,6 +27,7 @@ import numpy as np
 from hwbc.runner import CONTROLLERS, EpisodeSpec, check_control_rate, make_controller, plant_model_of, run_episode
 from hwbc.scenarios import Scenario, scenarios_for
 from robots import load_robot
+from robots.cluster import BACKENDS
 from robots.io import atomic_write_json, atomic_write_text, ignore_sigint, staged_dir
 from robots.metrics import METRIC_NAMES, heading_velocity, moving_average
 from robots.sim import Perturbations, RunLog
@@ -353,7 +354,7 @@ def _run_all(
         workers = min(os.cpu_count() or 1, len(jobs))
     try:
         if backend == "ray":
-            from hwbc.backends import TaskFailure, ray_map, ray_session
+            from robots.cluster import TaskFailure, ray_map, ray_session
 
             # Locally started: one CPU per worker; on a cluster, --workers caps the tasks in flight.
             with ray_session(ray_address, num_cpus=workers):
@@ -378,7 +379,7 @@ def _run_all(
 
 
 def _error_row(job: EpisodeJob, failure: object) -> dict:
-    """The row of an episode whose task failed on every attempt (``hwbc.backends.TaskFailure``)."""
+    """The row of an episode whose task failed on every attempt (``robots.cluster.TaskFailure``)."""
     return {
         "robot": job.robot,
         "controller": job.controller,
@@ -461,7 +462,7 @@ def compare(
         workers: worker processes (default: one per CPU core, at most one per episode; 1 = in-process);
             with ``backend="ray"``: the CPUs of a Ray instance started here, or the episodes in flight on a
             cluster (default: all).
-        backend: ``local`` (worker processes here) or ``ray`` (Ray tasks, :mod:`hwbc.backends`; same
+        backend: ``local`` (worker processes here) or ``ray`` (Ray tasks, :mod:`robots.cluster`; same
             numbers; an episode failing twice becomes an error row).
         ray_address: the Ray cluster of ``backend="ray"`` (e.g. ``auto``, ``HOST:6379``); None starts a
             Ray instance on this machine.
@@ -486,10 +487,10 @@ def compare(
         The results dict written to ``results.json`` (``meta``, ``episodes``, ``aggregates``, ``traces``)
         plus ``files`` (paths written).
     """
-    if backend not in ("local", "ray"):
-        raise ValueError(f"unknown backend {backend!r}; available backends: local, ray")
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; available backends: {', '.join(BACKENDS)}")
     if backend == "ray":
-        from hwbc.backends import require_ray
+        from robots.cluster import require_ray
 
         require_ray()  # before any work: a one-line error when Ray is not installed
     elif ray_address is not None:

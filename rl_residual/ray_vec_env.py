@@ -94,7 +94,7 @@ class RayResidualVecEnv(ResidualVecEnv):
     """:class:`ResidualVecEnv` whose ``num_workers`` env workers are Ray actors in the running Ray instance.
 
     Takes :class:`ResidualVecEnv`'s arguments (``start_method`` is ignored); ``num_workers`` must be >= 1.
-    Start or join Ray first (``hwbc.backends.ray_session``).
+    Start or join Ray first (``robots.cluster.ray_session``).
 
     Raises:
         ValueError: Ray is not installed or not running, or ``num_workers`` < 1.
@@ -102,11 +102,11 @@ class RayResidualVecEnv(ResidualVecEnv):
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
-        from hwbc.backends import require_ray
+        from robots.cluster import require_ray
 
         ray = require_ray()
         if not ray.is_initialized():
-            raise ValueError("RayResidualVecEnv needs a running Ray instance (hwbc.backends.ray_session)")
+            raise ValueError("RayResidualVecEnv needs a running Ray instance (robots.cluster.ray_session)")
         bound = inspect.signature(ResidualVecEnv.__init__).bind(self, *args, **kwargs)
         if bound.arguments.get("num_workers", 0) < 1:
             raise ValueError("RayResidualVecEnv needs num_workers >= 1 (0 steps the environments in-process)")

@@ -43,6 +43,7 @@ from rl_residual.policy import (
 )
 from rl_residual.vec_env import ResidualVecEnv
 from robots import Robot, load_robot
+from robots.cluster import BACKENDS, ray_session
 from robots.io import atomic_write_json, check_output_dir, check_output_file, ignore_sigint, staged_dir
 
 __all__ = [
@@ -305,9 +306,8 @@ def train(
     kwargs = {"classical_factory": classical_factory, "device": device, "torch_threads": torch_threads}
     if backend == "local":
         return _train(*args, **kwargs, overwrite=overwrite, env_cls=ResidualVecEnv)
-    if backend != "ray":
-        raise ValueError(f"unknown backend {backend!r}; available backends: local, ray")
-    from hwbc.backends import ray_session
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; available backends: {', '.join(BACKENDS)}")
 
     if num_workers < 1:
         raise ValueError("backend 'ray' needs num_workers >= 1 (the Ray actors that step the environments)")

@@ -1,4 +1,4 @@
-"""The Ray backend (hwbc.backends, rl_residual.ray_vec_env): the same numbers as the local backend, a
+"""The Ray backend (robots.cluster, rl_residual.ray_vec_env): the same numbers as the local backend, a
 failed or killed task retried once and then reported, a dead env worker reported, a clear error without Ray.
 
 One local Ray instance (2 CPUs, no dashboard, a 100 MB object store) serves the whole module.
@@ -108,7 +108,7 @@ def _raise_value_error(x: int) -> int:
 
 
 def test_ray_map_retries_once_keeps_order_and_reports_progress(tmp_path, ray_instance):
-    from hwbc.backends import TaskFailure, ray_map
+    from robots.cluster import TaskFailure, ray_map
 
     done: list[int] = []
     markers = [str(tmp_path / f"m{i}") for i in range(3)]

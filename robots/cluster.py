@@ -1,4 +1,4 @@
-"""Where work runs: in local processes (the default) or as Ray tasks on a Ray cluster (``--backend ray``).
+"""Ray for the CPU work of sweeps and training (``--backend ray``): local processes are the default.
 
 The classical controller in the loop is CPU work, so sweeps and training outgrow one machine by cores;
 Ray (an optional dependency: ``pip install 'hybrid-wbc[ray]'``) spreads the same work over a cluster's
