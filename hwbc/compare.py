@@ -27,7 +27,7 @@ import numpy as np
 from hwbc.runner import CONTROLLERS, EpisodeSpec, check_control_rate, make_controller, plant_model_of, run_episode
 from hwbc.scenarios import Scenario, scenarios_for
 from robots import load_robot
-from robots.cluster import BACKENDS
+from robots.cluster import BACKENDS, TaskFailure
 from robots.io import atomic_write_json, atomic_write_text, ignore_sigint, staged_dir
 from robots.metrics import METRIC_NAMES, heading_velocity, moving_average
 from robots.sim import Perturbations, RunLog
@@ -354,7 +354,7 @@ def _run_all(
         workers = min(os.cpu_count() or 1, len(jobs))
     try:
         if backend == "ray":
-            from robots.cluster import TaskFailure, ray_map, ray_session
+            from robots.cluster import ray_map, ray_session
 
             # Locally started: one CPU per worker; on a cluster, --workers caps the tasks in flight.
             with ray_session(ray_address, num_cpus=workers):
@@ -378,8 +378,8 @@ def _run_all(
     return [r for r in results if r is not None]
 
 
-def _error_row(job: EpisodeJob, failure: object) -> dict:
-    """The row of an episode whose task failed on every attempt (``robots.cluster.TaskFailure``)."""
+def _error_row(job: EpisodeJob, failure: TaskFailure) -> dict:
+    """The row of an episode whose task failed on every attempt."""
     return {
         "robot": job.robot,
         "controller": job.controller,
