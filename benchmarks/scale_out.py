@@ -1,7 +1,7 @@
 """Local processes vs Ray: compare episodes/s, training env steps/s and Ray's per-task overhead.
 
 python benchmarks/scale_out.py [--json OUT.json] [--workers 1 2] [--episodes 4] [--episode-s 2]
-                               [--num-envs 8] [--steps 60] [--repeats 2] [--ray-address ADDR]
+                               [--num-envs 8] [--steps 30] [--repeats 3] [--ray-address ADDR]
 
 Measured, for each worker count, local and Ray interleaved in one process (the same Ray instance for all):
 
@@ -10,11 +10,14 @@ Measured, for each worker count, local and Ray interleaved in one process (the s
   calling process) and through :func:`robots.cluster.ray_map` with at most ``workers`` tasks in flight.
   ``overhead_ms``: Ray's cost per task, the median of (submission to result) - (the episode's own run in
   the worker), with as many tasks in flight as CPUs so that no task waits in a queue; ``overhead_frac``
-  divides it by the median episode time.
+  divides it by the median episode time. The Ray task workers are started before each timed run (a
+  long sweep starts them once); the local pool of 2+ workers is spawned inside it, as in every
+  ``hwbc compare`` call. ``ray_start_s``: starting (or joining) the Ray instance, once per run.
 * ``train``: env steps/s (50 Hz policy steps, summed over the environments) of ``--num-envs`` Go2 hybrid
   residual environments (the default classical base) split over ``workers`` local worker processes
   (:class:`rl_residual.vec_env.ResidualVecEnv`) vs Ray actors (:class:`rl_residual.ray_vec_env.RayResidualVecEnv`),
-  random residual actions, ``--steps`` timed steps after 3 untimed ones.
+  random residual actions: both built, 3 untimed steps each, then ``--repeats`` rounds of ``--steps``
+  timed steps of each in turn.
 
 Without ``--ray-address`` a Ray instance with ``max(--workers)`` CPUs is started here; with it (a cluster
 started by ``ray start --head``) the Ray side runs there and the local side here.
@@ -66,20 +69,28 @@ def bench_compare_ray(jobs: list[EpisodeJob], workers: int) -> tuple[float, list
     return len(jobs) / wall, timings
 
 
-def bench_train(env_cls: type, num_envs: int, workers: int, steps: int) -> float:
-    """Env steps/s of ``num_envs`` Go2 hybrid environments on ``workers`` workers of ``env_cls``."""
-    env = env_cls("go2", num_envs, "hybrid", num_workers=workers, seed=0)
+def bench_train(env_classes: dict[str, type], num_envs: int, workers: int, steps: int, repeats: int) -> dict:
+    """Env steps/s of ``num_envs`` Go2 hybrid environments on ``workers`` workers of each class in
+    ``env_classes``: all built first, then ``repeats`` rounds of ``steps`` timed steps of each in turn
+    (interleaved: every side sees the same machine load). Returns ``{name: [steps/s per round]}``."""
+    envs = {name: cls("go2", num_envs, "hybrid", num_workers=workers, seed=0) for name, cls in env_classes.items()}
     try:
         gen = torch.Generator().manual_seed(0)
-        actions = [0.2 * torch.randn(num_envs, env.num_actions, generator=gen) for _ in range(steps + 3)]
-        for a in actions[:3]:  # warm-up: first solves, first messages
-            env.step(a)
-        t0 = time.perf_counter()
-        for a in actions[3:]:
-            env.step(a)
-        return steps * num_envs / (time.perf_counter() - t0)
+        actions = [0.2 * torch.randn(num_envs, envs["local"].num_actions, generator=gen) for _ in range(steps)]
+        for env in envs.values():  # warm-up: first solves, first messages
+            for a in actions[:3]:
+                env.step(a)
+        out: dict[str, list[float]] = {name: [] for name in envs}
+        for _ in range(repeats):
+            for name, env in envs.items():
+                t0 = time.perf_counter()
+                for a in actions:
+                    env.step(a)
+                out[name].append(steps * num_envs / (time.perf_counter() - t0))
+        return out
     finally:
-        env.close()
+        for env in envs.values():
+            env.close()
 
 
 def main() -> None:
@@ -89,8 +100,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=4, help="compare episodes per measurement")
     parser.add_argument("--episode-s", type=float, default=2.0, help="simulated seconds per episode")
     parser.add_argument("--num-envs", type=int, default=8, help="training environments")
-    parser.add_argument("--steps", type=int, default=60, help="timed env steps per training measurement")
-    parser.add_argument("--repeats", type=int, default=2, help="interleaved local/ray repeats (medians reported)")
+    parser.add_argument("--steps", type=int, default=30, help="timed env steps per training round")
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved local/ray rounds (medians reported)")
     parser.add_argument("--ray-address", default=None, help="a Ray cluster (default: start one here)")
     args = parser.parse_args()
     torch.set_num_threads(1)  # the workers use the other cores
@@ -102,19 +113,21 @@ def main() -> None:
     t0 = time.perf_counter()
     with ray_session(args.ray_address, num_cpus=max(args.workers)) as ray:
         ray_start_s = time.perf_counter() - t0
-        ray_map(run_job, compare_jobs(max(args.workers), 0.1))  # warm the task workers (imports, robot model)
         rows: dict = {"compare": {}, "train": {}}
         for w in args.workers:
             samples: dict[str, list] = {"local": [], "ray": [], "overhead_ms": [], "episode_s": []}
-            tr: dict[str, list] = {"local": [], "ray": []}
             for _ in range(args.repeats):  # interleaved: both sides see the same machine load
                 samples["local"].append(bench_compare_local(jobs, w))
+                # Start the task workers first (imports, robot model: once per worker process, as in a long
+                # sweep); Ray ends idle task workers while the training actors below hold the CPUs.
+                ray_map(run_job, compare_jobs(w, 0.1), max_in_flight=w)
                 eps, timings = bench_compare_ray(jobs, w)
                 samples["ray"].append(eps)
                 samples["overhead_ms"] += [1e3 * (t.round_trip - t.inside) for t in timings]
                 samples["episode_s"] += [t.inside for t in timings]
-                tr["local"].append(bench_train(ResidualVecEnv, args.num_envs, w, args.steps))
-                tr["ray"].append(bench_train(RayResidualVecEnv, args.num_envs, w, args.steps))
+            tr = bench_train(
+                {"local": ResidualVecEnv, "ray": RayResidualVecEnv}, args.num_envs, w, args.steps, args.repeats
+            )
             med = {k: statistics.median(v) for k, v in samples.items()}
             rows["compare"][w] = {
                 "local_episodes_per_s": med["local"],
