@@ -17,7 +17,8 @@ Measured, for each worker count, local and Ray interleaved in one process (the s
   residual environments (the default classical base) split over ``workers`` local worker processes
   (:class:`rl_residual.vec_env.ResidualVecEnv`) vs Ray actors (:class:`rl_residual.ray_vec_env.RayResidualVecEnv`),
   random residual actions: both built, 3 untimed steps each, then ``--repeats`` rounds of ``--steps``
-  timed steps of each in turn.
+  timed steps of each in turn. ``local_call_ms`` / ``ray_call_ms``: the round trip of a command that does
+  no work to every worker (pipes vs Ray actor calls): the transport's part of every step.
 
 Without ``--ray-address`` a Ray instance with ``max(--workers)`` CPUs is started here; with it (a cluster
 started by ``ray start --head``) the Ray side runs there and the local side here.
@@ -81,12 +82,18 @@ def bench_train(env_classes: dict[str, type], num_envs: int, workers: int, steps
             for a in actions[:3]:
                 env.step(a)
         out: dict[str, list[float]] = {name: [] for name in envs}
+        out |= {f"{name}_call_ms": [] for name in envs}
         for _ in range(repeats):
             for name, env in envs.items():
                 t0 = time.perf_counter()
                 for a in actions:
                     env.step(a)
                 out[name].append(steps * num_envs / (time.perf_counter() - t0))
+                # The transport alone: a command that does no work (each worker sums its timers), to every worker.
+                for _ in range(10):
+                    t0 = time.perf_counter()
+                    env.timing()
+                    out[f"{name}_call_ms"].append(1e3 * (time.perf_counter() - t0))
         return out
     finally:
         for env in envs.values():
@@ -143,6 +150,9 @@ def main() -> None:
                 "local_steps_per_s": tmed["local"],
                 "ray_steps_per_s": tmed["ray"],
                 "ray_over_local": tmed["ray"] / tmed["local"],
+                "local_call_ms": tmed["local_call_ms"],
+                "ray_call_ms": tmed["ray_call_ms"],
+                "step_ms": 1e3 * args.num_envs / tmed["local"],
                 "samples": tr,
             }
         cluster = ray.cluster_resources()
@@ -163,9 +173,12 @@ def main() -> None:
             f"{w:>7} {r['local_episodes_per_s']:>10.3f} {r['ray_episodes_per_s']:>9.3f} {r['ray_over_local']:>9.3f} "
             f"{r['overhead_ms']:>7.1f}ms {100 * r['overhead_frac']:>9.2f}%"
         )
-    print(f"{'workers':>7} {'local steps/s':>13} {'ray steps/s':>11} {'ray/local':>9}")
+    print(f"{'workers':>7} {'local steps/s':>13} {'ray steps/s':>11} {'ray/local':>9} {'pipe call':>9} {'ray call':>9}")
     for w, r in rows["train"].items():
-        print(f"{w:>7} {r['local_steps_per_s']:>13.1f} {r['ray_steps_per_s']:>11.1f} {r['ray_over_local']:>9.3f}")
+        print(
+            f"{w:>7} {r['local_steps_per_s']:>13.1f} {r['ray_steps_per_s']:>11.1f} {r['ray_over_local']:>9.3f} "
+            f"{r['local_call_ms']:>7.2f}ms {r['ray_call_ms']:>7.2f}ms  (step: {r['step_ms']:.1f} ms)"
+        )
     if args.json:
         atomic_write_json(args.json, result)
         print(f"wrote {args.json}")
