@@ -50,6 +50,7 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
         address: a Ray cluster (``"auto"``, ``"HOST:6379"``, ``"ray://HOST:10001"``; see ``ray start --head``);
             None starts a Ray instance on this machine for the duration of the block.
         num_cpus: CPUs of a locally started instance (None: every core); ignored when joining a cluster.
+            A locally started instance runs its workers at the caller's priority (Ray's default: nice 15).
 
     Yields the ``ray`` module. A Ray instance that this call started or joined is shut down (disconnected)
     at the end; one that was already running is left running.
@@ -64,6 +65,9 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
     kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "configure_logging": False}
     if address is None:
         kwargs |= {"num_cpus": num_cpus, "object_store_memory": LOCAL_OBJECT_STORE_BYTES}
+        # Ray runs its workers at nice 15 by default; on a machine shared with other work that starves them
+        # (measured: training env steps/s 0.83x the local workers', which run at the caller's priority).
+        kwargs["_system_config"] = {"worker_niceness": 0}
     try:
         ray.init(address=address, **kwargs)
     except (ConnectionError, RuntimeError, ValueError) as e:
