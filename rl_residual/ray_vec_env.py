@@ -5,8 +5,11 @@ environments lives in a Ray actor (one CPU, anywhere in the cluster) instead of 
 The actor runs the very same per-worker code (``vec_env._EnvBatch``: its cores, classical controllers and
 auto-reset), built from the same block spec (robot, mode, config, classical factory, the block's seed
 sequences), so observations and rewards equal the local workers' for the same seed; the PPO learner stays
-in the calling process. Every ``step`` sends each actor its action block and gathers the results: the
-actors step in parallel, like the local workers.
+in the calling process. Local workers share the step's arrays with the main process (``vec_env._SharedArrays``);
+an actor may be on another machine, so it keeps the arrays of its own rows and every call carries them:
+``step`` sends each actor its rows of the actions and gets back its rows of the results (observations,
+rewards, terms, ends, episode steps), which are written into the main process's arrays. The actors step
+in parallel, like the local workers.
 
 A dead actor (its process or node gone) is reported as a RuntimeError naming the actor and its
 environments at the next call; Ray never restarts it (a restarted actor would silently start new
@@ -16,34 +19,55 @@ episodes from new seeds).
 from __future__ import annotations
 
 import inspect
+import multiprocessing as mp
+from dataclasses import replace
 from typing import Any
 
-from rl_residual.vec_env import ResidualVecEnv, _BatchSpec, _EnvBatch
+import numpy as np
+
+from rl_residual.vec_env import ResidualVecEnv, _BatchSpec, _EnvBatch, _SharedArrays
 
 __all__ = ["RayResidualVecEnv"]
 
 
-class _BatchWorker:
-    """The body of one Ray actor: a block of environments (``_EnvBatch``) and its command dispatch."""
+#: Commands after which the actor's rows of the result arrays travel back with the result.
+_WRITES_ROWS = ("step", "reset")
 
-    def __init__(self, spec: _BatchSpec) -> None:
-        self.batch = _EnvBatch(spec)
+
+class _BatchWorker:
+    """The body of one Ray actor: a block of environments (``_EnvBatch``) on arrays of its own rows."""
+
+    def __init__(self, spec: _BatchSpec, dims: tuple[int, int, int, int]) -> None:
+        n = len(spec.seeds)
+        self.shared = _SharedArrays(None, n, *dims)  # (nj, policy, critic, terms) columns, this block's rows
+        self.io = self.shared.arrays()
+        self.results = [k for k in self.shared.layout if k != "actions"]
+        self.batch = _EnvBatch(replace(spec, rows=(0, n)), self.shared)
 
     def ready(self) -> None:
         """A no-op whose result says that the block was built."""
 
-    def handle(self, cmd: str, payload: object) -> object:
-        return self.batch.handle(cmd, payload)
+    def handle(self, cmd: str, payload: object) -> tuple[object, dict[str, np.ndarray] | None]:
+        """``(result, rows)``: the block's result and, after a step or reset, its rows of the result arrays.
+        A step's payload is the block's actions (n, nj)."""
+        if cmd == "step":
+            self.io["actions"][:] = payload
+            payload = None
+        out = self.batch.handle(cmd, payload)
+        rows = {k: self.io[k].copy() for k in self.results} if cmd in _WRITES_ROWS else None
+        return out, rows
 
 
 class _ActorConnection:
     """A Ray actor behind the pipe protocol of ``vec_env._worker_main``: ``send((cmd, payload))`` submits
     the call, ``recv()`` returns ``("ok", result)`` or ``("error", text)``."""
 
-    def __init__(self, ray: Any, actor: Any, label: str) -> None:
+    def __init__(self, ray: Any, actor: Any, label: str, io: dict[str, np.ndarray], rows: tuple[int, int]) -> None:
         self._ray = ray
         self.actor = actor
         self.label = label
+        self._io = io  # the main process's arrays: this block's rows are [rows[0], rows[1])
+        self._rows = slice(*rows)
         self._ref = actor.ready.remote()  # the first recv() waits for the block to be built
         self.alive = True
 
@@ -52,6 +76,8 @@ class _ActorConnection:
         if cmd == "close":
             self.kill()
             return
+        if cmd == "step":
+            payload = self._io["actions"][self._rows].copy()
         self._ref = self.actor.handle.remote(cmd, payload)
 
     def recv(self) -> tuple[str, object]:
@@ -60,7 +86,13 @@ class _ActorConnection:
             return ("error", f"nothing was sent to the Ray env worker {self.label}")
         exceptions = self._ray.exceptions
         try:
-            return ("ok", self._ray.get(ref))
+            reply = self._ray.get(ref)
+            if reply is None:  # ready()
+                return ("ok", None)
+            out, rows = reply
+            for name, block in (rows or {}).items():
+                self._io[name][self._rows] = block
+            return ("ok", out)
         except exceptions.RayActorError as e:  # the actor's process or node is gone (or its __init__ raised)
             self.alive = False
             first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
@@ -113,18 +145,19 @@ class RayResidualVecEnv(ResidualVecEnv):
         self._ray = ray
         super().__init__(*args, **kwargs)
 
-    def _start_workers(self, specs: list[_BatchSpec], start_method: str) -> None:
+    def _make_shared(self, ctx: mp.context.BaseContext | None) -> _SharedArrays:
+        return super()._make_shared(None)  # the actors share no memory with this process: plain buffers
+
+    def _start_workers(self, specs: list[_BatchSpec], ctx: mp.context.BaseContext) -> None:
         ray = self._ray
         # max_restarts=0: a restarted actor would start new episodes from new seeds; a death is an error.
         actor_cls = ray.remote(num_cpus=1, max_restarts=0, max_task_retries=0)(_BatchWorker)
-        start = 0
+        dims = (self.num_actions, self.obs_dims["policy"], self.obs_dims["critic"], len(self.reward_terms))
         for i, spec in enumerate(specs):
-            n = len(spec.seeds)
-            label = f"{i} (envs {start}..{start + n - 1})"
-            conn = _ActorConnection(ray, actor_cls.remote(spec), label)
+            a, b = spec.rows
+            conn = _ActorConnection(ray, actor_cls.remote(spec, dims), f"{i} (envs {a}..{b - 1})", self._io, spec.rows)
             self._conns.append(conn)
             self._procs.append(conn)
-            start += n
         try:
             for conn in self._conns:
                 self._receive(conn)
