@@ -19,6 +19,10 @@ Measured, for each worker count, local and Ray interleaved in one process (the s
   random residual actions: both built, 3 untimed steps each, then ``--repeats`` rounds of ``--steps``
   timed steps of each in turn. ``local_call_ms`` / ``ray_call_ms``: the round trip of a command that does
   no work to every worker (pipes vs Ray actor calls): the transport's part of every step.
+  ``local_beside_ms`` / ``ray_beside_ms``: wall time per step minus the environments' own work (their
+  timers, summed over envs and divided by the workers: exact for 1 worker), i.e. the transport and the
+  main process; their difference is what Ray adds per step, much less noisy on a shared machine than
+  the steps/s ratio.
 
 Without ``--ray-address`` a Ray instance with ``max(--workers)`` CPUs is started here; with it (a cluster
 started by ``ray start --head``) the Ray side runs there and the local side here.
@@ -82,13 +86,20 @@ def bench_train(env_classes: dict[str, type], num_envs: int, workers: int, steps
             for a in actions[:3]:
                 env.step(a)
         out: dict[str, list[float]] = {name: [] for name in envs}
-        out |= {f"{name}_call_ms": [] for name in envs}
+        out |= {f"{name}_call_ms": [] for name in envs} | {f"{name}_beside_ms": [] for name in envs}
         for _ in range(repeats):
             for name, env in envs.items():
+                env.reset_timing()
                 t0 = time.perf_counter()
                 for a in actions:
                     env.step(a)
-                out[name].append(steps * num_envs / (time.perf_counter() - t0))
+                wall = time.perf_counter() - t0
+                out[name].append(steps * num_envs / wall)
+                # Wall time per step beside the environments' own work (physics, controller, observations,
+                # rewards; summed over the envs of the one worker with 1 worker): transport and main process.
+                out[f"{name}_beside_ms"].append(
+                    1e3 * (wall - sum(env.timing().values()) / len(env.envs_per_worker)) / steps
+                )
                 # The transport alone: a command that does no work (each worker sums its timers), to every worker.
                 for _ in range(10):
                     t0 = time.perf_counter()
@@ -152,6 +163,8 @@ def main() -> None:
                 "ray_over_local": tmed["ray"] / tmed["local"],
                 "local_call_ms": tmed["local_call_ms"],
                 "ray_call_ms": tmed["ray_call_ms"],
+                "local_beside_ms": tmed["local_beside_ms"],
+                "ray_beside_ms": tmed["ray_beside_ms"],
                 "step_ms": 1e3 * args.num_envs / tmed["local"],
                 "samples": tr,
             }
@@ -177,7 +190,8 @@ def main() -> None:
     for w, r in rows["train"].items():
         print(
             f"{w:>7} {r['local_steps_per_s']:>13.1f} {r['ray_steps_per_s']:>11.1f} {r['ray_over_local']:>9.3f} "
-            f"{r['local_call_ms']:>7.2f}ms {r['ray_call_ms']:>7.2f}ms  (step: {r['step_ms']:.1f} ms)"
+            f"{r['local_call_ms']:>7.2f}ms {r['ray_call_ms']:>7.2f}ms  (step: {r['step_ms']:.1f} ms; beside the envs: "
+            f"local {r['local_beside_ms']:.1f} ms, ray {r['ray_beside_ms']:.1f} ms)"
         )
     if args.json:
         atomic_write_json(args.json, result)
