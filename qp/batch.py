@@ -107,11 +107,15 @@ class BatchProxQP:
         x0s: Sequence[np.ndarray | None] | None = None,
         num_threads: int = 1,
         checked: bool = False,
+        streams: Sequence[int] | None = None,
     ) -> list[QPResult]:
-        """Solve ``problems[i]`` with stream i, all first attempts in one parallel call.
+        """Solve ``problems[i]`` with stream i (or ``streams[i]``), all first attempts in one parallel call.
 
         Args:
-            problems: ``n`` problems (any sizes; box-bounded ones are solved one after the other).
+            problems: ``n`` problems (any sizes; box-bounded ones are solved one after the other), or one
+                per entry of ``streams``.
+            streams: the streams that solve ``problems`` (distinct; None: all ``n`` in order). Streams
+                not named keep their state (their pool objects are re-solved at no change, see above).
             x0s: per-problem primal starts for ``warm_start="given"`` streams (None: each stream's rule).
             num_threads: threads of ``solve_in_parallel`` (1: the same call on one thread).
             checked: the caller has checked every problem's ``nonfinite()``.
@@ -120,20 +124,21 @@ class BatchProxQP:
             ``n`` :class:`QPResult`; ``solve_time`` of a parallel attempt is the parallel call's wall time
             divided by the number of problems in it (plus its own retry, if any).
         """
-        if len(problems) != self.n:
-            raise ValueError(f"expected {self.n} problems, got {len(problems)}")
+        solvers = self.solvers if streams is None else [self.solvers[i] for i in streams]
+        if len(problems) != len(solvers):
+            raise ValueError(f"expected {len(solvers)} problems, got {len(problems)}")
         try:
-            return self._solve(problems, x0s, num_threads, checked)
+            return self._solve(solvers, problems, x0s, num_threads, checked)
         except _PoolFull:
             # Rare (size ``capacity`` to avoid it): restart every stream cold in a new pool.
             self.rebuilds += 1
             self.reset()
-            return self._solve(problems, x0s, num_threads, checked)
+            return self._solve(solvers, problems, x0s, num_threads, checked)
 
-    def _solve(self, problems, x0s, num_threads, checked) -> list[QPResult]:
-        results: list[QPResult | None] = [None] * self.n
-        pending: list[tuple[int, object, float]] = []  # (stream, prepared object or None, prep time)
-        for i, (solver, problem) in enumerate(zip(self.solvers, problems, strict=True)):
+    def _solve(self, solvers, problems, x0s, num_threads, checked) -> list[QPResult]:
+        results: list[QPResult | None] = [None] * len(solvers)
+        pending: list[tuple[int, object, float]] = []  # (entry, prepared object or None, prep time)
+        for i, (solver, problem) in enumerate(zip(solvers, problems, strict=True)):
             if not checked:
                 bad = problem.nonfinite()
                 if bad:
@@ -156,7 +161,7 @@ class BatchProxQP:
             self._proxqp.dense.solve_in_parallel(self._pool, num_threads)
             t_par = (time.perf_counter() - t0) / len(pending)
         for i, qp, t_prep in pending:
-            solver, problem = self.solvers[i], problems[i]
+            solver, problem = solvers[i], problems[i]
             t0 = time.perf_counter()
             try:
                 if qp is None or not solver._solved(qp):

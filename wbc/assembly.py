@@ -294,11 +294,16 @@ def gather_frame_terms(
         drift[s] = pin.getFrameClassicalAcceleration(model, data, frame_ids[s], _LWA).vector
 
 
-def assemble(layout: WBCLayout, terms: FrameTerms, targets: TaskTargets) -> None:
+def assemble(layout: WBCLayout, terms: FrameTerms, targets: TaskTargets, *, as_single: bool = False) -> None:
     """Write the QP arrays of ``layout`` (B robots, one contact layout) from ``terms`` and ``targets``.
 
     Every array has the batch axis first; B is ``layout.batch``. Only the state-dependent entries are
     written (the constant ones were set when the layout was built).
+
+    ``as_single``: every robot's rows bit for bit as a batch of one computes them (what the batched
+    controller needs to return exactly what a controller of its own returns): Pinocchio's ``log3`` per
+    matrix whatever B (otherwise :func:`log3_batch` above 4 matrices), and the matrix products one robot
+    at a time (numpy's stacked matmul takes another path for B > 1, with other rounding: ~1e-14 in g).
     """
     L, G = layout, layout.grid
     nv, B = L.nv, L.batch
@@ -307,24 +312,37 @@ def assemble(layout: WBCLayout, terms: FrameTerms, targets: TaskTargets) -> None
     e = L._e  # (B, nS, 6)
     np.subtract(targets.p_ref, terms.p[:, G.lin_frame], out=e[:, :, :3])
     R_err = np.matmul(targets.R_ref[:, G.ang_slot], np.swapaxes(terms.R[:, G.ang_frame], -1, -2))  # (B, nA, 3, 3)
-    if R_err.shape[0] * R_err.shape[1] <= 4:  # a few matrices: Pinocchio's log3 per matrix is cheaper
+    if as_single or R_err.shape[0] * R_err.shape[1] <= 4:  # a few matrices: Pinocchio's log3 per matrix is cheaper
         for i in range(R_err.shape[0]):
             for j, slot in enumerate(G.ang_slot):
                 e[i, slot, 3:] = pin.log3(R_err[i, j])
     else:
         e[:, G.ang_slot, 3:] = log3_batch(R_err)
-    V = np.matmul(J, v[:, None, :, None])  # (B, nF, 6, 1) frame velocities (LOCAL_WORLD_ALIGNED)
+    one = [slice(i, i + 1) for i in range(B)] if as_single and B > 1 else None  # per-robot products
+    if one is None:
+        V = np.matmul(J, v[:, None, :, None])  # (B, nF, 6, 1) frame velocities (LOCAL_WORLD_ALIGNED)
+    else:
+        V = np.concatenate([np.matmul(J[s], v[s, None, :, None]) for s in one])
     # b = a_ref + kp e + kd (v_ref - J v) - Jdot v on the grid.
     b_grid = (
         targets.a_ref + G.kp * e + G.kd * (targets.v_ref - V[:, G.frame, G.comp, 0]) - terms.drift[:, G.frame, G.comp]
     )
     b_t = b_grid.reshape(B, -1)[:, L.rows]  # (B, k)
-    Jt = J[:, L.row_frame, L.row_comp]  # (B, k, nv) stacked task Jacobian
-    WJt = np.swapaxes(Jt * L.row_w[:, None], -1, -2)  # (B, nv, k)
-    np.matmul(WJt, Jt, out=L.H_aa)
-    L.H_aa_diag += L.diag_a
     # g_a = -(J_t^T W b_t + posture), posture: w (kp (q_ref - q_j) - kd qd_j) on the joints.
-    np.matmul(WJt, b_t[:, :, None], out=L.g_a[:, :, None])
+    if one is None:
+        Jt = J[:, L.row_frame, L.row_comp]  # (B, k, nv) stacked task Jacobian
+        WJt = np.swapaxes(Jt * L.row_w[:, None], -1, -2)  # (B, nv, k)
+        np.matmul(WJt, Jt, out=L.H_aa)
+        np.matmul(WJt, b_t[:, :, None], out=L.g_a[:, :, None])
+    else:
+        # Gathered per robot, contiguous: the memory order of a fancy-indexed result (and so the product's
+        # path) depends on B.
+        for s in one:
+            Jt = J[s][:, L.row_frame, L.row_comp]
+            WJt = np.swapaxes(Jt * L.row_w[:, None], -1, -2)
+            np.matmul(WJt, Jt, out=L.H_aa[s])
+            np.matmul(WJt, np.ascontiguousarray(b_t[s])[:, :, None], out=L.g_a[s][:, :, None])
+    L.H_aa_diag += L.diag_a
     L.g_j += L.posture_kp * (targets.q_joints - terms.q[:, 7:]) - L.posture_kd * v[:, 6:]
     np.negative(L.g_a, out=L.g_a)
     if L.nf:

@@ -397,6 +397,19 @@ class ClassicalController:
         them): state (velocity filters, kinematics), command filter, contact logic, reference
         integrator, footholds, MPC (every ``mpc_every`` steps), swing references, WBC, output.
         """
+        begun = self._compute_begin(state, t)
+        if isinstance(begun, JointCommand):
+            return begun
+        measured, q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw = begun
+        sol = self._stage_wbc(q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw)
+        return self._stage_output(sol, contact, measured, t)
+
+    def _compute_begin(self, state: RobotState, t: float) -> JointCommand | tuple:
+        """The stages before the WBC (state through swing references, the MPC at its rate).
+
+        Returns the damped stand's command for an unusable state, else ``(measured state, q, v, cmd,
+        v_cmd_world, contact, p_sw, v_sw, a_sw)``: what the WBC and output stages take
+        (:class:`wbc.batched.BatchedClassicalController` runs the WBC stage of many robots together)."""
         self.n_calls += 1
         # Before anything reads the state: NaN/inf would otherwise enter the velocity filters (for good)
         # and the MPC/WBC problems.
@@ -419,8 +432,7 @@ class ClassicalController:
             )
         self._k += 1
         p_sw, v_sw, a_sw = self._stage_swing(state, tg, contact, late, footholds, p_swing_now)
-        sol = self._stage_wbc(q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw)
-        return self._stage_output(sol, contact, measured, t)
+        return measured, q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw
 
     def _stage_state(self, state: RobotState):
         """Filtered state, Pinocchio (q, v), the MPC state x0 (13,) and the contact and swing-frame
@@ -549,11 +561,19 @@ class ClassicalController:
 
     def _stage_wbc(self, q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw):
         """The WBC reference from the MPC forces and the swing references, and the WBC's solution."""
+        ref = self._wbc_reference(cmd, v_cmd_world, contact, p_sw, v_sw, a_sw)
+        sol = self.wbc.solve(q, v, ref, state_ready=True)  # the state stage ran update_state(q, v)
+        self._wbc_record(sol)
+        return sol
+
+    def _wbc_reference(self, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw) -> WBCReference:
+        """The WBC's reference: the integrated base pose, the MPC forces on the stance points, the swing
+        references."""
         robot = self.robot
         stance_pts = contact[self._idx]
         f_ref = self._f_mpc * stance_pts[:, None]
         R_ref = pin.rpy.rpyToMatrix(0.0, 0.0, self._yaw_ref)
-        ref = WBCReference(
+        return WBCReference(
             stance=stance_pts,
             p_base_world=np.array([self._p_ref_xy[0], self._p_ref_xy[1], self.base_height]),
             v_base_world=v_cmd_world,
@@ -567,13 +587,14 @@ class ClassicalController:
             a_swing_world=a_sw,
             f_world=f_ref,
         )
-        sol = self.wbc.solve(q, v, ref, state_ready=True)  # the state stage ran update_state(q, v)
+
+    def _wbc_record(self, sol) -> None:
+        """Count the WBC's fallbacks; keep its accelerations for the velocity filters' prediction."""
         if sol.relaxed:
             self.wbc_relaxed += 1
         elif not sol.success:
             self.wbc_failures += 1
         self._a_wbc = sol.a
-        return sol
 
     def _stage_output(self, sol, contact: np.ndarray, measured: RobotState, t: float) -> JointCommand:
         """The joint command: the WBC's set-points and torques (plus the friction feed-forward: the given

@@ -596,6 +596,20 @@ class WholeBodyController:
         ``state_ready``: :meth:`update_state` was just called with these q and v (one Pinocchio pass per
         control step); the solution's ``problem`` arrays are overwritten by the next solve of its layout."""
         t0 = time.perf_counter()
+        prepared = self.prepare(q, v, reference, t0, state_ready=state_ready)
+        if isinstance(prepared, WBCSolution):
+            return prepared
+        problem, contacts = prepared
+        # ProxQP is told that the problem was checked (prepare did; the check is a noticeable part of a solve call).
+        solver = self.solver
+        result = solver.solve(problem, checked=True) if isinstance(solver, ProxQPSolver) else solver.solve(problem)
+        return self.finish(q, v, problem, contacts, result, t0)
+
+    def prepare(
+        self, q: np.ndarray, v: np.ndarray, reference: WBCReference, t0: float, *, state_ready: bool = False
+    ) -> tuple[QPProblem, ContactSet] | WBCSolution:
+        """The first half of :meth:`solve`: check the inputs and build the QP (checked finite), or the
+        fallback solution when either fails (``t0``: the solve's start, for ``solve_time``)."""
         bad = self._check_inputs(q, v, reference)
         if bad:
             return self._fallback(q, v, f"invalid input: {bad}", t0)
@@ -603,13 +617,23 @@ class WholeBodyController:
             problem, contacts = self.build(q, v, reference, state_ready=state_ready)
         except (ValueError, IndexError, TypeError, RuntimeError) as exc:
             return self._fallback(q, v, f"QP build failed: {exc}", t0)
-        # Every array is checked (the solvers check again): NaN/inf never reaches a backend.
+        return self.checked(q, v, problem, contacts, t0)
+
+    def checked(
+        self, q: np.ndarray, v: np.ndarray, problem: QPProblem, contacts: ContactSet, t0: float
+    ) -> tuple[QPProblem, ContactSet] | WBCSolution:
+        """(problem, contacts) when every QP array is finite, else the fallback: NaN/inf never reaches a
+        backend (the solvers check again)."""
         bad = problem.nonfinite()
         if bad:
             return self._fallback(q, v, f"QP build produced non-finite terms ({bad})", t0, problem)
-        # ProxQP is told that the problem was checked just above (the check is a noticeable part of a solve call).
-        solver = self.solver
-        result = solver.solve(problem, checked=True) if isinstance(solver, ProxQPSolver) else solver.solve(problem)
+        return problem, contacts
+
+    def finish(
+        self, q: np.ndarray, v: np.ndarray, problem: QPProblem, contacts: ContactSet, result: QPResult, t0: float
+    ) -> WBCSolution:
+        """The second half of :meth:`solve`: the solution from the primary QP's ``result`` (checked
+        against the hard constraints), or the relaxed QP's, or the fallback."""
         # Checked here, whatever the backend says: a solution that breaks the hard constraints is a failure.
         viol = problem.max_violation(result.x)
         if not result.success or viol > self.config.feasibility_tol:
