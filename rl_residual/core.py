@@ -16,7 +16,7 @@ from __future__ import annotations
 import re
 import time
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 
 import mujoco
@@ -433,6 +433,23 @@ class ResidualEnvCore:
         return add_observation_noise(state, self.params.perturbations.obs_noise, self.rng)
 
     def _classical_command(self) -> JointCommand:
+        """The classical command now, from this environment's own controller."""
+        return _drive(self._classical_command_iter(), self.compute_classical)
+
+    def compute_classical(self, state: RobotState) -> JointCommand | Exception:
+        """``controller.compute(state, state.t)``, or the exception it raised (timed as classical)."""
+        t0 = time.perf_counter()
+        try:
+            cmd = self.controller.compute(state, state.t)
+        except Exception as e:
+            cmd = e
+        self.timing["classical_s"] += time.perf_counter() - t0
+        return cmd
+
+    def _classical_command_iter(self) -> Generator[RobotState, JointCommand | Exception, JointCommand]:
+        """The classical command now: yields the state the controller must read and receives its command
+        (or the exception it raised): the caller may compute many environments' commands together
+        (:class:`wbc.batched.BatchedClassicalController` in :mod:`rl_residual.vec_env`)."""
         t0 = time.perf_counter()
         state = self._noisy(self.observe())
         if not state.is_finite():
@@ -444,8 +461,12 @@ class ResidualEnvCore:
             self._controller_failed = True
             self.timing["classical_s"] += time.perf_counter() - t0
             return fallback_command(self.robot)
+        self.timing["classical_s"] += time.perf_counter() - t0
+        cmd = yield state
+        t0 = time.perf_counter()
         try:
-            cmd = self.controller.compute(state, state.t)
+            if isinstance(cmd, Exception):
+                raise cmd
             cmd.validate(self.nj)
         except Exception as e:
             # A controller bug (an exception or a bad command) must neither reach the motors nor stop
@@ -477,6 +498,11 @@ class ResidualEnvCore:
 
     def step(self, action: np.ndarray) -> StepResult:
         """Advance one policy step (``decimation`` physics steps) with ``action`` (nj,)."""
+        return _drive(self.step_iter(action), self.compute_classical)
+
+    def step_iter(self, action: np.ndarray) -> Generator[RobotState, JointCommand | Exception, StepResult]:
+        """:meth:`step` as a generator: it yields each state whose classical command it needs and
+        receives the command (or the controller's exception); it returns the :class:`StepResult`."""
         action = np.asarray(action, dtype=float).reshape(self.nj)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"non-finite action {action}")
@@ -486,7 +512,6 @@ class ResidualEnvCore:
         torque_sq = 0.0
         diverged = False
         t_phys = t_ctrl = 0.0
-        classical_before = self.timing["classical_s"]
         applied_cmd = None
         clock = time.perf_counter
         actuate, integrate, diverged_now = plant.actuate, plant.integrate, plant.diverged
@@ -494,7 +519,9 @@ class ResidualEnvCore:
         for _ in range(self.decimation):
             t0 = clock()
             if classical_every and plant.steps % classical_every == 0 and self._classical_step != plant.steps:
-                self._classical = self._classical_command()
+                t_wait = clock()
+                self._classical = yield from self._classical_command_iter()
+                t0 += clock() - t_wait  # the classical time is counted by the command itself
                 self._classical_step = plant.steps
                 applied_cmd = None
             if applied_cmd is None:
@@ -511,7 +538,6 @@ class ResidualEnvCore:
             if diverged_now():
                 diverged = True
                 break
-        t_classical_loop = self.timing["classical_s"] - classical_before
         t0 = time.perf_counter()
         self.episode_step += 1
         info: dict = {}
@@ -525,7 +551,9 @@ class ResidualEnvCore:
             if self._classical_due():
                 # The classical command of this instant is computed now, before the observation, so
                 # the policy sees the q_des its residual will be added to (as ResidualPolicyController).
-                self._classical = self._classical_command()
+                t_wait = time.perf_counter()
+                self._classical = yield from self._classical_command_iter()
+                t0 += time.perf_counter() - t_wait
                 self._classical_step = plant.steps
             state = self.observe()
             terminated = plant.fallen()
@@ -561,9 +589,8 @@ class ResidualEnvCore:
                 "fell": float(terminated),
             }
         self.timing["physics_s"] += t_phys
-        self.timing["actuator_s"] += t_ctrl - t_classical_loop
-        t_classical_end = self.timing["classical_s"] - classical_before - t_classical_loop
-        self.timing["obs_reward_s"] += time.perf_counter() - t0 - t_classical_end
+        self.timing["actuator_s"] += t_ctrl
+        self.timing["obs_reward_s"] += time.perf_counter() - t0
         return StepResult(obs_p, obs_c, reward, terms, terminated, truncated, info)
 
     def _classical_due(self) -> bool:
@@ -598,6 +625,17 @@ class ResidualEnvCore:
             mujoco.mj_objectVelocity(m, d, site_type, site, v, 0)
             out[i] = v[3] ** 2 + v[4] ** 2
         return out
+
+
+def _drive(gen: Generator, compute: Callable[[RobotState], JointCommand | Exception]):
+    """Run a generator of :class:`ResidualEnvCore` to its return value, answering each state it yields
+    with ``compute(state)``."""
+    try:
+        request = next(gen)
+        while True:
+            request = gen.send(compute(request))
+    except StopIteration as stop:
+        return stop.value
 
 
 def _planar_velocity(state: RobotState) -> np.ndarray:

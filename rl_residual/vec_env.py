@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import ctypes
 import multiprocessing as mp
+import time
 import traceback
 from dataclasses import dataclass
 from functools import cached_property
@@ -60,6 +61,7 @@ class _BatchSpec:
     factory: ClassicalFactory | None
     seeds: tuple[np.random.SeedSequence, ...]
     rows: tuple[int, int]  # [start, stop) of this block in the shared arrays
+    batch_classical: bool = True
 
 
 class _SharedArrays:
@@ -116,6 +118,15 @@ class _EnvBatch:
         self.term_names = spec.cfg.rewards.names
         a, b = spec.rows
         self.io = {name: array[a:b] for name, array in shared.arrays().items()}
+        #: The block's classical controllers stepped together (when they are ClassicalControllers).
+        self.batched = None
+        controllers = [core.controller for core in self.cores]
+        if spec.batch_classical and len(controllers) > 1:
+            from wbc import ClassicalController
+            from wbc.batched import BatchedClassicalController
+
+            if all(type(c) is ClassicalController for c in controllers):
+                self.batched = BatchedClassicalController(robot, controllers=controllers)
 
     def reset(self) -> None:
         io = self.io
@@ -138,8 +149,12 @@ class _EnvBatch:
         names = self.term_names
         episodes: list[dict] = []
         controller_errors = qp_failures = 0
+        if self.batched is None:
+            results = [core.step(actions[i]) for i, core in enumerate(self.cores)]
+        else:
+            results = self._step_batched(actions)
         for i, core in enumerate(self.cores):
-            res = core.step(actions[i])
+            res = results[i]
             reward[i] = res.reward
             terminated[i] = res.terminated
             truncated[i] = res.truncated
@@ -156,6 +171,36 @@ class _EnvBatch:
             critic[i] = obs_c
             episode_step[i] = core.episode_step
         return {"controller_errors": controller_errors, "qp_failures": qp_failures, "episodes": episodes}
+
+    def _step_batched(self, actions: np.ndarray) -> list:
+        """Every environment's step, in lockstep: the classical commands they need at one instant are
+        computed in one :meth:`BatchedClassicalController.compute` call (each environment's results are
+        the same as from its own controller's)."""
+        n = len(self.cores)
+        gens = [core.step_iter(actions[i]) for i, core in enumerate(self.cores)]
+        results: list = [None] * n
+        requests: dict[int, object] = {}
+
+        def advance(i: int, answer: object) -> None:
+            try:
+                requests[i] = gens[i].send(answer)
+            except StopIteration as stop:
+                results[i] = stop.value
+
+        for i in range(n):
+            advance(i, None)
+        clock = time.perf_counter
+        while requests:
+            robots = list(requests)
+            states = [requests[i] for i in robots]
+            requests = {}
+            t0 = clock()
+            commands = self.batched.compute(states, [s.t for s in states], robots=robots)
+            share = (clock() - t0) / len(robots)
+            for i, cmd in zip(robots, commands, strict=True):
+                self.cores[i].timing["classical_s"] += share
+                advance(i, cmd)
+        return results
 
     def set_episode_steps(self, steps: np.ndarray) -> None:
         for core, s in zip(self.cores, steps):
@@ -225,6 +270,9 @@ class ResidualVecEnv(VecEnv):
         device: torch device of the returned tensors.
         start_method: multiprocessing start method (``fork`` is fast and needs nothing picklable).
         envs_per_worker: alternative to ``num_envs``: environments in each worker process.
+        batch_classical: a worker's environments step their ``ClassicalController`` bases together
+            (:class:`wbc.batched.BatchedClassicalController`: the same results, less time); False: one
+            after the other.
 
     Attributes:
         num_envs, num_actions, max_episode_length, episode_length_buf, device, cfg: the VecEnv contract.
@@ -244,6 +292,7 @@ class ResidualVecEnv(VecEnv):
         device: str | torch.device = "cpu",
         start_method: str = "fork",
         envs_per_worker: int | None = None,
+        batch_classical: bool = True,
     ) -> None:
         if envs_per_worker is not None:
             if envs_per_worker < 1:
@@ -281,6 +330,7 @@ class ResidualVecEnv(VecEnv):
                     classical_factory,
                     tuple(seeds[start : start + n]),
                     (start, start + n),
+                    batch_classical,
                 )
             )
             start += n
