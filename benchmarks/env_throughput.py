@@ -10,6 +10,9 @@ Modes, each with 1 and 2 worker processes (``--workers``):
   from an rsl_rl-sized actor MLP (512, 256, 128) in the main process.
 * ``hybrid_full_rate``: the same on the full-rate ``classical`` base (``full_rate_classical_factory``:
   Go2 WBC 250 Hz, MPC 42 Hz), the one the shipped policies use.
+* ``hybrid_full_rate_unbatched``: the same with each env's classical controller called on its own
+  (``batch_classical=False``); ``hybrid*`` modes otherwise step a worker's controllers together
+  (:class:`wbc.batched.BatchedClassicalController`, the same results). Not in the default modes.
 * ``hybrid_stand``: hybrid on ``wbc.StandController`` (50 Hz): the environment's own cost without MPC/QP.
 * ``pure_rl``: PD to nominal + action, no classical controller.
 * ``physics_only``: the same substeps of ``mj_step`` with the actuator law on a fixed PD command:
@@ -64,9 +67,13 @@ def bench_env(
     max_seconds: float,
     factory: ClassicalFactory | None = None,
     label: str | None = None,
+    batch_classical: bool = True,
 ) -> dict:
     """Env steps/s of one mode and worker count (``steps`` steps or ``max_seconds``), with the per-part split."""
-    env = ResidualVecEnv(robot_name, num_envs, mode, num_workers=num_workers, classical_factory=factory, seed=0)
+    env = ResidualVecEnv(
+        robot_name, num_envs, mode, num_workers=num_workers, classical_factory=factory, seed=0,
+        batch_classical=batch_classical,
+    )  # fmt: skip
     obs_dim = env.obs_dims["policy"]
     actor = torch.nn.Sequential(
         torch.nn.Linear(obs_dim, 512),
@@ -178,6 +185,8 @@ def bench_physics(robot_name: str, num_envs: int, num_workers: int, steps: int, 
 
 #: The benchmark modes (see the module docstring).
 MODES = ("hybrid", "hybrid_full_rate", "hybrid_stand", "pure_rl", "physics_only")
+#: Modes run only when named (``--modes`` / ``--other-modes``).
+EXTRA_MODES = ("hybrid_full_rate_unbatched",)
 
 
 def mode_factory(label: str) -> ClassicalFactory | None:
@@ -185,6 +194,7 @@ def mode_factory(label: str) -> ClassicalFactory | None:
     return {
         "hybrid": default_classical_factory(),
         "hybrid_full_rate": full_rate_classical_factory,
+        "hybrid_full_rate_unbatched": full_rate_classical_factory,
         "hybrid_stand": stand_factory,
     }.get(label)
 
@@ -195,7 +205,10 @@ def run_mode(robot: str, label: str, args: argparse.Namespace, workers: int) -> 
         decimation = int(round(0.02 / load_robot(robot).dt))
         return bench_physics(robot, args.num_envs, workers, args.steps, decimation)
     mode = "hybrid" if label.startswith("hybrid") else label
-    return bench_env(robot, mode, args.num_envs, workers, args.steps, args.max_seconds, mode_factory(label), label)
+    return bench_env(
+        robot, mode, args.num_envs, workers, args.steps, args.max_seconds, mode_factory(label), label,
+        batch_classical=not label.endswith("_unbatched"),
+    )  # fmt: skip
 
 
 def main() -> None:
@@ -204,8 +217,10 @@ def main() -> None:
         "--robots", nargs="+", default=["go2", "g1"], help="the first gets --modes, the others --other-modes"
     )
     parser.add_argument("--robot", default=None, help="shorthand for --robots ROBOT (one robot, all --modes)")
-    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
-    parser.add_argument("--other-modes", nargs="+", default=["hybrid_full_rate", "physics_only"], choices=MODES)
+    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES + EXTRA_MODES)
+    parser.add_argument(
+        "--other-modes", nargs="+", default=["hybrid_full_rate", "physics_only"], choices=MODES + EXTRA_MODES
+    )
     parser.add_argument("--num-envs", type=int, default=16)
     parser.add_argument("--steps", type=int, default=150, help="timed env steps per run (at most)")
     parser.add_argument("--max-seconds", type=float, default=5.0, help="time box of one run [s]")

@@ -1,7 +1,12 @@
 """rsl_rl ``VecEnv`` (rsl-rl-lib 6.1, tested): N residual-RL environments stepped in worker processes.
 
 Each worker owns a contiguous block of environments (:class:`rl_residual.core.ResidualEnvCore`,
-each with its own MjModel copy and classical controller) and steps them sequentially. The actions
+each with its own MjModel copy and classical controller) and steps them in lockstep: each
+environment's step is a generator (:meth:`ResidualEnvCore.step_iter`) that yields the states whose
+classical command it needs, and the block's ``ClassicalController`` bases compute the commands of one
+instant together (:class:`wbc.batched.BatchedClassicalController`: the same commands as each
+environment's own controller, ``tests/test_batched_controller.py``; ``batch_classical=False``: one
+environment after the other). The actions
 and the per-environment results (observations, rewards, terms, ends, episode steps) live in
 shared-memory arrays of all ``num_envs`` rows (:class:`_SharedArrays`), each worker reading and
 writing its own rows; a step is one short message to every worker and one back (the episodes that

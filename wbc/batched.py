@@ -56,9 +56,10 @@ class BatchedClassicalController:
 
     Attributes:
         controllers: the per-robot controllers (``reset``, ``info``, ``gait_features`` are theirs).
-        timing: seconds spent, summed over calls: ``"robots"`` (the per-robot stages before and after the
-            WBC), ``"wbc_assembly"`` (targets, frame-term copies, grouped assembly, checks), ``"wbc_solve"``
-            (QP solves and the solution's unpacking, fallbacks included).
+        timing: seconds spent, summed over calls: ``"robots"`` (the per-robot stages before the WBC),
+            ``"wbc_assembly"`` (targets, frame-term copies, grouped assembly, checks), ``"wbc_solve"``
+            (QP solves, the solutions' unpacking with any fallbacks, the output stage).
+        clock: the clock of ``timing`` (``time.perf_counter``; ``time.thread_time`` for CPU time).
     """
 
     name = "classical_batched"
@@ -107,6 +108,7 @@ class BatchedClassicalController:
         self._dims = (w0.nq, w0.nv, len(w0._slot_frame_ids), 1 + len(w0._swing_slots), w0.nj, w0.nc)
         self._groups: dict[tuple[bytes, int], _Group] = {}
         self.timing = {"robots": 0.0, "wbc_assembly": 0.0, "wbc_solve": 0.0}
+        self.clock = time.perf_counter
 
     def reset(self, i: int, state: RobotState) -> None:
         """Start robot ``i``'s episode at ``state`` (:meth:`ClassicalController.reset`)."""
@@ -139,7 +141,7 @@ class BatchedClassicalController:
         if len(states) != len(idx):
             raise ValueError(f"expected {len(idx)} states, got {len(states)}")
         ts = np.broadcast_to(np.asarray(t, dtype=float), (len(idx),))
-        clock = time.perf_counter
+        clock = self.clock
         t_start = clock()
         out: list[JointCommand | Exception | None] = [None] * len(idx)
         # (slot in out, controller, t, begun, reference, contacts, t0) of the robots that reach the WBC.
