@@ -175,14 +175,20 @@ class BatchedClassicalController:
         for key, members in groups.items():
             g = self._group(key, len(members), pending[members[0]][5])
             L, terms, targets = g.layout, g.terms, g.targets
-            for b, j in enumerate(members):
-                _, c, _, begun, ref, contacts, _ = pending[j]
-                w = c.wbc
-                w.write_targets(ref, contacts, targets, b)
-                own = w.terms
-                terms.M[b], terms.h[b], terms.q[b], terms.v[b] = own.M[0], own.h[0], own.q[0], own.v[0]
-                gather_frame_terms(w.robot.model, w.state.data, w._slot_frame_ids, w._com_slot, L, terms, b)
-            assemble(L, terms, targets, as_single=True)
+            try:
+                for b, j in enumerate(members):
+                    _, c, _, begun, ref, contacts, _ = pending[j]
+                    w = c.wbc
+                    w.write_targets(ref, contacts, targets, b)
+                    own = w.terms
+                    terms.M[b], terms.h[b], terms.q[b], terms.v[b] = own.M[0], own.h[0], own.q[0], own.v[0]
+                    gather_frame_terms(w.robot.model, w.state.data, w._slot_frame_ids, w._com_slot, L, terms, b)
+                assemble(L, terms, targets, as_single=True)
+            except (ValueError, IndexError, TypeError, RuntimeError) as exc:  # as WholeBodyController.prepare
+                for j in members:
+                    _, c, _, begun, _, _, t0 = pending[j]
+                    problems[j] = c.wbc._fallback(begun[1], begun[2], f"QP build failed: {exc}", t0)
+                continue
             for b, j in enumerate(members):
                 _, c, _, begun, _, contacts, t0 = pending[j]
                 contacts.Jc = L.Jc[b]
