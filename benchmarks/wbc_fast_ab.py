@@ -35,12 +35,11 @@ import pinocchio as pin
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from mpc import SwingTrajectory, srb_state
+from mpc import SwingTrajectory, srb_state, srb_state_from_com
 from robots import load_robot
 from robots.io import atomic_write_json
 from robots.sim import Simulator, constant_command
 from wbc import ClassicalController
-from wbc.classical import _srb_state_from_data
 
 DEFAULT_VX = {"go2": 0.5, "g1": 0.3}
 
@@ -94,7 +93,7 @@ def main() -> None:
     def kin_b(q, v, ref):
         wbc.update_state(q, v)
         d = wbc.state.data
-        _srb_state_from_data(q, v, d)
+        srb_state_from_com(q, v, d)
         np.array([d.oMf[f].translation for f in frames])
 
     fast_build = wbc.build

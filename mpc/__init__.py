@@ -37,6 +37,7 @@ from mpc.convex_mpc import (
     discretize,
     reference_trajectory,
     srb_state,
+    srb_state_from_com,
 )
 from mpc.footstep import (
     FootstepConfig,
@@ -83,4 +84,5 @@ __all__ = [
     "raibert_footholds",
     "reference_trajectory",
     "srb_state",
+    "srb_state_from_com",
 ]

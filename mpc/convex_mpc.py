@@ -308,6 +308,13 @@ def srb_state(model: pin.Model, data: pin.Data, q: np.ndarray, v: np.ndarray, gr
     CoM position and velocity from ``pin.centerOfMass`` (world frame). Uses ``data`` as scratch.
     """
     pin.centerOfMass(model, data, q, v)
+    return srb_state_from_com(q, v, data, gravity)
+
+
+def srb_state_from_com(q: np.ndarray, v: np.ndarray, data: pin.Data, gravity: float = 9.81) -> np.ndarray:
+    """(13,) MPC state as :func:`srb_state`, from the world-frame CoM position and velocity that a
+    Pinocchio pass at (q, v) already left in ``data.com[0]``, ``data.vcom[0]`` (``centerOfMass`` or
+    ``computeAllTerms``: the two agree to 1e-15 m, ``tests/test_wbc_assembly.py``)."""
     R = R_world_base_of(q)
     x = np.empty(STATE_DIM)
     x[StateIndex.RPY] = pin.rpy.matrixToRpy(R)

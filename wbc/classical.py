@@ -14,13 +14,11 @@ import numpy as np
 import pinocchio as pin
 
 from mpc import (
-    STATE_DIM,
     ConvexMPC,
     FootstepConfig,
     GaitScheduler,
     MPCConfig,
     SRBModel,
-    StateIndex,
     SwingConfig,
     SwingTrajectory,
     contact_offsets_foot,
@@ -32,12 +30,13 @@ from mpc import (
     lever_arm_positions,
     raibert_footholds,
     reference_trajectory,
+    srb_state_from_com,
 )
 from robots import JointCommand, Robot
 from robots.dataclass_io import from_dict, to_dict
 from robots.plant import joint_table
 from robots.profiles import get_profile
-from robots.rotations import R_world_base_of, rot_z
+from robots.rotations import rot_z
 from robots.sim import RobotState
 from wbc.friction import FrictionObserverConfig, JointFrictionObserver
 from wbc.stand import gravity_compensation
@@ -446,7 +445,7 @@ class ClassicalController:
         q, v = state.q_pin(), state.v_pin()
         self.wbc.update_state(q, v)
         data = self.wbc.state.data
-        x0 = _srb_state_from_data(q, v, data)
+        x0 = srb_state_from_com(q, v, data)
         oMf = data.oMf
         p_frames = np.array([oMf[f].translation for f in self._state_frame_ids])
         return state, q, v, x0, p_frames[self._contact_rows], p_frames[self._swing_rows]
@@ -777,20 +776,6 @@ def _check_state(state: RobotState, t: float) -> str:
     if "quat_base_wxyz" not in bad and abs(float(np.linalg.norm(state.quat_base_wxyz)) - 1.0) > 0.1:
         bad.append("quat_base_wxyz (not a unit quaternion)")
     return ", ".join(bad)
-
-
-def _srb_state_from_data(q: np.ndarray, v: np.ndarray, data: pin.Data, gravity: float = 9.81) -> np.ndarray:
-    """(13,) MPC state as :func:`mpc.srb_state`, from the CoM position and velocity that
-    ``computeAllTerms`` left in ``data`` at (q, v) (``srb_state`` runs its own ``centerOfMass`` pass;
-    the two CoMs agree to 1e-15 m, ``tests/test_wbc_assembly.py``)."""
-    R = R_world_base_of(q)
-    x = np.empty(STATE_DIM)
-    x[StateIndex.RPY] = pin.rpy.matrixToRpy(R)
-    x[StateIndex.POS] = data.com[0]
-    x[StateIndex.ANG_VEL] = R @ v[3:6]
-    x[StateIndex.LIN_VEL] = data.vcom[0]
-    x[StateIndex.GRAVITY] = gravity
-    return x
 
 
 def _joints_supporting(robot: Robot, link: str) -> list[int]:
