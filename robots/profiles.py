@@ -22,7 +22,8 @@ in a profile fails with the valid keys listed:
 Values that depend on the model are written in a small vocabulary that the reading layer resolves
 (``classical``): ``base_height_offset_m`` (commanded base height = nominal + offset [m]),
 ``mpc.f_max_per_weight`` (MPC ``f_max`` = this times ``m g``), ``wbc.posture_joint_weights`` as a
-``((joint regex, weight), ...)`` table (first match wins, like the PD gain tables); the other ``mpc``
+``((joint regex, weight), ...)`` table (first match wins, like the PD gain tables), ``contact_mu`` (the
+friction coefficient of both the MPC's and the WBC's pyramids, one place for both); the other ``mpc``
 keys are ``MPCConfig`` fields over ``MPCConfig.for_robot(robot, foot_load_ratio)``.
 
 A profile may inherit: ``RobotProfile("go2_heavy", based_on="go2", robot_overrides={...})`` takes the
@@ -165,7 +166,9 @@ GO2_PROFILE = RobotProfile(
     robot=GO2,
     classical={
         "gait": "trot",
-        "mpc": {"horizon": 10, "dt": 0.025, "mu": 0.4},
+        # The friction coefficient the MPC's and the WBC's friction pyramids assume (one value for both).
+        "contact_mu": 0.4,
+        "mpc": {"horizon": 10, "dt": 0.025},
         "swing": {"lift_height": 0.08},
     },
     # WBC 100 Hz, MPC 33 Hz (``classical_100hz``): the 250 Hz WBC costs ~10x the physics in the training
@@ -216,8 +219,8 @@ G1_PROFILE = RobotProfile(
         # can carry a single support with the CoP at the sole's edge (1.5 m g / 4 cannot). Weights:
         # upright body (roll/pitch 50), weak lateral position/velocity (the CoM must sway over the stance
         # foot; the capture-point footholds regulate it), forward velocity tracked.
+        "contact_mu": 0.4,
         "mpc": {
-            "mu": 0.4,
             "f_max_per_weight": 1.0,
             # 20 outer ProxQP iterations: a successful G1 MPC solve needs at most 9, and one outer
             # iteration on its 240-variable QP costs ~2.5 ms, so a failing solve stops at ~50 ms, not ~250.

@@ -305,8 +305,9 @@ def test_friction_feedforward_adds_exactly_the_model_and_nothing_by_default(go2)
 
 
 def test_friction_compensation_keeps_the_damped_trot_up(go2):
-    # Joint damping 2 N m s/rad and friction loss 0.3 N m topple the classical trot at ~3 s (vx 0.5); with
-    # the friction model as feed-forward it walks on.
+    # Joint damping 2 N m s/rad and friction loss 0.3 N m topple the classical trot at ~4 s (vx 0.5; 4.0 s
+    # since both friction pyramids assume mu 0.4, ~3 s with the WBC's at 0.5); with the friction model as
+    # feed-forward it walks on.
     from robots.sim import Simulator, constant_command
     from wbc import ClassicalController, default_classical_config
     from wbc.classical import JointFrictionModel
@@ -316,10 +317,10 @@ def test_friction_compensation_keeps_the_damped_trot_up(go2):
     runs = {}
     for name, ctrl in (("plain", ClassicalController(go2)), ("compensated", ClassicalController(go2, config=config))):
         sim = Simulator(go2, ctrl, pert, constant_command(0.5), seed=0)
-        log = sim.run(3.5)
+        log = sim.run(4.5)
         runs[name] = (sim.fell, log.p_base_world[-1, 0])
     assert runs["plain"][0] and not runs["compensated"][0]
-    assert runs["compensated"][1] > 1.0  # it walked (0.5 m/s for 3.5 s)
+    assert runs["compensated"][1] > 1.0  # it walked (0.5 m/s for 4.5 s)
 
 
 def test_identify_recovers_known_joint_friction_and_armature(tmp_path, capsys):

@@ -42,6 +42,9 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
     max_iter = 20 if name == "g1" else 100
     for key in ("classical", "rl_base"):
         ref = {**ref, key: {**ref[key], "mpc": {**ref[key]["mpc"], "max_iter": max_iter}}}
+        # Changed on purpose (issue 21): the WBC's friction pyramid assumes the MPC's mu (the profile's
+        # contact_mu, 0.4), not WBCConfig's default 0.5.
+        ref[key] = {**ref[key], "wbc": {**ref[key]["wbc"], "mu": ref[key]["mpc"]["mu"]}}
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
     assert rl_classical_factory(robot).config == from_dict(ClassicalConfig, ref["rl_base"], where=where)

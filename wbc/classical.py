@@ -186,8 +186,9 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     values that depend on the model: ``base_height_offset_m`` (base height = nominal + offset [m]),
     ``mpc.f_max_per_weight`` (``f_max`` = this times ``m g``), ``mpc.foot_load_ratio`` (of
     :meth:`mpc.MPCConfig.for_robot`, the base the other ``mpc`` fields override),
-    ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins). The WBC
-    runs at ``control_dt``.
+    ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins),
+    ``contact_mu`` (the friction coefficient both the MPC's and the WBC's pyramids assume, unless
+    ``mpc.mu`` / ``wbc.mu`` set one of them apart). The WBC runs at ``control_dt``.
 
     Raises:
         ValueError: a profile key or value that does not fit (the message names the key).
@@ -199,11 +200,17 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     if height_offset is not None:
         data["base_height"] = float(robot.q_nominal[2]) + float(height_offset)
     mpc = dict(data.pop("mpc", {}))
+    wbc = dict(data.pop("wbc", {}))
+    # One friction coefficient for both friction pyramids (MPC and WBC): a WBC cone wider than the MPC's
+    # would ask the feet for forces the MPC's plan never assumed the ground can give.
+    contact_mu = data.pop("contact_mu", None)
+    if contact_mu is not None:
+        mpc.setdefault("mu", float(contact_mu))
+        wbc.setdefault("mu", float(contact_mu))
     if "f_max_per_weight" in mpc:
         mpc["f_max"] = float(mpc.pop("f_max_per_weight")) * robot.mass * 9.81
     mpc_base = MPCConfig.for_robot(robot, foot_load_ratio=mpc.pop("foot_load_ratio", None))
     data["mpc"] = from_dict(MPCConfig, mpc, where=f"{where}.mpc", base=mpc_base)
-    wbc = dict(data.pop("wbc", {}))
     if "posture_joint_weights" in wbc:
         table = from_dict(_JointTable, {"table": wbc["posture_joint_weights"]}, where=f"{where}.wbc").table
         wbc["posture_joint_weights"] = tuple(robot.config.gain_for(table, j) for j in robot.joint_names)
