@@ -648,6 +648,36 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from hwbc.tune import tune
+
+    if args.controller != "classical":
+        raise ValueError(f"hwbc tune searches the classical controller only; got --controller {args.controller!r}")
+    doc = tune(
+        args.robot,
+        args.scenario_file,
+        trials=args.trials,
+        seeds=args.seeds,
+        out_dir=args.out,
+        workers=args.workers,
+        resume=args.resume,
+        overwrite=args.overwrite,
+        progress=not args.no_progress,
+        duration_s=args.duration,
+        sampler_seed=args.sampler_seed,
+    )
+    score, study = doc["score"], doc["study"]
+    print(
+        f"best trial {study['best_trial']} of {study['complete']}: score {score['value']:.3f} (untuned 0), wins "
+        f"{score['wins']}, survival losses {score['losses']}, survival {score['survived']:g} vs "
+        f"{score['reference_survived']:g}, tracking sum {score['tracking_sum']:.4f} vs "
+        f"{score['reference_tracking_sum']:.4f}, nominal ratio {score['nominal_ratio']:.3f}"
+    )
+    for f in ("best_config.json", "history.png", "study.db"):
+        print(f"wrote {Path(args.out) / f}")
+    return 0
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
     from hwbc.identify import ChirpCfg, identify_joint_friction
     from robots.io import atomic_write_json, check_output_file
@@ -909,6 +939,38 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_backend_options(p, "episodes (on Ray: --workers = CPUs started here, or episodes in flight on a cluster)")
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser(
+        "tune",
+        help="search the classical controller's config on held-out scenarios (Optuna TPE, SQLite storage in "
+        "--out: rerunning the same command continues the study)",
+        formatter_class=_HelpFormatter,
+    )
+    p.add_argument("robot", help="robot name ({robots})")
+    p.add_argument("--controller", default="classical", help="the controller to tune (classical)")
+    p.add_argument(
+        "--scenario-file", type=Path, required=True, metavar="YAML", help="scenarios to tune on (held out)"
+    )
+    p.add_argument(
+        "--trials",
+        type=_number(1, 100_000, integer=True),
+        default=60,
+        help="complete trials the study holds at the end (the untuned trial 0 included)",
+    )
+    p.add_argument("--seeds", type=_number(1, 1000, integer=True), default=1, help="seeds per scenario (0 .. n-1)")
+    p.add_argument("--out", type=Path, default=Path("out/tune"), help="study folder (study.db, best_config.json)")
+    p.add_argument("--resume", action="store_true", help="continue the study in --out (refuse to start a new one)")
+    p.add_argument("--overwrite", action="store_true", help="replace a --out that holds a different study")
+    p.add_argument("--duration", type=_DURATION, default=None, metavar="S", help="override every scenario's duration")
+    p.add_argument(
+        "--workers",
+        type=_number(1, 1024, integer=True),
+        default=None,
+        help="episode worker processes, >= 1 (1: in-process; default: one per core)",
+    )
+    p.add_argument("--sampler-seed", type=_number(0, MAX_SEED, integer=True), default=0, help="TPE seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_tune)
 
     p = sub.add_parser(
         "identify",

@@ -42,21 +42,31 @@ def _classical(
     gait: str | None = None,
     friction_model: object | None = None,
     friction_observer: bool = False,
+    variant: str = "default",
+    params: dict | None = None,
     **_: object,
 ):
     """``friction_model``: a ``wbc.classical.JointFrictionModel`` the controller compensates (feed-forward);
-    ``friction_observer``: it estimates the joint friction online (``wbc.friction``)."""
-    from wbc import ClassicalController, default_classical_config
+    ``friction_observer``: it estimates the joint friction online (``wbc.friction``); ``variant``:
+    ``wbc.search_space.classical_config``'s (the shipped tuned parameters or not); ``params``: a sample of
+    ``wbc.search_space.SEARCH_SPACE`` over the untuned config (``hwbc tune``'s trials)."""
+    from wbc import ClassicalController
     from wbc.friction import FrictionObserverConfig
+    from wbc.search_space import classical_config
 
-    if friction_model is None and not friction_observer:
-        return ClassicalController(robot, gait=gait)
-    config = default_classical_config(robot, gait)
+    config = classical_config(robot, variant, gait=gait, params=params)
     if friction_model is not None:
         config = replace(config, friction_compensation=friction_model)
     if friction_observer:
         config = replace(config, friction_observer=FrictionObserverConfig(enabled=True))
     return ClassicalController(robot, config=config)
+
+
+def _classical_untuned(robot: Robot, **options: object):
+    """The classical controller on its profile's config, without any shipped tuned parameters."""
+    controller = _classical(robot, **{**options, "variant": "untuned"})
+    controller.name = "classical_untuned"
+    return controller
 
 
 def _classical_rl_rate(robot: Robot, **_: object):
@@ -103,6 +113,8 @@ def _external(robot: Robot, **options: object):
 CONTROLLERS: dict[str, Callable] = {
     "stand": _stand,
     "classical": _classical,
+    # The profile's config without the shipped tuned parameters (wbc/tuned/<robot>.json, issue 21).
+    "classical_untuned": _classical_untuned,
     # A faster base for training residuals: the classical controller at WBC 100 Hz, MPC 33 Hz.
     "classical_100hz": _classical_rl_rate,
     "hybrid": _policy_controller("hybrid"),

@@ -97,7 +97,7 @@ class ClassicalConfig:
     """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
 
     Attributes:
-        gait: gait name (see ``mpc.GAITS``).
+        gait: gait name (see ``mpc.GAITS``). gait_period_s: the gait's period [s] (None: the gait's own).
         control_dt: WBC period [s]. mpc_every: WBC periods between MPC solves.
         base_height: commanded base height [m] (None: nominal).
         kp_stance, kd_stance / kp_swing, kd_swing: joint PD gains of legs in stance / in swing
@@ -137,6 +137,7 @@ class ClassicalConfig:
     """
 
     gait: str = "trot"
+    gait_period_s: float | None = None
     control_dt: float = 0.004
     mpc_every: int = 6
     base_height: float | None = None
@@ -172,6 +173,8 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
+        if self.gait_period_s is not None and not self.gait_period_s > 0.0:
+            raise ValueError(f"gait_period_s must be positive (or None), got {self.gait_period_s}")
         for name in ("velocity_filter_hz", "base_velocity_filter_hz"):
             hz = getattr(self, name)
             if hz is not None and not hz > 0.0:
@@ -248,6 +251,8 @@ class ClassicalController:
         self.control_dt = cfg.control_dt
         n_feet = len(robot.config.feet)
         self.gait = get_gait(cfg.gait, n_feet)
+        if cfg.gait_period_s is not None:
+            self.gait = replace(self.gait, period_s=float(cfg.gait_period_s))
         self.scheduler = GaitScheduler(self.gait)
         self.srb = SRBModel.from_robot(robot)
         self.mpc = ConvexMPC(self.srb, cfg.mpc, len(robot.contact_names))

@@ -1,0 +1,375 @@
+"""``hwbc tune``: search the classical controller's config on held-out scenarios (Optuna, TPE, SQLite).
+
+What is searched is :data:`wbc.search_space.SEARCH_SPACE` (declared next to the configs). A trial = one
+sample -> a :class:`~wbc.classical.ClassicalConfig` over the robot's untuned one -> every scenario of the
+scenario file x every seed, run through :func:`hwbc.compare.run_job` (the comparison's episode runner,
+its worker pool) -> one score.
+
+The score is the rule the residual's checkpoint was chosen by (``hwbc/policies/go2_hybrid/SUMMARY.md``),
+against the *untuned* config on the same episodes (the reference, run once per study):
+
+1. nominal within a bound: on every perturbation-free scenario both the linear and the yaw-rate RMSE
+   within ``nominal_bound`` (10 %) of the reference's; a sample outside it scores below every sample
+   inside (by how far outside);
+2. survival first, then tracking: +1 per *win* (more seeds survived, or the same survival with both RMSEs
+   lower), and, so that a tuned baseline cannot trade one scenario's survival for another's, -1 per
+   *survival loss* (fewer seeds survived; the checkpoint rule did not need it: the residual never lost one);
+3. tie-break: the mean log ratio candidate / reference of both RMSEs over the perturbation scenarios,
+   through ``0.5 tanh`` so that it orders samples with equal wins but never outweighs a win.
+
+The untuned config scores 0 by construction (it is added to the study as trial 0 without being run again).
+
+Output folder: ``study.db`` (Optuna SQLite storage: rerunning the same command continues the study,
+several processes may share it), ``study.json`` (what the study is: robot, scenarios, seeds, space),
+``reference.json`` (the untuned episodes' aggregates), ``best_config.json`` (best parameters, its score,
+the study's summary; the form of ``wbc/tuned/<robot>.json``) and ``history.png`` (score per trial).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import numpy as np
+
+from hwbc.compare import EpisodeJob, _run_all, aggregate
+from hwbc.scenarios import Scenario, load_scenarios
+from robots import load_robot
+from robots.io import OutputError, atomic_write_json, check_output_dir
+from wbc.search_space import SEARCH_SPACE, Param, untuned_values
+
+__all__ = ["NOMINAL_BOUND", "TUNE_MARKERS", "is_nominal", "score_against_reference", "tune"]
+
+#: Nominal tracking may be at most this much (relative) worse than the untuned config's.
+NOMINAL_BOUND = 0.10
+#: What a tuning folder holds: a folder with one of these is a study (``overwrite`` may replace it).
+TUNE_MARKERS = ("study.json", "study.db")
+_TRACKING = ("lin_vel_rmse", "yaw_rate_rmse")
+_RMSE_FLOOR = 1e-4  # [m/s, rad/s] below this an RMSE is a standing robot's: ratios of two such are noise
+
+
+def is_nominal(sc: Scenario) -> bool:
+    """True when the scenario perturbs nothing (only commands): its tracking is held within the bound."""
+    plain = Scenario(sc.name, sc.duration_s, sc.schedule, description=sc.description, scaled_for=sc.scaled_for)
+    return replace(sc, push_time_jitter_s=0.0, push_direction_jitter_deg=0.0) == plain
+
+
+def _mean(agg: dict, metric: str) -> float | None:
+    entry = agg.get(metric)
+    return None if not isinstance(entry, dict) else entry.get("mean")
+
+
+def score_against_reference(
+    candidate: dict, reference: dict, nominal: Sequence[str], nominal_bound: float = NOMINAL_BOUND
+) -> dict:
+    """Score of ``candidate`` against ``reference``, both ``{scenario: metrics}`` aggregates of one
+    controller (:func:`hwbc.compare.aggregate`'s inner level); ``nominal``: the perturbation-free scenarios.
+
+    Returns a dict: ``value`` (higher is better; see the module docstring), ``wins``, ``losses``
+    (scenario lists), ``mean_log_ratio``, ``nominal_ratio`` (largest RMSE ratio on a nominal scenario),
+    ``nominal_ok``, ``survived`` / ``reference_survived`` (survival rates summed over scenarios) and
+    ``tracking_sum`` / ``reference_tracking_sum`` (sum of both RMSEs over all scenarios).
+    """
+    wins: list[str] = []
+    losses: list[str] = []
+    log_ratios: list[float] = []
+    nominal_ratio = 0.0
+    for sc, ref in reference.items():
+        cand = candidate[sc]
+        ratios = []
+        for m in _TRACKING:
+            c, r = _mean(cand, m), _mean(ref, m)
+            if c is None or r is None:
+                continue
+            ratios.append(max(c, _RMSE_FLOOR) / max(r, _RMSE_FLOOR))
+        if sc in nominal:
+            nominal_ratio = max([nominal_ratio, *ratios])
+            continue
+        s_c, s_r = cand["survival_rate"], ref["survival_rate"]
+        if s_c > s_r + 1e-9 or (abs(s_c - s_r) <= 1e-9 and ratios and all(x < 1.0 for x in ratios)):
+            wins.append(sc)
+        elif s_c < s_r - 1e-9:
+            losses.append(sc)
+        log_ratios += [math.log(x) for x in ratios]
+    mean_log_ratio = float(np.mean(log_ratios)) if log_ratios else 0.0
+    nominal_ok = nominal_ratio <= 1.0 + nominal_bound + 1e-12
+    value = len(wins) - len(losses) - 0.5 * math.tanh(mean_log_ratio)
+    if not nominal_ok:
+        # Below every sample within the bound (those score > -n_scenarios - 0.5), ordered by the excess.
+        value = -len(reference) - 1.0 - (nominal_ratio - 1.0 - nominal_bound)
+
+    def tracking_sum(aggs: dict) -> float:
+        return float(sum(_mean(a, m) or 0.0 for a in aggs.values() for m in _TRACKING))
+
+    return {
+        "value": float(value),
+        "wins": wins,
+        "losses": losses,
+        "mean_log_ratio": mean_log_ratio,
+        "nominal_ratio": float(nominal_ratio),
+        "nominal_ok": bool(nominal_ok),
+        "survived": float(sum(candidate[s]["survival_rate"] for s in reference)),
+        "reference_survived": float(sum(a["survival_rate"] for a in reference.values())),
+        "tracking_sum": tracking_sum({s: candidate[s] for s in reference}),
+        "reference_tracking_sum": tracking_sum(reference),
+    }
+
+
+def _distributions() -> dict:
+    import optuna
+
+    return {p.name: optuna.distributions.FloatDistribution(p.low, p.high, log=p.log) for p in SEARCH_SPACE}
+
+
+def _suggest(trial, p: Param) -> float:
+    return float(trial.suggest_float(p.name, p.low, p.high, log=p.log))
+
+
+def _episodes(
+    robot: str, scs: dict[str, Scenario], seeds: list[int], params: dict | None, dt: float, workers: int
+) -> dict:
+    """Aggregates ``{scenario: metrics}`` of the classical controller with ``params`` (None: untuned)."""
+    opts = {"variant": "untuned"} if params is None else {"params": dict(params)}
+    jobs = [
+        EpisodeJob(i, robot, "classical", sc, seed, opts, dt)
+        for i, (sc, seed) in enumerate((sc, seed) for sc in scs.values() for seed in seeds)
+    ]
+    episodes = _run_all(jobs, max(1, min(workers, len(jobs))), progress=False)
+    return {sc: by_ctrl["classical"] for sc, by_ctrl in aggregate(episodes).items()}
+
+
+def _study_description(robot: str, scenario_file: Path, scs: dict[str, Scenario], seeds: list[int], dt: float) -> dict:
+    return {
+        "robot": robot,
+        "controller": "classical",
+        "scenario_file": str(scenario_file),
+        "scenarios": {k: s.to_dict() for k, s in scs.items()},
+        "seeds": seeds,
+        "dt": dt,
+        "search_space": [asdict(p) for p in SEARCH_SPACE],
+        "nominal_bound": NOMINAL_BOUND,
+    }
+
+
+def _fingerprint(desc: dict) -> str:
+    # The scenario file's path is not part of what the study is: a copied file is the same study.
+    key = {k: v for k, v in desc.items() if k != "scenario_file"}
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
+
+
+def _prepare_dir(out: Path, fingerprint: str, resume: bool, overwrite: bool) -> bool:
+    """Check ``out`` for this study; returns True when it already holds it (the run continues it).
+
+    Raises:
+        OutputError: ``out`` holds another study (without ``overwrite``) or other files, or ``resume`` and
+            no study is there.
+    """
+    existing = out / "study.json"
+    if existing.is_file():
+        try:
+            same = json.loads(existing.read_text()).get("fingerprint") == fingerprint
+        except (json.JSONDecodeError, AttributeError):
+            same = False
+        if same and not overwrite:
+            return True
+        if not overwrite:
+            raise OutputError(
+                f"--out folder {out} holds a different study (other robot, scenarios, seeds or search space); "
+                "pass --overwrite to replace it or choose another folder"
+            )
+    elif resume:
+        raise OutputError(f"--resume: --out folder {out} holds no study to continue")
+    check_output_dir(out, "--out folder", overwrite=overwrite, markers=TUNE_MARKERS)
+    if overwrite and out.is_dir():
+        import shutil
+
+        shutil.rmtree(out)
+    return False
+
+
+def tune(
+    robot: str,
+    scenario_file: str | os.PathLike,
+    trials: int = 60,
+    seeds: int = 1,
+    out_dir: str | os.PathLike = "out/tune",
+    workers: int | None = None,
+    resume: bool = False,
+    overwrite: bool = False,
+    progress: bool = True,
+    duration_s: float | None = None,
+    sampler_seed: int = 0,
+    dt: float = 0.002,
+) -> dict:
+    """Run (or continue) a search until the study holds ``trials`` complete trials; returns the best config
+    document written to ``out_dir/best_config.json``.
+
+    Args:
+        robot: registered robot. scenario_file: scenarios (:func:`hwbc.scenarios.load_scenarios` YAML).
+        trials: complete trials the study should hold at the end (the untuned trial 0 counts); a rerun
+            of a finished study with a larger number continues it.
+        seeds: seeds 0 .. seeds-1 per scenario.
+        out_dir: the study folder (see the module docstring).
+        workers: episode worker processes (default: one per core; 1 = in-process).
+        resume: refuse to start a new study (``out_dir`` must hold this one).
+        overwrite: replace a folder that holds another study.
+        duration_s: run every scenario for this long instead (a shorter search; later events do not happen).
+        sampler_seed: TPE's seed (offset by the trials already in the study, so a continued study does not
+            repeat its first samples).
+
+    Raises:
+        ValueError: unknown robot, unreadable scenarios, trials/seeds < 1; :class:`robots.io.OutputError`
+            for the folder (see :func:`_prepare_dir`).
+    """
+    import optuna
+    from tqdm import tqdm
+
+    if int(trials) < 1 or int(seeds) < 1:
+        raise ValueError(f"--trials and --seeds must be >= 1, got {trials} and {seeds}")
+    rob = load_robot(robot, dt=dt)
+    name = rob.config.name
+    scenario_file = Path(scenario_file)
+    if not scenario_file.is_file():
+        raise FileNotFoundError(f"scenario file not found: {scenario_file}")
+    scs = {k: s.scaled(name) for k, s in load_scenarios(scenario_file).items()}
+    if duration_s is not None:
+        scs = {k: s.with_duration(duration_s) for k, s in scs.items()}
+    seed_list = list(range(int(seeds)))
+    desc = _study_description(name, scenario_file, scs, seed_list, dt)
+    fp = _fingerprint(desc)
+    out = Path(out_dir)
+    continuing = _prepare_dir(out, fp, resume, overwrite)
+    out.mkdir(parents=True, exist_ok=True)
+    if not continuing:
+        atomic_write_json(out / "study.json", {**desc, "fingerprint": fp})
+    n_workers = (os.cpu_count() or 1) if workers is None else max(1, int(workers))
+    nominal = [k for k, s in scs.items() if is_nominal(s)]
+
+    ref_file = out / "reference.json"
+    if ref_file.is_file():
+        reference = json.loads(ref_file.read_text())["aggregates"]
+    else:
+        reference = _episodes(name, scs, seed_list, None, dt, n_workers)
+        atomic_write_json(ref_file, {"aggregates": reference, "nominal": nominal})
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    storage = optuna.storages.RDBStorage(
+        f"sqlite:///{out.resolve() / 'study.db'}", engine_kwargs={"connect_args": {"timeout": 60}}
+    )
+    study_name = f"{name}-classical-{fp}"
+    study = optuna.create_study(study_name=study_name, storage=storage, direction="maximize", load_if_exists=True)
+    if not study.trials:
+        # Trial 0 = the untuned config: its score against itself is known without running it.
+        base = untuned_values(_untuned(rob))
+        ref_score = score_against_reference(reference, reference, nominal)
+        study.add_trial(
+            optuna.trial.create_trial(
+                params=base, distributions=_distributions(), value=ref_score["value"], user_attrs={"score": ref_score}
+            )
+        )
+    study.sampler = optuna.samplers.TPESampler(
+        seed=int(sampler_seed) + len(study.trials), multivariate=True, n_startup_trials=10
+    )
+
+    def objective(trial) -> float:
+        params = {p.name: _suggest(trial, p) for p in SEARCH_SPACE}
+        score = score_against_reference(_episodes(name, scs, seed_list, params, dt, n_workers), reference, nominal)
+        trial.set_user_attr("score", score)
+        return score["value"]
+
+    def n_complete() -> int:
+        return len(study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,)))
+
+    done = n_complete()
+    failed = 0
+    bar = tqdm(total=int(trials), initial=min(done, int(trials)), desc="trials", unit="trial", disable=not progress)
+    try:
+        while done < int(trials):
+            # One trial at a time, so that other processes' trials count towards the total too.
+            study.optimize(objective, n_trials=1, catch=(ValueError, RuntimeError, FloatingPointError))
+            now = n_complete()
+            # A sample the controller refuses fails its trial (Optuna records it as FAIL) and the search
+            # goes on; a search where nothing completes stops.
+            failed = failed + 1 if now == done else 0
+            if failed > 10:
+                raise RuntimeError(f"{failed} trials in a row failed; see {out / 'study.db'} (optuna trial states)")
+            bar.update(max(0, min(now, int(trials)) - bar.n))
+            bar.set_postfix(best=f"{study.best_value:.3f}")
+            done = now
+    finally:
+        bar.close()
+    return write_summary(study, out, desc, nominal)
+
+
+def _untuned(rob):
+    from wbc.search_space import classical_config
+
+    return classical_config(rob, "untuned")
+
+
+def write_summary(study, out: Path, desc: dict, nominal: list[str]) -> dict:
+    """Write ``best_config.json`` and ``history.png`` for ``study`` into ``out``; returns the document."""
+    import optuna
+
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    best = study.best_trial
+    doc = {
+        "robot": desc["robot"],
+        "params": dict(best.params),
+        # The tuned config becomes the ``classical`` controller's only by editing this to true after a
+        # comparison on every scenario (wbc/search_space.py).
+        "default": False,
+        "score": best.user_attrs.get("score"),
+        "study": {
+            "name": study.study_name,
+            "storage": str(out / "study.db"),
+            "trials": len(study.trials),
+            "complete": len(complete),
+            "best_trial": best.number,
+            "sampler": "TPE (multivariate, 10 startup trials)",
+            "scenario_file": desc["scenario_file"],
+            "scenarios": list(desc["scenarios"]),
+            "nominal_scenarios": nominal,
+            "seeds": desc["seeds"],
+            "nominal_bound": desc["nominal_bound"],
+            "command": (
+                f"hwbc tune {desc['robot']} --controller classical --scenario-file {desc['scenario_file']} "
+                f"--trials {len(complete)} --seeds {len(desc['seeds'])}"
+            ),
+        },
+    }
+    atomic_write_json(out / "best_config.json", doc)
+    _plot_history(complete, out / "history.png")
+    return doc
+
+
+def _plot_history(trials: list, path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from robots.io import atomic_write_bytes
+
+    n = [t.number for t in trials]
+    v = [t.value for t in trials]
+    fig, ax = plt.subplots(figsize=(7, 3.5))
+    ax.plot(n, v, "o", ms=4, alpha=0.6, label="trial")
+    ax.plot(n, np.maximum.accumulate(v), "-", color="C3", label="best so far")
+    ax.axhline(0.0, color="0.5", lw=0.8, ls="--", label="untuned (trial 0)")
+    ax.set_xlabel("trial")
+    ax.set_ylabel("score (wins - losses - 0.5 tanh(mean log RMSE ratio))")
+    ax.set_title("hwbc tune: search history")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    return atomic_write_bytes(path, buf.getvalue())

@@ -1,0 +1,251 @@
+"""The classical controller's tunable parameters, declared once, and the tuned parameters shipped as data.
+
+:data:`SEARCH_SPACE` lists what ``hwbc tune`` searches (:mod:`hwbc.tune`): each :class:`Param` names a
+:class:`~wbc.classical.ClassicalConfig` quantity, a range and whether it is sampled on a log scale.
+Ranges are either absolute (``"value"``: friction coefficient, swing height, gait period ...) or factors on
+the robot's untuned value (``"scale"``: gains and weights, whose sensible magnitudes differ per robot);
+so one space serves every robot. :func:`apply_params` turns a ``{name: value}`` sample into a validated
+``ClassicalConfig`` over the untuned one.
+
+Friction: ``contact_mu`` sets both pyramids (MPC and WBC), ``wbc_mu_ratio`` <= 1 makes the WBC's cone
+at most as wide as the MPC's: the WBC must not ask the ground for forces the MPC's plan did not assume.
+
+Tuned parameters: ``wbc/tuned/<robot>.json`` (package data, read as JSON, never executed):
+``{"params": {name: value}, "default": bool, "study": {...}}``; ``hwbc tune --out DIR`` writes the same
+form as ``DIR/best_config.json``. ``"default": true`` makes the tuned parameters the ``classical``
+controller's (:func:`classical_config`); ``classical_untuned`` always runs the profile's config.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Literal
+
+from robots import Robot
+
+__all__ = [
+    "SEARCH_SPACE",
+    "TUNED_DIR",
+    "Param",
+    "apply_params",
+    "check_params",
+    "classical_config",
+    "load_tuned",
+    "param_names",
+    "untuned_values",
+]
+
+#: Where the tuned parameters of each robot are shipped (``<robot>.json``).
+TUNED_DIR = Path(__file__).resolve().parent / "tuned"
+
+_MPC_WEIGHT_GROUPS = {"orientation": (0, 1, 2), "position": (3, 4, 5), "angular_velocity": (6, 7, 8)}
+_MPC_WEIGHT_GROUPS["linear_velocity"] = (9, 10, 11)
+
+
+@dataclass(frozen=True)
+class Param:
+    """One searched quantity.
+
+    Attributes:
+        name: the parameter's name in samples and in the tuned JSON.
+        low, high: range (0 < low < high for log scales).
+        log: sample ``log(value)`` uniformly (gains, weights) rather than the value.
+        kind: ``"value"``: the parameter is the quantity itself; ``"scale"``: a factor on the robot's
+            untuned value (1 = untuned).
+        doc: what it sets, with units.
+    """
+
+    name: str
+    low: float
+    high: float
+    log: bool = False
+    kind: Literal["value", "scale"] = "value"
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
+            raise ValueError(f"search parameter {self.name!r}: need finite low < high, got [{self.low}, {self.high}]")
+        if self.log and not self.low > 0.0:
+            raise ValueError(f"search parameter {self.name!r}: a log range needs low > 0, got {self.low}")
+        if self.kind not in ("value", "scale"):
+            raise ValueError(f"search parameter {self.name!r}: kind must be 'value' or 'scale', got {self.kind!r}")
+
+    def contains(self, x: float) -> bool:
+        return math.isfinite(x) and self.low - 1e-12 <= x <= self.high + 1e-12
+
+
+def _scale(name: str, lo: float, hi: float, doc: str) -> Param:
+    return Param(name, lo, hi, log=True, kind="scale", doc=doc)
+
+
+#: The searched parameters (names, ranges, log/linear). Scale ranges span 2x (gains) to 4x (weights) each
+#: way around the untuned values; the friction range brackets the scenarios' floors (x0.37 .. x1 of 0.8).
+SEARCH_SPACE: tuple[Param, ...] = (
+    Param("contact_mu", 0.2, 0.7, doc="friction coefficient of the MPC's and the WBC's pyramids"),
+    Param("wbc_mu_ratio", 0.7, 1.0, doc="WBC mu / MPC mu (<= 1: the WBC's cone is never wider)"),
+    *(
+        _scale(f"mpc_w_{g}", 0.33, 3.0, f"factor on the MPC's {g} state weights")
+        for g in ("orientation", "position", "angular_velocity", "linear_velocity")
+    ),
+    _scale("mpc_alpha", 0.25, 4.0, "factor on the MPC's force weight alpha"),
+    _scale("wbc_kp_base", 0.5, 2.0, "factor on the WBC base-position kp (kd follows sqrt: same damping ratio)"),
+    _scale("wbc_kp_base_rot", 0.5, 2.0, "factor on the WBC base-orientation kp (kd follows sqrt)"),
+    _scale("wbc_kp_swing", 0.5, 2.0, "factor on the WBC swing-foot kp (kd follows sqrt)"),
+    _scale("wbc_w_swing", 0.25, 4.0, "factor on the WBC swing-task weight"),
+    _scale("wbc_w_force", 0.25, 4.0, "factor on the WBC contact-force reference weight"),
+    _scale("wbc_w_posture", 0.25, 4.0, "factor on the WBC posture-task weight"),
+    _scale("kp_stance", 0.5, 2.0, "factor on the stance-leg joint PD kp [N m/rad]"),
+    _scale("kd_stance", 0.5, 2.0, "factor on the stance-leg joint PD kd [N m s/rad]"),
+    _scale("kp_swing", 0.5, 2.0, "factor on the swing-leg joint PD kp [N m/rad]"),
+    _scale("kd_swing", 0.5, 2.0, "factor on the swing-leg joint PD kd [N m s/rad]"),
+    _scale("swing_height", 0.6, 1.5, "factor on the swing apex height [m]"),
+    _scale("raibert_gain", 0.33, 3.0, "factor on the Raibert velocity-feedback gain k_velocity [s]"),
+    _scale("gait_period", 0.8, 1.25, "factor on the gait period [s]"),
+)
+
+
+def param_names() -> list[str]:
+    return [p.name for p in SEARCH_SPACE]
+
+
+def _by_name() -> dict[str, Param]:
+    return {p.name: p for p in SEARCH_SPACE}
+
+
+def check_params(params: Mapping[str, object], where: str = "tuned parameters") -> dict[str, float]:
+    """``params`` as floats after checking every name is a :data:`SEARCH_SPACE` parameter and every value is
+    inside its range (a subset is fine: the others stay untuned).
+
+    Raises:
+        ValueError: an unknown name (the message lists the valid ones) or a value out of range.
+    """
+    space = _by_name()
+    out: dict[str, float] = {}
+    for k, v in params.items():
+        if k not in space:
+            raise ValueError(f"{where}: unknown parameter {k!r}; valid: {', '.join(space)}")
+        try:
+            x = float(v)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise ValueError(f"{where}: {k} must be a number, got {v!r}") from None
+        p = space[k]
+        if not p.contains(x):
+            raise ValueError(f"{where}: {k} = {x:g} is outside its range [{p.low:g}, {p.high:g}]")
+        out[k] = x
+    return out
+
+
+def untuned_values(base: object) -> dict[str, float]:
+    """The point of :data:`SEARCH_SPACE` that reproduces ``base`` (a ``ClassicalConfig``): all scales 1,
+    ``contact_mu`` = the MPC's mu, ``wbc_mu_ratio`` = WBC mu / MPC mu (clipped into the range)."""
+    cfg = base
+    out = {p.name: 1.0 for p in SEARCH_SPACE if p.kind == "scale"}
+    space = _by_name()
+    mu = space["contact_mu"]
+    out["contact_mu"] = min(max(cfg.mpc.mu, mu.low), mu.high)
+    ratio = space["wbc_mu_ratio"]
+    out["wbc_mu_ratio"] = min(max(cfg.wbc.mu / cfg.mpc.mu, ratio.low), ratio.high)
+    return out
+
+
+def apply_params(robot: Robot, base: object, params: Mapping[str, object]) -> object:
+    """``base`` (a ``ClassicalConfig``, the robot's untuned one) with ``params`` applied; unnamed parameters
+    keep ``base``'s values. Returns a ``ClassicalConfig`` (validated by its own ``__post_init__``).
+
+    Raises:
+        ValueError: see :func:`check_params`.
+    """
+    from mpc import get_gait
+
+    p = check_params(params)
+    cfg = base
+    mpc, wbc = cfg.mpc, cfg.wbc
+    top: dict[str, object] = {}
+    if "contact_mu" in p or "wbc_mu_ratio" in p:
+        mu = p.get("contact_mu", mpc.mu)
+        ratio = p.get("wbc_mu_ratio", min(1.0, wbc.mu / mpc.mu))
+        mpc, wbc = replace(mpc, mu=mu), replace(wbc, mu=mu * ratio)
+    weights = list(mpc.state_weights)
+    for group, idx in _MPC_WEIGHT_GROUPS.items():
+        for i in idx:
+            weights[i] *= p.get(f"mpc_w_{group}", 1.0)
+    mpc = replace(mpc, state_weights=tuple(weights), alpha=mpc.alpha * p.get("mpc_alpha", 1.0))
+    w: dict[str, float] = {}
+    for task in ("base", "base_rot", "swing"):
+        s = p.get(f"wbc_kp_{task}", 1.0)
+        w[f"kp_{task}"] = getattr(wbc, f"kp_{task}") * s
+        w[f"kd_{task}"] = getattr(wbc, f"kd_{task}") * math.sqrt(s)  # same damping ratio
+    for term in ("swing", "force", "posture"):
+        w[f"w_{term}"] = getattr(wbc, f"w_{term}") * p.get(f"wbc_w_{term}", 1.0)
+    wbc = replace(wbc, **w)
+    n_feet = len(robot.config.feet)
+    for gain in ("kp_stance", "kd_stance", "kp_swing", "kd_swing"):
+        if gain in p:
+            value = getattr(cfg, gain)
+            if value is None:  # the robot's default PD: a scale of its first-matching (leg) gain
+                table = robot.config.kp if gain.startswith("kp") else robot.config.kd
+                value = robot.config.gain_for(table, robot.joint_names[0])
+            top[gain] = float(value) * p[gain]
+    swing = replace(cfg.swing, lift_height=cfg.swing.lift_height * p.get("swing_height", 1.0))
+    footstep = replace(cfg.footstep, k_velocity=cfg.footstep.k_velocity * p.get("raibert_gain", 1.0))
+    if p.get("gait_period", 1.0) != 1.0:
+        period = cfg.gait_period_s or get_gait(cfg.gait, n_feet).period_s
+        top["gait_period_s"] = period * p["gait_period"]
+    return replace(cfg, mpc=mpc, wbc=wbc, swing=swing, footstep=footstep, **top)
+
+
+def load_tuned(robot_name: str, path: str | Path | None = None) -> dict | None:
+    """The tuned-parameter file of a robot (``wbc/tuned/<robot>.json``, or ``path``), checked; ``None``
+    when no file is shipped for it.
+
+    Raises:
+        ValueError: not JSON, not the expected form, or parameters outside :data:`SEARCH_SPACE`.
+    """
+    f = Path(path) if path is not None else TUNED_DIR / f"{robot_name}.json"
+    if not f.is_file():
+        if path is not None:
+            raise FileNotFoundError(f"tuned-parameter file not found: {f}")
+        return None
+    try:
+        data = json.loads(f.read_text())
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{f}: not valid JSON ({e.msg} at line {e.lineno})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("params"), dict):
+        raise ValueError(f"{f}: expected an object with a 'params' mapping")
+    data["params"] = check_params(data["params"], where=str(f))
+    data["default"] = bool(data.get("default", False))
+    return data
+
+
+def classical_config(
+    robot: Robot,
+    variant: Literal["default", "tuned", "untuned"] = "default",
+    gait: str | None = None,
+    params: Mapping[str, object] | None = None,
+) -> object:
+    """The classical config of ``robot``: ``"untuned"`` = the profile's (``wbc.default_classical_config``),
+    ``"tuned"`` = that with the shipped tuned parameters (a ValueError when none are shipped),
+    ``"default"`` = tuned when the shipped file says ``"default": true``, else untuned. ``params`` (a
+    search sample, e.g. a trial of ``hwbc tune``) are applied over the untuned config instead of any file.
+    """
+    from wbc.classical import default_classical_config
+
+    base = default_classical_config(robot, gait)
+    if params is not None:
+        return apply_params(robot, base, params)
+    if variant == "untuned":
+        return base
+    if variant not in ("default", "tuned"):
+        raise ValueError(f"unknown classical variant {variant!r}; use 'default', 'tuned' or 'untuned'")
+    tuned = load_tuned(robot.config.name)
+    if tuned is None:
+        if variant == "tuned":
+            raise ValueError(f"no tuned classical parameters shipped for {robot.config.name} ({TUNED_DIR})")
+        return base
+    if variant == "tuned" or tuned["default"]:
+        return apply_params(robot, base, tuned["params"])
+    return base
