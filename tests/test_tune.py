@@ -1,0 +1,214 @@
+"""``hwbc tune`` and the classical search space (issue 21): samples make valid configs, the WBC's friction
+cone is never wider than the MPC's, a tiny search completes and resumes, bad input fails in one line."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from hwbc.cli import main
+from hwbc.runner import make_controller
+from hwbc.tune import is_nominal, score_against_reference, tune
+from mpc.convex_mpc import _friction_block
+from robots import load_robot
+from robots.profiles import available_profiles
+from wbc import ClassicalConfig, ClassicalController, default_classical_config
+from wbc.constraints import FrictionPyramid
+from wbc.search_space import (
+    SEARCH_SPACE,
+    TUNED_DIR,
+    Param,
+    apply_params,
+    check_params,
+    classical_config,
+    load_tuned,
+    untuned_values,
+)
+
+VAL = "examples/validation_scenarios.yaml"
+TINY = """\
+- name: tiny_nominal
+  duration_s: 0.6
+  schedule: [[0, 0.2, 0, 0]]
+- name: tiny_low_friction
+  duration_s: 0.6
+  schedule: [[0, 0.2, 0, 0.2]]
+  friction_scale: 0.5
+"""
+
+
+@pytest.fixture(scope="module")
+def go2():
+    return load_robot("go2")
+
+
+def _sample(rng: np.random.Generator) -> dict[str, float]:
+    out = {}
+    for p in SEARCH_SPACE:
+        u = rng.uniform()
+        x = np.exp(np.log(p.low) + u * np.log(p.high / p.low)) if p.log else p.low + u * (p.high - p.low)
+        out[p.name] = float(x)
+    return out
+
+
+def _cone_inside(mu_inner: float, mu_outer: float) -> bool:
+    """The inner pyramid's edge rays (|f_x| = |f_y| = mu_inner f_z) satisfy the outer pyramid's rows, as the
+    WBC (wbc.constraints.FrictionPyramid) and the MPC (mpc.convex_mpc._friction_block) build them."""
+    wbc_faces = FrictionPyramid(mu_inner)._face[:4]  # (4, 3) rows of C f <= 0
+    mpc_faces = _friction_block(1, mu_outer)  # (4, 3) rows of G f <= 0
+    rays = np.array([[sx * mu_inner, sy * mu_inner, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
+    assert np.all(wbc_faces @ rays.T <= 1e-12)  # the rays are on the WBC's cone
+    return bool(np.all(mpc_faces @ rays.T <= 1e-12))
+
+
+def test_search_space_round_trip(go2):
+    """A sample -> a valid ClassicalConfig whose fields carry the sample; the untuned point -> the untuned
+    config exactly; names and ranges are checked."""
+    base = default_classical_config(go2)
+    assert apply_params(go2, base, untuned_values(base)) == base
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        s = _sample(rng)
+        assert check_params(s) == s
+        cfg = apply_params(go2, base, s)
+        assert isinstance(cfg, ClassicalConfig)
+        assert cfg.mpc.mu == pytest.approx(s["contact_mu"])
+        assert cfg.wbc.mu == pytest.approx(s["contact_mu"] * s["wbc_mu_ratio"])
+        assert cfg.wbc.kp_base == pytest.approx(base.wbc.kp_base * s["wbc_kp_base"])
+        # kd scales with sqrt(kp): the damping ratio kd / (2 sqrt(kp)) is the untuned one.
+        assert cfg.wbc.kd_base / np.sqrt(cfg.wbc.kp_base) == pytest.approx(base.wbc.kd_base / np.sqrt(base.wbc.kp_base))
+        assert cfg.swing.lift_height == pytest.approx(base.swing.lift_height * s["swing_height"])
+        assert cfg.footstep.k_velocity == pytest.approx(base.footstep.k_velocity * s["raibert_gain"])
+        assert cfg.mpc.state_weights[0] == pytest.approx(base.mpc.state_weights[0] * s["mpc_w_orientation"])
+        assert _cone_inside(cfg.wbc.mu, cfg.mpc.mu)
+    ClassicalController(go2, config=cfg)  # the last sample builds a controller
+    with pytest.raises(ValueError, match="unknown parameter 'bogus'; valid: contact_mu"):
+        check_params({"bogus": 1.0})
+    with pytest.raises(ValueError, match=r"outside its range \[0.2, 0.7\]"):
+        check_params({"contact_mu": 0.9})
+    for bad in ((1.0, 1.0, False), (2.0, 1.0, False), (0.0, 1.0, True), (float("nan"), 1.0, False)):
+        with pytest.raises(ValueError, match="search parameter 'x'"):
+            Param("x", bad[0], bad[1], log=bad[2])
+
+
+def test_gait_period_sample(go2):
+    base = default_classical_config(go2)
+    cfg = apply_params(go2, base, {"gait_period": 1.2})
+    c = ClassicalController(go2, config=cfg)
+    assert c.gait.period_s == pytest.approx(1.2 * ClassicalController(go2, config=base).gait.period_s)
+
+
+@pytest.mark.parametrize("name", available_profiles())
+def test_wbc_cone_never_wider_than_mpc(name):
+    """Every robot's classical controller, untuned and (where shipped) tuned: one friction coefficient
+    from the profile, and the WBC's pyramid inside the MPC's (issue 21: Go2 WBC 0.5 against MPC 0.4)."""
+    robot = load_robot(name)
+    variants = ["untuned"] + (["tuned"] if load_tuned(name) is not None else [])
+    for variant in variants:
+        c = ClassicalController(robot, config=classical_config(robot, variant))
+        pyramid = next(k for k in c.wbc.constraints if isinstance(k, FrictionPyramid))
+        assert pyramid.mu <= c.mpc.config.mu + 1e-12, (variant, pyramid.mu, c.mpc.config.mu)
+        assert _cone_inside(pyramid.mu, c.mpc.config.mu)
+    assert not _cone_inside(0.5, 0.4)  # the check sees the mismatch the issue found
+
+
+def test_contact_mu_is_one_place(go2):
+    from robots.profiles import get_profile
+
+    cfg = default_classical_config(go2)
+    assert cfg.mpc.mu == cfg.wbc.mu == get_profile("go2").classical["contact_mu"]
+
+
+def test_classical_untuned_controller(go2):
+    """``classical_untuned`` runs the profile's config; ``classical`` is the same unless a shipped tuned file
+    says it is the default."""
+    u = make_controller("classical_untuned", go2)
+    assert u.name == "classical_untuned" and u.config == default_classical_config(go2)
+    tuned = load_tuned("go2")
+    if tuned is None or not tuned["default"]:
+        assert make_controller("classical", go2).config == u.config
+
+
+def test_load_tuned_file(tmp_path, go2):
+    f = tmp_path / "t.json"
+    f.write_text(json.dumps({"params": {"contact_mu": 0.3}, "default": True}))
+    assert load_tuned("go2", f)["params"] == {"contact_mu": 0.3}
+    f.write_text(json.dumps({"params": {"contact_mu": 3.0}}))
+    with pytest.raises(ValueError, match="outside its range"):
+        load_tuned("go2", f)
+    f.write_text("{")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        load_tuned("go2", f)
+    for shipped in TUNED_DIR.glob("*.json"):  # shipped files are valid
+        assert load_tuned(shipped.stem) is not None
+
+
+def test_score_rule():
+    def agg(surv, lin, yaw):
+        return {"survival_rate": surv, "lin_vel_rmse": {"mean": lin}, "yaw_rate_rmse": {"mean": yaw}}
+
+    ref = {"nom": agg(1.0, 0.05, 0.01), "a": agg(0.0, 0.2, 0.1), "b": agg(1.0, 0.1, 0.05)}
+    assert score_against_reference(ref, ref, ["nom"])["value"] == 0.0
+    # a: survival win; b: both RMSEs lower -> win; nominal 5 % worse: within the bound.
+    better = {"nom": agg(1.0, 0.0525, 0.01), "a": agg(1.0, 0.3, 0.2), "b": agg(1.0, 0.09, 0.04)}
+    s = score_against_reference(better, ref, ["nom"])
+    assert s["wins"] == ["a", "b"] and s["losses"] == [] and s["nominal_ok"]
+    assert 1.5 < s["value"] < 2.5
+    # the same with nominal 20 % worse scores below every sample within the bound.
+    worse_nominal = {**better, "nom": agg(1.0, 0.06, 0.01)}
+    assert score_against_reference(worse_nominal, ref, ["nom"])["value"] < -len(ref)
+    lost = {**ref, "b": agg(0.0, 0.01, 0.01)}  # fell in b: a survival loss, however low its RMSEs
+    assert score_against_reference(lost, ref, ["nom"])["losses"] == ["b"]
+    assert score_against_reference(lost, ref, ["nom"])["value"] < 0.0
+
+
+def test_tune_runs_and_resumes(tmp_path, go2):
+    """A 2-trial search on two 0.6 s scenarios completes (trial 0 = the untuned config, scored 0 without a
+    run), writes its outputs, and a rerun with one more trial adds exactly one."""
+    sc_file = tmp_path / "tiny.yaml"
+    sc_file.write_text(TINY)
+    out = tmp_path / "study"
+    doc = tune("go2", sc_file, trials=2, seeds=1, out_dir=out, workers=1, progress=False)
+    assert doc["study"]["complete"] == 2 and doc["study"]["nominal_scenarios"] == ["tiny_nominal"]
+    for f in ("study.db", "study.json", "reference.json", "best_config.json", "history.png"):
+        assert (out / f).is_file(), f
+    assert check_params(json.loads((out / "best_config.json").read_text())["params"])
+    doc = tune("go2", sc_file, trials=3, seeds=1, out_dir=out, workers=1, progress=False, resume=True)
+    assert doc["study"]["complete"] == 3 and doc["study"]["trials"] == 3
+    # The best config is a valid classical config of the robot.
+    apply_params(go2, default_classical_config(go2), doc["params"])
+    # Another study in the same folder is refused (one line, exit 2); --resume needs a study.
+    code = main(["tune", "go2", "--scenario-file", str(sc_file), "--seeds", "2", "--out", str(out), "--no-progress"])
+    assert code == 2
+    code = main(["tune", "go2", "--scenario-file", str(sc_file), "--resume", "--out", str(tmp_path / "new")])
+    assert code == 2
+
+
+def test_is_nominal():
+    from hwbc.scenarios import Scenario
+
+    assert is_nominal(Scenario("n", 1.0, ((0.0, 0.3, 0.0, 0.0),), description="d"))
+    assert not is_nominal(Scenario("f", 1.0, friction_scale=0.5))
+    assert not is_nominal(replace(Scenario("l", 1.0), latency_s=0.01))
+
+
+@pytest.mark.parametrize(
+    ("argv", "contains"),
+    [
+        (["tune", "go3", "--scenario-file", VAL], "unknown robot 'go3'"),
+        (["tune", "go2", "--scenario-file", "nope.yaml"], "scenario file not found"),
+        (["tune", "go2", "--scenario-file", VAL, "--controller", "hybrid"], "classical"),
+        (["tune", "go2", "--scenario-file", VAL, "--trials", "0"], "--trials"),
+        (["tune", "go2"], "--scenario-file"),
+    ],
+)
+def test_tune_cli_bad_input(argv, contains, capsys, tmp_path):
+    code = main([*argv, "--out", str(tmp_path / "o")])
+    _, err = capsys.readouterr()
+    assert code == 2
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert contains in lines[-1]
+    assert not (tmp_path / "o").exists()
