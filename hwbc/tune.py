@@ -356,15 +356,17 @@ def _plot_history(trials: list, path: Path) -> Path:
 
     from robots.io import atomic_write_bytes
 
-    n = [t.number for t in trials]
-    v = [t.value for t in trials]
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.plot(n, v, "o", ms=4, alpha=0.6, label="trial")
-    ax.plot(n, np.maximum.accumulate(v), "-", color="C3", label="best so far")
+    n = np.array([t.number for t in trials])
+    v = np.array([t.value for t in trials])
+    ok = np.array([bool((t.user_attrs.get("score") or {}).get("nominal_ok", True)) for t in trials])
+    fig, ax = plt.subplots(figsize=(7, 3.8))
+    ax.plot(n[ok], v[ok], "o", ms=4, alpha=0.7, label="trial")
+    ax.plot(n[~ok], v[~ok], "x", ms=4, color="0.5", label="nominal outside the bound")
+    ax.step(n, np.maximum.accumulate(v), where="post", color="C3", label="best so far")
     ax.axhline(0.0, color="0.5", lw=0.8, ls="--", label="untuned (trial 0)")
     ax.set_xlabel("trial")
-    ax.set_ylabel("score (wins - losses - 0.5 tanh(mean log RMSE ratio))")
-    ax.set_title("hwbc tune: search history")
+    ax.set_ylabel("score (higher is better)")
+    ax.set_title("hwbc tune: wins - survival losses - 0.5 tanh(mean log RMSE ratio)", fontsize=10)
     ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     import io
