@@ -69,6 +69,14 @@ def _classical_untuned(robot: Robot, **options: object):
     return controller
 
 
+def _classical_tuned(robot: Robot, **options: object):
+    """The classical controller with the shipped tuned parameters (``wbc/tuned/<robot>.json``) whether or not
+    they are the default; a robot without such a file is refused."""
+    controller = _classical(robot, **{**options, "variant": "tuned"})
+    controller.name = "classical_tuned"
+    return controller
+
+
 def _classical_rl_rate(robot: Robot, **_: object):
     from rl_residual.core import fast_training_rates, rl_classical_factory
 
@@ -115,6 +123,7 @@ CONTROLLERS: dict[str, Callable] = {
     "classical": _classical,
     # The profile's config without the shipped tuned parameters (wbc/tuned/<robot>.json, issue 21).
     "classical_untuned": _classical_untuned,
+    "classical_tuned": _classical_tuned,
     # A faster base for training residuals: the classical controller at WBC 100 Hz, MPC 33 Hz.
     "classical_100hz": _classical_rl_rate,
     "hybrid": _policy_controller("hybrid"),

@@ -130,6 +130,14 @@ def test_classical_untuned_controller(go2):
     tuned = load_tuned("go2")
     if tuned is None or not tuned["default"]:
         assert make_controller("classical", go2).config == u.config
+    if tuned is not None:
+        t = make_controller("classical_tuned", go2)
+        assert t.config == apply_params(go2, u.config, tuned["params"])
+        if tuned["default"]:
+            assert make_controller("classical", go2).config == t.config
+    else:
+        with pytest.raises(ValueError, match="no tuned classical parameters shipped for go2"):
+            make_controller("classical_tuned", go2)
 
 
 def test_load_tuned_file(tmp_path, go2):
