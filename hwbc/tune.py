@@ -72,8 +72,9 @@ def score_against_reference(
 
     Returns a dict: ``value`` (higher is better; see the module docstring), ``wins``, ``losses``
     (scenario lists), ``mean_log_ratio``, ``nominal_ratio`` (largest RMSE ratio on a nominal scenario),
-    ``nominal_ok``, ``survived`` / ``reference_survived`` (survival rates summed over scenarios) and
-    ``tracking_sum`` / ``reference_tracking_sum`` (sum of both RMSEs over all scenarios).
+    ``nominal_ok``, ``survived`` / ``reference_survived`` (survival rates summed over scenarios),
+    ``tracking_sum`` / ``reference_tracking_sum`` (sum of both RMSEs over all scenarios) and ``scenarios``
+    (``{scenario: [survival rate, linear RMSE, yaw-rate RMSE]}`` of the candidate).
     """
     wins: list[str] = []
     losses: list[str] = []
@@ -87,10 +88,11 @@ def score_against_reference(
             if c is None or r is None:
                 continue
             ratios.append(max(c, _RMSE_FLOOR) / max(r, _RMSE_FLOOR))
-        if sc in nominal:
-            nominal_ratio = max([nominal_ratio, *ratios])
-            continue
         s_c, s_r = cand["survival_rate"], ref["survival_rate"]
+        if sc in nominal:
+            # A fall where the reference walks is outside any bound on nominal tracking.
+            nominal_ratio = max([nominal_ratio, *ratios, math.inf if s_c < s_r - 1e-9 else 0.0])
+            continue
         if s_c > s_r + 1e-9 or (abs(s_c - s_r) <= 1e-9 and ratios and all(x < 1.0 for x in ratios)):
             wins.append(sc)
         elif s_c < s_r - 1e-9:
@@ -100,8 +102,9 @@ def score_against_reference(
     nominal_ok = nominal_ratio <= 1.0 + nominal_bound + 1e-12
     value = len(wins) - len(losses) - 0.5 * math.tanh(mean_log_ratio)
     if not nominal_ok:
-        # Below every sample within the bound (those score > -n_scenarios - 0.5), ordered by the excess.
-        value = -len(reference) - 1.0 - (nominal_ratio - 1.0 - nominal_bound)
+        # Below every sample within the bound (those score > -n_scenarios - 0.5), ordered by the excess
+        # (a nominal fall: the lowest score, still finite for the storage).
+        value = -len(reference) - 1.0 - min(nominal_ratio - 1.0 - nominal_bound, 100.0)
 
     def tracking_sum(aggs: dict) -> float:
         return float(sum(_mean(a, m) or 0.0 for a in aggs.values() for m in _TRACKING))
@@ -117,6 +120,10 @@ def score_against_reference(
         "reference_survived": float(sum(a["survival_rate"] for a in reference.values())),
         "tracking_sum": tracking_sum({s: candidate[s] for s in reference}),
         "reference_tracking_sum": tracking_sum(reference),
+        # Per scenario: (survival rate, linear RMSE, yaw-rate RMSE) of the candidate.
+        "scenarios": {
+            s: [candidate[s]["survival_rate"], *(_mean(candidate[s], m) for m in _TRACKING)] for s in reference
+        },
     }
 
 

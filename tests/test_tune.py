@@ -168,6 +168,8 @@ def test_score_rule():
     # the same with nominal 20 % worse scores below every sample within the bound.
     worse_nominal = {**better, "nom": agg(1.0, 0.06, 0.01)}
     assert score_against_reference(worse_nominal, ref, ["nom"])["value"] < -len(ref)
+    fell_nominal = {**better, "nom": agg(0.0, 0.01, 0.01)}  # a nominal fall is outside the bound
+    assert not score_against_reference(fell_nominal, ref, ["nom"])["nominal_ok"]
     lost = {**ref, "b": agg(0.0, 0.01, 0.01)}  # fell in b: a survival loss, however low its RMSEs
     assert score_against_reference(lost, ref, ["nom"])["losses"] == ["b"]
     assert score_against_reference(lost, ref, ["nom"])["value"] < 0.0
