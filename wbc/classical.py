@@ -96,7 +96,7 @@ class ClassicalConfig:
     """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
 
     Attributes:
-        gait: gait name (see ``mpc.GAITS``).
+        gait: gait name (see ``mpc.GAITS``). gait_period_s: the gait's period [s] (None: the gait's own).
         control_dt: WBC period [s]. mpc_every: WBC periods between MPC solves.
         base_height: commanded base height [m] (None: nominal).
         kp_stance, kd_stance / kp_swing, kd_swing: joint PD gains of legs in stance / in swing
@@ -136,6 +136,7 @@ class ClassicalConfig:
     """
 
     gait: str = "trot"
+    gait_period_s: float | None = None
     control_dt: float = 0.004
     mpc_every: int = 6
     base_height: float | None = None
@@ -171,6 +172,8 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
+        if self.gait_period_s is not None and not self.gait_period_s > 0.0:
+            raise ValueError(f"gait_period_s must be positive (or None), got {self.gait_period_s}")
         for name in ("velocity_filter_hz", "base_velocity_filter_hz"):
             hz = getattr(self, name)
             if hz is not None and not hz > 0.0:
@@ -185,8 +188,9 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     values that depend on the model: ``base_height_offset_m`` (base height = nominal + offset [m]),
     ``mpc.f_max_per_weight`` (``f_max`` = this times ``m g``), ``mpc.foot_load_ratio`` (of
     :meth:`mpc.MPCConfig.for_robot`, the base the other ``mpc`` fields override),
-    ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins). The WBC
-    runs at ``control_dt``.
+    ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins),
+    ``contact_mu`` (the friction coefficient both the MPC's and the WBC's pyramids assume, unless
+    ``mpc.mu`` / ``wbc.mu`` set one of them apart). The WBC runs at ``control_dt``.
 
     Raises:
         ValueError: a profile key or value that does not fit (the message names the key).
@@ -198,11 +202,17 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     if height_offset is not None:
         data["base_height"] = float(robot.q_nominal[2]) + float(height_offset)
     mpc = dict(data.pop("mpc", {}))
+    wbc = dict(data.pop("wbc", {}))
+    # One friction coefficient for both friction pyramids (MPC and WBC): a WBC cone wider than the MPC's
+    # would ask the feet for forces the MPC's plan never assumed the ground can give.
+    contact_mu = data.pop("contact_mu", None)
+    if contact_mu is not None:
+        mpc.setdefault("mu", float(contact_mu))
+        wbc.setdefault("mu", float(contact_mu))
     if "f_max_per_weight" in mpc:
         mpc["f_max"] = float(mpc.pop("f_max_per_weight")) * robot.mass * 9.81
     mpc_base = MPCConfig.for_robot(robot, foot_load_ratio=mpc.pop("foot_load_ratio", None))
     data["mpc"] = from_dict(MPCConfig, mpc, where=f"{where}.mpc", base=mpc_base)
-    wbc = dict(data.pop("wbc", {}))
     if "posture_joint_weights" in wbc:
         table = from_dict(_JointTable, {"table": wbc["posture_joint_weights"]}, where=f"{where}.wbc").table
         wbc["posture_joint_weights"] = tuple(robot.config.gain_for(table, j) for j in robot.joint_names)
@@ -240,6 +250,8 @@ class ClassicalController:
         self.control_dt = cfg.control_dt
         n_feet = len(robot.config.feet)
         self.gait = get_gait(cfg.gait, n_feet)
+        if cfg.gait_period_s is not None:
+            self.gait = replace(self.gait, period_s=float(cfg.gait_period_s))
         self.scheduler = GaitScheduler(self.gait)
         self.srb = SRBModel.from_robot(robot)
         self.mpc = ConvexMPC(self.srb, cfg.mpc, len(robot.contact_names))
