@@ -89,6 +89,8 @@ def identify_joint_friction(
     plant.model.opt.gravity[:] = 0.0  # the plant's own copy: in the air, no contact
     nj, n = robot.nj, int(round(cfg.duration_s / robot.dt))
     qs, vs, taus = np.empty((n + 1, robot.nq)), np.empty((n + 1, robot.nv)), np.empty((n, nj))
+    v_world = np.empty((n + 1, 3))  # base linear velocity in the world frame: what MuJoCo integrates
+    rot = np.empty((n, 3, 3))  # R_world_base
     zero = np.zeros(nj)
     kp, kd = np.full(nj, cfg.kp), np.full(nj, cfg.kd)
     touched = np.zeros(n, dtype=bool)
@@ -99,6 +101,8 @@ def identify_joint_friction(
     for k in range(n):
         state = plant.observe(np.zeros(3))
         qs[k], vs[k] = state.q_pin(), state.v_pin()
+        rot[k] = state.R_world_base
+        v_world[k] = rot[k] @ state.v_base_body
         plant.set_command(JointCommand(_chirp_reference(robot, cfg, k * robot.dt), zero, zero, kp, kd))
         taus[k] = plant.step()
         d = plant.data
@@ -107,9 +111,16 @@ def identify_joint_friction(
             at_limit[k, joint_of_dof[int(m.jnt_dofadr[d.efc_id[i]])]] = True
     state = plant.observe(np.zeros(3))
     qs[n], vs[n] = state.q_pin(), state.v_pin()
+    v_world[n] = state.R_world_base @ state.v_base_body
     # The integrator (semi-implicit, damping implicit) steps v_{k+1} = v_k + dt a_k with the passive
-    # forces at v_{k+1}: regress a_k on the state at k and the joint velocity at k + 1.
+    # forces at v_{k+1}: regress a_k on the state at k and the joint velocity at k + 1. MuJoCo steps the
+    # base's linear velocity in the world frame, Pinocchio's acceleration is the derivative of the
+    # base-frame twist: a_lin = R_k^T a_world - w_k x v_body_k, exactly (the difference of the
+    # base-frame velocities is that only to O(dt), and on the G1, whose base spins under 29 chirping
+    # joints, the O(dt) error left 0.3 N m in the hip and waist residuals and biased F by up to 40 %).
     acc = np.diff(vs, axis=0) / robot.dt
+    a_world = np.diff(v_world, axis=0) / robot.dt
+    acc[:, :3] = np.einsum("kji,kj->ki", rot, a_world) - np.cross(vs[:n, 3:6], vs[:n, :3])
     model = pin.Model(robot.model)
     model.gravity.setZero()  # as the plant's
     data = model.createData()

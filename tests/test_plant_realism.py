@@ -325,7 +325,7 @@ def test_friction_compensation_keeps_the_damped_trot_up(go2):
 
 def test_identify_recovers_known_joint_friction_and_armature(tmp_path, capsys):
     from hwbc.cli import read_friction_model
-    from hwbc.identify import identify_joint_friction
+    from hwbc.identify import ChirpCfg, identify_joint_friction
 
     true_damping = {".*calf.*": 1.5, ".*": 2.0}
     pert = Perturbations(joint_damping=true_damping, joint_friction=0.3, armature_scale=1.5)
@@ -338,6 +338,15 @@ def test_identify_recovers_known_joint_friction_and_armature(tmp_path, capsys):
         assert j["damping_se"] < 0.05 and j["n_fit"] > 1000
     # The nominal robot has nothing to find.
     nominal = identify_joint_friction("go2", cfg=None)
+    assert max(abs(j["damping"]) + abs(j["coulomb"]) for j in nominal["joints"]) < 1e-3
+    # The G1 too (29 joints chirping spin its base: the base acceleration enters the joint rows exactly).
+    g1 = load_robot("g1")
+    pert = Perturbations(joint_damping=1.0, joint_friction=0.3, armature_scale=1.5)
+    result = identify_joint_friction("g1", pert, ChirpCfg(duration_s=3.0))
+    for j, a0 in zip(result["joints"], g1.model.armature[6:], strict=True):
+        assert abs(j["damping"] - 1.0) < 0.1 and abs(j["coulomb"] - 0.3) < 0.03, j
+        assert abs(j["armature"] - 1.5 * a0) < 0.1 * 1.5 * a0, j
+    nominal = identify_joint_friction("g1", cfg=ChirpCfg(duration_s=1.0))
     assert max(abs(j["damping"]) + abs(j["coulomb"]) for j in nominal["joints"]) < 1e-3
     # The file `hwbc identify --json` writes is what `hwbc run --friction-model` reads.
     out = tmp_path / "fit.json"
