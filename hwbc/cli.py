@@ -528,6 +528,14 @@ def _cmd_train(args: argparse.Namespace) -> int:
             env_cfg = EnvCfg.from_dict(_read_json(args.env_cfg))
         except (OSError, ValueError, TypeError, AttributeError) as e:
             raise ValueError(f"cannot use --env-cfg {args.env_cfg}: {e}") from e
+    if args.plant_mjcf is not None:
+        from dataclasses import replace
+
+        from robots import load_robot
+        from robots.plant_model import PlantModel
+
+        PlantModel.of(load_robot(args.robot), args.plant_mjcf)  # an unmappable model fails before training
+        env_cfg = replace(env_cfg or EnvCfg.for_robot(args.robot), plant_mjcf=str(args.plant_mjcf))
     plant = _given_plant_options(args)
     if plant:
         from dataclasses import replace
@@ -879,6 +887,7 @@ def build_parser() -> argparse.ArgumentParser:
         "row; classical_100hz = Go2 WBC at 100 Hz, faster to train)",
     )
     _add_backend_options(p, "environment workers (--workers of them)")
+    _add_plant_mjcf(p)
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser(

@@ -329,6 +329,9 @@ class EnvCfg:
         policy_terms / critic_terms: observation terms of the two groups (``None`` = defaults; the
             classical sources are dropped in ``pure_rl``, where no classical controller runs).
         commands, domain_rand, rewards: see their classes.
+        plant_mjcf: path of another MuJoCo model of the robot to use as the plant (``hwbc train
+            --plant-mjcf``; :meth:`robots.plant_model.PlantModel.from_mjcf`), ``None`` = the robot's
+            own scene. The domain randomisation perturbs that model.
     """
 
     policy_dt: float = 0.02
@@ -346,8 +349,11 @@ class EnvCfg:
     commands: CommandCfg = field(default_factory=CommandCfg)
     domain_rand: DomainRandCfg = field(default_factory=DomainRandCfg)
     rewards: RewardCfg = field(default_factory=RewardCfg)
+    plant_mjcf: str | None = None
 
     def __post_init__(self) -> None:
+        if self.plant_mjcf is not None and not isinstance(self.plant_mjcf, str):
+            raise ValueError(f"plant_mjcf must be a path string (or None), got {self.plant_mjcf!r}")
         if not self.policy_dt > 0.0 or not self.episode_length_s >= self.policy_dt:
             raise ValueError(f"need policy_dt > 0 and episode_length_s >= policy_dt, got {self}")
         if not self.action_scale > 0.0 or not self.pure_rl_action_clip > 0.0:

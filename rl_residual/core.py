@@ -35,6 +35,7 @@ from rl_residual.rewards import RewardContext, compute_reward
 from robots import JointCommand, Robot
 from robots.dataclass_io import from_dict
 from robots.plant import Perturbations, Plant, Push, random_direction
+from robots.plant_model import PlantModel
 from robots.profiles import get_profile
 from robots.sim import Controller, RobotState, add_observation_noise, fallback_command, observe_state
 
@@ -261,7 +262,8 @@ class ResidualEnvCore:
         self.cfg = cfg
         self.rng = rng
         #: The physics, re-perturbed per episode; ``model`` and ``data`` are its MjModel and MjData.
-        self.plant = Plant(robot)
+        self.plant = Plant(robot, plant_model=PlantModel.of(robot, cfg.plant_mjcf))
+        pm = self.plant.plant_model  # the plant's indices (another MJCF numbers its bodies and sites its own way)
         self.model, self.data = self.plant.model, self.plant.data
         self.decimation = int(round(cfg.policy_dt / robot.dt))
         if self.decimation < 1 or abs(self.decimation * robot.dt - cfg.policy_dt) > 1e-9:
@@ -286,7 +288,7 @@ class ResidualEnvCore:
             float(robot.q_nominal[2]) if cfg.rewards.base_height_target is None else cfg.rewards.base_height_target
         )
         # Nominal base CoM in the base frame: the centre of the box the payload is drawn in.
-        self._ipos0 = robot.mj_model.body_ipos[robot.mj_base_body].copy()
+        self._ipos0 = pm.mj_model.body_ipos[pm.base_body].copy()
         dims = source_dims(robot)
         self.policy_group = ObservationGroup("policy", cfg.terms_for("policy", mode), dims)
         self.critic_group = ObservationGroup("critic", cfg.terms_for("critic", mode), dims)
@@ -302,7 +304,7 @@ class ResidualEnvCore:
         self.episode_step = 0
         self._last_obs: tuple[np.ndarray, np.ndarray] | None = None
         self._privileged_fixed: tuple | None = None
-        self._slip_sites = [int(site) for site in robot.mj_contact_site]
+        self._slip_sites = [int(site) for site in pm.contact_site]
 
     # ------------------------------------------------------------------ randomisation
     def sample_params(self) -> EpisodeParams:

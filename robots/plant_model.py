@@ -53,6 +53,7 @@ _HINGE, _SLIDE, _FREE = (
 )
 _TRN_JOINT, _PLANE = int(mujoco.mjtTrn.mjTRN_JOINT), int(mujoco.mjtGeom.mjGEOM_PLANE)
 _MAP_KEYS = {"prefix", "joints", "contacts", "floor", "contact_tolerance_m"}
+_FROM_MJCF: dict[tuple, tuple[Robot, PlantModel]] = {}  # PlantModel.of's cache
 
 
 def name_map_path(mjcf: str | Path) -> Path:
@@ -89,6 +90,25 @@ class PlantModel:
     notes: tuple[str, ...] = field(default=())
 
     # ------------------------------------------------------------------ builders
+    @classmethod
+    def of(cls, robot: Robot, mjcf: str | Path | None) -> PlantModel:
+        """:meth:`own` when ``mjcf`` is None, else :meth:`from_mjcf`, compiled once per process, robot
+        and file version (every environment of a training worker steps the same model; a file changed
+        since is read again).
+
+        Raises:
+            ValueError: see :meth:`from_mjcf`.
+        """
+        if mjcf is None:
+            return cls.own(robot)
+        path = Path(mjcf)
+        stamp = path.stat().st_mtime_ns if path.is_file() else None
+        key = (id(robot), robot.dt, str(path.resolve()), stamp)
+        hit = _FROM_MJCF.get(key)
+        if hit is None or hit[0] is not robot:  # the robot is kept in the entry so its id is not reused
+            _FROM_MJCF[key] = hit = (robot, cls.from_mjcf(robot, path))
+        return hit[1]
+
     @classmethod
     def own(cls, robot: Robot) -> PlantModel:
         """The robot's own MuJoCo scene and its maps (``robot.mj_*``): the nominal plant."""

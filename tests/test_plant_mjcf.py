@@ -195,3 +195,39 @@ def test_cli_compare_on_the_variant(variant: Path, tmp_path: Path) -> None:
     assert results["meta"]["plant_mjcf"] == str(variant)
     (episode,) = results["episodes"]
     assert not episode["fell"] and episode["plant"]["mjcf"] == str(variant)
+
+
+def test_rl_env_steps_on_the_variant(variant: Path, tmp_path: Path, capsys) -> None:
+    """``EnvCfg.plant_mjcf`` (``hwbc train --plant-mjcf``): the training environment's plant is the
+    variant (its damping, its renamed sites), the controller and the observations keep the robot's names."""
+    from dataclasses import replace
+
+    from rl_residual import EnvCfg, ResidualEnvCore, stand_factory
+
+    go2 = load_robot("go2")
+    cfg = replace(EnvCfg.for_robot("go2"), episode_length_s=1.0)
+    runs = {}
+    for name, mjcf in (("own", None), ("variant", str(variant))):
+        core = ResidualEnvCore(go2, "hybrid", replace(cfg, plant_mjcf=mjcf), stand_factory, np.random.default_rng(0))
+        core.reset()
+        results = [core.step(np.zeros(go2.nj)) for _ in range(10)]
+        assert all(np.isfinite(r.obs_critic).all() and not r.terminated for r in results)
+        runs[name] = (core, core.observe())
+    core, state = runs["variant"]
+    pm = core.plant.plant_model
+    assert pm.source is not None and Path(pm.source) == variant
+    dof = pm.qvel_idx
+    np.testing.assert_allclose(core.model.dof_damping[dof], DAMPING)  # the variant's, kept under randomisation
+    # The slip reward reads the plant's sites (on the variant's renamed bodies), not our scene's ids.
+    assert core._slip_sites == [int(s) for s in pm.contact_site]
+    body = core.model.site_bodyid[core._slip_sites[0]]
+    assert mujoco.mj_id2name(core.model, mujoco.mjtObj.mjOBJ_BODY, body).startswith(PREFIX)
+    assert np.all(state.foot_contact) and abs(state.p_base_world[2] - go2.q_nominal[2]) < 0.05  # it stands
+    assert not np.allclose(state.q_joints, runs["own"][1].q_joints)  # on another plant
+    # `hwbc train` checks the model before training: an unmappable one is one line and exit 2.
+    bad = write_variant(tmp_path, drop_joint="FL_calf_joint")
+    capsys.readouterr()
+    assert main(["train", "go2", "--plant-mjcf", str(bad), "--iterations", "1", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "FL_calf_joint" in err[0]
+    assert not (tmp_path / "run").exists() or not any((tmp_path / "run").iterdir())
