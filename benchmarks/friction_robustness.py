@@ -2,9 +2,10 @@
 
     python benchmarks/friction_robustness.py CANDIDATE [RUN ...]
 
-CANDIDATE: ``none`` (the default config: no friction observer), ``observer`` (``friction_observer``
-on, as ``hwbc run --friction-observer``), ``observer_vmin`` (the same with ``min_speed`` 0.5 rad/s),
-``observer_slow`` (and forgetting 0.9995), ``nominal`` (no observer, a profile-style nominal model D 1
+CANDIDATE: ``none`` (no friction observer: ``hwbc run --no-friction-observer``), ``observer`` (the
+ungated observer: ``gate_open`` 0), ``observer_gate`` (the default: the observer with its gate, as the
+Go2 and G1 profiles ship it), ``observer_vmin`` (the same with ``min_speed`` 0.5 rad/s),
+``observer_slow`` (and forgetting 0.9995), ungated, ``nominal`` (no observer, a profile-style nominal model D 1
 N m s/rad, F 0.2 N m fed forward), ``kd`` (no observer, stance/swing kd 3 N m s/rad).
 RUN: names below (default all). Prints one JSON line per run (seed 0, metrics skip the first 2 s).
 """
@@ -24,9 +25,16 @@ from wbc.friction import FrictionObserverConfig
 OFF = FrictionObserverConfig(enabled=False)
 CANDIDATES = {
     "none": {"friction_observer": OFF},
-    "observer": {"friction_observer": FrictionObserverConfig(enabled=True)},
-    "observer_vmin": {"friction_observer": FrictionObserverConfig(enabled=True, min_speed=0.5)},
-    "observer_slow": {"friction_observer": FrictionObserverConfig(enabled=True, forgetting=0.9995, min_speed=0.5)},
+    "observer": {"friction_observer": FrictionObserverConfig(enabled=True, gate_open=0.0, gate_close=0.0)},
+    "observer_vmin": {
+        "friction_observer": FrictionObserverConfig(enabled=True, min_speed=0.5, gate_open=0.0, gate_close=0.0)
+    },
+    "observer_slow": {
+        "friction_observer": FrictionObserverConfig(
+            enabled=True, forgetting=0.9995, min_speed=0.5, gate_open=0.0, gate_close=0.0
+        )
+    },
+    "observer_gate": {"friction_observer": FrictionObserverConfig(enabled=True)},  # the default (profiles)
     "nominal": {"friction_observer": OFF, "friction_compensation": JointFrictionModel(damping=1.0, coulomb=0.2)},
     "kd": {"friction_observer": OFF, "kd_stance": 3.0, "kd_swing": 3.0},
 }

@@ -457,11 +457,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
             raise ValueError(f"--friction-model is for the classical controller, not {args.controller!r}")
         options["friction_model"] = read_friction_model(args.friction_model)
         extra["friction_compensation"] = options["friction_model"].to_dict()
-    if args.friction_observer:
+    if args.friction_observer is not None:  # default: the profile's (on for the Go2 and G1)
         if args.controller != "classical":
-            raise ValueError(f"--friction-observer is for the classical controller, not {args.controller!r}")
-        options["friction_observer"] = True
-        extra["friction_observer"] = True
+            flag = "--friction-observer" if args.friction_observer else "--no-friction-observer"
+            raise ValueError(f"{flag} is for the classical controller, not {args.controller!r}")
+        options["friction_observer"] = args.friction_observer
+        extra["friction_observer"] = args.friction_observer
     spec = EpisodeSpec(
         robot=args.robot,
         controller=args.controller,
@@ -820,8 +821,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--friction-observer",
-        action="store_true",
-        help="classical: estimate the joint friction online and compensate it (wbc/friction.py)",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="classical: estimate the joint friction online and compensate it once its gate opens "
+        "(wbc/friction.py); default: the robot profile's (on for the Go2 and G1)",
     )
     _add_plant_mjcf(p)
     _add_state_options(p)

@@ -41,15 +41,17 @@ def _classical(
     robot: Robot,
     gait: str | None = None,
     friction_model: object | None = None,
-    friction_observer: bool = False,
+    friction_observer: object | None = None,
     variant: str = "default",
     params: dict | None = None,
     **_: object,
 ):
     """``friction_model``: a ``wbc.classical.JointFrictionModel`` the controller compensates (feed-forward);
-    ``friction_observer``: it estimates the joint friction online (``wbc.friction``); ``variant``:
-    ``wbc.search_space.classical_config``'s (the shipped tuned parameters or not); ``params``: a sample of
-    ``wbc.search_space.SEARCH_SPACE`` over the untuned config (``hwbc tune``'s trials)."""
+    ``friction_observer``: whether it estimates the joint friction online (``wbc.friction``): True / False
+    turn the profile's observer on / off, a ``FrictionObserverConfig`` replaces it, None keeps the
+    profile's; ``variant``: ``wbc.search_space.classical_config``'s (the shipped tuned parameters or not);
+    ``params``: a sample of ``wbc.search_space.SEARCH_SPACE`` over the untuned config (``hwbc tune``'s
+    trials)."""
     from wbc import ClassicalController
     from wbc.friction import FrictionObserverConfig
     from wbc.search_space import classical_config
@@ -57,8 +59,10 @@ def _classical(
     config = classical_config(robot, variant, gait=gait, params=params)
     if friction_model is not None:
         config = replace(config, friction_compensation=friction_model)
-    if friction_observer:
-        config = replace(config, friction_observer=FrictionObserverConfig(enabled=True))
+    if isinstance(friction_observer, FrictionObserverConfig):
+        config = replace(config, friction_observer=friction_observer)
+    elif friction_observer is not None:
+        config = replace(config, friction_observer=replace(config.friction_observer, enabled=bool(friction_observer)))
     return ClassicalController(robot, config=config)
 
 

@@ -168,6 +168,9 @@ GO2_PROFILE = RobotProfile(
         "gait": "trot",
         # The friction coefficient the MPC's and the WBC's friction pyramids assume (one value for both).
         "contact_mu": 0.4,
+        # Joint friction estimated online and fed forward once its gate opens (wbc/friction.py): a real
+        # robot's joints (~1-2 N m s/rad, 0.2-0.3 N m) are not in the model.
+        "friction_observer": {"enabled": True},
         "mpc": {"horizon": 10, "dt": 0.025},
         "swing": {"lift_height": 0.08},
     },
@@ -212,6 +215,9 @@ G1_PROFILE = RobotProfile(
     robot=G1,
     classical={
         "gait": "walk",
+        # Joint friction estimated online and fed forward once its gate opens (wbc/friction.py): a real
+        # robot's joints (~1-2 N m s/rad, 0.2-0.3 N m) are not in the model.
+        "friction_observer": {"enabled": True},
         # Knees bent 6 cm below the nominal pose: near-straight stance legs hit the knee limit when the
         # CoM sways over the foot.
         "base_height_offset_m": -0.064,

@@ -342,7 +342,8 @@ class ClassicalController:
         ``wbc_relaxed``: WBC QP failures answered by the relaxed QP instead (not in ``qp_failures``).
         ``nonfinite_inputs``: calls whose state, command or time held NaN/inf (damped stand; also
         counted in ``wbc_failures``). With the friction observer: ``friction_damping_est_mean``,
-        ``friction_coulomb_est_mean``, its current (D, F) averaged over the joints [N m s/rad, N m].
+        ``friction_coulomb_est_mean``, its current (D, F) averaged over the joints [N m s/rad, N m],
+        and its gate's ``friction_gate_*`` (:meth:`wbc.friction.JointFrictionObserver.info`).
         """
         return {
             "qp_failures": self.wbc_failures + self.mpc_failures,
@@ -353,14 +354,7 @@ class ClassicalController:
             "mpc_solves": self.mpc_solves,
             "control_calls": self.n_calls,
             "gait": self.gait.name,
-            **(
-                {}
-                if self._observer is None
-                else {
-                    "friction_damping_est_mean": float(self._observer.damping.mean()),
-                    "friction_coulomb_est_mean": float(self._observer.coulomb.mean()),
-                }
-            ),
+            **({} if self._observer is None else self._observer.info()),
         }
 
     def gait_features(self, t: float) -> dict[str, np.ndarray]:
@@ -639,8 +633,12 @@ class ClassicalController:
         q, v = measured.q_pin(), measured.v_pin()
         obs.update(q, v, t, free)
         tau_max = self.robot.limits.tau_max
-        ff = friction_feedforward(sol.qd_des, obs.damping, obs.coulomb, obs.config.eps, tau_max)
-        out = JointCommand(sol.q_des, sol.qd_des, np.clip(sol.tau + ff, -tau_max, tau_max), kp, kd)
+        if obs.gate_is_open:
+            ff = friction_feedforward(sol.qd_des, obs.damping, obs.coulomb, obs.config.eps, tau_max)
+            tau = np.clip(sol.tau + ff, -tau_max, tau_max)
+        else:  # the gate is shut: the command without the observer (bit for bit)
+            tau = self._with_friction_feedforward(sol.tau, sol.qd_des)
+        out = JointCommand(sol.q_des, sol.qd_des, tau, kp, kd)
         obs.command(q, v, t, out, free)
         return out
 

@@ -32,11 +32,12 @@ class FrictionObserverConfig:
     """Parameters of :class:`JointFrictionObserver`.
 
     Attributes:
-        enabled: estimate joint friction online and feed it forward (``ClassicalConfig.friction_observer``,
-            ``hwbc run --friction-observer``). Off by default: it keeps the Go2 trot and the G1 walk up
-            under unknown friction, but on the frictionless plant it costs tracking under actuator
-            latency and sensor noise (the residual model assumes neither) and the G1's 100 N push
-            falls with it (docs/results/plant_realism.md, "Unknown joint friction").
+        enabled: estimate joint friction online and feed it forward (``ClassicalConfig.friction_observer``;
+            on in the Go2 and G1 profiles, ``hwbc run --no-friction-observer`` turns it off). The gate
+            (``gate_*``) keeps it from feeding forward what is not friction: on the frictionless plant,
+            with actuator latency, sensor noise or pushes, it stays shut and the controller's commands
+            are bit for bit those without the observer (docs/results/plant_realism.md, "Unknown joint
+            friction").
         forgetting: RLS forgetting factor per used sample (0.998 at 250 Hz: a memory of ~2 s of samples).
         initial_variance: initial parameter variance of the RLS [(N m s/rad)^2, (N m)^2]: how fast the
             first samples move the estimate.
@@ -46,6 +47,26 @@ class FrictionObserverConfig:
         min_speed: samples with |qd| below this [rad/s] are skipped (near rest dry friction sticks: any
             torque below F, not ``F sign(qd)``).
         eps: velocity scale of the smooth sign [rad/s], as ``JointFrictionModel.eps``.
+        gate_open: the estimate is fed forward only while the robot's friction statistic (below) is
+            above this [N m] (opened once it rises above ``gate_open``, closed when it falls below
+            ``gate_close``); 0 = always fed forward (the ungated observer). 1.5 N m: the statistic's
+            lower bound reached 1.18 N m with 20 ms latency and 0.86 with sensor noise 1 on the
+            frictionless Go2; D 1 N m s/rad / F 0.2 N m gives ~2.1. The statistic is the estimated friction torque at
+            ``gate_speed``, ``D_j gate_speed + F_j``, averaged over the joints weighted by the
+            (forgotten) sum of ``qd_j^2`` of their used samples (the information on ``D_j``: the joints
+            that move fast, whose estimate is well excited, count most; a G1's slow arms little):
+            one decision for the robot from all its sampled joints,
+            so that small biases of the residual model (actuator latency: the applied torque is an
+            older command; sensor noise) feed nothing, while the friction of a real joint (Go2 ~2 N m
+            s/rad, 0.3 N m) opens it within a fraction of a second.
+        gate_close: see ``gate_open`` [N m] (<= ``gate_open``).
+        gate_speed: joint speed [rad/s] of the statistic (a typical swing speed).
+        gate_sigmas: the statistic compared with ``gate_open`` / ``gate_close`` is its lower confidence
+            bound, the weighted mean minus this many standard deviations (from the RLS covariance and
+            each joint's prediction-error variance): early, uncertain estimates open nothing.
+        gate_min_samples: the gate does not open before the joints' (forgotten) sample counts sum to
+            this (the first estimates, from a few samples at a large initial variance, swing widely;
+            the statistic is not computed before).
     """
 
     enabled: bool = False
@@ -56,8 +77,24 @@ class FrictionObserverConfig:
     max_residual: float = 5.0
     min_speed: float = 0.0
     eps: float = 0.05
+    gate_open: float = 1.5
+    gate_close: float = 1.0
+    gate_speed: float = 2.0
+    gate_min_samples: float = 250.0
+    gate_sigmas: float = 2.0
 
     def __post_init__(self) -> None:
+        if not (np.isfinite(self.gate_open) and 0.0 <= self.gate_close <= self.gate_open):
+            raise ValueError(
+                f"friction observer gate needs 0 <= gate_close <= gate_open [N m], "
+                f"got {self.gate_close}, {self.gate_open}"
+            )
+        if not (np.isfinite(self.gate_sigmas) and self.gate_sigmas >= 0.0):
+            raise ValueError(f"friction observer gate_sigmas must be >= 0, got {self.gate_sigmas}")
+        if not (np.isfinite(self.gate_min_samples) and self.gate_min_samples >= 0.0):
+            raise ValueError(f"friction observer gate_min_samples must be >= 0, got {self.gate_min_samples}")
+        if not (np.isfinite(self.gate_speed) and self.gate_speed > 0.0):
+            raise ValueError(f"friction observer gate_speed must be a positive number [rad/s], got {self.gate_speed}")
         if not 0.9 <= self.forgetting <= 1.0:
             raise ValueError(f"friction observer forgetting must be in [0.9, 1], got {self.forgetting}")
         for name in ("initial_variance", "max_damping", "max_coulomb", "max_residual", "eps"):
@@ -100,6 +137,27 @@ class JointFrictionObserver:
         self._P = np.tile(np.eye(2) * self.config.initial_variance, (nj, 1, 1))  # (nj, 2, 2)
         self._prev: tuple[np.ndarray, np.ndarray, float, JointCommand, np.ndarray] | None = None
         self.samples = 0  # joint samples used
+        self._count = np.zeros(nj)  # (nj,) forgotten count of used samples per joint
+        self._info = np.zeros(nj)  # (nj,) forgotten sum of qd^2 of the used samples [rad^2/s^2]
+        self._err2 = np.zeros(nj)  # (nj,) forgotten mean of the squared prediction error [N^2 m^2]
+        #: Whether the estimate is fed forward now (see ``FrictionObserverConfig.gate_open``; shut: the
+        #: controller sends its command without the observer, a given friction model included).
+        self.gate_is_open = self.config.gate_open <= 0.0
+        self.gate_statistic = 0.0  # [N m]
+        self.gate_statistic_max = 0.0  # [N m], since reset (after the warm-up: gate_min_samples)
+        self.gate_open_s = 0.0  # [s] fed forward, since reset
+        self.gate_opened_at: float | None = None  # [s] the first opening since reset
+
+    def info(self) -> dict:
+        """The current estimate (joint means) and the gate's state, for ``controller_info``."""
+        return {
+            "friction_damping_est_mean": float(self.damping.mean()),
+            "friction_coulomb_est_mean": float(self.coulomb.mean()),
+            "friction_gate_statistic": self.gate_statistic,
+            "friction_gate_statistic_max": self.gate_statistic_max,
+            "friction_gate_open_s": self.gate_open_s,
+            "friction_gate_opened_at_s": self.gate_opened_at,
+        }
 
     @property
     def damping(self) -> np.ndarray:
@@ -126,6 +184,8 @@ class JointFrictionObserver:
         if not dt > 0.0:
             return
         robot, cfg = self.robot, self.config
+        if self.gate_is_open:
+            self.gate_open_s += dt
         qdd = (v - v0) / dt
         v_mid = 0.5 * (v0 + v)
         tau_rnea = pin.rnea(robot.model, self._data, q0, v_mid, qdd)[6:]
@@ -151,6 +211,25 @@ class JointFrictionObserver:
         P = (P - np.einsum("ni,nj->nij", gain, Pphi)) / lam
         self._P[use], self.theta[use] = P, theta
         self.samples += int(use.sum())
+        n_prev = self._count[use]
+        self._count[use] = lam * n_prev + 1.0
+        self._info[use] = lam * self._info[use] + qd[use] ** 2
+        self._err2[use] = (lam * n_prev * self._err2[use] + err**2) / self._count[use]
+        if cfg.gate_open > 0.0 and self._count.sum() >= cfg.gate_min_samples:
+            # The statistic's lower confidence bound: each joint's (D gate_speed + F) has the variance
+            # sigma_j^2 g^T P_j g (RLS: Cov(theta) = sigma^2 P, g = (gate_speed, 1)), the joints independent.
+            w = self._info / self._info.sum()
+            g = np.array([cfg.gate_speed, 1.0])
+            var = self._err2 * np.einsum("i,nij,j->n", g, self._P, g)
+            mean = float(w @ (self.theta @ g))
+            self.gate_statistic = mean - cfg.gate_sigmas * float(np.sqrt(w**2 @ var))
+            self.gate_statistic_max = max(self.gate_statistic_max, self.gate_statistic)
+            if self.gate_is_open and self.gate_statistic < cfg.gate_close:
+                self.gate_is_open = False
+            elif not self.gate_is_open and self.gate_statistic > cfg.gate_open:
+                self.gate_is_open = True
+                if self.gate_opened_at is None:
+                    self.gate_opened_at = float(t)
 
     def skip(self) -> None:
         """Drop the stored period (a command sent without :meth:`command`: the next update only stores)."""
