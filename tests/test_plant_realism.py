@@ -307,15 +307,19 @@ def test_friction_feedforward_adds_exactly_the_model_and_nothing_by_default(go2)
 def test_friction_compensation_keeps_the_damped_trot_up(go2):
     # Joint damping 2 N m s/rad and friction loss 0.3 N m topple the classical trot at ~4 s (vx 0.5; 4.0 s
     # since both friction pyramids assume mu 0.4, ~3 s with the WBC's at 0.5); with the friction model as
-    # feed-forward it walks on.
+    # feed-forward it walks on (both without the friction observer, which would find the friction itself:
+    # tests/test_friction_compensation.py).
     from robots.sim import Simulator, constant_command
     from wbc import ClassicalController, default_classical_config
     from wbc.classical import JointFrictionModel
+    from wbc.friction import FrictionObserverConfig
 
     pert = Perturbations(joint_damping=2.0, joint_friction=0.3)
-    config = replace(default_classical_config(go2), friction_compensation=JointFrictionModel(2.0, 0.3))
+    plain = replace(default_classical_config(go2), friction_observer=FrictionObserverConfig(enabled=False))
+    config = replace(plain, friction_compensation=JointFrictionModel(2.0, 0.3))
     runs = {}
-    for name, ctrl in (("plain", ClassicalController(go2)), ("compensated", ClassicalController(go2, config=config))):
+    for name, cfg in (("plain", plain), ("compensated", config)):
+        ctrl = ClassicalController(go2, config=cfg)
         sim = Simulator(go2, ctrl, pert, constant_command(0.5), seed=0)
         log = sim.run(4.5)
         runs[name] = (sim.fell, log.p_base_world[-1, 0])
