@@ -47,18 +47,18 @@ class FrictionObserverConfig:
         min_speed: samples with |qd| below this [rad/s] are skipped (near rest dry friction sticks: any
             torque below F, not ``F sign(qd)``).
         eps: velocity scale of the smooth sign [rad/s], as ``JointFrictionModel.eps``.
-        gate_open: the estimate is fed forward only while the robot's friction statistic (below) is
-            above this [N m] (opened once it rises above ``gate_open``, closed when it falls below
-            ``gate_close``); 0 = always fed forward (the ungated observer). 1.5 N m: the statistic's
-            lower bound reached 1.18 N m with 20 ms latency and 0.86 with sensor noise 1 on the
-            frictionless Go2; D 1 N m s/rad / F 0.2 N m gives ~2.1. The statistic is the estimated friction torque at
-            ``gate_speed``, ``D_j gate_speed + F_j``, averaged over the joints weighted by the
-            (forgotten) sum of ``qd_j^2`` of their used samples (the information on ``D_j``: the joints
-            that move fast, whose estimate is well excited, count most; a G1's slow arms little):
-            one decision for the robot from all its sampled joints,
-            so that small biases of the residual model (actuator latency: the applied torque is an
-            older command; sensor noise) feed nothing, while the friction of a real joint (Go2 ~2 N m
-            s/rad, 0.3 N m) opens it within a fraction of a second.
+        gate_open: the estimate is fed forward only while the robot's friction statistic is above this
+            [N m] (opened once it rises above ``gate_open``, shut when it falls below ``gate_close``;
+            0 = always fed forward, the ungated observer). The statistic is the estimated friction
+            torque at ``gate_speed``, ``D_j gate_speed + F_j``, averaged over the joints weighted by
+            the (forgotten) sum of ``qd_j^2`` of their used samples (the information on ``D_j``: the
+            joints that move fast, whose estimate is well excited, count most; a G1's slow arms
+            little), less ``gate_sigmas`` standard deviations: one decision for the robot from all
+            its sampled joints, so that small biases of the residual model (actuator latency: the
+            applied torque is an older command; sensor noise) feed nothing, while the friction of a
+            real joint opens it within a fraction of a second. 1.5 N m: on the frictionless Go2 the
+            statistic reached 1.18 N m with 20 ms latency and 0.23 with sensor noise 1; D 1 N m s/rad
+            and F 0.2 N m give ~2.1, D 2 / F 0.3 ~4.1.
         gate_close: see ``gate_open`` [N m] (<= ``gate_open``).
         gate_speed: joint speed [rad/s] of the statistic (a typical swing speed).
         gate_sigmas: the statistic compared with ``gate_open`` / ``gate_close`` is its lower confidence
