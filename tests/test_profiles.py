@@ -40,8 +40,14 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
     # The G1's is 20 (its profile: a failing 240-variable MPC solve then stops at ~50 ms of CPU; successful
     # G1 solves need at most 9 outer iterations, so its runs are unchanged).
     max_iter = 20 if name == "g1" else 100
+    # Also on purpose (issue 13): the joint-friction observer is on; its gate stays shut on the
+    # frictionless plant, where the commands are then bit for bit those without it
+    # (tests/test_friction_compensation.py; README's acceptance runs re-run: identical metrics).
     for key in ("classical", "rl_base"):
-        ref = {**ref, key: {**ref[key], "mpc": {**ref[key]["mpc"], "max_iter": max_iter}}}
+        ref = {
+            **ref,
+            key: {**ref[key], "mpc": {**ref[key]["mpc"], "max_iter": max_iter}, "friction_observer": {"enabled": True}},
+        }
         # Changed on purpose (issue 21): the WBC's friction pyramid assumes the MPC's mu (the profile's
         # contact_mu, 0.4), not WBCConfig's default 0.5.
         ref[key] = {**ref[key], "wbc": {**ref[key]["wbc"], "mu": ref[key]["mpc"]["mu"]}}
