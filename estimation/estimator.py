@@ -202,9 +202,21 @@ class EstimatedStateSource:
         self.sensors: Sensors | None = None
         self.estimator: StateEstimator | None = None
 
+    #: The scenario's observation noise (``Perturbations.obs_noise``) goes into the raw sensors here
+    #: (:class:`robots.sensors.Sensors`), not on the estimated state: the simulator adds none on top.
+    noise_in_sensors = True
+
     def reset(self, plant: Plant) -> None:
-        """New sensors on ``plant``'s model, the filter initialised from a first reading at the plant's state."""
-        self.sensors = Sensors(self.robot, plant.model, self.sensor_model, self.rng)
+        """New sensors on ``plant``'s model (its name maps, its perturbations' ``obs_noise`` on the raw
+        channels), the filter initialised from a first reading at the plant's state."""
+        self.sensors = Sensors(
+            self.robot,
+            plant.model,
+            self.sensor_model,
+            self.rng,
+            plant_model=plant.plant_model,
+            obs_noise=plant.perturbations.obs_noise,
+        )
         self.estimator = StateEstimator(self.robot, self.sensors.sample_dt, self.config)
         self.estimator.reset(self.sensors.sample(plant.data), plant.data.qpos[:2].copy())
         self._t: list[float] = []

@@ -407,13 +407,13 @@ def _cmd_stand(args: argparse.Namespace) -> int:
     return _run_and_finish(spec, args)
 
 
-def _add_state_options(p: argparse.ArgumentParser) -> None:
+def _add_state_options(p: argparse.ArgumentParser, default: str = "truth") -> None:
     p.add_argument(
         "--state",
         choices=("truth", "estimated"),
         default=None,
         help="what the controller reads: the simulator's true state, or the state estimator on the robot's "
-        "sensors (default: hwbc.runner.DEFAULT_STATE, truth)",
+        f"sensors (default: {default})",
     )
     p.add_argument(
         "--sensors",
@@ -423,16 +423,14 @@ def _add_state_options(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _state_options(args: argparse.Namespace) -> dict:
-    """``EpisodeSpec`` fields of ``--state`` / ``--sensors`` (``--sensors`` needs an estimated state)."""
+def _state_options(args: argparse.Namespace, default: str | None = None) -> dict:
+    """``EpisodeSpec`` fields of ``--state`` / ``--sensors`` (``--sensors`` needs an estimated state);
+    ``default``: the command's default state (``hwbc.runner.DEFAULT_STATE`` unless given)."""
     from hwbc.runner import DEFAULT_STATE
 
-    state = args.state or DEFAULT_STATE
+    state = args.state or default or DEFAULT_STATE
     if args.sensors is not None and state != "estimated":
         raise ValueError("--sensors is for --state estimated (the true state reads no sensors)")
-    if state == "estimated" and getattr(args, "plant_mjcf", None):
-        # The sensor model reads the IMU site and the joint maps of the robot's own scene.
-        raise ValueError("--state estimated cannot be combined with --plant-mjcf yet (sensors of the own scene only)")
     return {"state": state, "sensors": args.sensors or "realistic"}
 
 
@@ -613,6 +611,7 @@ def _chosen_scenarios(names: str | None, files: list[Path] | None) -> list[str] 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
     from hwbc.compare import OUTPUT_MARKERS, compare
+    from hwbc.runner import COMPARE_STATE
     from robots.io import check_output_dir
 
     _check_backend_options(args)
@@ -647,6 +646,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         plant_mjcf=args.plant_mjcf,
         backend=args.backend,
         ray_address=args.ray_address,
+        **_state_options(args, COMPARE_STATE),
     )
     print((Path(args.out) / "results.md").read_text())
     for f in results["files"]:
@@ -950,6 +950,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--dt", type=_DT, default=0.002, metavar="S", help="physics timestep [s]; must divide every controller's period"
     )
     _add_backend_options(p, "episodes (on Ray: --workers = CPUs started here, or episodes in flight on a cluster)")
+    _add_state_options(p, default="estimated, for every controller")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser(

@@ -24,7 +24,16 @@ from pathlib import Path
 
 import numpy as np
 
-from hwbc.runner import CONTROLLERS, EpisodeSpec, check_control_rate, make_controller, plant_model_of, run_episode
+from hwbc.runner import (
+    COMPARE_STATE,
+    CONTROLLERS,
+    STATE_SOURCES,
+    EpisodeSpec,
+    check_control_rate,
+    make_controller,
+    plant_model_of,
+    run_episode,
+)
 from hwbc.scenarios import Scenario, scenarios_for
 from robots import load_robot
 from robots.cluster import BACKENDS, TaskFailure
@@ -126,6 +135,7 @@ class EpisodeJob:
         trace: return a downsampled velocity trace under ``"_trace"``. video: MP4 path or None.
         video_only: an extra, shortened run for the video, left out of the results.
         plant_mjcf: the plant's MJCF model (``EpisodeSpec.plant_mjcf``), or None for the robot's own.
+        state, sensors: what the controller reads and the sensor preset (``EpisodeSpec.state``/``sensors``).
     """
 
     index: int
@@ -139,6 +149,8 @@ class EpisodeJob:
     video: str | None = None
     video_only: bool = False
     plant_mjcf: str | None = None
+    state: str = COMPARE_STATE
+    sensors: str = "realistic"
 
 
 def run_job(job: EpisodeJob) -> dict:
@@ -158,6 +170,8 @@ def run_job(job: EpisodeJob) -> dict:
         controller_options=dict(job.controller_options),
         dt=job.dt,
         plant_mjcf=job.plant_mjcf,
+        state=job.state,
+        sensors=job.sensors,
     )
     result = run_episode(spec, video=job.video, return_log=True)
     log: RunLog = result.pop("_log")
@@ -304,12 +318,18 @@ def markdown_table(aggregates: dict, controllers: Sequence[str], metrics: Sequen
     return "\n".join(lines) + "\n"
 
 
+def _state_words(meta: dict) -> str:
+    state = meta.get("state", "truth")
+    return f"estimated ({meta.get('sensors', 'realistic')} sensors)" if state == "estimated" else state
+
+
 def _results_markdown(results: dict) -> str:
     meta = results["meta"]
     head = [
         f"# Controller comparison: {meta['robot']}",
         "",
         f"Controllers: {', '.join(meta['controllers'])}; seeds: {meta['seeds']}; "
+        f"state: {_state_words(meta)}; "
         "mean ± std over seeds (population std); best per row in bold "
         "(lower is better except survival, fall time and impulses).",
         "",
@@ -440,6 +460,8 @@ def compare(
     plant_mjcf: str | os.PathLike | None = None,
     backend: str = "local",
     ray_address: str | None = None,
+    state: str = COMPARE_STATE,
+    sensors: str = "realistic",
 ) -> dict:
     """Run every controller on every scenario for every seed and write the comparison to ``out_dir``.
 
@@ -473,6 +495,10 @@ def compare(
         dt: physics timestep [s]; must divide every controller's period.
         plant_mjcf: run every episode's plant on this MJCF model of the robot (the controllers keep their
             model; :meth:`robots.plant_model.PlantModel.from_mjcf`); checked before anything runs.
+        state: what every controller reads: ``estimated`` (default, :data:`hwbc.runner.COMPARE_STATE`: the
+            state estimator on the robot's sensors, as on the robot; a policy trained on the true state
+            is measured on it too) or ``truth`` (the simulator's state). sensors: the sensor preset of
+            an estimated state (``ideal`` or ``realistic``). Both are recorded in ``meta``.
         overwrite: replace a non-empty ``out_dir`` that holds an earlier comparison
             (:data:`OUTPUT_MARKERS`). Its contents are replaced as a whole once the comparison is
             complete (staging folder beside it): never a mix of two runs, and an error or Ctrl-C leaves
@@ -502,6 +528,12 @@ def compare(
         raise ValueError(f"unknown controllers {unknown}; available controllers: {', '.join(sorted(CONTROLLERS))}")
     if len(set(controllers)) != len(controllers):
         raise ValueError(f"controllers listed twice: {controllers}")
+    if state not in STATE_SOURCES:
+        raise ValueError(f"unknown state source {state!r}; available: {', '.join(STATE_SOURCES)}")
+    from robots.sensors import PRESETS
+
+    if sensors not in PRESETS:
+        raise ValueError(f"unknown sensor preset {sensors!r}; available: {', '.join(PRESETS)}")
     rob = load_robot(robot, dt=dt)
     name = rob.config.name
     scs: dict[str, Scenario] = {}
@@ -555,6 +587,8 @@ def compare(
             plant_mjcf,
             backend,
             ray_address,
+            state,
+            sensors,
         )
     results["files"] = [str(out / Path(f).relative_to(stage)) for f in files]
     return results
@@ -580,6 +614,8 @@ def _run_and_write(
     plant_mjcf: str | None = None,
     backend: str = "local",
     ray_address: str | None = None,
+    state: str = COMPARE_STATE,
+    sensors: str = "realistic",
 ) -> tuple[dict, list[Path]]:
     """Run the episodes and write results, plots and videos into the staging folder ``out``, which becomes
     ``final_out`` afterwards."""
@@ -592,7 +628,20 @@ def _run_and_write(
                 vid = str(out / "videos" / f"{sc.name}_{c}.mp4") if with_video else None
                 trace = first and sc.name == trace_sc
                 jobs.append(
-                    EpisodeJob(len(jobs), name, c, sc, seed, opts[c], dt, trace=trace, video=vid, plant_mjcf=plant_mjcf)
+                    EpisodeJob(
+                        len(jobs),
+                        name,
+                        c,
+                        sc,
+                        seed,
+                        opts[c],
+                        dt,
+                        trace=trace,
+                        video=vid,
+                        plant_mjcf=plant_mjcf,
+                        state=state,
+                        sensors=sensors,
+                    )
                 )
     if short_video:
         clip = scs[video_sc].with_duration(float(video_duration_s))
@@ -610,6 +659,8 @@ def _run_and_write(
                     video=vid,
                     video_only=True,
                     plant_mjcf=plant_mjcf,
+                    state=state,
+                    sensors=sensors,
                 )
             )
     if video:
@@ -628,6 +679,8 @@ def _run_and_write(
             "dt": dt,
             "scenarios": {k: s.to_dict() for k, s in scs.items()},
             "trace_scenario": trace_sc,
+            "state": state,
+            **({"sensors": sensors} if state == "estimated" else {}),
             **({"plant_mjcf": plant_mjcf} if plant_mjcf is not None else {}),
         },
         "episodes": episodes,

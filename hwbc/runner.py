@@ -21,7 +21,10 @@ from robots.plant_model import PlantModel
 from robots.sim import CommandSchedule, Perturbations, Simulator, StateSource, constant_command
 
 __all__ = [
+    "COMPARE_STATE",
     "CONTROLLERS",
+    "DEFAULT_STATE",
+    "STATE_SOURCES",
     "EpisodeSpec",
     "available_controllers",
     "check_control_rate",
@@ -147,8 +150,14 @@ def make_controller(name: str, robot: Robot, **options: object):
     return CONTROLLERS[name](robot, **options)
 
 
-#: What a controller reads by default (``EpisodeSpec.state``, ``hwbc run --state``).
+#: What a controller reads by default in one episode (``EpisodeSpec.state``, ``hwbc run --state``): the
+#: true state. ``hwbc run`` is the diagnostic of one controller, and the README's acceptance tables and
+#: every ``hwbc run`` command in it are on the true state; the comparisons and training, where controllers
+#: and policies are held against each other, default to :data:`COMPARE_STATE`.
 DEFAULT_STATE = "truth"
+#: What every controller reads by default in ``hwbc compare`` and in the RL environment (``hwbc train``):
+#: the estimator on the robot's sensors, the only state a Go2 or G1 has (issue 14).
+COMPARE_STATE = "estimated"
 STATE_SOURCES = ("truth", "estimated")
 
 
@@ -251,8 +260,11 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
         controller = modes = ModeController(robot, controller, start=spec.start, sit_down_at_s=spec.sit_down_at_s)
     check_control_rate(controller, robot.dt)
     plant_model = plant_model_of(robot, spec.plant_mjcf) if spec.plant_mjcf else None
-    if plant_model is not None and spec.state != "truth":
-        raise ValueError("an estimated state cannot be combined with plant_mjcf yet (sensors of the own scene only)")
+    if plant_model is not None and spec.state != "truth" and plant_model.imu_prefix is None:
+        raise ValueError(
+            f"--state estimated needs an IMU on the plant: {spec.plant_mjcf} has no body "
+            f"{robot.config.imu_link or robot.config.base_link!r} to put it on (use --state truth)"
+        )
     source = make_state_source(spec, robot)
     sim = Simulator(
         robot,
@@ -304,8 +316,9 @@ def run_episode(spec: EpisodeSpec, video: str | Path | None = None, return_log: 
     }
     if plant_model is not None:
         result["plant"] = plant_model.summary()
+    result["state"] = spec.state
     if source is not None:
-        result["state"], result["sensors"] = spec.state, spec.sensors
+        result["sensors"] = spec.sensors
         result["metrics"].update(source.metrics())
         result["estimator"] = source.info()
     if video:

@@ -24,7 +24,13 @@ Names are looked up as the robot's names, optionally through a small YAML name m
     contact_tolerance_m: 0.03                # nearest-geom match tolerance (default 0.03 m)
 
 Actuators are found by their transmission (the one actuator acting on each mapped joint), the base body
-as the body of the free joint. A contact point that is neither in the map nor found as the geom
+as the body of the free joint. The IMU (for ``--state estimated``, :mod:`robots.sensors`) is put where
+the robot's own scene has it: a site ``hwbc_imu`` at the origin of the body ``<prefix><imu_link>`` (the
+base body when the IMU link is the base link or unnamed), with gyro, accelerometer and orientation
+sensors ``hwbc_imu_gyro``, ``hwbc_imu_acc``, ``hwbc_imu_quat`` on it (the MJCF's own sensors are left
+alone); when no such body exists, ``imu_prefix`` is ``None`` and an estimated state is refused.
+
+A contact point that is neither in the map nor found as the geom
 ``<prefix><name>_geom`` / ``<prefix><name>`` is matched to the nearest collision geom at the nominal pose
 (geom centre within ``contact_tolerance_m`` of the robot's contact point, computed by Pinocchio).
 """
@@ -74,6 +80,8 @@ class PlantModel:
         contact_geom: (nc,) geom id of each robot contact point (``robot.contact_names`` order).
         contact_site: (nc,) site id at each contact point (logged contact positions).
         floor_geom: geom id of the floor.
+        imu_prefix: the IMU's site and sensors are ``<imu_prefix>imu``, ``<imu_prefix>imu_gyro``, ...
+            (``""``: the robot's own scene; ``"hwbc_"``: added to an MJCF; ``None``: no IMU could be placed).
         source: the MJCF path, or ``None`` for the robot's own scene.
         notes: what was changed in / assumed about the MJCF model (result files quote them).
     """
@@ -86,6 +94,7 @@ class PlantModel:
     contact_geom: np.ndarray
     contact_site: np.ndarray
     floor_geom: int
+    imu_prefix: str | None = ""
     source: str | None = None
     notes: tuple[str, ...] = field(default=())
 
@@ -249,6 +258,21 @@ class PlantModel:
             if body is None:
                 raise ValueError(f"{where}: the body of contact geom {robot.contact_names[k]} has no name")
             body.add_site(name=f"hwbc_contact_{k}", pos=model.geom_pos[g], size=[0.005, 0, 0])
+        # The IMU at its link's origin, as in the robot's own scene (robots.model), on the same-named body.
+        cfg = robot.config
+        base_name = _name(model, mujoco.mjtObj.mjOBJ_BODY, int(model.jnt_bodyid[free[0]]))
+        imu_link = cfg.imu_link or cfg.base_link
+        imu_body = spec.body(prefix + imu_link) or (spec.body(base_name) if imu_link == cfg.base_link else None)
+        imu_prefix = None
+        if imu_body is not None:
+            imu_prefix = "hwbc_"
+            imu_body.add_site(name="hwbc_imu", size=[0.01, 0, 0])
+            for stype, sname in (
+                (mujoco.mjtSensor.mjSENS_GYRO, "hwbc_imu_gyro"),
+                (mujoco.mjtSensor.mjSENS_ACCELEROMETER, "hwbc_imu_acc"),
+                (mujoco.mjtSensor.mjSENS_FRAMEQUAT, "hwbc_imu_quat"),
+            ):
+                spec.add_sensor(name=sname, type=stype, objtype=mujoco.mjtObj.mjOBJ_SITE, objname="hwbc_imu")
         try:
             model = spec.compile()
         except Exception as e:
@@ -264,6 +288,9 @@ class PlantModel:
             f"timestep set to dt {robot.dt:g} s; the MJCF's solver options, masses, joint and contact parameters kept",
             "actuators replaced by torque motors (gear 1), ctrlrange = the robot's torque limits"
             + (f"; the MJCF's forcerange kept on {forcelimited}" if forcelimited else ""),
+            f"IMU site and sensors added at the origin of body {imu_body.name!r}"
+            if imu_body is not None
+            else f"no body {prefix + imu_link!r} for the IMU: no estimated state on this plant",
         )
         return cls(
             mj_model=model,
@@ -274,6 +301,7 @@ class PlantModel:
             contact_geom=np.array(geoms),
             contact_site=sites,
             floor_geom=int(floor),
+            imu_prefix=imu_prefix,
             source=str(path),
             notes=notes,
         )

@@ -15,6 +15,13 @@ Presets (:func:`sensor_model`): ``ideal`` (no noise, no bias, no delay, the phys
 them). Where each default comes from is written beside it; numbers without a datasheet are marked as
 assumptions.
 
+Scenario noise (``Perturbations.obs_noise``, the ``sensor_noise`` scenario): on a robot, noise is in the
+sensors, so :class:`Sensors` adds it to the raw channels, at ``obs_noise`` times the harness's levels
+(:data:`robots.sim.OBS_NOISE_STD`, unitree_rl_gym's): the gyro (``w_base_body``), the encoders
+(``q_joints``, ``qd_joints``) and the IMU's orientation about the horizontal axes (``gravity_body``: a
+tilt error of that many radians moves the unit gravity vector by as much). The base linear velocity
+is measured by no sensor: its noise comes out of the estimator.
+
 Timing: MuJoCo computes ``sensordata`` in the ``mj_forward`` part of ``mj_step``, i.e. on the state
 before the integration, so the IMU channels are one physics step older than the joint encoders (read
 from ``qpos``/``qvel``); ``delay_s`` adds a transport delay to the whole reading.
@@ -32,7 +39,9 @@ import numpy as np
 from robots.dataclass_io import from_dict
 from robots.model import Robot
 from robots.plant import contact_point_of_geom, observe_state
+from robots.plant_model import PlantModel
 from robots.profiles import get_profile
+from robots.sim import OBS_NOISE_STD
 
 __all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sensor_model"]
 
@@ -188,20 +197,41 @@ class Sensors:
         model: the plant's MjModel (perturbations included: the contact forces are the plant's).
         sensor_model: the sensor characteristics.
         rng: the noise source.
+        plant_model: the name maps of ``model`` (default: the robot's own scene; a
+            :meth:`~robots.plant_model.PlantModel.from_mjcf` model has its IMU under ``imu_prefix``).
+        obs_noise: the scenario's extra white noise on the raw channels, as a multiple of
+            :data:`robots.sim.OBS_NOISE_STD` (see the module docstring); 0: none.
     """
 
     def __init__(
-        self, robot: Robot, model: mujoco.MjModel, sensor_model: SensorModel, rng: np.random.Generator
+        self,
+        robot: Robot,
+        model: mujoco.MjModel,
+        sensor_model: SensorModel,
+        rng: np.random.Generator,
+        plant_model: PlantModel | None = None,
+        obs_noise: float = 0.0,
     ) -> None:
         self.robot, self.model, self.config, self.rng = robot, model, sensor_model, rng
+        pm = plant_model or PlantModel.own(robot)
+        self._base_body, self._qpos_idx, self._qvel_idx = int(pm.base_body), pm.qpos_idx, pm.qvel_idx
         self.every = max(1, round(1.0 / (sensor_model.rate_hz * robot.dt)))
         self.sample_dt = self.every * robot.dt
-        self._adr_gyro = _sensor_adr(model, "imu_gyro")
-        self._adr_acc = _sensor_adr(model, "imu_acc")
-        self._adr_quat = _sensor_adr(model, "imu_quat")
-        self._site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, "imu")
-        self._geom_to_point = contact_point_of_geom(robot)
+        if pm.imu_prefix is None:
+            raise ValueError(f"the plant model {pm.source} has no IMU (no body for it, see robots.plant_model)")
+        imu = pm.imu_prefix + "imu"
+        self._adr_gyro = _sensor_adr(model, imu + "_gyro")
+        self._adr_acc = _sensor_adr(model, imu + "_acc")
+        self._adr_quat = _sensor_adr(model, imu + "_quat")
+        self._site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, imu)
+        if self._site < 0:
+            raise RuntimeError(f"site {imu!r} missing in the MuJoCo scene")
+        self._plant_model = plant_model
+        self._geom_to_point = contact_point_of_geom(robot, plant_model)
         self._delay_samples = round(sensor_model.delay_s / self.sample_dt)
+        if not (math.isfinite(obs_noise) and obs_noise >= 0.0):
+            raise ValueError(f"obs_noise must be a finite number >= 0, got {obs_noise!r}")
+        self.obs_noise = float(obs_noise)
         self.reset()
 
     def reset(self) -> None:
@@ -229,7 +259,7 @@ class Sensors:
         c, rng, r, dt = self.config, self.rng, self.robot, self.sample_dt
         sd = data.sensordata
         # The IMU site's frame -> the base frame (the site's mounting rotation, constant).
-        R_world_base = data.xmat[r.mj_base_body].reshape(3, 3)
+        R_world_base = data.xmat[self._base_body].reshape(3, 3)
         R_world_imu = data.site_xmat[self._site].reshape(3, 3)
         R_base_imu = R_world_base.T @ R_world_imu
         gyro = R_base_imu @ sd[self._adr_gyro : self._adr_gyro + 3]
@@ -252,16 +282,25 @@ class Sensors:
         if c.orientation_noise_rad > 0:
             err += rng.normal(0.0, c.orientation_noise_rad, 3)
         err[2] += self._yaw_drift_sign * c.yaw_drift_rad_per_s * float(data.time)
+        level = self.obs_noise
+        if level > 0:
+            # The scenario's noise, on the raw channels (after the datasheet noise: independent draws).
+            gyro = gyro + rng.normal(0.0, level * OBS_NOISE_STD["w_base_body"], 3)
+            err[:2] += rng.normal(0.0, level * OBS_NOISE_STD["gravity_body"], 2)
         if err.any():
             mujoco.mju_mulQuat(quat, _axis_angle_quat(err), quat.copy())
-        q = data.qpos[r.mj_qpos_idx].copy()
+        q = data.qpos[self._qpos_idx].copy()
         if c.encoder_resolution_rad > 0:
             q = np.round(q / c.encoder_resolution_rad) * c.encoder_resolution_rad
-        qd = data.qvel[r.mj_qvel_idx].copy()
+        qd = data.qvel[self._qvel_idx].copy()
         if c.joint_velocity_noise > 0:
             qd = qd + rng.normal(0.0, c.joint_velocity_noise, qd.shape)
+        if level > 0:
+            q = q + rng.normal(0.0, level * OBS_NOISE_STD["q_joints"], q.shape)
+            qd = qd + rng.normal(0.0, level * OBS_NOISE_STD["qd_joints"], qd.shape)
         # Contact: the floor's normal force on each contact point (the plant's contact solution).
-        f_point = observe_state(r, self.model, data, np.zeros(3), self._geom_to_point).f_contact_world[:, 2]
+        f_point = observe_state(r, self.model, data, np.zeros(3), self._geom_to_point, self._plant_model)
+        f_point = f_point.f_contact_world[:, 2]
         if c.foot_force_noise_n > 0:
             f_point = f_point + rng.normal(0.0, c.foot_force_noise_n, f_point.shape)
         point_contact = f_point > c.contact_force_threshold_n

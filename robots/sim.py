@@ -96,7 +96,9 @@ class Controller(Protocol):
 @runtime_checkable
 class StateSource(Protocol):
     """What the controller reads instead of the true state (e.g. ``estimation.EstimatedStateSource``: a
-    state estimator on the robot's sensors). ``step`` runs after every physics step."""
+    state estimator on the robot's sensors). ``step`` runs after every physics step. A source with a true
+    ``noise_in_sensors`` attribute applies the perturbations' ``obs_noise`` itself (to its raw sensors,
+    as on a robot): the simulator then adds no noise to the state it returns."""
 
     def reset(self, plant: Plant) -> None: ...
 
@@ -231,6 +233,8 @@ class Simulator:
         return truth if self.state_source is None else self.state_source.state(truth)
 
     def _noisy(self, state: RobotState) -> RobotState:
+        if getattr(self.state_source, "noise_in_sensors", False):
+            return state  # the noise is in the sensors the state was estimated from
         return add_observation_noise(state, self.perturbations.obs_noise, self.rng)
 
     # ------------------------------------------------------------------ stepping
