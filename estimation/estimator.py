@@ -184,6 +184,8 @@ class EstimatedStateSource:
         sensor_model: the sensors' characteristics (:func:`robots.sensors.sensor_model`).
         rng: the sensor-noise source.
         config: the filter's noise levels.
+        log_errors: keep the estimate-vs-truth error of every step for :meth:`metrics` (the RL
+            environment, which needs no metrics, turns it off).
 
     After a run, :meth:`metrics` gives ``estimator_vel_rmse`` (RMS of the base-velocity error, world
     frame, over every physics step after ``skip_s``) and ``estimator_drift_per_m`` (horizontal position
@@ -196,9 +198,11 @@ class EstimatedStateSource:
         sensor_model: SensorModel,
         rng: np.random.Generator,
         config: KalmanConfig | None = None,
+        log_errors: bool = True,
     ) -> None:
         self.robot, self.sensor_model, self.rng = robot, sensor_model, rng
         self.config = config
+        self.log_errors = log_errors
         self.sensors: Sensors | None = None
         self.estimator: StateEstimator | None = None
 
@@ -230,6 +234,8 @@ class EstimatedStateSource:
         reading = self.sensors.step(plant.data)
         if reading is not None:
             self.estimator.update(reading)
+        if not self.log_errors:
+            return
         d = plant.data
         p_est, v_est = self.estimator.base_position_velocity()
         self._t.append(float(d.time))

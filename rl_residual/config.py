@@ -332,6 +332,13 @@ class EnvCfg:
         plant_mjcf: path of another MuJoCo model of the robot to use as the plant (``hwbc train
             --plant-mjcf``; :meth:`robots.plant_model.PlantModel.from_mjcf`), ``None`` = the robot's
             own scene. The domain randomisation perturbs that model.
+        state: where the policy's observations and the classical base's state come from: ``estimated``
+            (default; :class:`robots.sensors.Sensors` and the ``estimation`` filter, as on the robot: base
+            linear velocity from the filter, angular velocity and gravity from the IMU model, joints from
+            the encoder model; the domain randomisation's ``obs_noise`` goes into the raw sensors, the
+            terms' ``noise_std`` are then not added on top) or ``truth`` (the simulator's state, with the
+            terms' noise). The critic and the reward always read the true state.
+        sensors: the sensor preset of an estimated state (``ideal`` or ``realistic``).
     """
 
     policy_dt: float = 0.02
@@ -350,10 +357,16 @@ class EnvCfg:
     domain_rand: DomainRandCfg = field(default_factory=DomainRandCfg)
     rewards: RewardCfg = field(default_factory=RewardCfg)
     plant_mjcf: str | None = None
+    state: str = "estimated"
+    sensors: str = "realistic"
 
     def __post_init__(self) -> None:
         if self.plant_mjcf is not None and not isinstance(self.plant_mjcf, str):
             raise ValueError(f"plant_mjcf must be a path string (or None), got {self.plant_mjcf!r}")
+        if self.state not in ("truth", "estimated"):
+            raise ValueError(f"unknown state source {self.state!r}; available: truth, estimated")
+        if self.sensors not in ("ideal", "realistic"):
+            raise ValueError(f"unknown sensor preset {self.sensors!r}; available: ideal, realistic")
         if not self.policy_dt > 0.0 or not self.episode_length_s >= self.policy_dt:
             raise ValueError(f"need policy_dt > 0 and episode_length_s >= policy_dt, got {self}")
         if not self.action_scale > 0.0 or not self.pure_rl_action_clip > 0.0:

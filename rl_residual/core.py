@@ -9,6 +9,11 @@ called every ``control_dt`` on a (noisy) :class:`RobotState`, and the same :clas
 steps the physics (latency buffer, gain scales, the shared actuator law, pushes in the heading frame,
 payload and friction). An episode's randomisation is one :class:`robots.plant.Perturbations`; with the
 same perturbations, ``hybrid`` with a zero action reproduces a harness run exactly (tested).
+
+Where the state comes from (``EnvCfg.state``): by default the policy and the classical base read what
+the robot measures, :meth:`ResidualEnvCore.measured_state` (the harness's
+``estimation.EstimatedStateSource`` on :class:`robots.sensors.Sensors`, stepped after every physics
+step); the critic and the reward read the true state.
 """
 
 from __future__ import annotations
@@ -17,7 +22,7 @@ import re
 import time
 import warnings
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import mujoco
 import numpy as np
@@ -293,8 +298,8 @@ class ResidualEnvCore:
         self.policy_group = ObservationGroup("policy", cfg.terms_for("policy", mode), dims)
         self.critic_group = ObservationGroup("critic", cfg.terms_for("critic", mode), dims)
         self._sources = set(self.policy_group.sources) | set(self.critic_group.sources)
-        #: Seconds spent, summed over steps: mj_step / classical compute / residual + actuator law +
-        #: pushes / observations + reward (see :mod:`benchmarks.env_throughput`).
+        #: Seconds spent, summed over steps: mj_step (and the sensors + estimator) / classical compute /
+        #: residual + actuator law + pushes / observations + reward (see :mod:`benchmarks.env_throughput`).
         self.timing = {"physics_s": 0.0, "classical_s": 0.0, "actuator_s": 0.0, "obs_reward_s": 0.0}
         self.params: EpisodeParams | None = None
         #: Classical-controller exceptions or invalid commands since construction.
@@ -305,6 +310,16 @@ class ResidualEnvCore:
         self._last_obs: tuple[np.ndarray, np.ndarray] | None = None
         self._privileged_fixed: tuple | None = None
         self._slip_sites = [int(site) for site in pm.contact_site]
+        #: The sensors and the estimator the policy and the classical base read (``cfg.state``
+        #: ``estimated``); None: they read the true state.
+        self.state_source = None
+        if cfg.state == "estimated":
+            from estimation import EstimatedStateSource
+            from robots.sensors import sensor_model
+
+            # A spawned stream: the environment's own draws (randomisation, commands) stay as they were.
+            model = sensor_model(robot.config.name, cfg.sensors, robot.dt)
+            self.state_source = EstimatedStateSource(robot, model, rng.spawn(1)[0], log_errors=False)
 
     # ------------------------------------------------------------------ randomisation
     def sample_params(self) -> EpisodeParams:
@@ -398,18 +413,21 @@ class ResidualEnvCore:
         if self.cfg.init_base_vel > 0.0:
             v0[:3] = rng.uniform(-1.0, 1.0, 3) * self.cfg.init_base_vel
         self.plant.reset(self.params.perturbations, q0, v0)
+        if self.state_source is not None:
+            self.state_source.reset(self.plant)
         self.episode_step = 0
         self.episode_return = 0.0
         self.action = np.zeros(self.nj)
         self.last_action = np.zeros(self.nj)
         self.residual = np.zeros(self.nj)
         state = self.observe()
+        measured = self.measured_state(state)
         self._classical: JointCommand | None = None
         self._classical_step = -1
         self._qp_failures0 = 0
         self._controller_failed = False
         if self.controller is not None:
-            self.controller.reset(state)
+            self.controller.reset(measured)
             self._qp_failures0 = int(self.controller.info().get("qp_failures", 0) or 0)
             # As the harness: the first command is computed on the initial state, before any step.
             self._classical = self._classical_command()
@@ -418,10 +436,10 @@ class ResidualEnvCore:
         window = max(1, int(round(self.cfg.rewards.oscillation_window_s / self.cfg.policy_dt)))
         # (window, 3), oldest first (the order np.mean sums in, as over the deque this replaced).
         self._velocity_window = np.tile(_planar_velocity(state), (window, 1))
-        values = compute_sources(self._context(state), self._sources)
+        values_p, values_c = self._observation_values(state, measured)
         obs = (
-            self.policy_group.reset(values, rng, self.params.perturbations.obs_noise),
-            self.critic_group.reset(values),
+            self.policy_group.reset(values_p, rng, self._policy_noise_level()),
+            self.critic_group.reset(values_c),
         )
         self._last_obs = obs
         return obs
@@ -430,8 +448,38 @@ class ResidualEnvCore:
         """True state now, with this episode's command."""
         return self.plant.observe(self.params.command)
 
+    def measured_state(self, truth: RobotState) -> RobotState:
+        """What the policy and the classical base read at ``truth``'s instant (with its command).
+
+        ``cfg.state`` ``estimated``: the estimator's state on the sensors (orientation, angular velocity
+        and gravity from the IMU model, joints from the encoder model, base position and linear velocity
+        from the Kalman filter; :meth:`estimation.StateEstimator.state`), else ``truth`` itself.
+        """
+        return truth if self.state_source is None else self.state_source.state(truth)
+
+    def _policy_noise_level(self) -> float:
+        """The level of the policy terms' ``noise_std``: none on an estimated state (the episode's
+        ``obs_noise`` is in the raw sensors there, as in the harness)."""
+        return 0.0 if self.state_source is not None else self.params.perturbations.obs_noise
+
+    def _observation_values(
+        self, truth: RobotState, measured: RobotState
+    ) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """Raw term values of the policy group (on ``measured``) and of the critic group (on ``truth``)."""
+        ctx = self._context(truth)
+        if measured is truth:
+            values = compute_sources(ctx, self._sources)
+            return values, values
+        return (
+            compute_sources(replace(ctx, state=measured), self.policy_group.sources),
+            compute_sources(ctx, self.critic_group.sources),
+        )
+
     def _noisy(self, state: RobotState) -> RobotState:
-        """The harness's controller-side noise (:func:`robots.sim.add_observation_noise`)."""
+        """The harness's controller-side noise (:func:`robots.sim.add_observation_noise`); none on an
+        estimated state (its noise is in the sensors)."""
+        if self.state_source is not None:
+            return state
         return add_observation_noise(state, self.params.perturbations.obs_noise, self.rng)
 
     def _classical_command(self) -> JointCommand:
@@ -453,7 +501,7 @@ class ResidualEnvCore:
         (or the exception it raised): the caller may compute many environments' commands together
         (:class:`wbc.batched.BatchedClassicalController` in :mod:`rl_residual.vec_env`)."""
         t0 = time.perf_counter()
-        state = self._noisy(self.observe())
+        state = self._noisy(self.measured_state(self.observe()))
         if not state.is_finite():
             # As the harness: a controller never reads a non-finite state; the damped stand holds
             # instead, counted, and the episode ends as a time-out.
@@ -517,6 +565,7 @@ class ResidualEnvCore:
         applied_cmd = None
         clock = time.perf_counter
         actuate, integrate, diverged_now = plant.actuate, plant.integrate, plant.diverged
+        source = self.state_source
         classical_every = self.ctrl_decimation if self.controller is not None else 0
         for _ in range(self.decimation):
             t0 = clock()
@@ -534,6 +583,8 @@ class ResidualEnvCore:
             torque_sq += float(tau @ tau)
             t1 = clock()
             integrate()
+            if source is not None:
+                source.step(plant)  # the sensors sample what this physics step left (as the harness)
             t2 = clock()
             t_ctrl += t1 - t0
             t_phys += t2 - t1
@@ -559,9 +610,9 @@ class ResidualEnvCore:
                 self._classical_step = plant.steps
             state = self.observe()
             terminated = plant.fallen()
-            values = compute_sources(self._context(state), self._sources)
-            obs_p = self.policy_group.compute(values, self.rng, p.perturbations.obs_noise)
-            obs_c = self.critic_group.compute(values)
+            values_p, values_c = self._observation_values(state, self.measured_state(state))
+            obs_p = self.policy_group.compute(values_p, self.rng, self._policy_noise_level())
+            obs_c = self.critic_group.compute(values_c)
             vw = self._velocity_window
             vw[:-1] = vw[1:].copy()
             vw[-1] = _planar_velocity(state)
