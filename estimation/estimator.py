@@ -39,6 +39,13 @@ class EstimatorCounters:
     forced_updates: int = 0  # updates that took every point after a run of gated samples
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a x b`` over the last axis of (..., 3) arrays (np.cross's axis handling costs more than the product)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+
+
 def _quat_to_R(quat_wxyz: np.ndarray) -> np.ndarray:
     R = np.empty(9)
     mujoco.mju_quat2Mat(R, np.asarray(quat_wxyz, float))
@@ -92,16 +99,19 @@ class StateEstimator:
         nc = len(self.frame_ids)
         p_rel_body = np.empty((nc, 3))
         v_pt_body = np.empty((nc, 3))
-        # The material point touching the floor: the contact frame minus the point height along world z
-        # (a ball foot rolls: its centre moves with w_foot x (h e_z) while the touching point stays).
-        down_body = -self.point_height_m * R[2, :]
+        w_pt_body = np.empty((nc, 3))
         for i, f in enumerate(self.frame_ids):
             pin.updateFramePlacement(m, d, f)
-            p_rel_body[i] = d.oMf[f].translation - self.p_imu_base
+            p_rel_body[i] = d.oMf[f].translation
             vel = pin.getFrameVelocity(m, d, f, pin.LOCAL_WORLD_ALIGNED)
-            v_pt_body[i] = vel.linear + np.cross(vel.angular, down_body)
+            v_pt_body[i] = vel.linear
+            w_pt_body[i] = vel.angular
+        p_rel_body -= self.p_imu_base
+        # The material point touching the floor: the contact frame minus the point height along world z
+        # (a ball foot rolls: its centre moves with w_foot x (h e_z) while the touching point stays).
+        v_pt_body += _cross(w_pt_body, -self.point_height_m * R[2, :])
         # The touching point is still: v_imu = -R (v_point_rel_base - w x r_imu).
-        v_pt_body -= np.cross(r.gyro_body, self.p_imu_base)
+        v_pt_body -= _cross(r.gyro_body, self.p_imu_base)
         return p_rel_body @ R.T, -(v_pt_body @ R.T)
 
     def reset(self, reading: SensorReading, p_base_xy_world: np.ndarray | None = None) -> None:
@@ -144,7 +154,7 @@ class StateEstimator:
         r = self._last
         R = _quat_to_R(r.quat_imu_wxyz)
         p = self.kf.p_world - R @ self.p_imu_base
-        v = self.kf.v_world - R @ np.cross(r.gyro_body, self.p_imu_base)
+        v = self.kf.v_world - R @ _cross(r.gyro_body, self.p_imu_base)
         return p, v
 
     def state(self, t: float, command: np.ndarray) -> RobotState:

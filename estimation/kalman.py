@@ -228,10 +228,11 @@ class LinearKalmanFilter:
         S = H @ self.P @ H.T + np.diag(r)
         keep = np.ones(idx.size, dtype=bool)
         if math.isfinite(self._gate):
-            for k in range(idx.size):
-                block = slice(_ROWS * k, _ROWS * (k + 1))
-                yk = y[block]
-                keep[k] = float(yk @ np.linalg.solve(S[block, block], yk)) <= self._gate
+            # Each point's own 7-row block of S, all points in one batched solve.
+            k = idx.size
+            blocks = S.reshape(k, _ROWS, k, _ROWS)[np.arange(k), :, np.arange(k), :]  # (k, 7, 7)
+            yk = y.reshape(k, _ROWS)
+            keep = np.einsum("ki,ki->k", yk, np.linalg.solve(blocks, yk[..., None])[..., 0]) <= self._gate
         n_gated = int((~keep).sum())
         if not keep.any():
             self._gated_run += 1
@@ -248,8 +249,10 @@ class LinearKalmanFilter:
             rows = np.concatenate([np.arange(_ROWS * k, _ROWS * (k + 1)) for k in np.flatnonzero(keep)])
             H, y, r, S = H[rows], y[rows], r[rows], S[np.ix_(rows, rows)]
         PHt = self.P @ H.T
-        K = np.linalg.solve(S, PHt.T).T
-        self.last_nis = float(y @ np.linalg.solve(S, y))
+        # One solve for the gain and the innovation's NIS: S^-1 [H P, y].
+        sol = np.linalg.solve(S, np.column_stack([PHt.T, y]))
+        K = sol[:, :-1].T
+        self.last_nis = float(y @ sol[:, -1])
         self.last_dof = y.size
         self.last_innovation, self.last_innovation_cov = y, S
         self.x = self.x + K @ y
