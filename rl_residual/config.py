@@ -394,6 +394,9 @@ class EnvCfg:
         privileged = sorted(t.source for t in self.policy_terms if OBS_TERMS[t.source].privileged)
         if privileged:
             raise ValueError(f"privileged sources {privileged} cannot be policy observations (critic only)")
+        if self.state == "truth" and any(t.source == "lin_vel_estimated" for t in self.policy_terms):
+            # On the true state it would be the true velocity, which no sensor of the robot measures.
+            raise ValueError("the policy term lin_vel_estimated needs state 'estimated' (on 'truth' it is the truth)")
 
     def terms_for(self, group: str, mode: str) -> tuple[ObsTermCfg, ...]:
         """The terms of ``group`` ("policy" or "critic") in ``mode`` (classical sources dropped in pure_rl)."""

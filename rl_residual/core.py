@@ -317,9 +317,8 @@ class ResidualEnvCore:
             from estimation import EstimatedStateSource
             from robots.sensors import sensor_model
 
-            # A spawned stream: the environment's own draws (randomisation, commands) stay as they were.
             model = sensor_model(robot.config.name, cfg.sensors, robot.dt)
-            self.state_source = EstimatedStateSource(robot, model, rng.spawn(1)[0], log_errors=False)
+            self.state_source = EstimatedStateSource(robot, model, rng, log_errors=False)
 
     # ------------------------------------------------------------------ randomisation
     def sample_params(self) -> EpisodeParams:
@@ -414,6 +413,10 @@ class ResidualEnvCore:
             v0[:3] = rng.uniform(-1.0, 1.0, 3) * self.cfg.init_base_vel
         self.plant.reset(self.params.perturbations, q0, v0)
         if self.state_source is not None:
+            # The sensor noise of this episode: a stream spawned from the environment's generator (its own
+            # draws, randomisation and commands, stay as they were; a re-seeded generator, as Gymnasium's
+            # reset(seed=...), spawns the same streams again).
+            self.state_source.rng = rng.spawn(1)[0]
             self.state_source.reset(self.plant)
         self.episode_step = 0
         self.episode_return = 0.0

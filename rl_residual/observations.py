@@ -9,29 +9,30 @@ and checks of :mod:`rl_residual.config`, the mirror maps and the external-policy
 group ``policy`` terms may be policy observations, ``critic`` ones only critic observations,
 ``external`` ones only the adapter provides; ``classical`` terms are dropped in ``pure_rl``.
 
-===================  ====  ==========================================================  ========  =========
-term                 dim   meaning                                                     group     needs
-===================  ====  ==========================================================  ========  =========
-ang_vel_body         3     IMU angular velocity, base frame [rad/s]                    policy
-projected_gravity    3     unit gravity direction, base frame                          policy
-command              3     (vx [m/s], vy [m/s], yaw_rate [rad/s]), heading frame       policy
-joint_pos_rel        nj    q - q_nominal [rad]                                         policy
-joint_vel            nj    qd [rad/s]                                                  policy
-last_action          nj    previous policy action (raw, unscaled)                      policy
-classical_q_des_rel  nj    classical q_des - q_nominal [rad]                           policy    classical
-gait_phase_sin       nf    sin of the classical gait phase of each foot                policy    classical
-gait_phase_cos       nf    cos of the classical gait phase of each foot                policy    classical
-contact_plan         nf    1 where the classical gait plans stance                     policy    classical
-lin_vel_body         3     base linear velocity, base frame [m/s]                      critic
-base_height          1     base height above the floor [m]                             critic
-foot_contact         nf    1 where a foot touches the floor                            critic
-contact_forces       3 nc  floor force on each contact point / (m g), world            critic
-friction             1     floor friction coefficient                                  critic
-payload              4     payload [kg] / 10 and its position in the base [m]          critic
-push_force           3     push on the base / (m g), heading frame                     critic
-actuator_gains       3     motor strength, kp scale, kd scale                          critic
-gait_clock           2     sin, cos of 2 pi phase of a gait clock (external policies)  external
-===================  ====  ==========================================================  ========  =========
+===================  ====  ===============================================================  ========  =========
+term                 dim   meaning                                                          group     needs
+===================  ====  ===============================================================  ========  =========
+ang_vel_body         3     IMU angular velocity, base frame [rad/s]                         policy
+projected_gravity    3     unit gravity direction, base frame                               policy
+command              3     (vx [m/s], vy [m/s], yaw_rate [rad/s]), heading frame            policy
+joint_pos_rel        nj    q - q_nominal [rad]                                              policy
+joint_vel            nj    qd [rad/s]                                                       policy
+last_action          nj    previous policy action (raw, unscaled)                           policy
+classical_q_des_rel  nj    classical q_des - q_nominal [rad]                                policy    classical
+gait_phase_sin       nf    sin of the classical gait phase of each foot                     policy    classical
+gait_phase_cos       nf    cos of the classical gait phase of each foot                     policy    classical
+contact_plan         nf    1 where the classical gait plans stance                          policy    classical
+lin_vel_estimated    3     base linear velocity from the state estimator, base frame [m/s]  policy
+lin_vel_body         3     base linear velocity, base frame [m/s]                           critic
+base_height          1     base height above the floor [m]                                  critic
+foot_contact         nf    1 where a foot touches the floor                                 critic
+contact_forces       3 nc  floor force on each contact point / (m g), world                 critic
+friction             1     floor friction coefficient                                       critic
+payload              4     payload [kg] / 10 and its position in the base [m]               critic
+push_force           3     push on the base / (m g), heading frame                          critic
+actuator_gains       3     motor strength, kp scale, kd scale                               critic
+gait_clock           2     sin, cos of 2 pi phase of a gait clock (external policies)       external
+===================  ====  ===============================================================  ========  =========
 
 Terms are laid out in the order of the config, each as ``history`` blocks newest first; the
 layout is named (:meth:`ObservationGroup.slice_of`), never sliced by magic numbers.
@@ -152,8 +153,9 @@ class ObsContext:
     """Everything the observation terms are computed from, at one policy step.
 
     Attributes:
-        state: robot state (the env: true, noiseless; the external-policy adapter: the state the
-            harness gives the controller); its ``command`` is the velocity command.
+        state: robot state (the env: for the policy group what the controllers read, the estimator's on
+            an estimated state (``EnvCfg.state``), for the critic group the truth; the external-policy
+            adapter: the state the harness gives the controller); its ``command`` is the velocity command.
         q_joints_nominal: (nj,) reference angles of ``joint_pos_rel`` [rad]. q_des_classical: (nj,) last
             classical target [rad] (None: no classical controller, the term is zeros). gait: see
             :class:`GaitFeatures`.
@@ -292,6 +294,13 @@ OBS_TERMS: dict[str, ObsTerm] = _register(
         "feet",
         "1 where the classical gait plans stance",
         needs_classical=True,
+    ),
+    ObsTerm(
+        "lin_vel_estimated",
+        lambda c: c.state.v_base_body,
+        3,
+        POLAR_SIGN,
+        "base linear velocity from the state estimator, base frame [m/s]",
     ),
     ObsTerm(
         "lin_vel_body",

@@ -83,6 +83,7 @@ CASES = ("go2_hybrid_shipped", "g1_hybrid_shipped", "go2_pure_rl_pushes", "g1_pu
 def rollout(name: str, robot=None) -> dict[str, np.ndarray]:
     """Reset and :data:`STEPS` steps with seeded random actions: observations, rewards, reward terms."""
     robot_name, mode, cfg, base, seed = _case(name)
+    cfg = replace(cfg, state="truth")  # recorded on the true state (the observation and reward arithmetic)
     robot = robot or load_robot(robot_name)
     factory = None if base is None else CLASSICAL_BASES[base]
     core = ResidualEnvCore(robot, mode, cfg, factory, np.random.default_rng(seed))

@@ -14,7 +14,7 @@ from rsl_rl.env import VecEnv
 import rl_residual
 from rl_residual import CommandCfg, DomainRandCfg, EnvCfg, ObsTermCfg, ResidualEnvCore, RewardCfg, stand_factory
 from rl_residual.config import REWARD_TERMS
-from rl_residual.core import EpisodeParams, observe_state
+from rl_residual.core import EpisodeParams, observe_state, rl_classical_factory
 from rl_residual.rewards import RewardContext, compute_reward
 from rl_residual.vec_env import ResidualVecEnv, split_envs
 from robots.sim import Perturbations, Simulator, constant_command
@@ -186,7 +186,7 @@ def test_zero_residual_is_the_classical_controller(go2):
 
 def test_core_reproduces_the_harness(go2):
     # Classical mode without randomisation steps exactly like robots.sim.Simulator.
-    core = ResidualEnvCore(go2, "classical", NOMINAL, stand_factory, np.random.default_rng(0))
+    core = ResidualEnvCore(go2, "classical", replace(NOMINAL, state="truth"), stand_factory, np.random.default_rng(0))
     core.reset()
     sim = Simulator(go2, stand_factory(go2), command=constant_command())
     assert_states_equal(observe_state(go2, core.model, core.data, np.zeros(3)), sim.observe())
@@ -196,6 +196,55 @@ def test_core_reproduces_the_harness(go2):
         i = core.decimation * (k + 1)
         np.testing.assert_allclose(core.data.qpos[go2.mj_qpos_idx], log.q_joints[i], atol=1e-12)
         np.testing.assert_allclose(core.data.qpos[:3], log.p_base_world[i], atol=1e-12)
+
+
+def test_core_reproduces_the_harness_on_the_estimated_state(go2):
+    # Ideal sensors draw no noise: the env's sensors + estimator and the harness's give the same run.
+    from estimation import EstimatedStateSource
+    from robots.sensors import sensor_model
+
+    cfg = replace(NOMINAL, state="estimated", sensors="ideal")
+    core = ResidualEnvCore(go2, "classical", cfg, rl_classical_factory, np.random.default_rng(0))
+    core.reset()
+    source = EstimatedStateSource(go2, sensor_model("go2", "ideal", go2.dt), np.random.default_rng(1))
+    sim = Simulator(go2, rl_classical_factory(go2), command=constant_command(), state_source=source)
+    log = sim.run(0.5)
+    for k in range(24):
+        core.step(np.zeros(12))
+        i = core.decimation * (k + 1)
+        np.testing.assert_allclose(core.data.qpos[go2.mj_qpos_idx], log.q_joints[i], atol=1e-12)
+        np.testing.assert_allclose(core.data.qpos[:3], log.p_base_world[i], atol=1e-12)
+
+
+def test_policy_reads_the_sensors_and_the_estimator_critic_the_truth(go2):
+    # Realistic sensors, a trot command: the policy's velocity, angular velocity and joints are the
+    # estimator's / IMU's / encoders' (not the truth), the critic's velocity is the truth.
+    terms = (*EnvCfg().policy_terms, ObsTermCfg("lin_vel_estimated"))
+    cfg = replace(NOMINAL, commands=CommandCfg.fixed(0.5), policy_terms=terms)
+    assert cfg.state == "estimated"  # the default
+    runs = []
+    for _ in range(2):
+        core = ResidualEnvCore(go2, "hybrid", cfg, stand_factory, np.random.default_rng(4))
+        core.reset()
+        obs = [core.step(np.zeros(12)) for _ in range(15)][-1]
+        runs.append(obs)
+        truth = core.observe()
+        est = core.measured_state(truth)
+        pg, cg = core.policy_group, core.critic_group
+        newest = {n: obs.obs_policy[pg.slice_of(n)][: pg.slots[n].dim] for n in pg.slots}
+        np.testing.assert_allclose(newest["lin_vel_estimated"], est.v_base_body, atol=1e-6)
+        np.testing.assert_allclose(newest["ang_vel_body"] / 0.25, est.w_base_body, atol=1e-5)
+        np.testing.assert_allclose(newest["joint_pos_rel"], est.q_joints - go2.q_joints_nominal, atol=1e-6)
+        assert np.array_equal(est.w_base_body, core.state_source.estimator._last.gyro_body)
+        # The sensors are not the truth: gyro noise and bias, encoder quantisation, the filter's error.
+        assert np.abs(est.w_base_body - truth.w_base_body).max() > 1e-4
+        assert 1e-4 < np.linalg.norm(est.v_base_body - truth.v_base_body) < 0.2
+        np.testing.assert_allclose(obs.obs_critic[cg.slice_of("lin_vel_body")] / 2.0, truth.v_base_body, atol=1e-6)
+    # Same seed, same observations (the sensor noise comes from the environment's generator).
+    assert np.array_equal(runs[0].obs_policy, runs[1].obs_policy)
+    assert np.array_equal(runs[0].obs_critic, runs[1].obs_critic)
+    with pytest.raises(ValueError, match="lin_vel_estimated needs state 'estimated'"):
+        replace(cfg, state="truth")
 
 
 def assert_states_equal(a, b) -> None:
