@@ -559,7 +559,7 @@ class ResidualEnvCore:
         action = np.asarray(action, dtype=float).reshape(self.nj)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"non-finite action {action}")
-        plant, p = self.plant, self.params
+        plant = self.plant
         self.last_action = self.action
         self.action = np.clip(action, -self.action_clip, self.action_clip) * self.action_mask
         torque_sq = 0.0

@@ -14,13 +14,22 @@ from scipy.stats import chi2
 from estimation import GRAVITY_WORLD, EstimatedStateSource, KalmanConfig, LinearKalmanFilter, StateEstimator
 from hwbc.cli import main
 from hwbc.runner import EpisodeSpec, run_episode
-from robots.plant import Plant
+from robots.plant import Perturbations, Plant
+from robots.plant_model import name_map_path
 from robots.sensors import SensorModel, Sensors, sensor_model
-from robots.sim import Simulator, constant_command
+from robots.sim import OBS_NOISE_STD, Simulator, constant_command
 from wbc import StandController
 
 ROOT = Path(__file__).resolve().parents[1]
 DT = 0.002
+
+
+def _R(quat_wxyz: np.ndarray) -> np.ndarray:
+    """(3, 3) world_R_base of a wxyz quaternion."""
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, np.asarray(quat_wxyz, float))
+    return R.reshape(3, 3)
+
 
 # ---------------------------------------------------------------------------------------------- synthetic
 
@@ -303,3 +312,82 @@ def test_estimated_runs_are_reproducible():
     assert a["estimator"] == b["estimator"]
     other = run_episode(replace(spec, seed=1))  # the seed reaches the sensor noise
     assert other["metrics"]["estimator_vel_rmse"] != a["metrics"]["estimator_vel_rmse"]
+
+
+def test_scenario_noise_goes_into_the_raw_sensors(go2):
+    # obs_noise 1 (the sensor_noise scenario) on ideal sensors of a resting robot: white noise of the
+    # harness's levels on the gyro, the encoders and the IMU's tilt; nothing else moves.
+    plant = Plant(go2)
+    level = 1.0
+    sensors = Sensors(go2, plant.model, sensor_model("go2", "ideal", DT), np.random.default_rng(5), obs_noise=level)
+    truth = plant.observe(np.zeros(3))
+    rs = [sensors.sample(plant.data) for _ in range(3000)]
+    gyro = np.array([r.gyro_body for r in rs])
+    q = np.array([r.q_joints for r in rs]) - truth.q_joints
+    qd = np.array([r.qd_joints for r in rs]) - truth.qd_joints
+    g = np.array([-_R(r.quat_imu_wxyz)[2, :] for r in rs]) - truth.gravity_body
+    assert np.std(gyro, axis=0) == pytest.approx(np.full(3, level * OBS_NOISE_STD["w_base_body"]), rel=0.1)
+    assert np.std(q) == pytest.approx(level * OBS_NOISE_STD["q_joints"], rel=0.1)
+    assert np.std(qd) == pytest.approx(level * OBS_NOISE_STD["qd_joints"], rel=0.1)
+    # A tilt error of e rad moves the unit gravity vector's horizontal components by e.
+    assert np.std(g[:, :2], axis=0) == pytest.approx(np.full(2, level * OBS_NOISE_STD["gravity_body"]), rel=0.1)
+    assert np.allclose(np.mean(gyro, axis=0), 0.0, atol=0.02)
+
+
+def test_simulator_adds_no_noise_on_an_estimated_state(go2):
+    # The controller reads exactly the estimator's state: the scenario's noise is in the sensors.
+    seen = []
+
+    class Recorder(StandController):
+        def compute(self, state, t):
+            seen.append((state.w_base_body.copy(), source.estimator._last.gyro_body.copy()))
+            return super().compute(state, t)
+
+    source = EstimatedStateSource(go2, sensor_model("go2", "realistic", DT), np.random.default_rng(2))
+    sim = Simulator(go2, Recorder(go2), Perturbations(obs_noise=1.0), state_source=source)
+    sim.run(0.2)
+    assert len(seen) > 10 and all(np.array_equal(w, gyro) for w, gyro in seen)
+    # ... and the noise is there: the gyro of a standing robot reads ~0.2 rad/s of noise.
+    assert 0.1 < np.std([gyro for _, gyro in seen]) < 0.3
+
+
+def test_compare_records_the_state_and_estimated_differs_from_truth(tmp_path):
+    from hwbc.compare import compare
+
+    kw = dict(scenarios=["nominal"], seeds=1, workers=1, progress=False, plots=False, duration_s=1.5)
+    est = compare("go2", ["classical"], out_dir=tmp_path / "est", **kw)
+    truth = compare("go2", ["classical"], out_dir=tmp_path / "truth", state="truth", **kw)
+    assert est["meta"]["state"] == "estimated" and est["meta"]["sensors"] == "realistic"  # the default
+    assert truth["meta"]["state"] == "truth" and "sensors" not in truth["meta"]
+    (e,), (t,) = est["episodes"], truth["episodes"]
+    assert e["state"] == "estimated" and t["state"] == "truth"
+    assert e["metrics"]["estimator_vel_rmse"] < 0.1 and "estimator_vel_rmse" not in t["metrics"]
+    assert e["metrics"]["lin_vel_rmse"] != t["metrics"]["lin_vel_rmse"]
+    assert "state: estimated (realistic sensors)" in (tmp_path / "est" / "results.md").read_text()
+    with pytest.raises(ValueError, match="unknown state source"):
+        compare("go2", ["classical"], out_dir=tmp_path / "bad", state="sensed", **kw)
+
+
+def test_estimated_state_on_a_plant_mjcf(tmp_path):
+    # The IMU is added to the other model at the same-named body; without that body, one clear error.
+    from test_plant_mjcf import write_variant
+
+    variant = write_variant(tmp_path)
+    spec = EpisodeSpec(
+        robot="go2",
+        controller="classical",
+        duration_s=2.0,
+        command=constant_command(0.5, 0.0, 0.0),
+        state="estimated",
+        plant_mjcf=str(variant),
+    )
+    result = run_episode(spec)
+    assert not result["fell"] and result["state"] == "estimated"
+    assert result["metrics"]["estimator_vel_rmse"] < 0.1
+    assert any("IMU site" in n for n in result["plant"]["notes"])
+    no_imu = tmp_path / "no_imu.xml"
+    no_imu.write_text(variant.read_text().replace('"v_imu"', '"v_box"'))
+    name_map_path(no_imu).write_text('prefix: "v_"\n')
+    with pytest.raises(ValueError, match="needs an IMU on the plant"):
+        run_episode(replace(spec, plant_mjcf=str(no_imu), duration_s=0.1))
+    assert not run_episode(replace(spec, plant_mjcf=str(no_imu), duration_s=0.1, state="truth"))["fell"]
