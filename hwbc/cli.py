@@ -535,6 +535,15 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
         PlantModel.of(load_robot(args.robot), args.plant_mjcf)  # an unmappable model fails before training
         env_cfg = replace(env_cfg or EnvCfg.for_robot(args.robot), plant_mjcf=str(args.plant_mjcf))
+    if args.state is not None or args.sensors is not None:
+        from dataclasses import replace
+
+        # --state/--sensors over the --env-cfg's (or the robot's) setting, default estimated (EnvCfg.state).
+        env_cfg = env_cfg or EnvCfg.for_robot(args.robot)
+        state = args.state or env_cfg.state
+        if args.sensors is not None and state != "estimated":
+            raise ValueError("--sensors is for --state estimated (the true state reads no sensors)")
+        env_cfg = replace(env_cfg, state=state, sensors=args.sensors or env_cfg.sensors)
     plant = _given_plant_options(args)
     if plant:
         from dataclasses import replace
@@ -891,6 +900,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_backend_options(p, "environment workers (--workers of them)")
     _add_plant_mjcf(p)
+    _add_state_options(
+        p, default="estimated: the policy and the classical base read the sensors + estimator, the critic the truth"
+    )
     p.set_defaults(func=_cmd_train)
 
     p = sub.add_parser(

@@ -90,6 +90,10 @@ class PolicyMeta:
             :class:`rl_residual.config.EnvCfg`.
         policy_terms: the policy observation terms (as in the environment for this mode).
         obs_dim, num_actions: flat sizes. classical: name of the classical factory used in training.
+        state: what the policy's observations were computed from in training (``EnvCfg.state``):
+            ``estimated`` (the sensors and the estimator) or ``truth``; metadata written before the
+            estimator (issue 14) has none and was trained on ``truth``. Recorded, not enforced: the
+            harness decides what a controller reads (``hwbc compare`` gives every row the estimated state).
     """
 
     robot: str
@@ -106,6 +110,7 @@ class PolicyMeta:
     classical: str = ""
     residual_kp: float | None = None
     residual_joints: str | None = None
+    state: str = "truth"
     format_version: int = FORMAT_VERSION
 
     def __post_init__(self) -> None:
@@ -128,6 +133,7 @@ class PolicyMeta:
             classical=classical,
             residual_kp=cfg.residual_kp,
             residual_joints=cfg.residual_joints,
+            state=cfg.state,
         )
 
     def to_json(self) -> str:
@@ -167,6 +173,7 @@ class PolicyMeta:
             policy_terms=self.policy_terms,
             residual_kp=self.residual_kp,
             residual_joints=self.residual_joints,
+            state=self.state,
         )
 
 
@@ -415,6 +422,8 @@ class ResidualPolicyController:
         info = dict(self.classical.info()) if self.classical is not None else {}
         info["policy_steps"] = self.policy_steps
         info["policy"] = str(self.policy.path)
+        if self.policy.meta is not None:
+            info["policy_trained_state"] = self.policy.meta.state
         return info
 
 
