@@ -411,6 +411,7 @@ def _add_state_options(p: argparse.ArgumentParser, default: str = "truth") -> No
     p.add_argument(
         "--state",
         choices=("truth", "estimated"),
+        metavar="truth|estimated",
         default=None,
         help="what the controller reads: the simulator's true state, or the state estimator on the robot's "
         f"sensors (default: {default})",
@@ -418,6 +419,7 @@ def _add_state_options(p: argparse.ArgumentParser, default: str = "truth") -> No
     p.add_argument(
         "--sensors",
         choices=("ideal", "realistic"),
+        metavar="ideal|realistic",
         default=None,
         help="sensor preset of --state estimated (robots.sensors; default: realistic)",
     )

@@ -134,6 +134,8 @@ def test_policy_controller_in_the_harness_equals_the_env(go2, run, factory):
             domain_rand=DomainRandCfg.nominal(), commands=CommandCfg.fixed(), init_joint_noise=0.0, init_base_vel=0.0
         )
     )
+    assert cfg.state == policy.meta.state == "estimated"  # trained on the default, the estimated state
+    cfg = replace(cfg, state="truth")  # the harness below reads the true state
     assert cfg.residual_kp == EnvCfg.for_robot("go2").residual_kp
     core = ResidualEnvCore(go2, "hybrid", cfg, factory, np.random.default_rng(0))
     obs, _ = core.reset()

@@ -190,6 +190,7 @@ def test_classical_trot_is_mirror_symmetric_half_a_cycle_later(go2):
     # Walking straight, the classical trot half a gait period (0.25 s) later is the mirror image of
     # now: a check of the observation maps against the physics (a wrong sign or swap breaks it).
     cfg = EnvCfg(
+        state="truth",  # the sensors' biases and noise are not mirror-symmetric
         policy_dt=0.01,
         domain_rand=DomainRandCfg.nominal(),
         commands=CommandCfg.fixed(vx=0.4),
