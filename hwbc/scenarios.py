@@ -10,7 +10,9 @@ A :class:`Scenario` is robot-agnostic; :func:`scenarios_for` scales it to one ro
 
 Per-seed randomness (push time and direction jitter) comes from a generator seeded by
 ``(seed, scenario name)``, so every controller meets the same pushes for the same seed. Observation
-noise is drawn by the simulator from the episode seed.
+noise (``obs_noise``, the ``sensor_noise`` scenario) is drawn from the episode seed: on an estimated state
+(``hwbc compare``'s default) it goes into the raw sensors (:class:`robots.sensors.Sensors`: gyro, encoders,
+IMU tilt), as on a robot; on the true state the simulator adds it to the controller's state.
 
 Add a scenario with a few lines, either in Python::
 
