@@ -563,7 +563,11 @@ def compare(
         check_control_rate(make_controller(c, rob, **opts[c]), rob.dt)
     plant_mjcf = None if plant_mjcf is None else str(plant_mjcf)
     if plant_mjcf is not None:
-        plant_model_of(rob, plant_mjcf)  # an unmappable model is reported before any episode runs
+        pm = plant_model_of(rob, plant_mjcf)  # an unmappable model is reported before any episode runs
+        if state == "estimated" and pm.imu_prefix is None:
+            raise ValueError(
+                f"--state estimated needs an IMU on the plant: {plant_mjcf} has no body for it (use --state truth)"
+            )
     # Everything is written to a staging folder that replaces out_dir once complete: out_dir holds the
     # previous comparison or this one, never a mix, and a Ctrl-C leaves it as it was.
     with staged_dir(out, overwrite=overwrite, markers=OUTPUT_MARKERS) as stage:
