@@ -50,6 +50,7 @@ def test_harness_and_env_step_the_same_episode_identically(go2):
     sim = Simulator(go2, sway_factory(go2), PERTURBED, constant_command(*command))
     log = sim.run(duration_s, stop_on_fall=False)
     cfg = EnvCfg(
+        state="truth",  # the harness below reads the true state
         domain_rand=DomainRandCfg.nominal(),
         commands=CommandCfg.fixed(),
         init_joint_noise=0.0,
@@ -82,7 +83,7 @@ def test_a_randomised_env_episode_replays_in_the_harness(go2):
     # handed to the harness, it gives the env's episode again, bit for bit (noise off: the two loops
     # draw it from different generators).
     dr = replace(DomainRandCfg(), obs_noise=(0.0, 0.0), push_interval_s=(0.1, 0.3), push_delta_v=(0.3, 0.5))
-    cfg = EnvCfg(domain_rand=dr, init_joint_noise=0.0, init_base_vel=0.0)
+    cfg = EnvCfg(domain_rand=dr, init_joint_noise=0.0, init_base_vel=0.0, state="truth")  # as the harness
     core = ResidualEnvCore(go2, "hybrid", cfg, sway_factory, np.random.default_rng(3))
     core.reset()
     pert, command = core.params.perturbations, core.params.command
@@ -107,7 +108,11 @@ def test_harness_and_env_agree_with_the_classical_base(go2):
     sim = Simulator(go2, rl_classical_factory(go2), PERTURBED, constant_command(*command))
     log = sim.run(1.5, stop_on_fall=False)
     cfg = EnvCfg(
-        domain_rand=DomainRandCfg.nominal(), commands=CommandCfg.fixed(), init_joint_noise=0.0, init_base_vel=0.0
+        domain_rand=DomainRandCfg.nominal(),
+        commands=CommandCfg.fixed(),
+        init_joint_noise=0.0,
+        init_base_vel=0.0,
+        state="truth",  # as the harness
     )
     core = ResidualEnvCore(go2, "hybrid", cfg, rl_classical_factory, np.random.default_rng(0))
     core.reset(EpisodeParams(np.array(command), PERTURBED))
