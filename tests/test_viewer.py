@@ -74,7 +74,9 @@ def test_view_under_xvfb_shows_the_robot_and_takes_keys(xvfb_display, tmp_path):
             "--vx",
             "0.3",
             "--duration",
-            "1.6",
+            # Long enough that the two key presses sent at 1 s land on a loaded CI machine: the viewer is
+            # paced to real time, and xwd + xdotool can take over half a second there (a 1.6 s run lost them).
+            "3.0",
         ],
         cwd=ROOT,
         env=env,
@@ -107,7 +109,7 @@ def test_view_under_xvfb_shows_the_robot_and_takes_keys(xvfb_display, tmp_path):
             proc.kill()
     text = "".join(out)
     assert proc.returncode == 0, text[-2000:]
-    assert "viewer closed after 1.60 s simulated" in text
+    assert "viewer closed after 3.00 s simulated" in text
     status = [x for x in out if x.startswith("time ")]
     assert "command vx +0.30" in status[0] and "classical time" in status[0]
     assert shot is not None, text[-2000:]
