@@ -131,3 +131,148 @@ def test_gated_observer_is_bit_identical_while_its_gate_stays_shut():
         info = r["controller_info"]
     assert info.get("friction_gate_opened_at_s") is None and 0.0 < info["friction_gate_statistic_max"] < 1.5
     np.testing.assert_array_equal(taus["gated"], taus["off"])
+
+
+class _PerJointReference:
+    """The per-joint RLS of ``wbc.friction`` as first written (boolean-indexed ``einsum`` updates of the
+    used joints, the gate from the normalised weights): what the vectorised observer must reproduce."""
+
+    def __init__(self, robot, cfg: FrictionObserverConfig) -> None:
+        import pinocchio as pin
+
+        self.pin, self.robot, self.cfg, nj = pin, robot, cfg, robot.nj
+        self.data = robot.model.createData()
+        self.theta, self.P = np.zeros((nj, 2)), np.tile(np.eye(2) * cfg.initial_variance, (nj, 1, 1))
+        self.count, self.info, self.err2 = np.zeros(nj), np.zeros(nj), np.zeros(nj)
+        self.prev, self.gate_is_open, self.stat, self.stat_max, self.opened_at = None, False, 0.0, 0.0, None
+
+    def update(self, q, v, t, free) -> None:
+        if self.prev is None or not t - self.prev[2] > 0.0:
+            return
+        cfg, robot = self.cfg, self.robot
+        q0, v0, t0, cmd, free0 = self.prev
+        dt = t - t0
+        v_mid = 0.5 * (v0 + v)
+        tau_rnea = self.pin.rnea(robot.model, self.data, q0, v_mid, (v - v0) / dt)[6:]
+        tm = robot.limits.tau_max
+
+        def applied(qj, qdj):
+            return np.clip(cmd.kp * (cmd.q_des - qj) + cmd.kd * (cmd.qd_des - qdj) + cmd.tau_ff, -tm, tm)
+
+        d = 0.5 * (applied(q0[7:], v0[6:]) + applied(q[7:], v[6:])) - tau_rnea
+        qd = v_mid[6:]
+        use = free & free0 & np.isfinite(d) & (np.abs(d) < cfg.max_residual) & (np.abs(qd) >= cfg.min_speed)
+        if not use.any():
+            return
+        phi = np.stack([qd, np.tanh(qd / cfg.eps)], axis=1)[use]
+        P, theta, lam = self.P[use], self.theta[use], cfg.forgetting
+        Pphi = np.einsum("nij,nj->ni", P, phi)
+        gain = Pphi / (lam + np.einsum("ni,ni->n", phi, Pphi))[:, None]
+        err = d[use] - np.einsum("ni,ni->n", phi, theta)
+        self.theta[use] = np.clip(theta + gain * err[:, None], 0.0, [cfg.max_damping, cfg.max_coulomb])
+        self.P[use] = (P - np.einsum("ni,nj->nij", gain, Pphi)) / lam
+        n_prev = self.count[use]
+        self.count[use] = lam * n_prev + 1.0
+        self.info[use] = lam * self.info[use] + qd[use] ** 2
+        self.err2[use] = (lam * n_prev * self.err2[use] + err**2) / self.count[use]
+        if self.count.sum() >= cfg.gate_min_samples:
+            w, g = self.info / self.info.sum(), np.array([cfg.gate_speed, 1.0])
+            var = self.err2 * np.einsum("i,nij,j->n", g, self.P, g)
+            self.stat = float(w @ (self.theta @ g)) - cfg.gate_sigmas * float(np.sqrt(w**2 @ var))
+            self.stat_max = max(self.stat_max, self.stat)
+            if self.gate_is_open and self.stat < cfg.gate_close:
+                self.gate_is_open = False
+            elif not self.gate_is_open and self.stat > cfg.gate_open:
+                self.gate_is_open = True
+                self.opened_at = self.opened_at if self.opened_at is not None else float(t)
+
+    def command(self, q, v, t, cmd, free) -> None:
+        self.prev = (q.copy(), v.copy(), float(t), cmd, free.copy())
+
+    def skip(self) -> None:
+        self.prev = None
+
+
+def _record_observer_inputs(robot_name: str, pert: Perturbations, duration_s: float) -> list[tuple]:
+    """The friction observer's calls (update / command / skip, with copies of their arguments) over the
+    default classical walk."""
+    from wbc import ClassicalController
+
+    robot = load_robot(robot_name)
+    controller = ClassicalController(robot)
+    obs, calls = controller._observer, []
+    upd, cmd, skip = obs.update, obs.command, obs.skip
+
+    def update(q, v, t, free):
+        calls.append(("update", q.copy(), v.copy(), t, free.copy()))
+        upd(q, v, t, free)
+
+    def command(q, v, t, c, free):
+        calls.append(("command", q.copy(), v.copy(), t, c, free.copy()))
+        cmd(q, v, t, c, free)
+
+    def skip_():
+        calls.append(("skip",))
+        skip()
+
+    obs.update, obs.command, obs.skip = update, command, skip_
+    from robots.sim import Simulator
+
+    Simulator(robot, controller, command=constant_command(0.5), perturbations=pert).run(duration_s)
+    return calls
+
+
+@pytest.mark.parametrize("robot_name", ["go2", "g1"])
+def test_vectorised_observer_matches_the_per_joint_reference(robot_name):
+    # On a plant with joint friction (the gate opens at ~0.15 s) and one without (it stays shut), the
+    # vectorised observer and the per-joint reference see the same calls: the same estimates to 1e-12
+    # (the closed-form 2x2 products round like the einsum ones up to a fused multiply-add), the same
+    # gate decisions at the same steps, the same statistic to 1e-12 N m.
+    robot = load_robot(robot_name)
+    cfg = default_classical_config(robot).friction_observer
+    for pert, opens in ((Perturbations(joint_damping=2.0, joint_friction=0.3), True), (Perturbations(), False)):
+        calls = _record_observer_inputs(robot_name, pert, 0.6)
+        fast, ref = JointFrictionObserver(robot, cfg), _PerJointReference(robot, cfg)
+        for call in calls:
+            for obs in (fast, ref):
+                getattr(obs, call[0])(*call[1:])
+            if call[0] == "update":
+                np.testing.assert_allclose(fast.theta, ref.theta, rtol=0.0, atol=1e-12)
+                assert fast.gate_is_open == ref.gate_is_open
+                assert fast.gate_statistic == pytest.approx(ref.stat, abs=1e-12)
+        assert fast.gate_opened_at == ref.opened_at and (ref.opened_at is not None) == opens
+        assert fast.gate_statistic_max == pytest.approx(ref.stat_max, abs=1e-12)
+
+
+def test_observer_rows_update_like_independent_observers(go2):
+    # Three robots' observers stepped as rows of one (wbc.batched): each row ends where its own
+    # observer does, bit for bit (elementwise arithmetic; rows stepped in any subset and order).
+    cfg = default_classical_config(go2).friction_observer
+    calls = _record_observer_inputs("go2", Perturbations(joint_damping=2.0, joint_friction=0.3), 0.4)
+    rng = np.random.default_rng(0)
+    n, shift = 3, (0, 7, 31)  # row k replays the calls from its own offset (different states per row)
+    many, single = JointFrictionObserver(go2, cfg, n=n), [JointFrictionObserver(go2, cfg) for _ in range(n)]
+    pos = list(shift)
+    while all(p < len(calls) for p in pos):
+        rows = sorted(rng.choice(n, size=rng.integers(1, n + 1), replace=False))  # each makes its next call
+        for kind in ("update", "command", "skip"):
+            batch = [k for k in rows if calls[pos[k]][0] == kind]
+            if not batch:
+                continue
+            args = [calls[pos[k]][1:] for k in batch]
+            for k, a in zip(batch, args, strict=True):
+                getattr(single[k], kind)(*a)
+            b = np.array(batch)
+            if kind == "update":
+                many.update_rows(b, *(np.array([a[i] for a in args]) for i in range(4)))
+            elif kind == "command":
+                q, v, t, free = (np.array([a[i] for a in args]) for i in (0, 1, 2, 4))
+                many.command_rows(b, q, v, t, [a[3] for a in args], free)
+            else:
+                many.skip_rows(b)
+        for k in rows:
+            pos[k] += 1
+    for k in range(n):
+        row = many.row(k)
+        np.testing.assert_array_equal(row.theta, single[k].theta)
+        assert row.info() == single[k].info()

@@ -282,6 +282,8 @@ class ClassicalController:
                 is_leg[j] = True
                 self._leg_joint_foot[j] = foot
         self._is_leg = is_leg
+        self._joint_off_leg = self._leg_joint_foot < 0  # (nj,) the friction observer's sample mask parts
+        self._joint_leg_foot = np.maximum(self._leg_joint_foot, 0)
         # (nv,) gains of the velocity filters (1: unfiltered): base twist, then joints.
         self._v_alpha = np.ones(robot.model.nv)
         for sl, hz in ((slice(0, 6), cfg.base_velocity_filter_hz), (slice(6, None), cfg.velocity_filter_hz)):
@@ -606,10 +608,14 @@ class ClassicalController:
         model's, or the observer's estimate from the ``measured`` (unfiltered) state at ``t`` [s]) with
         the stance/swing PD gains."""
         kp, kd = self._gains(contact)
-        if self._observer is None:
+        obs = self._observer
+        if obs is None:
             out = JointCommand(sol.q_des, sol.qd_des, self._with_friction_feedforward(sol.tau, sol.qd_des), kp, kd)
-        else:
-            out = self._with_observed_friction(measured, t, contact, sol, kp, kd)
+        else:  # the observer's update, the command, the command stored (wbc.batched: the same, for all robots)
+            q, v, free = self._observer_sample(measured, contact)
+            obs.update(q, v, t, free)
+            out = self._observed_command(sol, kp, kd)
+            obs.command(q, v, t, out, free)
         self._last_cmd = out
         return out
 
@@ -621,26 +627,25 @@ class ClassicalController:
         tau_max = self.robot.limits.tau_max
         return np.clip(tau + friction_feedforward(qd_des, damping, coulomb, eps, tau_max), -tau_max, tau_max)
 
-    def _with_observed_friction(self, measured: RobotState, t: float, contact: np.ndarray, sol, kp, kd) -> JointCommand:
-        """The command with the observer's friction estimate fed forward (``config.friction_observer``).
-
-        Joints on the chain of a foot that is (scheduled or measured) in contact are not sampled: the
-        contact force enters their rows of the dynamics."""
-        obs = self._observer
-        foot = self._leg_joint_foot
+    def _observer_sample(self, measured: RobotState, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The friction observer's sample: Pinocchio q (nq,), v (nv,) of the ``measured`` (unfiltered) state
+        and the joints free of contact (nj,) bool. Joints on the chain of a foot that is (scheduled or
+        measured) in contact are not sampled: the contact force enters their rows of the dynamics."""
         loaded = contact | np.asarray(measured.foot_contact, dtype=bool)
-        free = (foot < 0) | ~loaded[np.maximum(foot, 0)]
-        q, v = measured.q_pin(), measured.v_pin()
-        obs.update(q, v, t, free)
-        tau_max = self.robot.limits.tau_max
+        free = self._joint_off_leg | ~loaded[self._joint_leg_foot]
+        return measured.q_pin(), measured.v_pin(), free
+
+    def _observed_command(self, sol, kp: np.ndarray, kd: np.ndarray) -> JointCommand:
+        """The command with the observer's friction estimate fed forward (``config.friction_observer``)
+        while its gate is open; shut, the command without the observer (bit for bit)."""
+        obs = self._observer
         if obs.gate_is_open:
+            tau_max = self.robot.limits.tau_max
             ff = friction_feedforward(sol.qd_des, obs.damping, obs.coulomb, obs.config.eps, tau_max)
             tau = np.clip(sol.tau + ff, -tau_max, tau_max)
-        else:  # the gate is shut: the command without the observer (bit for bit)
+        else:
             tau = self._with_friction_feedforward(sol.tau, sol.qd_des)
-        out = JointCommand(sol.q_des, sol.qd_des, tau, kp, kd)
-        obs.command(q, v, t, out, free)
-        return out
+        return JointCommand(sol.q_des, sol.qd_des, tau, kp, kd)
 
     def _solve_mpc(self, x0, cmd, yaw, tg, contact, footholds, p_contact_now, xy_error) -> None:
         robot, cfg = self.robot, self.config

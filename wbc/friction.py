@@ -17,6 +17,7 @@ the contact forces make the residual unusable). ``tau_applied`` is the controlle
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,13 +106,32 @@ class FrictionObserverConfig:
             raise ValueError(f"friction observer min_speed must be >= 0 [rad/s], got {self.min_speed}")
 
 
+#: Rows of the observer's state array (``JointFrictionObserver._S``, (9, n, nj)): the estimate (D, F),
+#: the RLS covariance by columns ((P00, P10), (P01, P11)), the forgotten sample count, the forgotten
+#: sum of qd^2 and the forgotten mean squared prediction error.
+_TH, _PC0, _PC1, _COUNT, _INFO, _ERR2 = slice(0, 2), slice(2, 4), slice(4, 6), 6, 7, 8
+
+
 class JointFrictionObserver:
     """Per-joint RLS estimate of ``(D, F)`` from the joint torque residual of the controller's model.
+
+    The observer of ``n`` robots of one model (default 1): the state has a robot axis, and one
+    :meth:`update_rows` / :meth:`command_rows` call updates all the robots stepped with the numpy calls
+    of one (``wbc.batched``). :meth:`row` gives robot ``i``'s observer, a view of row ``i`` (updates on
+    either write through); the single-robot methods (:meth:`update`, :meth:`command`, :meth:`skip`,
+    :meth:`info`, ``damping``, ``coulomb``, ``gate_*``) act on row 0.
+
+    Per joint the RLS update is the closed form of the 2x2 block (gain ``P phi / (lam + phi' P phi)``,
+    ``P <- (P - gain (P phi)') / lam``), evaluated elementwise on every joint of a row at once and
+    committed where the joint's sample is used; the state lives in one (9, n, nj) array (``_S``) so that
+    the commit is one masked copy. The same arithmetic as the per-joint ``einsum`` form it replaced up to
+    the rounding of a fused multiply-add (1e-15 N m; the gate's decisions and the commands while it is
+    shut are unchanged: ``tests/test_friction_compensation.py``).
 
     Args:
         robot: the robot (its Pinocchio model is the controller's). config: see
             :class:`FrictionObserverConfig`. damping0, coulomb0: (nj,) prior estimates [N m s/rad, N m]
-            (e.g. a given friction model; zeros otherwise).
+            (e.g. a given friction model; zeros otherwise). n: robots.
     """
 
     def __init__(
@@ -120,34 +140,80 @@ class JointFrictionObserver:
         config: FrictionObserverConfig,
         damping0: np.ndarray | None = None,
         coulomb0: np.ndarray | None = None,
+        *,
+        n: int = 1,
     ) -> None:
-        self.robot, self.config = robot, config
-        nj = robot.nj
+        if n < 1:
+            raise ValueError(f"friction observer needs n >= 1 robots, got {n}")
+        self.robot, self.config, self.n = robot, config, int(n)
+        nj, nq, nv = robot.nj, robot.model.nq, robot.model.nv
         self._theta0 = np.stack(
-            [np.zeros(nj) if damping0 is None else damping0, np.zeros(nj) if coulomb0 is None else coulomb0], axis=1
-        ).astype(float)
-        self._lo = np.zeros(2)
-        self._hi = np.array([config.max_damping, config.max_coulomb])
-        self._data = robot.model.createData()
+            [np.zeros(nj) if damping0 is None else damping0, np.zeros(nj) if coulomb0 is None else coulomb0]
+        ).astype(float)  # (2, nj)
+        self._lo = np.zeros((2, 1, 1))
+        self._hi = np.array([config.max_damping, config.max_coulomb])[:, None, None]
+        self._tau_max = np.asarray(robot.limits.tau_max, dtype=float)
+        self._neg_tau_max = -self._tau_max
+        g = config.gate_speed
+        self._gPg = np.array([g * g, g, g, 1.0])  # g' P g = this . (P00, P10, P01, P11), g = (gate_speed, 1)
+        self._datas = [robot.model.createData() for _ in range(n)]
+        self._S = np.zeros((9, n, nj))  # the RLS state (rows: _TH, _PC0, _PC1, _COUNT, _INFO, _ERR2)
+        self._used = np.zeros((n, nj), dtype=np.int64)  # joint samples used, per joint
+        self._warm = np.zeros(n, dtype=bool)  # the forgotten counts sum to gate_min_samples
+        # The gate, per robot: open, statistic [N m], its maximum [N m], time open [s], first opening [s]
+        # (NaN: never).
+        self._gate = np.zeros(n, dtype=bool)
+        self._stat = np.zeros(n)
+        self._stat_max = np.zeros(n)
+        self._open_s = np.zeros(n)
+        self._opened_at = np.full(n, np.nan)
+        # The stored period start (the last command): configuration, velocity, time, free joints, and
+        # the joint positions / velocities at both ends of the period (0: start, 1: end) and the command.
+        self._has_prev = np.zeros(n, dtype=bool)
+        self._q0 = np.zeros((n, nq))
+        self._v0 = np.zeros((n, nv))
+        self._t0 = np.zeros(n)
+        self._free0 = np.zeros((n, nj), dtype=bool)
+        self._qj = np.zeros((2, n, nj))
+        self._qdj = np.zeros((2, n, nj))
+        self._cmd = np.zeros((5, n, nj))  # kp, kd, q_des, qd_des, tau_ff
+        self._tau_rnea = np.zeros((n, nj))
+        self._new = np.zeros((9, n, nj))  # the RLS update before its commit
         self.reset()
 
-    def reset(self) -> None:
-        nj = self.robot.nj
-        self.theta = self._theta0.copy()  # (nj, 2): (D, F) per joint
-        self._P = np.tile(np.eye(2) * self.config.initial_variance, (nj, 1, 1))  # (nj, 2, 2)
-        self._prev: tuple[np.ndarray, np.ndarray, float, JointCommand, np.ndarray] | None = None
-        self.samples = 0  # joint samples used
-        self._count = np.zeros(nj)  # (nj,) forgotten count of used samples per joint
-        self._info = np.zeros(nj)  # (nj,) forgotten sum of qd^2 of the used samples [rad^2/s^2]
-        self._err2 = np.zeros(nj)  # (nj,) forgotten mean of the squared prediction error [N^2 m^2]
-        #: Whether the estimate is fed forward now (see ``FrictionObserverConfig.gate_open``; shut: the
-        #: controller sends its command without the observer, a given friction model included).
-        self.gate_is_open = self.config.gate_open <= 0.0
-        self.gate_statistic = 0.0  # [N m]
-        self.gate_statistic_max = 0.0  # [N m], since reset (after the warm-up: gate_min_samples)
-        self.gate_open_s = 0.0  # [s] fed forward, since reset
-        self.gate_opened_at: float | None = None  # [s] the first opening since reset
+    _ROW_ARRAYS = ("_used", "_warm", "_gate", "_stat", "_stat_max", "_open_s", "_opened_at", "_has_prev", "_q0", "_v0",
+                   "_t0", "_free0", "_tau_rnea")  # fmt: skip
 
+    def row(self, i: int) -> JointFrictionObserver:
+        """Robot ``i``'s observer: a one-row view of this one's state (updates on either write through)."""
+        if not 0 <= i < self.n:
+            raise IndexError(f"friction observer row {i} out of range (n = {self.n})")
+        view = object.__new__(JointFrictionObserver)
+        view.__dict__.update(self.__dict__)
+        sl = slice(i, i + 1)
+        for name in self._ROW_ARRAYS:
+            setattr(view, name, getattr(self, name)[sl])
+        view._S, view._new = self._S[:, sl], self._new[:, sl]
+        view._qj, view._qdj, view._cmd = self._qj[:, sl], self._qdj[:, sl], self._cmd[:, sl]
+        view._datas = self._datas[sl]
+        view.n = 1
+        return view
+
+    def reset(self) -> None:
+        """Forget everything (every row): the prior estimate, the initial variance, the gate shut."""
+        S = self._S
+        S[:] = 0.0
+        S[_TH] = self._theta0[:, None, :]
+        S[2] = S[5] = self.config.initial_variance  # P00, P11
+        self._used[:] = 0
+        self._warm[:] = False
+        for a in (self._stat, self._stat_max, self._open_s):
+            a[:] = 0.0
+        self._gate[:] = self.config.gate_open <= 0.0
+        self._opened_at[:] = np.nan
+        self._has_prev[:] = False
+
+    # ------------------------------------------------------------------ one robot (row 0)
     def info(self) -> dict:
         """The current estimate (joint means) and the gate's state, for ``controller_info``."""
         return {
@@ -160,14 +226,51 @@ class JointFrictionObserver:
         }
 
     @property
+    def theta(self) -> np.ndarray:
+        """(nj, 2) estimated (D, F) per joint (a copy)."""
+        return self._S[_TH, 0].T.copy()
+
+    @property
     def damping(self) -> np.ndarray:
-        """(nj,) estimated viscous coefficient [N m s/rad]."""
-        return self.theta[:, 0]
+        """(nj,) estimated viscous coefficient [N m s/rad] (a view of the state)."""
+        return self._S[0, 0]
 
     @property
     def coulomb(self) -> np.ndarray:
-        """(nj,) estimated dry friction [N m]."""
-        return self.theta[:, 1]
+        """(nj,) estimated dry friction [N m] (a view of the state)."""
+        return self._S[1, 0]
+
+    @property
+    def gate_is_open(self) -> bool:
+        """Whether the estimate is fed forward now (see ``FrictionObserverConfig.gate_open``; shut: the
+        controller sends its command without the observer, a given friction model included)."""
+        return bool(self._gate[0])
+
+    @property
+    def gate_statistic(self) -> float:
+        """The gate's statistic [N m] (its lower confidence bound; 0 before the warm-up)."""
+        return float(self._stat[0])
+
+    @property
+    def gate_statistic_max(self) -> float:
+        """The statistic's maximum since reset [N m] (after the warm-up: ``gate_min_samples``)."""
+        return float(self._stat_max[0])
+
+    @property
+    def gate_open_s(self) -> float:
+        """Time fed forward since reset [s]."""
+        return float(self._open_s[0])
+
+    @property
+    def gate_opened_at(self) -> float | None:
+        """The first opening since reset [s] (None: never)."""
+        at = float(self._opened_at[0])
+        return None if at != at else at
+
+    @property
+    def samples(self) -> int:
+        """Joint samples used since reset."""
+        return int(self._used[0].sum())
 
     def update(self, q: np.ndarray, v: np.ndarray, t: float, free: np.ndarray) -> None:
         """One measurement: Pinocchio ``q`` (nq,), ``v`` (nv,) at time ``t`` [s]; ``free`` (nj,) bool marks
@@ -176,66 +279,138 @@ class JointFrictionObserver:
         Uses the period since the last :meth:`command`; a first call (or a non-positive period) only
         stores nothing and returns.
         """
-        prev = self._prev
-        if prev is None:
-            return
-        q0, v0, t0, cmd, free0 = prev
-        dt = t - t0
-        if not dt > 0.0:
-            return
-        robot, cfg = self.robot, self.config
-        if self.gate_is_open:
-            self.gate_open_s += dt
-        qdd = (v - v0) / dt
-        v_mid = 0.5 * (v0 + v)
-        tau_rnea = pin.rnea(robot.model, self._data, q0, v_mid, qdd)[6:]
-        tau_max = robot.limits.tau_max
-
-        def applied(qj: np.ndarray, qdj: np.ndarray) -> np.ndarray:
-            raw = cmd.kp * (cmd.q_des - qj) + cmd.kd * (cmd.qd_des - qdj) + cmd.tau_ff
-            return np.clip(raw, -tau_max, tau_max)
-
-        tau_applied = 0.5 * (applied(q0[7:], v0[6:]) + applied(q[7:], v[6:]))
-        d = tau_applied - tau_rnea  # (nj,) torque the joints lost [N m]
-        qd = v_mid[6:]
-        use = free & free0 & np.isfinite(d) & (np.abs(d) < cfg.max_residual) & (np.abs(qd) >= cfg.min_speed)
-        if not use.any():
-            return
-        phi = np.stack([qd, np.tanh(qd / cfg.eps)], axis=1)[use]  # (n, 2)
-        P, theta = self._P[use], self.theta[use]
-        lam = cfg.forgetting
-        Pphi = np.einsum("nij,nj->ni", P, phi)
-        gain = Pphi / (lam + np.einsum("ni,ni->n", phi, Pphi))[:, None]
-        err = d[use] - np.einsum("ni,ni->n", phi, theta)
-        theta = np.clip(theta + gain * err[:, None], self._lo, self._hi)
-        P = (P - np.einsum("ni,nj->nij", gain, Pphi)) / lam
-        self._P[use], self.theta[use] = P, theta
-        self.samples += int(use.sum())
-        n_prev = self._count[use]
-        self._count[use] = lam * n_prev + 1.0
-        self._info[use] = lam * self._info[use] + qd[use] ** 2
-        self._err2[use] = (lam * n_prev * self._err2[use] + err**2) / self._count[use]
-        if cfg.gate_open > 0.0 and self._count.sum() >= cfg.gate_min_samples:
-            # The statistic's lower confidence bound: each joint's (D gate_speed + F) has the variance
-            # sigma_j^2 g^T P_j g (RLS: Cov(theta) = sigma^2 P, g = (gate_speed, 1)), the joints independent.
-            w = self._info / self._info.sum()
-            g = np.array([cfg.gate_speed, 1.0])
-            var = self._err2 * np.einsum("i,nij,j->n", g, self._P, g)
-            mean = float(w @ (self.theta @ g))
-            self.gate_statistic = mean - cfg.gate_sigmas * float(np.sqrt(w**2 @ var))
-            self.gate_statistic_max = max(self.gate_statistic_max, self.gate_statistic)
-            if self.gate_is_open and self.gate_statistic < cfg.gate_close:
-                self.gate_is_open = False
-            elif not self.gate_is_open and self.gate_statistic > cfg.gate_open:
-                self.gate_is_open = True
-                if self.gate_opened_at is None:
-                    self.gate_opened_at = float(t)
+        if self._has_prev[0] and t - self._t0[0] > 0.0:
+            self._update(q[None], v[None], np.array([float(t)]), free[None], None)
 
     def skip(self) -> None:
         """Drop the stored period (a command sent without :meth:`command`: the next update only stores)."""
-        self._prev = None
+        self._has_prev[0] = False
 
     def command(self, q: np.ndarray, v: np.ndarray, t: float, cmd: JointCommand, free: np.ndarray) -> None:
         """Store the command sent at ``q``, ``v``, ``t`` (the start of the next period) and the joints
         ``free`` (nj,) of contact then."""
-        self._prev = (q.copy(), v.copy(), float(t), cmd, free.copy())
+        self._q0[0], self._v0[0], self._t0[0], self._free0[0] = q, v, t, free
+        self._qj[0, 0], self._qdj[0, 0] = q[7:], v[6:]
+        c = self._cmd
+        c[0, 0], c[1, 0], c[2, 0], c[3, 0], c[4, 0] = cmd.kp, cmd.kd, cmd.q_des, cmd.qd_des, cmd.tau_ff
+        self._has_prev[0] = True
+
+    # ------------------------------------------------------------------ several robots at once
+    def skip_rows(self, rows: np.ndarray) -> None:
+        """:meth:`skip` for the rows ``rows`` (B,) int."""
+        self._has_prev[rows] = False
+
+    def command_rows(self, rows: np.ndarray, q: np.ndarray, v: np.ndarray, t: np.ndarray,
+                     cmds: list[JointCommand], free: np.ndarray) -> None:  # fmt: skip
+        """:meth:`command` for the rows ``rows`` (B,) int: ``q`` (B, nq), ``v`` (B, nv), ``t`` (B,) [s],
+        ``cmds`` B commands, ``free`` (B, nj) bool."""
+        self._q0[rows], self._v0[rows], self._t0[rows], self._free0[rows] = q, v, t, free
+        self._qj[0, rows], self._qdj[0, rows] = q[:, 7:], v[:, 6:]
+        self._cmd[:, rows] = np.array([[c.kp, c.kd, c.q_des, c.qd_des, c.tau_ff] for c in cmds]).transpose(1, 0, 2)
+        self._has_prev[rows] = True
+
+    def update_rows(self, rows: np.ndarray, q: np.ndarray, v: np.ndarray, t: np.ndarray, free: np.ndarray) -> None:
+        """:meth:`update` for the rows ``rows`` (B,) int: ``q`` (B, nq), ``v`` (B, nv), ``t`` (B,) [s],
+        ``free`` (B, nj) bool. Rows without a stored period, or with a non-positive one, are left alone."""
+        rows = np.asarray(rows, dtype=int)
+        ok = self._has_prev[rows] & (t - self._t0[rows] > 0.0)
+        if not ok.all():
+            rows, q, v, t, free = rows[ok], q[ok], v[ok], t[ok], free[ok]
+        if len(rows) == self.n and (rows == np.arange(self.n)).all():
+            self._update(q, v, t, free, None)
+        elif len(rows):
+            self._update(q, v, t, free, rows)
+
+    def _update(self, q: np.ndarray, v: np.ndarray, t: np.ndarray, free: np.ndarray, rows: np.ndarray | None) -> None:
+        """The update of the rows ``rows`` (None: all), each with a stored period of positive length."""
+        cfg = self.config
+        r = slice(None) if rows is None else rows
+        B = len(t)
+        v0 = self._v0[r]
+        dt = t - self._t0[r]  # (B,) [s]
+        gate = self._gate[r]
+        if gate.any():  # before this update's decision
+            self._open_s[r] += np.where(gate, dt, 0.0)
+        qdd = (v - v0) / dt[:, None]
+        v_mid = 0.5 * (v0 + v)
+        model, datas, q0 = self.robot.model, self._datas, self._q0[r]
+        tau_rnea = self._tau_rnea[:B]
+        for b, i in enumerate(range(B) if rows is None else rows):
+            tau_rnea[b] = pin.rnea(model, datas[i], q0[b], v_mid[b], qdd[b])[6:]
+        # The actuator law at both ends of the period, averaged: clip(kp (q_des - q) + kd (qd_des - qd) + tau_ff).
+        if rows is None:
+            qj, qdj, cmd = self._qj, self._qdj, self._cmd  # (2, B, nj), (2, B, nj), (5, B, nj)
+        else:
+            qj, qdj, cmd = self._qj[:, rows], self._qdj[:, rows], self._cmd[:, rows]  # copies
+        qj[1], qdj[1] = q[:, 7:], v[:, 6:]
+        kp, kd, q_des, qd_des, tau_ff = cmd
+        raw = kp * (q_des - qj) + kd * (qd_des - qdj)
+        raw += tau_ff
+        np.minimum(np.maximum(raw, self._neg_tau_max, out=raw), self._tau_max, out=raw)  # (2, B, nj), = np.clip
+        d = raw[0] + raw[1]
+        d *= 0.5
+        d -= tau_rnea  # (B, nj) torque the joints lost [N m]
+        qd = v_mid[:, 6:]
+        # |d| < max_residual is False for a NaN or inf residual as well.
+        use = np.abs(d) < cfg.max_residual
+        use &= free
+        use &= self._free0[r]
+        if cfg.min_speed > 0.0:
+            use &= np.abs(qd) >= cfg.min_speed
+        lam = cfg.forgetting
+        S = self._S if rows is None else self._S[:, r]  # (9, B, nj)
+        th, pc0, pc1 = S[_TH], S[_PC0], S[_PC1]
+        phi1 = np.tanh(qd / cfg.eps)  # phi = (qd, tanh(qd / eps))
+        Pphi = pc0 * qd + pc1 * phi1  # (2, B, nj): P phi
+        gain = Pphi / (lam + (qd * Pphi[0] + phi1 * Pphi[1]))
+        err = d - (qd * th[0] + phi1 * th[1])  # (B, nj) prediction error [N m]
+        new = self._new if rows is None else np.empty_like(S)
+        np.add(th, gain * err, out=new[_TH])
+        np.minimum(np.maximum(new[_TH], self._lo, out=new[_TH]), self._hi, out=new[_TH])
+        np.subtract(pc0, gain * Pphi[0], out=new[_PC0])
+        np.subtract(pc1, gain * Pphi[1], out=new[_PC1])
+        new[2:6] /= lam
+        n_prev = S[_COUNT]
+        count = new[_COUNT]
+        np.add(lam * n_prev, 1.0, out=count)
+        np.add(lam * S[_INFO], qd * qd, out=new[_INFO])
+        np.divide(lam * n_prev * S[_ERR2] + err * err, count, out=new[_ERR2])
+        if rows is None:
+            np.copyto(S, new, where=use)
+        else:
+            S = self._S[:, rows] = np.where(use, new, S)
+        if rows is None:
+            self._used += use
+        else:
+            self._used[rows] += use
+        if not cfg.gate_open > 0.0:
+            return
+        # The gate's statistic: per joint (D gate_speed + F), averaged with the weights w_j = info_j / sum
+        # info, less gate_sigmas standard deviations; its variance sum w_j^2 sigma_j^2 g' P_j g (RLS:
+        # Cov(theta) = sigma^2 P, g = (gate_speed, 1)), the joints independent. Not before the warm-up
+        # (the forgotten sample counts only grow: once warm, a row stays warm until reset).
+        warm = self._warm[r]
+        if not warm.all():
+            warm = self._warm[r] = np.add.reduce(S[_COUNT], axis=-1) >= cfg.gate_min_samples
+            if not warm.any():
+                return
+        info = S[_INFO]
+        wsum = np.add.reduce(info, axis=-1)  # (B,)
+        mean_num = np.add.reduce(info * (S[0] * cfg.gate_speed + S[1]), axis=-1)
+        gPg = (self._gPg @ S[2:6].reshape(4, -1)).reshape(B, -1)  # (B, nj): g' P_j g
+        var_num = np.add.reduce(info * info * S[_ERR2] * gPg, axis=-1)
+        sig = cfg.gate_sigmas
+        for b, i in enumerate(range(B) if rows is None else rows):
+            if not warm[b]:
+                continue
+            ws = float(wsum[b])
+            stat = float(mean_num[b]) / ws - sig * math.sqrt(float(var_num[b])) / ws
+            self._stat[i] = stat
+            if stat > self._stat_max[i]:
+                self._stat_max[i] = stat
+            if self._gate[i] and stat < cfg.gate_close:
+                self._gate[i] = False
+            elif not self._gate[i] and stat > cfg.gate_open:
+                self._gate[i] = True
+                if self._opened_at[i] != self._opened_at[i]:
+                    self._opened_at[i] = float(t[b])
