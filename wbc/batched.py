@@ -29,6 +29,7 @@ from robots.sim import RobotState
 from wbc.assembly import FrameTerms, TaskTargets, WBCLayout, assemble, gather_frame_terms
 from wbc.classical import ClassicalConfig, ClassicalController
 from wbc.constraints import ContactSet
+from wbc.friction import JointFrictionObserver
 from wbc.qp import ProxQPSolver
 from wbc.whole_body import WBCSolution
 
@@ -107,6 +108,15 @@ class BatchedClassicalController:
         w0 = controllers[0].wbc
         self._dims = (w0.nq, w0.nv, len(w0._slot_frame_ids), 1 + len(w0._swing_slots), w0.nj, w0.nc)
         self._groups: dict[tuple[bytes, int], _Group] = {}
+        # The robots' friction observers as the rows of one (one update for every robot per step): each
+        # controller keeps a one-row view (its reset, info and lone compute act on its row).
+        self._observer: JointFrictionObserver | None = None
+        obs0 = controllers[0]._observer
+        if obs0 is not None:
+            self._observer = JointFrictionObserver(robot, obs0.config, *obs0._theta0, n=self.n)
+            for i, c in enumerate(controllers):
+                self._observer.load_row(i, c._observer)
+                c._observer = self._observer.row(i)
         self.timing = {"robots": 0.0, "wbc_assembly": 0.0, "wbc_solve": 0.0}
         self.clock = time.perf_counter
 
@@ -207,16 +217,50 @@ class BatchedClassicalController:
                 solver = pending[j][1].wbc.solver
                 p = problems[j]
                 results[j] = solver.solve(p, checked=True) if isinstance(solver, ProxQPSolver) else solver.solve(p)
+        sampled: list[tuple] = []  # (slot in out, controller, t, solution, gains, observer sample)
         for j, (k, c, tk, begun, _, contacts, t0) in enumerate(pending):
             measured, q, v, contact = begun[0], begun[1], begun[2], begun[5]
             p = problems[j]
             sol = p if isinstance(p, WBCSolution) else c.wbc.finish(q, v, p, contacts, results[j], t0)
-            out[k] = self._output(c, sol, contact, measured, tk)
+            if self._observer is None:
+                out[k] = self._output(c, sol, contact, measured, tk)
+                continue
+            try:  # ClassicalController._stage_output, its observer's update and store batched below
+                c._wbc_record(sol)
+                sampled.append((k, c, tk, sol, c._gains(contact), c._observer_sample(measured, contact)))
+            except Exception as exc:
+                out[k] = exc
+        if sampled:
+            self._observed_outputs(sampled, idx, out)
         t_end = clock()
         self.timing["wbc_assembly"] += t_solve - t_wbc
         self.timing["wbc_solve"] += t_end - t_solve
         self.timing["robots"] += t_wbc - t_start
         return out  # type: ignore[return-value]
+
+    def _observed_outputs(self, sampled: list[tuple], idx, out: list) -> None:
+        """The output stage of the robots ``sampled`` with one friction-observer update and one store for
+        all of them (row by row what each controller's ``_stage_output`` does)."""
+        obs = self._observer
+        rows = np.array([idx[s[0]] for s in sampled])
+        t = np.array([s[2] for s in sampled])
+        q = np.array([s[5][0] for s in sampled])  # (B, nq)
+        v = np.array([s[5][1] for s in sampled])  # (B, nv)
+        free = np.array([s[5][2] for s in sampled])  # (B, nj)
+        obs.update_rows(rows, q, v, t, free)
+        done, cmds = [], []
+        for b, (k, c, _, sol, (kp, kd), _) in enumerate(sampled):
+            try:
+                cmd = c._last_cmd = out[k] = c._observed_command(sol, kp, kd)
+            except Exception as exc:
+                out[k] = exc
+                obs.skip_rows(rows[b : b + 1])
+                continue
+            done.append(b)
+            cmds.append(cmd)
+        if done:
+            d = np.array(done)
+            obs.command_rows(rows[d], q[d], v[d], t[d], cmds, free[d])
 
     @staticmethod
     def _output(c: ClassicalController, sol: WBCSolution, contact, measured: RobotState, t: float):

@@ -199,6 +199,16 @@ class JointFrictionObserver:
         view.n = 1
         return view
 
+    def load_row(self, i: int, other: JointFrictionObserver) -> None:
+        """Set row ``i`` to the state of ``other`` (a one-row observer of the same robot and config)."""
+        if other.robot.model is not self.robot.model or other.config != self.config or other.n != 1:
+            raise ValueError("load_row needs a one-row observer of the same robot model and config")
+        sl = slice(i, i + 1)
+        for name in self._ROW_ARRAYS:
+            getattr(self, name)[sl] = getattr(other, name)
+        for name in ("_S", "_qj", "_qdj", "_cmd"):
+            getattr(self, name)[:, sl] = getattr(other, name)
+
     def reset(self) -> None:
         """Forget everything (every row): the prior estimate, the initial variance, the gate shut."""
         S = self._S
