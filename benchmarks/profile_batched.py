@@ -13,8 +13,9 @@ robots x steps [us]: the per-robot stages of :meth:`ClassicalController._compute
 kinematics, command + contacts, footholds + swing, MPC assembly + solve at its rate), the WBC reference,
 the grouped WBC assembly (``BatchedClassicalController.timing["wbc_assembly"]``: targets, frame-term
 copies, one :func:`wbc.assembly.assemble` per stance group, checks) and the WBC solves with the
-solution's unpacking and the output stage. ``mj_step`` per robot in the same run. ``--clock cpu``
-(default) times thread CPU time, which other jobs on the cores hardly move.
+solution's unpacking; the output stage (PD gains, the friction observers: one update of every robot's
+row per step, ``BatchedClassicalController._observed_outputs``; the commands). ``mj_step`` per robot in
+the same run. ``--clock cpu`` (default) times thread CPU time, which other jobs on the cores hardly move.
 """
 
 from __future__ import annotations
@@ -83,6 +84,8 @@ def profile(robot_name: str, n: int, duration_s: float, qp: str, clock_name: str
     for c in batched.controllers:
         for attr, key in STAGES:
             _wrap(c, attr, key, acc, clock)
+    # With friction observers the output stage runs batched (one observer update for every robot).
+    _wrap(batched, "_observed_outputs", "command output", acc, clock)
     batched.timing = dict.fromkeys(batched.timing, 0.0)
     batched.clock = clock
     batched_clock = {"batched": 0.0, "independent": 0.0, "mj_step": 0.0}

@@ -225,11 +225,7 @@ class BatchedClassicalController:
             if self._observer is None:
                 out[k] = self._output(c, sol, contact, measured, tk)
                 continue
-            try:  # ClassicalController._stage_output, its observer's update and store batched below
-                c._wbc_record(sol)
-                sampled.append((k, c, tk, sol, c._gains(contact), c._observer_sample(measured, contact)))
-            except Exception as exc:
-                out[k] = exc
+            sampled.append((k, c, tk, sol, contact, measured))
         if sampled:
             self._observed_outputs(sampled, idx, out)
         t_end = clock()
@@ -239,17 +235,27 @@ class BatchedClassicalController:
         return out  # type: ignore[return-value]
 
     def _observed_outputs(self, sampled: list[tuple], idx, out: list) -> None:
-        """The output stage of the robots ``sampled`` with one friction-observer update and one store for
-        all of them (row by row what each controller's ``_stage_output`` does)."""
+        """The output stage of the robots ``sampled`` ((slot in out, controller, t, WBC solution, contact,
+        measured state) each) with one friction-observer update and one store for all of them: row by
+        row what each controller's ``_stage_output`` does."""
         obs = self._observer
-        rows = np.array([idx[s[0]] for s in sampled])
-        t = np.array([s[2] for s in sampled])
-        q = np.array([s[5][0] for s in sampled])  # (B, nq)
-        v = np.array([s[5][1] for s in sampled])  # (B, nv)
-        free = np.array([s[5][2] for s in sampled])  # (B, nj)
+        kept = []  # (slot, controller, t, solution, gains, (q, v, free))
+        for k, c, tk, sol, contact, measured in sampled:
+            try:
+                c._wbc_record(sol)
+                kept.append((k, c, tk, sol, c._gains(contact), c._observer_sample(measured, contact)))
+            except Exception as exc:  # one robot's failure is its own
+                out[k] = exc
+        if not kept:
+            return
+        rows = np.array([idx[s[0]] for s in kept])
+        t = np.array([s[2] for s in kept])
+        q = np.array([s[5][0] for s in kept])  # (B, nq)
+        v = np.array([s[5][1] for s in kept])  # (B, nv)
+        free = np.array([s[5][2] for s in kept])  # (B, nj)
         obs.update_rows(rows, q, v, t, free)
         done, cmds = [], []
-        for b, (k, c, _, sol, (kp, kd), _) in enumerate(sampled):
+        for b, (k, c, _, sol, (kp, kd), _) in enumerate(kept):
             try:
                 cmd = c._last_cmd = out[k] = c._observed_command(sol, kp, kd)
             except Exception as exc:

@@ -107,8 +107,9 @@ class FrictionObserverConfig:
 
 
 #: Rows of the observer's state array (``JointFrictionObserver._S``, (9, n, nj)): the estimate (D, F),
-#: the RLS covariance by columns ((P00, P10), (P01, P11)), the forgotten sample count, the forgotten
-#: sum of qd^2 and the forgotten mean squared prediction error.
+#: the RLS covariance by columns ((P00, P10), (P01, P11)), and the forgotten sums (factor
+#: ``forgetting`` per used sample) of 1 (the sample count), of qd^2 [rad^2/s^2] and of the squared
+#: prediction error [N^2 m^2].
 _TH, _PC0, _PC1, _COUNT, _INFO, _ERR2 = slice(0, 2), slice(2, 4), slice(4, 6), 6, 7, 8
 
 
@@ -150,10 +151,7 @@ class JointFrictionObserver:
         self._theta0 = np.stack(
             [np.zeros(nj) if damping0 is None else damping0, np.zeros(nj) if coulomb0 is None else coulomb0]
         ).astype(float)  # (2, nj)
-        self._lo = np.zeros((2, 1, 1))
-        self._hi = np.array([config.max_damping, config.max_coulomb])[:, None, None]
         self._tau_max = np.asarray(robot.limits.tau_max, dtype=float)
-        self._neg_tau_max = -self._tau_max
         g = config.gate_speed
         self._gPg = np.array([g * g, g, g, 1.0])  # g' P g = this . (P00, P10, P01, P11), g = (gate_speed, 1)
         self._datas = [robot.model.createData() for _ in range(n)]
@@ -174,15 +172,22 @@ class JointFrictionObserver:
         self._v0 = np.zeros((n, nv))
         self._t0 = np.zeros(n)
         self._free0 = np.zeros((n, nj), dtype=bool)
-        self._qj = np.zeros((2, n, nj))
-        self._qdj = np.zeros((2, n, nj))
+        self._a0 = np.zeros((n, nj))  # the actuator torque at the period's start [N m]
         self._cmd = np.zeros((5, n, nj))  # kp, kd, q_des, qd_des, tau_ff
         self._tau_rnea = np.zeros((n, nj))
         self._new = np.zeros((9, n, nj))  # the RLS update before its commit
+        self._inc = np.ones((3, n, nj))  # the forgotten sums' increments (1, qd^2, err^2)
+        self._tiles: dict[int, tuple] = {}  # constants tiled to (B, nj), by B
+        self._K = {  # 0-d constants (a Python float operand costs numpy a conversion per call)
+            name: np.array(float(value))
+            for name, value in (("half", 0.5), ("one", 1.0), ("lam", config.forgetting), ("eps", config.eps),
+                                ("max_residual", config.max_residual), ("min_speed", config.min_speed),
+                                ("gate_speed", config.gate_speed))
+        }  # fmt: skip
         self.reset()
 
     _ROW_ARRAYS = ("_used", "_warm", "_gate", "_stat", "_stat_max", "_open_s", "_opened_at", "_has_prev", "_q0", "_v0",
-                   "_t0", "_free0", "_tau_rnea")  # fmt: skip
+                   "_t0", "_free0", "_tau_rnea", "_a0")  # fmt: skip
 
     def row(self, i: int) -> JointFrictionObserver:
         """Robot ``i``'s observer: a one-row view of this one's state (updates on either write through)."""
@@ -194,7 +199,7 @@ class JointFrictionObserver:
         for name in self._ROW_ARRAYS:
             setattr(view, name, getattr(self, name)[sl])
         view._S, view._new = self._S[:, sl], self._new[:, sl]
-        view._qj, view._qdj, view._cmd = self._qj[:, sl], self._qdj[:, sl], self._cmd[:, sl]
+        view._cmd = self._cmd[:, sl]
         view._datas = self._datas[sl]
         view.n = 1
         return view
@@ -206,7 +211,7 @@ class JointFrictionObserver:
         sl = slice(i, i + 1)
         for name in self._ROW_ARRAYS:
             getattr(self, name)[sl] = getattr(other, name)
-        for name in ("_S", "_qj", "_qdj", "_cmd"):
+        for name in ("_S", "_cmd"):
             getattr(self, name)[:, sl] = getattr(other, name)
 
     def reset(self) -> None:
@@ -300,9 +305,10 @@ class JointFrictionObserver:
         """Store the command sent at ``q``, ``v``, ``t`` (the start of the next period) and the joints
         ``free`` (nj,) of contact then."""
         self._q0[0], self._v0[0], self._t0[0], self._free0[0] = q, v, t, free
-        self._qj[0, 0], self._qdj[0, 0] = q[7:], v[6:]
         c = self._cmd
         c[0, 0], c[1, 0], c[2, 0], c[3, 0], c[4, 0] = cmd.kp, cmd.kd, cmd.q_des, cmd.qd_des, cmd.tau_ff
+        lo, hi = self._limits(1)
+        self._a0[0] = _actuator(c[:, 0], q[7:], v[6:], lo[0], hi[0])
         self._has_prev[0] = True
 
     # ------------------------------------------------------------------ several robots at once
@@ -315,8 +321,9 @@ class JointFrictionObserver:
         """:meth:`command` for the rows ``rows`` (B,) int: ``q`` (B, nq), ``v`` (B, nv), ``t`` (B,) [s],
         ``cmds`` B commands, ``free`` (B, nj) bool."""
         self._q0[rows], self._v0[rows], self._t0[rows], self._free0[rows] = q, v, t, free
-        self._qj[0, rows], self._qdj[0, rows] = q[:, 7:], v[:, 6:]
-        self._cmd[:, rows] = np.array([[c.kp, c.kd, c.q_des, c.qd_des, c.tau_ff] for c in cmds]).transpose(1, 0, 2)
+        c = np.array([[c.kp, c.kd, c.q_des, c.qd_des, c.tau_ff] for c in cmds]).transpose(1, 0, 2)  # (5, B, nj)
+        self._cmd[:, rows] = c
+        self._a0[rows] = _actuator(c, q[:, 7:], v[:, 6:], *self._limits(len(rows)))
         self._has_prev[rows] = True
 
     def update_rows(self, rows: np.ndarray, q: np.ndarray, v: np.ndarray, t: np.ndarray, free: np.ndarray) -> None:
@@ -331,84 +338,118 @@ class JointFrictionObserver:
         elif len(rows):
             self._update(q, v, t, free, rows)
 
+    def _limits(self, B: int) -> tuple[np.ndarray, np.ndarray]:
+        """(-tau_max, tau_max), each (B, nj) (same-shape operands: numpy's broadcasting costs on arrays
+        this small)."""
+        hit = self._tiles.get(B)
+        if hit is None:
+            tm = np.tile(self._tau_max, (B, 1))
+            hit = self._tiles[B] = (-tm, tm)
+        return hit
+
+    def _bounds(self, B: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The estimate's bounds, each (B, nj): D low, D high, F low, F high."""
+        hit = self._tiles.get(-B)
+        if hit is None:
+            cfg, z = self.config, np.zeros((B, self.robot.nj))
+            hit = self._tiles[-B] = (z, z + cfg.max_damping, z, z + cfg.max_coulomb)
+        return hit
+
     def _update(self, q: np.ndarray, v: np.ndarray, t: np.ndarray, free: np.ndarray, rows: np.ndarray | None) -> None:
-        """The update of the rows ``rows`` (None: all), each with a stored period of positive length."""
-        cfg = self.config
+        """The update of the rows ``rows`` (None: all), each with a stored period of positive length.
+
+        Every operation takes operands of one shape (B, nj) or 0-d constants (``_K``)."""
+        cfg, K = self.config, self._K
         r = slice(None) if rows is None else rows
         B = len(t)
         v0 = self._v0[r]
         dt = t - self._t0[r]  # (B,) [s]
-        gate = self._gate[r]
-        if gate.any():  # before this update's decision
-            self._open_s[r] += np.where(gate, dt, 0.0)
-        qdd = (v - v0) / dt[:, None]
-        v_mid = 0.5 * (v0 + v)
+        for b, i in enumerate(range(B) if rows is None else rows):
+            if self._gate[i]:  # the gate before this update's decision
+                self._open_s[i] += float(dt[b])
+        qdd = (v - v0) / (dt.reshape(()) if B == 1 else dt[:, None])
+        v_mid = v0 + v
+        v_mid *= K["half"]
         model, datas, q0 = self.robot.model, self._datas, self._q0[r]
         tau_rnea = self._tau_rnea[:B]
         for b, i in enumerate(range(B) if rows is None else rows):
             tau_rnea[b] = pin.rnea(model, datas[i], q0[b], v_mid[b], qdd[b])[6:]
-        # The actuator law at both ends of the period, averaged: clip(kp (q_des - q) + kd (qd_des - qd) + tau_ff).
-        if rows is None:
-            qj, qdj, cmd = self._qj, self._qdj, self._cmd  # (2, B, nj), (2, B, nj), (5, B, nj)
-        else:
-            qj, qdj, cmd = self._qj[:, rows], self._qdj[:, rows], self._cmd[:, rows]  # copies
-        qj[1], qdj[1] = q[:, 7:], v[:, 6:]
-        kp, kd, q_des, qd_des, tau_ff = cmd
-        raw = kp * (q_des - qj) + kd * (qd_des - qdj)
-        raw += tau_ff
-        np.minimum(np.maximum(raw, self._neg_tau_max, out=raw), self._tau_max, out=raw)  # (2, B, nj), = np.clip
-        d = raw[0] + raw[1]
-        d *= 0.5
+        # The actuator law at both ends of the period, averaged (the start's stored by command()).
+        cmd = self._cmd if rows is None else self._cmd[:, rows]
+        d = _actuator(cmd, q[:, 7:], v[:, 6:], *self._limits(B))
+        d += self._a0[r]
+        d *= K["half"]
         d -= tau_rnea  # (B, nj) torque the joints lost [N m]
         qd = v_mid[:, 6:]
         # |d| < max_residual is False for a NaN or inf residual as well.
-        use = np.abs(d) < cfg.max_residual
+        use = np.abs(d) < K["max_residual"]
         use &= free
         use &= self._free0[r]
         if cfg.min_speed > 0.0:
-            use &= np.abs(qd) >= cfg.min_speed
-        lam = cfg.forgetting
-        S = self._S if rows is None else self._S[:, r]  # (9, B, nj)
-        th, pc0, pc1 = S[_TH], S[_PC0], S[_PC1]
-        phi1 = np.tanh(qd / cfg.eps)  # phi = (qd, tanh(qd / eps))
-        Pphi = pc0 * qd + pc1 * phi1  # (2, B, nj): P phi
-        gain = Pphi / (lam + (qd * Pphi[0] + phi1 * Pphi[1]))
-        err = d - (qd * th[0] + phi1 * th[1])  # (B, nj) prediction error [N m]
+            use &= np.abs(qd) >= K["min_speed"]
+        lam = K["lam"]
+        S = self._S if rows is None else self._S[:, rows]  # (9, B, nj)
+        th0, th1, P00, P10, P01, P11 = S[0], S[1], S[2], S[3], S[4], S[5]
+        phi1 = np.tanh(qd / K["eps"])  # phi = (qd, tanh(qd / eps))
+        Pphi0 = P00 * qd  # P phi
+        Pphi0 += P01 * phi1
+        Pphi1 = P10 * qd
+        Pphi1 += P11 * phi1
+        den = qd * Pphi0
+        den += phi1 * Pphi1
+        den += lam
+        g0, g1 = Pphi0 / den, Pphi1 / den  # the gain
+        err = d - qd * th0
+        err -= phi1 * th1  # (B, nj) prediction error [N m]
         new = self._new if rows is None else np.empty_like(S)
-        np.add(th, gain * err, out=new[_TH])
-        np.minimum(np.maximum(new[_TH], self._lo, out=new[_TH]), self._hi, out=new[_TH])
-        np.subtract(pc0, gain * Pphi[0], out=new[_PC0])
-        np.subtract(pc1, gain * Pphi[1], out=new[_PC1])
-        new[2:6] /= lam
-        n_prev = S[_COUNT]
-        count = new[_COUNT]
-        np.add(lam * n_prev, 1.0, out=count)
-        np.add(lam * S[_INFO], qd * qd, out=new[_INFO])
-        np.divide(lam * n_prev * S[_ERR2] + err * err, count, out=new[_ERR2])
+        d_lo, d_hi, f_lo, f_hi = self._bounds(B)
+        for k, (th, g, lo, hi) in enumerate(((th0, g0, d_lo, d_hi), (th1, g1, f_lo, f_hi))):
+            x = new[k]
+            np.multiply(g, err, out=x)
+            x += th
+            np.minimum(np.maximum(x, lo, out=x), hi, out=x)
+        for k, (P, g, Pphi) in enumerate(((P00, g0, Pphi0), (P10, g1, Pphi0), (P01, g0, Pphi1), (P11, g1, Pphi1)), 2):
+            x = new[k]  # P_ij - g_i (P phi)_j, / lam
+            np.multiply(g, Pphi, out=x)
+            np.subtract(P, x, out=x)
+            x /= lam
+        # Forgotten sums: count, sum qd^2, sum err^2.
+        inc = self._inc[:, :B]  # (3, B, nj), row 0 ones
+        np.multiply(qd, qd, out=inc[1])
+        np.multiply(err, err, out=inc[2])
+        np.multiply(S[_COUNT:], lam, out=new[_COUNT:])
+        new[_COUNT:] += inc
         if rows is None:
             np.copyto(S, new, where=use)
-        else:
-            S = self._S[:, rows] = np.where(use, new, S)
-        if rows is None:
             self._used += use
         else:
+            S = self._S[:, rows] = np.where(use, new, S)
             self._used[rows] += use
         if not cfg.gate_open > 0.0:
             return
         # The gate's statistic: per joint (D gate_speed + F), averaged with the weights w_j = info_j / sum
         # info, less gate_sigmas standard deviations; its variance sum w_j^2 sigma_j^2 g' P_j g (RLS:
-        # Cov(theta) = sigma^2 P, g = (gate_speed, 1)), the joints independent. Not before the warm-up
-        # (the forgotten sample counts only grow: once warm, a row stays warm until reset).
+        # Cov(theta) = sigma^2 P, g = (gate_speed, 1); sigma_j^2 = sum err^2 / count), the joints
+        # independent. Not before the warm-up (the forgotten sample counts only grow: once warm, a row
+        # stays warm until reset).
         warm = self._warm[r]
-        if not warm.all():
+        if not (warm[0] if B == 1 else warm.all()):
             warm = self._warm[r] = np.add.reduce(S[_COUNT], axis=-1) >= cfg.gate_min_samples
             if not warm.any():
                 return
         info = S[_INFO]
         wsum = np.add.reduce(info, axis=-1)  # (B,)
-        mean_num = np.add.reduce(info * (S[0] * cfg.gate_speed + S[1]), axis=-1)
-        gPg = (self._gPg @ S[2:6].reshape(4, -1)).reshape(B, -1)  # (B, nj): g' P_j g
-        var_num = np.add.reduce(info * info * S[_ERR2] * gPg, axis=-1)
+        x = S[0] * K["gate_speed"]
+        x += S[1]
+        x *= info
+        mean_num = np.add.reduce(x, axis=-1)
+        gPg = (self._gPg @ S[_PC0.start : _PC1.stop].reshape(4, -1)).reshape(B, -1)  # (B, nj): g' P_j g
+        # (count >= 1 on a joint with samples; info = 0 on one without)
+        x = info * info
+        x /= np.maximum(S[_COUNT], K["one"])
+        x *= S[_ERR2]
+        x *= gPg
+        var_num = np.add.reduce(x, axis=-1)
         sig = cfg.gate_sigmas
         for b, i in enumerate(range(B) if rows is None else rows):
             if not warm[b]:
@@ -424,3 +465,16 @@ class JointFrictionObserver:
                 self._gate[i] = True
                 if self._opened_at[i] != self._opened_at[i]:
                     self._opened_at[i] = float(t[b])
+
+
+def _actuator(cmd: np.ndarray, qj: np.ndarray, qdj: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The controller's actuator law ``clip(kp (q_des - q) + kd (qd_des - qd) + tau_ff, lo, hi)`` [N m] of
+    ``cmd`` (5, ...) = (kp, kd, q_des, qd_des, tau_ff) at joint positions ``qj`` and velocities ``qdj``,
+    all of one shape (a new array)."""
+    x = cmd[2] - qj
+    x *= cmd[0]
+    y = cmd[3] - qdj
+    y *= cmd[1]
+    x += y
+    x += cmd[4]
+    return np.minimum(np.maximum(x, lo, out=x), hi, out=x)  # = np.clip
