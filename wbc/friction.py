@@ -106,11 +106,11 @@ class FrictionObserverConfig:
             raise ValueError(f"friction observer min_speed must be >= 0 [rad/s], got {self.min_speed}")
 
 
-#: Rows of the observer's state array (``JointFrictionObserver._S``, (9, n, nj)): the estimate (D, F),
+#: Rows of the observer's state array (``JointFrictionObserver._S``, (10, n, nj)): the estimate (D, F),
 #: the RLS covariance by columns ((P00, P10), (P01, P11)), and the forgotten sums (factor
 #: ``forgetting`` per used sample) of 1 (the sample count), of qd^2 [rad^2/s^2] and of the squared
-#: prediction error [N^2 m^2].
-_TH, _PC0, _PC1, _COUNT, _INFO, _ERR2 = slice(0, 2), slice(2, 4), slice(4, 6), 6, 7, 8
+#: prediction error [N^2 m^2]; the samples used (not forgotten).
+_TH, _PC0, _PC1, _COUNT, _INFO, _ERR2, _USED = slice(0, 2), slice(2, 4), slice(4, 6), 6, 7, 8, 9
 
 
 class JointFrictionObserver:
@@ -124,7 +124,7 @@ class JointFrictionObserver:
 
     Per joint the RLS update is the closed form of the 2x2 block (gain ``P phi / (lam + phi' P phi)``,
     ``P <- (P - gain (P phi)') / lam``), evaluated elementwise on every joint of a row at once and
-    committed where the joint's sample is used; the state lives in one (9, n, nj) array (``_S``) so that
+    committed where the joint's sample is used; the state lives in one (10, n, nj) array (``_S``) so that
     the commit is one masked copy. The same arithmetic as the per-joint ``einsum`` form it replaced up to
     the rounding of a fused multiply-add (1e-15 N m; the gate's decisions and the commands while it is
     shut are unchanged: ``tests/test_friction_compensation.py``).
@@ -155,8 +155,7 @@ class JointFrictionObserver:
         g = config.gate_speed
         self._gPg = np.array([g * g, g, g, 1.0])  # g' P g = this . (P00, P10, P01, P11), g = (gate_speed, 1)
         self._datas = [robot.model.createData() for _ in range(n)]
-        self._S = np.zeros((9, n, nj))  # the RLS state (rows: _TH, _PC0, _PC1, _COUNT, _INFO, _ERR2)
-        self._used = np.zeros((n, nj), dtype=np.int64)  # joint samples used, per joint
+        self._S = np.zeros((10, n, nj))  # the RLS state (rows: _TH, _PC0, _PC1, _COUNT, _INFO, _ERR2, _USED)
         self._warm = np.zeros(n, dtype=bool)  # the forgotten counts sum to gate_min_samples
         # The gate, per robot: open, statistic [N m], its maximum [N m], time open [s], first opening [s]
         # (NaN: never).
@@ -175,8 +174,10 @@ class JointFrictionObserver:
         self._a0 = np.zeros((n, nj))  # the actuator torque at the period's start [N m]
         self._cmd = np.zeros((5, n, nj))  # kp, kd, q_des, qd_des, tau_ff
         self._tau_rnea = np.zeros((n, nj))
-        self._new = np.zeros((9, n, nj))  # the RLS update before its commit
+        self._new = np.zeros((10, n, nj))  # the RLS update before its commit
         self._inc = np.ones((3, n, nj))  # the forgotten sums' increments (1, qd^2, err^2)
+        self._Pphi = np.zeros((2, n, nj))  # scratch
+        self._sums = np.zeros((3, n, nj))  # scratch
         self._tiles: dict[int, tuple] = {}  # constants tiled to (B, nj), by B
         self._K = {  # 0-d constants (a Python float operand costs numpy a conversion per call)
             name: np.array(float(value))
@@ -186,7 +187,7 @@ class JointFrictionObserver:
         }  # fmt: skip
         self.reset()
 
-    _ROW_ARRAYS = ("_used", "_warm", "_gate", "_stat", "_stat_max", "_open_s", "_opened_at", "_has_prev", "_q0", "_v0",
+    _ROW_ARRAYS = ("_warm", "_gate", "_stat", "_stat_max", "_open_s", "_opened_at", "_has_prev", "_q0", "_v0",
                    "_t0", "_free0", "_tau_rnea", "_a0")  # fmt: skip
 
     def row(self, i: int) -> JointFrictionObserver:
@@ -220,7 +221,6 @@ class JointFrictionObserver:
         S[:] = 0.0
         S[_TH] = self._theta0[:, None, :]
         S[2] = S[5] = self.config.initial_variance  # P00, P11
-        self._used[:] = 0
         self._warm[:] = False
         for a in (self._stat, self._stat_max, self._open_s):
             a[:] = 0.0
@@ -285,7 +285,7 @@ class JointFrictionObserver:
     @property
     def samples(self) -> int:
         """Joint samples used since reset."""
-        return int(self._used[0].sum())
+        return int(self._S[_USED, 0].sum())
 
     def update(self, q: np.ndarray, v: np.ndarray, t: float, free: np.ndarray) -> None:
         """One measurement: Pinocchio ``q`` (nq,), ``v`` (nv,) at time ``t`` [s]; ``free`` (nj,) bool marks
@@ -347,12 +347,13 @@ class JointFrictionObserver:
             hit = self._tiles[B] = (-tm, tm)
         return hit
 
-    def _bounds(self, B: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The estimate's bounds, each (B, nj): D low, D high, F low, F high."""
+    def _bounds(self, B: int) -> tuple[np.ndarray, np.ndarray]:
+        """The estimate's bounds (low, high), each (2, B, nj): (D, F)."""
         hit = self._tiles.get(-B)
         if hit is None:
-            cfg, z = self.config, np.zeros((B, self.robot.nj))
-            hit = self._tiles[-B] = (z, z + cfg.max_damping, z, z + cfg.max_coulomb)
+            cfg, nj = self.config, self.robot.nj
+            hi = np.stack([np.full((B, nj), cfg.max_damping), np.full((B, nj), cfg.max_coulomb)])
+            hit = self._tiles[-B] = (np.zeros_like(hi), hi)
         return hit
 
     def _update(self, q: np.ndarray, v: np.ndarray, t: np.ndarray, free: np.ndarray, rows: np.ndarray | None) -> None:
@@ -388,43 +389,42 @@ class JointFrictionObserver:
         if cfg.min_speed > 0.0:
             use &= np.abs(qd) >= K["min_speed"]
         lam = K["lam"]
-        S = self._S if rows is None else self._S[:, rows]  # (9, B, nj)
-        th0, th1, P00, P10, P01, P11 = S[0], S[1], S[2], S[3], S[4], S[5]
+        S = self._S if rows is None else self._S[:, rows]  # (10, B, nj)
+        th, Pc = S[_TH], S[_PC0.start : _PC1.stop].reshape(2, 2, B, -1)  # Pc[j, i] = P[i, j]
         phi1 = np.tanh(qd / K["eps"])  # phi = (qd, tanh(qd / eps))
-        Pphi0 = P00 * qd  # P phi
-        Pphi0 += P01 * phi1
-        Pphi1 = P10 * qd
-        Pphi1 += P11 * phi1
-        den = qd * Pphi0
-        den += phi1 * Pphi1
+        Pphi = self._Pphi[:, :B]  # (2, B, nj): P phi
+        np.multiply(Pc[0, 0], qd, out=Pphi[0])
+        Pphi[0] += Pc[1, 0] * phi1
+        np.multiply(Pc[0, 1], qd, out=Pphi[1])
+        Pphi[1] += Pc[1, 1] * phi1
+        den = qd * Pphi[0]
+        den += phi1 * Pphi[1]
         den += lam
-        g0, g1 = Pphi0 / den, Pphi1 / den  # the gain
-        err = d - qd * th0
-        err -= phi1 * th1  # (B, nj) prediction error [N m]
+        gain = Pphi / den  # (2, B, nj)
+        err = d - qd * th[0]
+        err -= phi1 * th[1]  # (B, nj) prediction error [N m]
         new = self._new if rows is None else np.empty_like(S)
-        d_lo, d_hi, f_lo, f_hi = self._bounds(B)
-        for k, (th, g, lo, hi) in enumerate(((th0, g0, d_lo, d_hi), (th1, g1, f_lo, f_hi))):
-            x = new[k]
-            np.multiply(g, err, out=x)
-            x += th
-            np.minimum(np.maximum(x, lo, out=x), hi, out=x)
-        for k, (P, g, Pphi) in enumerate(((P00, g0, Pphi0), (P10, g1, Pphi0), (P01, g0, Pphi1), (P11, g1, Pphi1)), 2):
-            x = new[k]  # P_ij - g_i (P phi)_j, / lam
-            np.multiply(g, Pphi, out=x)
-            np.subtract(P, x, out=x)
-            x /= lam
-        # Forgotten sums: count, sum qd^2, sum err^2.
+        x = new[_TH]
+        np.multiply(gain, err, out=x)
+        x += th
+        lo, hi = self._bounds(B)
+        np.minimum(np.maximum(x, lo, out=x), hi, out=x)
+        x = new[_PC0.start : _PC1.stop].reshape(2, 2, B, -1)
+        np.multiply(Pphi[:, None], gain[None], out=x)  # [j, i]: g_i (P phi)_j
+        np.subtract(Pc, x, out=x)
+        x /= lam
+        # Forgotten sums (count, sum qd^2, sum err^2) and the plain sample count.
         inc = self._inc[:, :B]  # (3, B, nj), row 0 ones
         np.multiply(qd, qd, out=inc[1])
         np.multiply(err, err, out=inc[2])
-        np.multiply(S[_COUNT:], lam, out=new[_COUNT:])
-        new[_COUNT:] += inc
+        x = new[_COUNT:_USED]
+        np.multiply(S[_COUNT:_USED], lam, out=x)
+        x += inc
+        np.add(S[_USED], K["one"], out=new[_USED])
         if rows is None:
             np.copyto(S, new, where=use)
-            self._used += use
         else:
             S = self._S[:, rows] = np.where(use, new, S)
-            self._used[rows] += use
         if not cfg.gate_open > 0.0:
             return
         # The gate's statistic: per joint (D gate_speed + F), averaged with the weights w_j = info_j / sum
@@ -438,18 +438,19 @@ class JointFrictionObserver:
             if not warm.any():
                 return
         info = S[_INFO]
-        wsum = np.add.reduce(info, axis=-1)  # (B,)
-        x = S[0] * K["gate_speed"]
+        sums = self._sums[:, :B]  # (3, B, nj): the terms of sum info, of its mean's numerator, of its variance's
+        sums[0] = info
+        x = sums[1]
+        np.multiply(S[0], K["gate_speed"], out=x)
         x += S[1]
         x *= info
-        mean_num = np.add.reduce(x, axis=-1)
-        gPg = (self._gPg @ S[_PC0.start : _PC1.stop].reshape(4, -1)).reshape(B, -1)  # (B, nj): g' P_j g
-        # (count >= 1 on a joint with samples; info = 0 on one without)
-        x = info * info
-        x /= np.maximum(S[_COUNT], K["one"])
+        x = sums[2]  # info^2 sigma^2 g' P g (count >= 1 on a joint with samples; info = 0 on one without)
+        np.matmul(self._gPg, S[_PC0.start : _PC1.stop].reshape(4, -1), out=x.reshape(-1))  # g' P_j g
+        x *= info
+        x *= info
         x *= S[_ERR2]
-        x *= gPg
-        var_num = np.add.reduce(x, axis=-1)
+        x /= np.maximum(S[_COUNT], K["one"])
+        wsum, mean_num, var_num = np.add.reduce(sums, axis=-1)  # (B,) each
         sig = cfg.gate_sigmas
         for b, i in enumerate(range(B) if rows is None else rows):
             if not warm[b]:
