@@ -152,8 +152,6 @@ class JointFrictionObserver:
             [np.zeros(nj) if damping0 is None else damping0, np.zeros(nj) if coulomb0 is None else coulomb0]
         ).astype(float)  # (2, nj)
         self._tau_max = np.asarray(robot.limits.tau_max, dtype=float)
-        g = config.gate_speed
-        self._gPg = np.array([g * g, g, g, 1.0])  # g' P g = this . (P00, P10, P01, P11), g = (gate_speed, 1)
         self._datas = [robot.model.createData() for _ in range(n)]
         self._S = np.zeros((10, n, nj))  # the RLS state (rows: _TH, _PC0, _PC1, _COUNT, _INFO, _ERR2, _USED)
         self._warm = np.zeros(n, dtype=bool)  # the forgotten counts sum to gate_min_samples
@@ -183,7 +181,7 @@ class JointFrictionObserver:
             name: np.array(float(value))
             for name, value in (("half", 0.5), ("one", 1.0), ("lam", config.forgetting), ("eps", config.eps),
                                 ("max_residual", config.max_residual), ("min_speed", config.min_speed),
-                                ("gate_speed", config.gate_speed))
+                                ("gate_speed", config.gate_speed), ("gate_speed2", config.gate_speed**2))
         }  # fmt: skip
         self.reset()
 
@@ -445,7 +443,10 @@ class JointFrictionObserver:
         x += S[1]
         x *= info
         x = sums[2]  # info^2 sigma^2 g' P g (count >= 1 on a joint with samples; info = 0 on one without)
-        np.matmul(self._gPg, S[_PC0.start : _PC1.stop].reshape(4, -1), out=x.reshape(-1))  # g' P_j g
+        np.add(S[3], S[4], out=x)  # g' P_j g = g^2 P00 + g (P10 + P01) + P11, g = (gate_speed, 1)
+        x *= K["gate_speed"]
+        x += S[2] * K["gate_speed2"]
+        x += S[5]
         x *= info
         x *= info
         x *= S[_ERR2]
