@@ -20,17 +20,19 @@ from wbc.batched import BatchedClassicalController
 FIELDS = ("q_des", "qd_des", "tau_ff", "kp", "kd")
 
 
-def _closed_loop(robot, qp: str, duration_s: float, seed: int) -> tuple[float, set, int]:
+def _closed_loop(robot, qp: str, duration_s: float, seed: int, friction: bool = False):
     """N = 4 robots driven by the batched controller (different commands, pushes, one reset mid-way);
-    independent controllers read the same states. Returns (max |command difference|, stance masks seen
-    in one step together, robots stepped)."""
+    independent controllers read the same states. ``friction``: robots 0 and 1 on plants with joint
+    friction (their friction observers' gates open). Returns (max |command difference|, stance masks seen
+    in one step together, the batched controller)."""
     rng = np.random.default_rng(seed)
     n = 4
     cmds = [np.array([0.4, 0.0, 0.0]), np.array([0.2, 0.1, 0.3]), np.zeros(3), np.array([-0.2, 0.0, -0.2])]
     plants = []
     for i in range(n):
         f = rng.uniform(-40.0, 40.0, 2)
-        plants.append(Plant(robot, Perturbations(pushes=(Push(0.1 + 0.1 * i, 0.1, (f[0], f[1], 0.0)),))))
+        joint = {"joint_damping": 2.0, "joint_friction": 0.3} if friction and i < 2 else {}
+        plants.append(Plant(robot, Perturbations(pushes=(Push(0.1 + 0.1 * i, 0.1, (f[0], f[1], 0.0)),), **joint)))
     batched = BatchedClassicalController(robot, n, qp=qp)
     independent = [ClassicalController(robot) for _ in range(n)]
     for i in range(n):
@@ -63,13 +65,22 @@ def _closed_loop(robot, qp: str, duration_s: float, seed: int) -> tuple[float, s
         for p in plants:
             p.step()
     assert not any(p.fallen() for p in plants)
-    return diff, mixed, n
+    return diff, mixed, batched
 
 
 @pytest.mark.parametrize("qp", ["sequential", "pool"])
 def test_batched_go2_equals_independent_controllers(go2, qp):
     diff, mixed, _ = _closed_loop(go2, qp, duration_s=0.8, seed=0)
     assert mixed >= 2, "the robots must be in different contact states at some step"
+    assert diff <= 1e-8
+
+
+def test_batched_friction_observers_equal_independent_ones(go2):
+    # Two of the four robots walk on joint friction: their observers' gates open (the estimate is fed
+    # forward) while the others' stay shut, all rows of one observer updated together.
+    diff, _, batched = _closed_loop(go2, "sequential", duration_s=0.8, seed=2, friction=True)
+    opened = [c.info()["friction_gate_opened_at_s"] for c in batched.controllers]
+    assert opened[0] is not None and opened[1] is not None and opened[3] is None
     assert diff <= 1e-8
 
 
