@@ -17,7 +17,8 @@ run, and the controller's arithmetic is untouched). Stages (exclusive times, mic
     WBC assembly             WBC reference, input checks, frame Jacobians and drifts, QP assembly into
                              preallocated arrays (wbc/assembly.py), torques
     WBC solve                ProxQP (and a relaxed QP when one is needed)
-    command output           PD gains, friction feed-forward (when configured) and the JointCommand
+    command output           PD gains, the friction observer's update (its RNEA and RLS; on by default)
+                             and feed-forward, and the JointCommand
     other                    the rest of compute (state check, calls, the timing wrappers themselves)
 
 Medians and p99 are over the calls of a stage (MPC stages: the MPC steps only); ``mean_us_per_step``
