@@ -47,6 +47,7 @@ def _classical(
     friction_observer: object | None = None,
     variant: str = "default",
     params: dict | None = None,
+    gait_schedule: tuple[tuple[float, str], ...] | None = None,
     **_: object,
 ):
     """``friction_model``: a ``wbc.classical.JointFrictionModel`` the controller compensates (feed-forward);
@@ -54,19 +55,28 @@ def _classical(
     turn the profile's observer on / off, a ``FrictionObserverConfig`` replaces it, None keeps the
     profile's; ``variant``: ``wbc.search_space.classical_config``'s (the shipped tuned parameters or not);
     ``params``: a sample of ``wbc.search_space.SEARCH_SPACE`` over the untuned config (``hwbc tune``'s
-    trials)."""
+    trials); ``gait_schedule``: ``((t_s, gait), ...)``, gait switches on the fly
+    (``ClassicalController.request_gait``)."""
     from wbc import ClassicalController
     from wbc.friction import FrictionObserverConfig
     from wbc.search_space import classical_config
 
-    config = classical_config(robot, variant, gait=gait, params=params)
-    if friction_model is not None:
-        config = replace(config, friction_compensation=friction_model)
-    if isinstance(friction_observer, FrictionObserverConfig):
-        config = replace(config, friction_observer=friction_observer)
-    elif friction_observer is not None:
-        config = replace(config, friction_observer=replace(config.friction_observer, enabled=bool(friction_observer)))
-    return ClassicalController(robot, config=config)
+    def config_of(gait_name: str | None):
+        config = classical_config(robot, variant, gait=gait_name, params=params)
+        if friction_model is not None:
+            config = replace(config, friction_compensation=friction_model)
+        if isinstance(friction_observer, FrictionObserverConfig):
+            config = replace(config, friction_observer=friction_observer)
+        elif friction_observer is not None:
+            enabled = bool(friction_observer)
+            config = replace(config, friction_observer=replace(config.friction_observer, enabled=enabled))
+        return config
+
+    config = config_of(gait)
+    # A gait schedule: every gait's own config (its profile entry, the same tuned factors); the WBC and its
+    # settings stay the first gait's.
+    configs = {g: replace(config_of(g), wbc=config.wbc) for _, g in gait_schedule or () if g != config.gait}
+    return ClassicalController(robot, config=config, gait_schedule=gait_schedule or (), gait_configs=configs)
 
 
 def _classical_untuned(robot: Robot, **options: object):

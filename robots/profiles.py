@@ -40,7 +40,15 @@ from dataclasses import dataclass, field, replace
 from robots.config import G1, GO2, ROBOTS, RobotConfig
 from robots.dataclass_io import from_dict
 
-__all__ = ["PROFILES", "RobotProfile", "available_profiles", "get_profile", "register_profile", "unregister_profile"]
+__all__ = [
+    "PROFILES",
+    "RobotProfile",
+    "available_profiles",
+    "get_profile",
+    "merge_dicts",
+    "register_profile",
+    "unregister_profile",
+]
 
 
 @dataclass(frozen=True)
@@ -78,12 +86,15 @@ class RobotProfile:
             raise ValueError(f"profile {self.name!r}: give exactly one of robot= and based_on=")
 
 
-def _merge(parent: Mapping, child: Mapping) -> dict:
+def merge_dicts(parent: Mapping, child: Mapping) -> dict:
     """``child`` over ``parent``; nested mappings merged key by key, any other value replaced."""
     out = dict(parent)
     for k, v in child.items():
-        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+        out[k] = merge_dicts(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
     return out
+
+
+_merge = merge_dicts
 
 
 def _resolve(profile: RobotProfile) -> RobotProfile:

@@ -7,8 +7,9 @@ swing references run every ``control_dt`` (Go2: 4 ms, 250 Hz). The state comes f
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -16,6 +17,7 @@ import pinocchio as pin
 from mpc import (
     ConvexMPC,
     FootstepConfig,
+    Gait,
     GaitScheduler,
     MPCConfig,
     SRBModel,
@@ -35,7 +37,7 @@ from mpc import (
 from robots import JointCommand, Robot
 from robots.dataclass_io import from_dict, to_dict
 from robots.plant import joint_table
-from robots.profiles import get_profile
+from robots.profiles import get_profile, merge_dicts
 from robots.rotations import rot_z
 from robots.sim import RobotState
 from wbc.friction import FrictionObserverConfig, JointFrictionObserver
@@ -128,6 +130,14 @@ class ClassicalConfig:
             previous period before they correct them with the measurement (a steady-state Kalman
             filter on ``v_dot = a``): the estimate follows the commanded motion without the lag of a
             plain low-pass, so the cutoff can be much lower.
+        wbc_feedforward: the WBC's base acceleration references are the single-rigid-body accelerations
+            that the MPC's forces give (``sum f / m - g``, ``I^-1 sum r x f``) instead of zero. Without them
+            the WBC's base tasks ask for no acceleration, which a gait whose stance feet do not stand on
+            a line through the CoM (pace: one side; bound: one end) can meet only by dropping the
+            contact forces (w_force is small): it falls in 0.2 s. Off for the trot (its diagonal lines
+            pass through the CoM).
+        stance_width_scale: the footholds' lateral distance from the CoM, as a fraction of the nominal
+            stance's (a pace on narrower feet: the one-side support's roll moment is ``m g`` times it).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -160,6 +170,8 @@ class ClassicalConfig:
     velocity_filter_hz: float | None = None
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
+    wbc_feedforward: bool = False
+    stance_width_scale: float = 1.0
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -172,6 +184,8 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
+        if not 0.0 < self.stance_width_scale <= 2.0:
+            raise ValueError(f"stance_width_scale must be in (0, 2], got {self.stance_width_scale}")
         if self.gait_period_s is not None and not self.gait_period_s > 0.0:
             raise ValueError(f"gait_period_s must be positive (or None), got {self.gait_period_s}")
         for name in ("velocity_filter_hz", "base_velocity_filter_hz"):
@@ -190,7 +204,9 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     :meth:`mpc.MPCConfig.for_robot`, the base the other ``mpc`` fields override),
     ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins),
     ``contact_mu`` (the friction coefficient both the MPC's and the WBC's pyramids assume, unless
-    ``mpc.mu`` / ``wbc.mu`` set one of them apart). The WBC runs at ``control_dt``.
+    ``mpc.mu`` / ``wbc.mu`` set one of them apart), ``gaits`` (``{gait name: partial config}``, merged
+    over the rest for that gait: per-gait period, MPC weights, swing height, footholds). The WBC runs at
+    ``control_dt``.
 
     Raises:
         ValueError: a profile key or value that does not fit (the message names the key).
@@ -198,6 +214,11 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     name = robot.config.name
     where = f"robot profile {name!r} classical"
     data = dict(get_profile(name).classical)
+    # Per-gait settings (``gaits: {name: partial config}``) merged over the robot's: a gait is data.
+    per_gait = data.pop("gaits", {})
+    gait_name = gait if gait is not None else data.get("gait", ClassicalConfig.gait)
+    if gait_name in per_gait:
+        data = merge_dicts(data, per_gait[gait_name])
     height_offset = data.pop("base_height_offset_m", None)
     if height_offset is not None:
         data["base_height"] = float(robot.q_nominal[2]) + float(height_offset)
@@ -244,18 +265,24 @@ class ClassicalController:
 
     name = "classical"
 
-    def __init__(self, robot: Robot, gait: str | None = None, config: ClassicalConfig | None = None) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        gait: str | None = None,
+        config: ClassicalConfig | None = None,
+        gait_schedule: Sequence[tuple[float, str]] = (),
+        gait_configs: Mapping[str, ClassicalConfig] | None = None,
+    ) -> None:
         self.robot = robot
         self.config = cfg = config or default_classical_config(robot, gait)
         self.control_dt = cfg.control_dt
-        n_feet = len(robot.config.feet)
-        self.gait = get_gait(cfg.gait, n_feet)
-        if cfg.gait_period_s is not None:
-            self.gait = replace(self.gait, period_s=float(cfg.gait_period_s))
-        self.scheduler = GaitScheduler(self.gait)
         self.srb = SRBModel.from_robot(robot)
-        self.mpc = ConvexMPC(self.srb, cfg.mpc, len(robot.contact_names))
         self.wbc = WholeBodyController(robot, cfg.wbc)
+        self._gait_configs = dict(gait_configs or {})
+        self._gait_configs.setdefault(cfg.gait, cfg)
+        self.gait_schedule = _check_gait_schedule(gait_schedule, len(robot.config.feet))
+        self._modes: dict[str, _GaitMode] = {}
+        self._initial_gait = cfg.gait
         self._data = robot.model.createData()
         self._idx = np.asarray(robot.contact_foot_index)
         pin.centerOfMass(robot.model, self._data, robot.q_nominal)
@@ -264,6 +291,7 @@ class ClassicalController:
         # balance gravity's moment about its own line, and the trot drifts.
         self._p_foot_base = foot_offsets_base(robot)  # (n_feet, 3)
         self._p_foot_base[:, :2] += com_base[:2] - self._p_foot_base[:, :2].mean(axis=0)
+        self._com_base_y = float(com_base[1])
         self._p_contact_foot = contact_offsets_foot(robot)  # (nc, 3)
         self._z_foothold = foothold_height(robot)
         # The swing task tracks a frame per foot (contact point for ball feet, foot frame for soles):
@@ -271,6 +299,8 @@ class ClassicalController:
         pin.framesForwardKinematics(robot.model, self._data, robot.q_nominal)
         p_swing_nominal = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
         self._swing_offset = p_swing_nominal - (self._p_foot_base + robot.q_nominal[:3])
+        self._p_foot_nominal = self._p_foot_base.copy()
+        self._use_gait(cfg.gait)
         pin.centerOfMass(robot.model, self._data, robot.q_nominal)
         self._com_offset_z = float(self._data.com[0][2] - robot.q_nominal[2])
         self.base_height = cfg.base_height if cfg.base_height is not None else float(robot.q_nominal[2])
@@ -311,6 +341,11 @@ class ClassicalController:
         self.mpc_solves = 0
 
     def reset(self, state: RobotState) -> None:
+        if self.config.gait != self._initial_gait:
+            self._use_gait(self._initial_gait)
+        self._pending_gait: str | None = None
+        self._schedule_next = 0
+        self.gait_switches = 0
         self.reset_counters()
         self.mpc.reset()
         self.wbc.reset()
@@ -329,6 +364,7 @@ class ClassicalController:
         self._v_filtered: np.ndarray | None = None  # (nv,) filtered base twist (body) and joint velocities
         self._a_wbc = np.zeros(self.robot.model.nv)  # (nv,) WBC accelerations of the last period
         self._f_mpc = None
+        self._a_ff, self._dw_ff = _ZERO3, _ZERO3  # the WBC's base acceleration references (wbc_feedforward)
         self._last_cmd: JointCommand | None = None
         self._k = 0
         if self._observer is not None:
@@ -354,6 +390,7 @@ class ClassicalController:
             "mpc_solves": self.mpc_solves,
             "control_calls": self.n_calls,
             "gait": self.gait.name,
+            "gait_switches": self.gait_switches,
             **({} if self._observer is None else self._observer.info()),
         }
 
@@ -366,6 +403,46 @@ class ClassicalController:
             "phase_cos": np.cos(2 * np.pi * phase),
             "contact_plan": self._contact_now(tg).astype(float),
         }
+
+    # ------------------------------------------------------------------ gaits
+    def request_gait(self, name: str) -> None:
+        """Switch to the gait ``name`` at the next instant all feet stand: the feet in stance stay down,
+        the swinging ones finish their swing, then the new gait starts its cycle (with its own config:
+        period, MPC, footholds, swing, gains; the WBC, filters and friction settings stay the first
+        gait's). ``name`` must be a gait of this robot (ValueError otherwise)."""
+        get_gait(name, len(self.robot.config.feet))
+        self._pending_gait = None if name == self.config.gait else name
+
+    def _gait_mode(self, name: str) -> _GaitMode:
+        """The per-gait parts (built once per gait): config, gait, scheduler, MPC, footholds' stance."""
+        mode = self._modes.get(name)
+        if mode is None:
+            cfg = self._gait_configs.get(name)
+            if cfg is None:
+                cfg = replace(default_classical_config(self.robot, name), wbc=self.config.wbc)
+            if cfg.wbc != self.wbc.config or cfg.control_dt != self.control_dt:
+                raise ValueError(f"gait {name!r}: a gait switch keeps the WBC and its rate (wbc, control_dt)")
+            gait = get_gait(cfg.gait, len(self.robot.config.feet))
+            if cfg.gait_period_s is not None:
+                gait = replace(gait, period_s=float(cfg.gait_period_s))
+            p_foot = self._p_foot_nominal.copy()
+            p_foot[:, 1] = self._com_base_y + cfg.stance_width_scale * (p_foot[:, 1] - self._com_base_y)
+            mpc = ConvexMPC(self.srb, cfg.mpc, len(self.robot.contact_names))
+            mode = self._modes[name] = _GaitMode(cfg, gait, GaitScheduler(gait), mpc, p_foot)
+        return mode
+
+    def _use_gait(self, name: str) -> None:
+        mode = self._gait_mode(name)
+        self.config, self.gait, self.scheduler, self.mpc = mode.config, mode.gait, mode.scheduler, mode.mpc
+        self._p_foot_base = mode.p_foot_base
+        self._gain_cache = {}
+
+    def _switch_gait_if_due(self, t: float) -> None:
+        """Request the gait schedule's next gait once its time (from reset) has come."""
+        sched = self.gait_schedule
+        while self._schedule_next < len(sched) and t - self._t0 >= sched[self._schedule_next][0] - 1e-9:
+            self.request_gait(sched[self._schedule_next][1])
+            self._schedule_next += 1
 
     # ------------------------------------------------------------------ control
     def _filter_velocities(self, state: RobotState) -> RobotState:
@@ -436,6 +513,8 @@ class ClassicalController:
                 x0, cmd, state.yaw, tg, contact, footholds, p_contact_now, self._p_ref_xy - state.p_base_world[:2]
             )
         self._k += 1
+        if self.config.wbc_feedforward:
+            self._a_ff, self._dw_ff = self._srb_accelerations(x0, state.yaw, contact, p_contact_now)
         p_sw, v_sw, a_sw = self._stage_swing(state, tg, contact, late, footholds, p_swing_now)
         return measured, q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw
 
@@ -474,8 +553,23 @@ class ClassicalController:
         """Gait time tg [s], effective contact flags (nfeet,) and late-touchdown flags (nfeet,)."""
         cfg = self.config
         idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
+        if self.gait_schedule:
+            self._switch_gait_if_due(t)
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)
+        if self._pending_gait is not None:
+            # A gait switch: feet that are down stay down; once all are, the new gait starts its cycle.
+            self._holding |= contact
+            if self._holding.all():
+                self._use_gait(self._pending_gait)
+                cfg = self.config
+                self._pending_gait = None
+                self.gait_switches += 1
+                self._holding[:] = False
+                self._gait_t0 = t
+                tg = 0.0
+                contact = self.scheduler.contact_state(tg)
+                self._swing = [None] * len(contact)
         if idle:
             # Feet that are down stay down; a foot in swing finishes its swing first.
             self._holding |= contact
@@ -584,14 +678,23 @@ class ClassicalController:
             v_base_world=v_cmd_world,
             R_base_world=R_ref,
             w_base_world=np.array([0.0, 0.0, cmd[2]]),
-            a_base_world=_ZERO3,
-            dw_base_world=_ZERO3,
+            a_base_world=self._a_ff,
+            dw_base_world=self._dw_ff,
             q_joints=robot.q_joints_nominal,
             p_swing_world=p_sw,
             v_swing_world=v_sw,
             a_swing_world=a_sw,
             f_world=f_ref,
         )
+
+    def _srb_accelerations(self, x0, yaw, contact, p_contact_now) -> tuple[np.ndarray, np.ndarray]:
+        """(3,) linear [m/s^2] and (3,) angular [rad/s^2] accelerations (world) of the single rigid body
+        under the MPC's forces on the stance points (``config.wbc_feedforward``)."""
+        f = self._f_mpc * contact[self._idx][:, None]  # (nc, 3)
+        a = f.sum(axis=0) / self.srb.mass - np.array([0.0, 0.0, self.srb.gravity])
+        torque = np.cross(p_contact_now - x0[3:6], f).sum(axis=0)
+        Rz = rot_z(yaw)
+        return a, np.linalg.solve(Rz @ self.srb.I_body @ Rz.T, torque)
 
     def _wbc_record(self, sol) -> None:
         """Count the WBC's fallbacks; keep its accelerations for the velocity filters' prediction."""
@@ -786,6 +889,26 @@ def _check_state(state: RobotState, t: float) -> str:
     if "quat_base_wxyz" not in bad and abs(float(np.linalg.norm(state.quat_base_wxyz)) - 1.0) > 0.1:
         bad.append("quat_base_wxyz (not a unit quaternion)")
     return ", ".join(bad)
+
+
+class _GaitMode(NamedTuple):
+    """The parts of :class:`ClassicalController` that change with the gait."""
+
+    config: ClassicalConfig
+    gait: Gait
+    scheduler: GaitScheduler
+    mpc: ConvexMPC
+    p_foot_base: np.ndarray  # (n_feet, 3) nominal stance points [m, base frame], stance width applied
+
+
+def _check_gait_schedule(schedule: Sequence[tuple[float, str]], n_feet: int) -> tuple[tuple[float, str], ...]:
+    """``((t_s, gait), ...)`` validated: times finite, >= 0 and increasing; gaits registered."""
+    out = tuple((float(t), str(g)) for t, g in schedule)
+    for i, (t, g) in enumerate(out):
+        if not (math.isfinite(t) and t >= 0.0) or (i and t <= out[i - 1][0]):
+            raise ValueError(f"gait schedule times must be finite, >= 0 and increasing, got {[x[0] for x in out]}")
+        get_gait(g, n_feet)
+    return out
 
 
 def _joints_supporting(robot: Robot, link: str) -> list[int]:
