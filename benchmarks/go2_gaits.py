@@ -68,6 +68,7 @@ def _episode(job: tuple[str, float, float, int, str, str]) -> dict:
         "vy_rmse": vy,
         "yaw_rate_rmse": m["yaw_rate_rmse"],
         "qp_failures": m["qp_failures"],
+        "gait_switches": r["controller_info"].get("gait_switches"),
     }
 
 
@@ -94,14 +95,14 @@ def main() -> None:
     print(f"go2 {args.controller}, state {args.state}, {args.duration:g} s")
     print(
         f"{'gait':22s} {'vx':>5s} {'seed':>4s} {'fall_s':>7s} {'vx_rmse':>8s} {'lin_rmse':>8s} {'vy_rmse':>8s} "
-        f"{'yaw_rmse':>8s} {'qp_fail':>7s}"
+        f"{'yaw_rmse':>8s} {'qp_fail':>7s} {'switches':>8s}"
     )
     for r in rows:
         fall = "-" if not r["fell"] else f"{r['fall_time_s']:.2f}"
         print(
             f"{r['gait']:22s} {r['vx']:5.2f} {r['seed']:4d} {fall:>7s} {_fmt(r['vx_rmse']):>8s} "
             f"{_fmt(r['lin_vel_rmse']):>8s} {_fmt(r['vy_rmse']):>8s} {_fmt(r['yaw_rate_rmse']):>8s} "
-            f"{r['qp_failures']!s:>7s}"
+            f"{r['qp_failures']!s:>7s} {r['gait_switches']!s:>8s}"
         )
     if args.json:
         with open(args.json, "w") as f:

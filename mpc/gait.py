@@ -77,8 +77,13 @@ GAITS: dict[int, dict[str, Gait]] = _registry(
     Gait("walking_trot", 0.5, 0.6, (0.0, 0.5, 0.5, 0.0)),
     Gait("pace", 0.5, 0.5, (0.0, 0.5, 0.0, 0.5)),
     Gait("bound", 0.4, 0.5, (0.0, 0.0, 0.5, 0.5)),
-    # Four-beat walk, one foot in swing at a time; touchdown order FL, RL, FR, RR.
-    Gait("walk", 1.0, 0.75, (0.0, 0.5, 0.25, 0.75)),
+    # All four feet together, with a flight phase of (1 - duty) * period between stances.
+    Gait("pronk", 0.3, 0.5, (0.0, 0.0, 0.0, 0.0)),
+    # Static walk (crawl), one foot in swing at a time in the lateral sequence RL, FL, RR, FR (the support
+    # triangles of two successive swings overlap, so the CoM shifts once per side), with four-foot
+    # phases of (duty - 0.75) * period between the swings in which the MPC shifts it (the diagonal
+    # sequence FL, RL, FR, RR with duty 0.75 asked it to cross a diagonal at once: tilt 0.4 rad).
+    Gait("walk", 1.2, 0.85, (0.25, 0.75, 0.0, 0.5)),
     Gait("stand", 0.8, 1.0, (0.0, 0.0)),
     # Biped walk: duty > 0.5 gives two double-support phases of (duty - 0.5) * period each. G1: steps of
     # 0.35 s (0.28 s single support); with 0.4 s steps the lateral capture-point errors grew step to step.

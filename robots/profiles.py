@@ -184,6 +184,26 @@ GO2_PROFILE = RobotProfile(
         "friction_observer": {"enabled": True},
         "mpc": {"horizon": 10, "dt": 0.025},
         "swing": {"lift_height": 0.08},
+        # Per gait, over the above (wbc.default_classical_config). Every gait but the trot takes the WBC's
+        # base accelerations from the MPC's forces: their stance feet are off a line through the CoM, and
+        # a WBC asking for zero base acceleration drops the forces (pace, bound: a fall in 0.2 s). Periods
+        # of MIT's Cheetah gaits (0.26 s): the one-side or one-end support of a pace or bound lasts
+        # shorter than the body takes to tip (sqrt(h / g) ~ 0.18 s).
+        "gaits": {
+            # Feet 0.4 of the nominal stance width from the CoM: one side's support has a roll moment of
+            # m g times that lever, more than the friction cone's lateral forces can balance at 0.163 m. The
+            # pace starts behind 0.6 s of trot, which brings the feet in from the wide stand.
+            "pace": {
+                "gait_period_s": 0.26,
+                "wbc_feedforward": True,
+                "stance_width_scale": 0.4,
+                "lead_in_gait": "trot",
+                "lead_in_s": 0.6,
+            },
+            "bound": {"gait_period_s": 0.26, "wbc_feedforward": True},
+            "pronk": {"gait_period_s": 0.26, "wbc_feedforward": True},
+            "walk": {"wbc_feedforward": True},
+        },
     },
     # WBC 100 Hz, MPC 33 Hz (``classical_100hz``): the 250 Hz WBC costs ~10x the physics in the training
     # loop; at 100 Hz the trot keeps the same tracking and push recovery, and 100 Hz divides the 50 Hz

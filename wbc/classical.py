@@ -138,6 +138,9 @@ class ClassicalConfig:
             pass through the CoM).
         stance_width_scale: the footholds' lateral distance from the CoM, as a fraction of the nominal
             stance's (a pace on narrower feet: the one-side support's roll moment is ``m g`` times it).
+        lead_in_gait, lead_in_s: the gait starts (from a stand, or switched to) behind ``lead_in_s`` [s]
+            of the lead-in gait's timing with its own config otherwise (a pace behind a trot that brings
+            the feet under the body first: from the wide stand its first one-side support falls).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -172,6 +175,8 @@ class ClassicalConfig:
     velocity_filter_predict: bool = False
     wbc_feedforward: bool = False
     stance_width_scale: float = 1.0
+    lead_in_gait: str | None = None
+    lead_in_s: float = 0.0
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -184,6 +189,8 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
+        if not (math.isfinite(self.lead_in_s) and self.lead_in_s >= 0.0):
+            raise ValueError(f"lead_in_s must be a finite number >= 0 [s], got {self.lead_in_s}")
         if not 0.0 < self.stance_width_scale <= 2.0:
             raise ValueError(f"stance_width_scale must be in (0, 2], got {self.stance_width_scale}")
         if self.gait_period_s is not None and not self.gait_period_s > 0.0:
@@ -341,13 +348,14 @@ class ClassicalController:
         self.mpc_solves = 0
 
     def reset(self, state: RobotState) -> None:
-        if self.config.gait != self._initial_gait:
-            self._use_gait(self._initial_gait)
         self._pending_gait: str | None = None
+        self._pending_after = -np.inf
         self._schedule_next = 0
         self.gait_switches = 0
+        self._begin_gait(self._initial_gait, state.t)
         self.reset_counters()
-        self.mpc.reset()
+        for mode in self._modes.values():
+            mode.mpc.reset()
         self.wbc.reset()
         self._t0 = state.t
         self._gait_t0 = state.t
@@ -411,7 +419,8 @@ class ClassicalController:
         period, MPC, footholds, swing, gains; the WBC, filters and friction settings stay the first
         gait's). ``name`` must be a gait of this robot (ValueError otherwise)."""
         get_gait(name, len(self.robot.config.feet))
-        self._pending_gait = None if name == self.config.gait else name
+        self._pending_gait = None if name == self.gait.name and name == self.config.gait else name
+        self._pending_after = -np.inf
 
     def _gait_mode(self, name: str) -> _GaitMode:
         """The per-gait parts (built once per gait): config, gait, scheduler, MPC, footholds' stance."""
@@ -436,6 +445,19 @@ class ClassicalController:
         self.config, self.gait, self.scheduler, self.mpc = mode.config, mode.gait, mode.scheduler, mode.mpc
         self._p_foot_base = mode.p_foot_base
         self._gain_cache = {}
+
+    def _begin_gait(self, name: str, t: float, lead_in: bool = True) -> None:
+        """Start the gait ``name`` at time ``t`` [s], behind its lead-in (``config.lead_in_gait``) if it
+        has one: the lead-in gait's timing with this gait's config for ``lead_in_s``, then this gait."""
+        self._use_gait(name)
+        cfg = self.config
+        if not lead_in or cfg.lead_in_gait is None or not cfg.lead_in_s > 0.0:
+            return
+        lead = get_gait(cfg.lead_in_gait, len(self.robot.config.feet))
+        if cfg.gait_period_s is not None:
+            lead = replace(lead, period_s=float(cfg.gait_period_s))
+        self.gait, self.scheduler = lead, GaitScheduler(lead)
+        self._pending_gait, self._pending_after = name, t + cfg.lead_in_s
 
     def _switch_gait_if_due(self, t: float) -> None:
         """Request the gait schedule's next gait once its time (from reset) has come."""
@@ -557,14 +579,15 @@ class ClassicalController:
             self._switch_gait_if_due(t)
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)
-        if self._pending_gait is not None:
+        if self._pending_gait is not None and t >= self._pending_after:
             # A gait switch: feet that are down stay down; once all are, the new gait starts its cycle.
             self._holding |= contact
             if self._holding.all():
-                self._use_gait(self._pending_gait)
+                name, self._pending_gait = self._pending_gait, None
+                after_lead_in = name == self.config.gait
+                self._begin_gait(name, t, lead_in=not after_lead_in)
                 cfg = self.config
-                self._pending_gait = None
-                self.gait_switches += 1
+                self.gait_switches += 0 if after_lead_in else 1
                 self._holding[:] = False
                 self._gait_t0 = t
                 tg = 0.0
@@ -573,7 +596,7 @@ class ClassicalController:
         if idle:
             # Feet that are down stay down; a foot in swing finishes its swing first.
             self._holding |= contact
-        elif self._holding.any():
+        elif self._holding.any() and (self._pending_gait is None or t < self._pending_after):
             self._holding[:] = False
             self._gait_t0 = t  # restart the gait cycle from its start
             tg = 0.0
