@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import itertools
 import json
 import math
 import os
@@ -100,6 +101,25 @@ def _number(
 
 def _symmetric(limit: float, unit: str):
     return _number(-limit, limit, unit=unit)
+
+
+def _gait_schedule(text: str) -> tuple[tuple[float, str], ...]:
+    """``--gait-schedule``: ``T:GAIT,T:GAIT,...`` (times [s] from the start, increasing; the first is the
+    gait the run starts with, at time 0). Gait names are checked against the robot when the controller
+    is built."""
+    out = []
+    for item in text.split(","):
+        t, sep, gait = item.strip().partition(":")
+        if not sep or not gait.strip():
+            raise argparse.ArgumentTypeError(f"T:GAIT items expected (e.g. 0:trot,5:bound), got {item!r}")
+        out.append((_number(0.0, MAX_DURATION_S, unit="s")(t), gait.strip()))
+    if any(b[0] <= a[0] for a, b in itertools.pairwise(out)):
+        raise argparse.ArgumentTypeError(f"gait schedule times must increase, got {text!r}")
+    if out[0][0] != 0.0:
+        raise argparse.ArgumentTypeError(
+            f"a gait schedule starts at time 0 (the gait the run starts with), got {text!r}"
+        )
+    return tuple(out)
 
 
 def _com_offset(text: str) -> float | tuple[float, float, float]:
@@ -447,6 +467,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     options = {}
     if args.gait:
         options["gait"] = args.gait
+    if args.gait_schedule:
+        if args.controller not in ("classical", "classical_tuned", "classical_untuned"):
+            raise ValueError(f"--gait-schedule is for the classical controllers, not {args.controller!r}")
+        if args.gait and args.gait != args.gait_schedule[0][1]:
+            raise ValueError("--gait and --gait-schedule disagree on the first gait (give one of them)")
+        options["gait"] = args.gait_schedule[0][1]
+        options["gait_schedule"] = args.gait_schedule
     if getattr(args, "policy", None):
         options["policy"] = args.policy
     if getattr(args, "policy_spec", None):
@@ -816,6 +843,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vy", type=_symmetric(MAX_SPEED_MPS, "m/s"), default=0.0, help="lateral velocity command [m/s]")
     p.add_argument("--yaw-rate", type=_symmetric(MAX_YAW_RATE, "rad/s"), default=0.0, help="yaw-rate command [rad/s]")
     p.add_argument("--gait", default=None, help="gait name (default: the robot's walking gait)")
+    p.add_argument(
+        "--gait-schedule",
+        type=_gait_schedule,
+        default=None,
+        metavar="T:GAIT,...",
+        help="classical: switch gaits on the fly, e.g. 0:trot,5:bound,8:trot (each switch waits until all "
+        "feet stand, then starts the new gait's cycle)",
+    )
     p.add_argument(
         "--policy",
         default=None,

@@ -200,7 +200,9 @@ GO2_PROFILE = RobotProfile(
                 "lead_in_gait": "trot",
                 "lead_in_s": 0.6,
             },
-            "bound": {"gait_period_s": 0.26, "wbc_feedforward": True},
+            # A switch away from the bound first stands on all feet for 0.15 s: it leaves with a pitch
+            # rate of ~3 rad/s, which a trot's first diagonal support does not take (a fall 2 s later).
+            "bound": {"gait_period_s": 0.26, "wbc_feedforward": True, "switch_settle_s": 0.15},
             "pronk": {"gait_period_s": 0.26, "wbc_feedforward": True},
             "walk": {"wbc_feedforward": True},
         },

@@ -141,6 +141,9 @@ class ClassicalConfig:
         lead_in_gait, lead_in_s: the gait starts (from a stand, or switched to) behind ``lead_in_s`` [s]
             of the lead-in gait's timing with its own config otherwise (a pace behind a trot that brings
             the feet under the body first: from the wide stand its first one-side support falls).
+        switch_settle_s: a switch away from this gait holds all feet down this long [s] once they all
+            stand, before the next gait starts (a bound leaves with a pitch rate of ~3 rad/s that a
+            trot's first diagonal support cannot take).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -177,6 +180,7 @@ class ClassicalConfig:
     stance_width_scale: float = 1.0
     lead_in_gait: str | None = None
     lead_in_s: float = 0.0
+    switch_settle_s: float = 0.0
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -189,8 +193,10 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
-        if not (math.isfinite(self.lead_in_s) and self.lead_in_s >= 0.0):
-            raise ValueError(f"lead_in_s must be a finite number >= 0 [s], got {self.lead_in_s}")
+        for name in ("lead_in_s", "switch_settle_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0 [s], got {value}")
         if not 0.0 < self.stance_width_scale <= 2.0:
             raise ValueError(f"stance_width_scale must be in (0, 2], got {self.stance_width_scale}")
         if self.gait_period_s is not None and not self.gait_period_s > 0.0:
@@ -350,6 +356,7 @@ class ClassicalController:
     def reset(self, state: RobotState) -> None:
         self._pending_gait: str | None = None
         self._pending_after = -np.inf
+        self._all_down_at = np.inf
         self._schedule_next = 0
         self.gait_switches = 0
         self._begin_gait(self._initial_gait, state.t)
@@ -582,13 +589,18 @@ class ClassicalController:
         if self._pending_gait is not None and t >= self._pending_after:
             # A gait switch: feet that are down stay down; once all are, the new gait starts its cycle.
             self._holding |= contact
-            if self._holding.all():
+            if not self._holding.all():
+                self._all_down_at = np.inf
+            elif self._all_down_at == np.inf:
+                self._all_down_at = t
+            if t - self._all_down_at >= cfg.switch_settle_s - 1e-9:
                 name, self._pending_gait = self._pending_gait, None
                 after_lead_in = name == self.config.gait
                 self._begin_gait(name, t, lead_in=not after_lead_in)
                 cfg = self.config
                 self.gait_switches += 0 if after_lead_in else 1
                 self._holding[:] = False
+                self._all_down_at = np.inf
                 self._gait_t0 = t
                 tg = 0.0
                 contact = self.scheduler.contact_state(tg)
