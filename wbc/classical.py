@@ -408,7 +408,8 @@ class ClassicalController:
         torques, static torques or the damped stand; an MPC that kept its previous forces).
         ``wbc_relaxed``: WBC QP failures answered by the relaxed QP instead (not in ``qp_failures``).
         ``nonfinite_inputs``: calls whose state, command or time held NaN/inf (damped stand; also
-        counted in ``wbc_failures``). With the friction observer: ``friction_damping_est_mean``,
+        counted in ``wbc_failures``). ``gait``, ``gait_period_s``: the gait in use now and its period [s];
+        ``gait_switches``: gait switches done (``request_gait``, the gait schedule). With the friction observer: ``friction_damping_est_mean``,
         ``friction_coulomb_est_mean``, its current (D, F) averaged over the joints [N m s/rad, N m],
         and its gate's ``friction_gate_*`` (:meth:`wbc.friction.JointFrictionObserver.info`).
         """
@@ -421,6 +422,7 @@ class ClassicalController:
             "mpc_solves": self.mpc_solves,
             "control_calls": self.n_calls,
             "gait": self.gait.name,
+            "gait_period_s": self.gait.period_s,
             "gait_switches": self.gait_switches,
             **({} if self._observer is None else self._observer.info()),
         }
