@@ -76,7 +76,7 @@ def test_request_gait_waits_for_all_feet_down(go2):
     controller.request_gait("pace")
     switched_at = None
     for _ in range(200):
-        _, contact, _ = controller._stage_contacts(state, t, cmd)
+        controller._stage_contacts(state, t, cmd)
         if controller.gait.name != "trot" or controller.config.gait == "pace":
             switched_at = t
             break
@@ -126,7 +126,7 @@ def test_bad_gait_schedules_fail_in_one_line(schedule, contains, capsys, monkeyp
 
     monkeypatch.setattr(hwbc.runner.Simulator, "run", forbidden)
     code = main(["run", "go2", "--gait-schedule", schedule])
-    out, err = capsys.readouterr()
+    _, err = capsys.readouterr()
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert contains in err
 

@@ -409,7 +409,8 @@ class ClassicalController:
         ``wbc_relaxed``: WBC QP failures answered by the relaxed QP instead (not in ``qp_failures``).
         ``nonfinite_inputs``: calls whose state, command or time held NaN/inf (damped stand; also
         counted in ``wbc_failures``). ``gait``, ``gait_period_s``: the gait in use now and its period [s];
-        ``gait_switches``: gait switches done (``request_gait``, the gait schedule). With the friction observer: ``friction_damping_est_mean``,
+        ``gait_switches``: gait switches done (``request_gait``, the gait schedule). With the friction
+        observer: ``friction_damping_est_mean``,
         ``friction_coulomb_est_mean``, its current (D, F) averaged over the joints [N m s/rad, N m],
         and its gate's ``friction_gate_*`` (:meth:`wbc.friction.JointFrictionObserver.info`).
         """
