@@ -145,11 +145,11 @@ class ClassicalConfig:
         switch_settle_s: a switch away from this gait holds all feet down this long [s] once they all
             stand, before the next gait starts (a bound leaves with a pitch rate of ~3 rad/s that a
             trot's first diagonal support cannot take).
-        gait_period_by_speed: ``((speed [m/s], period [s]), ...)``, speeds increasing: the gait period
-            interpolated (held beyond the ends) at the commanded speed ``|(vx, vy)|``, the cycle's phase
-            kept where it is when it changes; empty: ``gait_period_s`` at every speed. A shorter period
-            at speed shortens the stance, and with it the sway its diagonal support line makes (see
-            ``benchmarks/go2_gaits.py``).
+        gait_period_scale_by_speed: ``((speed [m/s], scale), ...)``, speeds increasing: the gait period
+            (``gait_period_s`` or the gait's own) times the scale interpolated (held beyond the ends) at the
+            commanded speed ``|(vx, vy)|``, the cycle's phase kept where it is when it changes; empty: the
+            period at every speed. A shorter period at speed shortens the stance, and with it the sway
+            its diagonal support line makes (``benchmarks/go2_gaits.py --sway``).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -187,7 +187,7 @@ class ClassicalConfig:
     lead_in_gait: str | None = None
     lead_in_s: float = 0.0
     switch_settle_s: float = 0.0
-    gait_period_by_speed: tuple[tuple[float, float], ...] = ()
+    gait_period_scale_by_speed: tuple[tuple[float, float], ...] = ()
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -200,15 +200,11 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
-        speeds = [v for v, _ in self.gait_period_by_speed]
-        if any(
-            not (math.isfinite(v) and math.isfinite(p) and v >= 0.0 and p > 0.0) for v, p in self.gait_period_by_speed
-        ):
-            raise ValueError(
-                f"gait_period_by_speed needs (speed >= 0, period > 0) pairs, got {self.gait_period_by_speed}"
-            )
-        if any(b <= a for a, b in itertools.pairwise(speeds)):
-            raise ValueError(f"gait_period_by_speed speeds must increase, got {speeds}")
+        table = self.gait_period_scale_by_speed
+        if any(not (math.isfinite(v) and math.isfinite(k) and v >= 0.0 and k > 0.0) for v, k in table):
+            raise ValueError(f"gait_period_scale_by_speed needs (speed >= 0, scale > 0) pairs, got {table}")
+        if any(b <= a for a, b in itertools.pairwise(v for v, _ in table)):
+            raise ValueError(f"gait_period_scale_by_speed speeds must increase, got {table}")
         for name in ("lead_in_s", "switch_settle_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -471,6 +467,7 @@ class ClassicalController:
         self.config, self.gait, self.scheduler, self.mpc = mode.config, mode.gait, mode.scheduler, mode.mpc
         self._p_foot_base = mode.p_foot_base
         self._gain_cache = {}
+        self._base_period = self.gait.period_s  # gait_period_scale_by_speed scales it
 
     def _begin_gait(self, name: str, t: float, lead_in: bool = True) -> None:
         """Start the gait ``name`` at time ``t`` [s], behind its lead-in (``config.lead_in_gait``) if it
@@ -486,10 +483,10 @@ class ClassicalController:
         self._pending_gait, self._pending_after = name, t + cfg.lead_in_s
 
     def _adapt_period(self, speed: float, t: float) -> None:
-        """The period of ``config.gait_period_by_speed`` at ``speed`` [m/s]; the cycle phase at ``t`` [s]
-        is kept (the gait clock's origin moves), so no foot's contact flag jumps."""
-        table = self.config.gait_period_by_speed
-        period = float(np.interp(speed, [v for v, _ in table], [p for _, p in table]))
+        """The period of ``config.gait_period_scale_by_speed`` at ``speed`` [m/s]; the cycle phase at ``t``
+        [s] is kept (the gait clock's origin moves), so no foot's contact flag jumps."""
+        table = self.config.gait_period_scale_by_speed
+        period = self._base_period * float(np.interp(speed, [v for v, _ in table], [k for _, k in table]))
         old = self.gait.period_s
         if abs(period - old) < 1e-3:  # a ramped command changes it every step: in 1 ms steps
             return
@@ -615,7 +612,7 @@ class ClassicalController:
         idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
         if self.gait_schedule:
             self._switch_gait_if_due(t)
-        if cfg.gait_period_by_speed:
+        if cfg.gait_period_scale_by_speed:
             self._adapt_period(float(np.hypot(cmd[0], cmd[1])), t)
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)
