@@ -206,9 +206,11 @@ GO2_PROFILE = RobotProfile(
                 "lead_in_gait": "trot",
                 "lead_in_s": 0.6,
             },
-            # A switch away from the bound first stands on all feet for 0.15 s: it leaves with a pitch
-            # rate of ~3 rad/s, which a trot's first diagonal support does not take (a fall 2 s later).
-            "bound": {"gait_period_s": 0.26, "wbc_feedforward": True, "switch_settle_s": 0.15},
+            # A switch away from the bound first stands on all feet for 0.08 s: it leaves with a pitch rate
+            # of ~3 rad/s, which a trot's first diagonal support does not take (a fall 2 s later). Longer
+            # stands fail the other way at speed (0.2 s: the tuned trot falls; 0.3 s: both), the feet held
+            # while the body moves on (trot -> bound -> trot at 1 m/s, 10 switch times, both controllers).
+            "bound": {"gait_period_s": 0.26, "wbc_feedforward": True, "switch_settle_s": 0.08},
             "pronk": {"gait_period_s": 0.26, "wbc_feedforward": True},
             "walk": {"wbc_feedforward": True},
         },

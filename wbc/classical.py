@@ -144,7 +144,7 @@ class ClassicalConfig:
             the feet under the body first: from the wide stand its first one-side support falls).
         switch_settle_s: a switch away from this gait holds all feet down this long [s] once they all
             stand, before the next gait starts (a bound leaves with a pitch rate of ~3 rad/s that a
-            trot's first diagonal support cannot take).
+            trot's first diagonal support cannot take; the Go2 profile's bound: 0.08 s).
         gait_period_scale_by_speed: ``((speed [m/s], scale), ...)``, speeds increasing: the gait period
             (``gait_period_s`` or the gait's own) times the scale interpolated (held beyond the ends) at the
             commanded speed ``|(vx, vy)|``, the cycle's phase kept where it is when it changes; empty: the
