@@ -51,6 +51,10 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
         # Changed on purpose (issue 21): the WBC's friction pyramid assumes the MPC's mu (the profile's
         # contact_mu, 0.4), not WBCConfig's default 0.5.
         ref[key] = {**ref[key], "wbc": {**ref[key]["wbc"], "mu": ref[key]["mpc"]["mu"]}}
+        if name == "go2":
+            # Also on purpose (issue 16): the trot's period by commanded speed, scale 1 up to 1 m/s, so the
+            # acceptance runs (|v| <= 0.5 m/s) are unchanged bit for bit.
+            ref[key] = {**ref[key], "gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8), (2.0, 1.1))}
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
     assert rl_classical_factory(robot).config == from_dict(ClassicalConfig, ref["rl_base"], where=where)
