@@ -40,7 +40,15 @@ from dataclasses import dataclass, field, replace
 from robots.config import G1, GO2, ROBOTS, RobotConfig
 from robots.dataclass_io import from_dict
 
-__all__ = ["PROFILES", "RobotProfile", "available_profiles", "get_profile", "register_profile", "unregister_profile"]
+__all__ = [
+    "PROFILES",
+    "RobotProfile",
+    "available_profiles",
+    "get_profile",
+    "merge_dicts",
+    "register_profile",
+    "unregister_profile",
+]
 
 
 @dataclass(frozen=True)
@@ -78,12 +86,15 @@ class RobotProfile:
             raise ValueError(f"profile {self.name!r}: give exactly one of robot= and based_on=")
 
 
-def _merge(parent: Mapping, child: Mapping) -> dict:
+def merge_dicts(parent: Mapping, child: Mapping) -> dict:
     """``child`` over ``parent``; nested mappings merged key by key, any other value replaced."""
     out = dict(parent)
     for k, v in child.items():
-        out[k] = _merge(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
+        out[k] = merge_dicts(out[k], v) if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) else v
     return out
+
+
+_merge = merge_dicts
 
 
 def _resolve(profile: RobotProfile) -> RobotProfile:
@@ -173,6 +184,36 @@ GO2_PROFILE = RobotProfile(
         "friction_observer": {"enabled": True},
         "mpc": {"horizon": 10, "dt": 0.025},
         "swing": {"lift_height": 0.08},
+        # Per gait, over the above (wbc.default_classical_config). Every gait but the trot takes the WBC's
+        # base accelerations from the MPC's forces: their stance feet are off a line through the CoM, and
+        # a WBC asking for zero base acceleration drops the forces (pace, bound: a fall in 0.2 s). Periods
+        # of MIT's Cheetah gaits (0.26 s): the one-side or one-end support of a pace or bound lasts
+        # shorter than the body takes to tip (sqrt(h / g) ~ 0.18 s).
+        "gaits": {
+            # The trot's period by commanded speed, as scales of its 0.5 s (measured, benchmarks/go2_gaits.py;
+            # 10 s runs): 0.5 s up to
+            # 1 m/s (the trot of every acceptance run, unchanged); 0.4 s at 1.5 m/s, where it halves the sway
+            # of the 0.5 s trot (vy RMSE 0.128 -> 0.085 m/s; 0.3 s sways more, 0.18); 0.55 s from 2 m/s, where
+            # shorter swings saturate the thigh torques (2 m/s vx RMSE: 0.4 s 0.30, 0.5 s 0.135, 0.55 s 0.09).
+            "trot": {"gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8), (2.0, 1.1))},
+            # Feet 0.4 of the nominal stance width from the CoM: one side's support has a roll moment of
+            # m g times that lever, more than the friction cone's lateral forces can balance at 0.163 m. The
+            # pace starts behind 0.6 s of trot, which brings the feet in from the wide stand.
+            "pace": {
+                "gait_period_s": 0.26,
+                "wbc_feedforward": True,
+                "stance_width_scale": 0.4,
+                "lead_in_gait": "trot",
+                "lead_in_s": 0.6,
+            },
+            # A switch away from the bound first stands on all feet for 0.08 s: it leaves with a pitch rate
+            # of ~3 rad/s, which a trot's first diagonal support does not take (a fall 2 s later). Longer
+            # stands fail the other way at speed (0.2 s: the tuned trot falls; 0.3 s: both), the feet held
+            # while the body moves on (trot -> bound -> trot at 1 m/s, 10 switch times, both controllers).
+            "bound": {"gait_period_s": 0.26, "wbc_feedforward": True, "switch_settle_s": 0.08},
+            "pronk": {"gait_period_s": 0.26, "wbc_feedforward": True},
+            "walk": {"wbc_feedforward": True},
+        },
     },
     # WBC 100 Hz, MPC 33 Hz (``classical_100hz``): the 250 Hz WBC costs ~10x the physics in the training
     # loop; at 100 Hz the trot keeps the same tracking and push recovery, and 100 Hz divides the 50 Hz

@@ -6,9 +6,11 @@ swing references run every ``control_dt`` (Go2: 4 ms, 250 Hz). The state comes f
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import pinocchio as pin
@@ -16,6 +18,7 @@ import pinocchio as pin
 from mpc import (
     ConvexMPC,
     FootstepConfig,
+    Gait,
     GaitScheduler,
     MPCConfig,
     SRBModel,
@@ -35,7 +38,7 @@ from mpc import (
 from robots import JointCommand, Robot
 from robots.dataclass_io import from_dict, to_dict
 from robots.plant import joint_table
-from robots.profiles import get_profile
+from robots.profiles import get_profile, merge_dicts
 from robots.rotations import rot_z
 from robots.sim import RobotState
 from wbc.friction import FrictionObserverConfig, JointFrictionObserver
@@ -128,6 +131,25 @@ class ClassicalConfig:
             previous period before they correct them with the measurement (a steady-state Kalman
             filter on ``v_dot = a``): the estimate follows the commanded motion without the lag of a
             plain low-pass, so the cutoff can be much lower.
+        wbc_feedforward: the WBC's base acceleration references are the single-rigid-body accelerations
+            that the MPC's forces give (``sum f / m - g``, ``I^-1 sum r x f``) instead of zero. Without them
+            the WBC's base tasks ask for no acceleration, which a gait whose stance feet do not stand on
+            a line through the CoM (pace: one side; bound: one end) can meet only by dropping the
+            contact forces (w_force is small): it falls in 0.2 s. Off for the trot (its diagonal lines
+            pass through the CoM).
+        stance_width_scale: the footholds' lateral distance from the CoM, as a fraction of the nominal
+            stance's (a pace on narrower feet: the one-side support's roll moment is ``m g`` times it).
+        lead_in_gait, lead_in_s: the gait starts (from a stand, or switched to) behind ``lead_in_s`` [s]
+            of the lead-in gait's timing with its own config otherwise (a pace behind a trot that brings
+            the feet under the body first: from the wide stand its first one-side support falls).
+        switch_settle_s: a switch away from this gait holds all feet down this long [s] once they all
+            stand, before the next gait starts (a bound leaves with a pitch rate of ~3 rad/s that a
+            trot's first diagonal support cannot take; the Go2 profile's bound: 0.08 s).
+        gait_period_scale_by_speed: ``((speed [m/s], scale), ...)``, speeds increasing: the gait period
+            (``gait_period_s`` or the gait's own) times the scale interpolated (held beyond the ends) at the
+            commanded speed ``|(vx, vy)|``, the cycle's phase kept where it is when it changes; empty: the
+            period at every speed. A shorter period at speed shortens the stance, and with it the sway
+            its diagonal support line makes (``benchmarks/go2_gaits.py --sway``).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -160,6 +182,12 @@ class ClassicalConfig:
     velocity_filter_hz: float | None = None
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
+    wbc_feedforward: bool = False
+    stance_width_scale: float = 1.0
+    lead_in_gait: str | None = None
+    lead_in_s: float = 0.0
+    switch_settle_s: float = 0.0
+    gait_period_scale_by_speed: tuple[tuple[float, float], ...] = ()
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -172,6 +200,17 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
+        table = self.gait_period_scale_by_speed
+        if any(not (math.isfinite(v) and math.isfinite(k) and v >= 0.0 and k > 0.0) for v, k in table):
+            raise ValueError(f"gait_period_scale_by_speed needs (speed >= 0, scale > 0) pairs, got {table}")
+        if any(b <= a for a, b in itertools.pairwise(v for v, _ in table)):
+            raise ValueError(f"gait_period_scale_by_speed speeds must increase, got {table}")
+        for name in ("lead_in_s", "switch_settle_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0 [s], got {value}")
+        if not 0.0 < self.stance_width_scale <= 2.0:
+            raise ValueError(f"stance_width_scale must be in (0, 2], got {self.stance_width_scale}")
         if self.gait_period_s is not None and not self.gait_period_s > 0.0:
             raise ValueError(f"gait_period_s must be positive (or None), got {self.gait_period_s}")
         for name in ("velocity_filter_hz", "base_velocity_filter_hz"):
@@ -190,7 +229,9 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     :meth:`mpc.MPCConfig.for_robot`, the base the other ``mpc`` fields override),
     ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins),
     ``contact_mu`` (the friction coefficient both the MPC's and the WBC's pyramids assume, unless
-    ``mpc.mu`` / ``wbc.mu`` set one of them apart). The WBC runs at ``control_dt``.
+    ``mpc.mu`` / ``wbc.mu`` set one of them apart), ``gaits`` (``{gait name: partial config}``, merged
+    over the rest for that gait: per-gait period, MPC weights, swing height, footholds). The WBC runs at
+    ``control_dt``.
 
     Raises:
         ValueError: a profile key or value that does not fit (the message names the key).
@@ -198,6 +239,11 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     name = robot.config.name
     where = f"robot profile {name!r} classical"
     data = dict(get_profile(name).classical)
+    # Per-gait settings (``gaits: {name: partial config}``) merged over the robot's: a gait is data.
+    per_gait = data.pop("gaits", {})
+    gait_name = gait if gait is not None else data.get("gait", ClassicalConfig.gait)
+    if gait_name in per_gait:
+        data = merge_dicts(data, per_gait[gait_name])
     height_offset = data.pop("base_height_offset_m", None)
     if height_offset is not None:
         data["base_height"] = float(robot.q_nominal[2]) + float(height_offset)
@@ -244,18 +290,24 @@ class ClassicalController:
 
     name = "classical"
 
-    def __init__(self, robot: Robot, gait: str | None = None, config: ClassicalConfig | None = None) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        gait: str | None = None,
+        config: ClassicalConfig | None = None,
+        gait_schedule: Sequence[tuple[float, str]] = (),
+        gait_configs: Mapping[str, ClassicalConfig] | None = None,
+    ) -> None:
         self.robot = robot
         self.config = cfg = config or default_classical_config(robot, gait)
         self.control_dt = cfg.control_dt
-        n_feet = len(robot.config.feet)
-        self.gait = get_gait(cfg.gait, n_feet)
-        if cfg.gait_period_s is not None:
-            self.gait = replace(self.gait, period_s=float(cfg.gait_period_s))
-        self.scheduler = GaitScheduler(self.gait)
         self.srb = SRBModel.from_robot(robot)
-        self.mpc = ConvexMPC(self.srb, cfg.mpc, len(robot.contact_names))
         self.wbc = WholeBodyController(robot, cfg.wbc)
+        self._gait_configs = dict(gait_configs or {})
+        self._gait_configs.setdefault(cfg.gait, cfg)
+        self.gait_schedule = _check_gait_schedule(gait_schedule, len(robot.config.feet))
+        self._modes: dict[str, _GaitMode] = {}
+        self._initial_gait = cfg.gait
         self._data = robot.model.createData()
         self._idx = np.asarray(robot.contact_foot_index)
         pin.centerOfMass(robot.model, self._data, robot.q_nominal)
@@ -264,6 +316,7 @@ class ClassicalController:
         # balance gravity's moment about its own line, and the trot drifts.
         self._p_foot_base = foot_offsets_base(robot)  # (n_feet, 3)
         self._p_foot_base[:, :2] += com_base[:2] - self._p_foot_base[:, :2].mean(axis=0)
+        self._com_base_y = float(com_base[1])
         self._p_contact_foot = contact_offsets_foot(robot)  # (nc, 3)
         self._z_foothold = foothold_height(robot)
         # The swing task tracks a frame per foot (contact point for ball feet, foot frame for soles):
@@ -271,6 +324,8 @@ class ClassicalController:
         pin.framesForwardKinematics(robot.model, self._data, robot.q_nominal)
         p_swing_nominal = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
         self._swing_offset = p_swing_nominal - (self._p_foot_base + robot.q_nominal[:3])
+        self._p_foot_nominal = self._p_foot_base.copy()
+        self._use_gait(cfg.gait)
         pin.centerOfMass(robot.model, self._data, robot.q_nominal)
         self._com_offset_z = float(self._data.com[0][2] - robot.q_nominal[2])
         self.base_height = cfg.base_height if cfg.base_height is not None else float(robot.q_nominal[2])
@@ -313,8 +368,15 @@ class ClassicalController:
         self.mpc_solves = 0
 
     def reset(self, state: RobotState) -> None:
+        self._pending_gait: str | None = None
+        self._pending_after = -np.inf
+        self._all_down_at = np.inf
+        self._schedule_next = 0
+        self.gait_switches = 0
+        self._begin_gait(self._initial_gait, state.t)
         self.reset_counters()
-        self.mpc.reset()
+        for mode in self._modes.values():
+            mode.mpc.reset()
         self.wbc.reset()
         self._t0 = state.t
         self._gait_t0 = state.t
@@ -331,6 +393,7 @@ class ClassicalController:
         self._v_filtered: np.ndarray | None = None  # (nv,) filtered base twist (body) and joint velocities
         self._a_wbc = np.zeros(self.robot.model.nv)  # (nv,) WBC accelerations of the last period
         self._f_mpc = None
+        self._a_ff, self._dw_ff = _ZERO3, _ZERO3  # the WBC's base acceleration references (wbc_feedforward)
         self._last_cmd: JointCommand | None = None
         self._k = 0
         if self._observer is not None:
@@ -343,7 +406,9 @@ class ClassicalController:
         torques, static torques or the damped stand; an MPC that kept its previous forces).
         ``wbc_relaxed``: WBC QP failures answered by the relaxed QP instead (not in ``qp_failures``).
         ``nonfinite_inputs``: calls whose state, command or time held NaN/inf (damped stand; also
-        counted in ``wbc_failures``). With the friction observer: ``friction_damping_est_mean``,
+        counted in ``wbc_failures``). ``gait``, ``gait_period_s``: the gait in use now and its period [s];
+        ``gait_switches``: gait switches done (``request_gait``, the gait schedule). With the friction
+        observer: ``friction_damping_est_mean``,
         ``friction_coulomb_est_mean``, its current (D, F) averaged over the joints [N m s/rad, N m],
         and its gate's ``friction_gate_*`` (:meth:`wbc.friction.JointFrictionObserver.info`).
         """
@@ -356,6 +421,8 @@ class ClassicalController:
             "mpc_solves": self.mpc_solves,
             "control_calls": self.n_calls,
             "gait": self.gait.name,
+            "gait_period_s": self.gait.period_s,
+            "gait_switches": self.gait_switches,
             **({} if self._observer is None else self._observer.info()),
         }
 
@@ -368,6 +435,73 @@ class ClassicalController:
             "phase_cos": np.cos(2 * np.pi * phase),
             "contact_plan": self._contact_now(tg).astype(float),
         }
+
+    # ------------------------------------------------------------------ gaits
+    def request_gait(self, name: str) -> None:
+        """Switch to the gait ``name`` at the next instant all feet stand: the feet in stance stay down,
+        the swinging ones finish their swing, then the new gait starts its cycle (with its own config:
+        period, MPC, footholds, swing, gains; the WBC, filters and friction settings stay the first
+        gait's). ``name`` must be a gait of this robot (ValueError otherwise)."""
+        get_gait(name, len(self.robot.config.feet))
+        self._pending_gait = None if name == self.gait.name and name == self.config.gait else name
+        self._pending_after = -np.inf
+
+    def _gait_mode(self, name: str) -> _GaitMode:
+        """The per-gait parts (built once per gait): config, gait, scheduler, MPC, footholds' stance."""
+        mode = self._modes.get(name)
+        if mode is None:
+            cfg = self._gait_configs.get(name)
+            if cfg is None:
+                cfg = replace(default_classical_config(self.robot, name), wbc=self.config.wbc)
+            if cfg.wbc != self.wbc.config or cfg.control_dt != self.control_dt:
+                raise ValueError(f"gait {name!r}: a gait switch keeps the WBC and its rate (wbc, control_dt)")
+            gait = get_gait(cfg.gait, len(self.robot.config.feet))
+            if cfg.gait_period_s is not None:
+                gait = replace(gait, period_s=float(cfg.gait_period_s))
+            p_foot = self._p_foot_nominal.copy()
+            p_foot[:, 1] = self._com_base_y + cfg.stance_width_scale * (p_foot[:, 1] - self._com_base_y)
+            mpc = ConvexMPC(self.srb, cfg.mpc, len(self.robot.contact_names))
+            mode = self._modes[name] = _GaitMode(cfg, gait, GaitScheduler(gait), mpc, p_foot)
+        return mode
+
+    def _use_gait(self, name: str) -> None:
+        mode = self._gait_mode(name)
+        self.config, self.gait, self.scheduler, self.mpc = mode.config, mode.gait, mode.scheduler, mode.mpc
+        self._p_foot_base = mode.p_foot_base
+        self._gain_cache = {}
+        self._base_period = self.gait.period_s  # gait_period_scale_by_speed scales it
+
+    def _begin_gait(self, name: str, t: float, lead_in: bool = True) -> None:
+        """Start the gait ``name`` at time ``t`` [s], behind its lead-in (``config.lead_in_gait``) if it
+        has one: the lead-in gait's timing with this gait's config for ``lead_in_s``, then this gait."""
+        self._use_gait(name)
+        cfg = self.config
+        if not lead_in or cfg.lead_in_gait is None or not cfg.lead_in_s > 0.0:
+            return
+        lead = get_gait(cfg.lead_in_gait, len(self.robot.config.feet))
+        if cfg.gait_period_s is not None:
+            lead = replace(lead, period_s=float(cfg.gait_period_s))
+        self.gait, self.scheduler = lead, GaitScheduler(lead)
+        self._pending_gait, self._pending_after = name, t + cfg.lead_in_s
+
+    def _adapt_period(self, speed: float, t: float) -> None:
+        """The period of ``config.gait_period_scale_by_speed`` at ``speed`` [m/s]; the cycle phase at ``t``
+        [s] is kept (the gait clock's origin moves), so no foot's contact flag jumps."""
+        table = self.config.gait_period_scale_by_speed
+        period = self._base_period * float(np.interp(speed, [v for v, _ in table], [k for _, k in table]))
+        old = self.gait.period_s
+        if abs(period - old) < 1e-3:  # a ramped command changes it every step: in 1 ms steps
+            return
+        self.gait = replace(self.gait, period_s=period)
+        self.scheduler = GaitScheduler(self.gait)
+        self._gait_t0 = t - (t - self._gait_t0) * period / old
+
+    def _switch_gait_if_due(self, t: float) -> None:
+        """Request the gait schedule's next gait once its time (from reset) has come."""
+        sched = self.gait_schedule
+        while self._schedule_next < len(sched) and t - self._t0 >= sched[self._schedule_next][0] - 1e-9:
+            self.request_gait(sched[self._schedule_next][1])
+            self._schedule_next += 1
 
     # ------------------------------------------------------------------ control
     def _filter_velocities(self, state: RobotState) -> RobotState:
@@ -438,6 +572,8 @@ class ClassicalController:
                 x0, cmd, state.yaw, tg, contact, footholds, p_contact_now, self._p_ref_xy - state.p_base_world[:2]
             )
         self._k += 1
+        if self.config.wbc_feedforward:
+            self._a_ff, self._dw_ff = self._srb_accelerations(x0, state.yaw, contact, p_contact_now)
         p_sw, v_sw, a_sw = self._stage_swing(state, tg, contact, late, footholds, p_swing_now)
         return measured, q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw
 
@@ -476,12 +612,35 @@ class ClassicalController:
         """Gait time tg [s], effective contact flags (nfeet,) and late-touchdown flags (nfeet,)."""
         cfg = self.config
         idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
+        if self.gait_schedule:
+            self._switch_gait_if_due(t)
+        if cfg.gait_period_scale_by_speed:
+            self._adapt_period(float(np.hypot(cmd[0], cmd[1])), t)
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)
+        if self._pending_gait is not None and t >= self._pending_after:
+            # A gait switch: feet that are down stay down; once all are, the new gait starts its cycle.
+            self._holding |= contact
+            if not self._holding.all():
+                self._all_down_at = np.inf
+            elif self._all_down_at == np.inf:
+                self._all_down_at = t
+            if t - self._all_down_at >= cfg.switch_settle_s - 1e-9:
+                name, self._pending_gait = self._pending_gait, None
+                after_lead_in = name == self.config.gait
+                self._begin_gait(name, t, lead_in=not after_lead_in)
+                cfg = self.config
+                self.gait_switches += 0 if after_lead_in else 1
+                self._holding[:] = False
+                self._all_down_at = np.inf
+                self._gait_t0 = t
+                tg = 0.0
+                contact = self.scheduler.contact_state(tg)
+                self._swing = [None] * len(contact)
         if idle:
             # Feet that are down stay down; a foot in swing finishes its swing first.
             self._holding |= contact
-        elif self._holding.any():
+        elif self._holding.any() and (self._pending_gait is None or t < self._pending_after):
             self._holding[:] = False
             self._gait_t0 = t  # restart the gait cycle from its start
             tg = 0.0
@@ -586,14 +745,23 @@ class ClassicalController:
             v_base_world=v_cmd_world,
             R_base_world=R_ref,
             w_base_world=np.array([0.0, 0.0, cmd[2]]),
-            a_base_world=_ZERO3,
-            dw_base_world=_ZERO3,
+            a_base_world=self._a_ff,
+            dw_base_world=self._dw_ff,
             q_joints=robot.q_joints_nominal,
             p_swing_world=p_sw,
             v_swing_world=v_sw,
             a_swing_world=a_sw,
             f_world=f_ref,
         )
+
+    def _srb_accelerations(self, x0, yaw, contact, p_contact_now) -> tuple[np.ndarray, np.ndarray]:
+        """(3,) linear [m/s^2] and (3,) angular [rad/s^2] accelerations (world) of the single rigid body
+        under the MPC's forces on the stance points (``config.wbc_feedforward``)."""
+        f = self._f_mpc * contact[self._idx][:, None]  # (nc, 3)
+        a = f.sum(axis=0) / self.srb.mass - np.array([0.0, 0.0, self.srb.gravity])
+        torque = np.cross(p_contact_now - x0[3:6], f).sum(axis=0)
+        Rz = rot_z(yaw)
+        return a, np.linalg.solve(Rz @ self.srb.I_body @ Rz.T, torque)
 
     def _wbc_record(self, sol) -> None:
         """Count the WBC's fallbacks; keep its accelerations for the velocity filters' prediction."""
@@ -791,6 +959,26 @@ def _check_state(state: RobotState, t: float) -> str:
     if "quat_base_wxyz" not in bad and abs(float(np.linalg.norm(state.quat_base_wxyz)) - 1.0) > 0.1:
         bad.append("quat_base_wxyz (not a unit quaternion)")
     return ", ".join(bad)
+
+
+class _GaitMode(NamedTuple):
+    """The parts of :class:`ClassicalController` that change with the gait."""
+
+    config: ClassicalConfig
+    gait: Gait
+    scheduler: GaitScheduler
+    mpc: ConvexMPC
+    p_foot_base: np.ndarray  # (n_feet, 3) nominal stance points [m, base frame], stance width applied
+
+
+def _check_gait_schedule(schedule: Sequence[tuple[float, str]], n_feet: int) -> tuple[tuple[float, str], ...]:
+    """``((t_s, gait), ...)`` validated: times finite, >= 0 and increasing; gaits registered."""
+    out = tuple((float(t), str(g)) for t, g in schedule)
+    for i, (t, g) in enumerate(out):
+        if not (math.isfinite(t) and t >= 0.0) or (i and t <= out[i - 1][0]):
+            raise ValueError(f"gait schedule times must be finite, >= 0 and increasing, got {[x[0] for x in out]}")
+        get_gait(g, n_feet)
+    return out
 
 
 def _joints_supporting(robot: Robot, link: str) -> list[int]:
