@@ -86,7 +86,7 @@ def test_view_under_xvfb_shows_the_robot_and_takes_keys(xvfb_display, tmp_path):
     )
     lines: queue.Queue[str] = queue.Queue()
     threading.Thread(target=lambda: [lines.put(x) for x in proc.stdout], daemon=True).start()
-    out, shot = [], None
+    out, shots, keys_sent = [], [], False
     try:
         deadline = time.monotonic() + 240.0
         while (proc.poll() is None or not lines.empty()) and time.monotonic() < deadline:
@@ -95,10 +95,14 @@ def test_view_under_xvfb_shows_the_robot_and_takes_keys(xvfb_display, tmp_path):
             except queue.Empty:
                 continue
             out.append(line)
-            if line.startswith("time 1.") and shot is None:
-                # The simulation has run 1 s in the window: grab the screen, then press Up twice.
-                shot = subprocess.run(["xwd", "-root", "-silent"], env=env, capture_output=True, check=True).stdout
-                if shutil.which("xdotool"):
+            if line.startswith(("time 1.", "time 2.")) and len(shots) < 2:
+                # A screenshot at 1 s and one at 2 s of simulated time: on a loaded machine the first can
+                # come before the window has drawn a frame.
+                shots.append(
+                    subprocess.run(["xwd", "-root", "-silent"], env=env, capture_output=True, check=True).stdout
+                )
+                if shutil.which("xdotool") and not keys_sent:  # press Up twice, once
+                    keys_sent = True
                     win = subprocess.run(
                         ["xdotool", "search", "--name", "MuJoCo"], env=env, capture_output=True, text=True
                     ).stdout.split()
@@ -112,13 +116,16 @@ def test_view_under_xvfb_shows_the_robot_and_takes_keys(xvfb_display, tmp_path):
     assert "viewer closed after 3.00 s simulated" in text
     status = [x for x in out if x.startswith("time ")]
     assert "command vx +0.30" in status[0] and "classical time" in status[0]
-    assert shot is not None, text[-2000:]
-    img = read_xwd(shot).astype(float)
-    # Not a uniform (black or empty) frame, and the Go2's light grey shell is in it: pixels of low
-    # saturation and high brightness (the floor is blue, the background black).
-    assert img.reshape(-1, 3).std(axis=0).min() > 10.0
-    grey = (img.min(axis=2) > 110) & (img.max(axis=2) - img.min(axis=2) < 40)
-    assert grey.mean() > 0.005
+    assert shots, text[-2000:]
+
+    def shows_the_robot(shot: bytes) -> bool:
+        img = read_xwd(shot).astype(float)
+        # Not a uniform (black or empty) frame, and the Go2's light grey shell is in it: pixels of low
+        # saturation and high brightness (the floor is blue, the background black).
+        grey = (img.min(axis=2) > 110) & (img.max(axis=2) - img.min(axis=2) < 40)
+        return img.reshape(-1, 3).std(axis=0).min() > 10.0 and grey.mean() > 0.005
+
+    assert any(shows_the_robot(shot) for shot in shots)
     if shutil.which("xdotool"):  # two Up presses: +0.2 m/s on the forward command
         assert "last command vx +0.50" in text, text[-500:]
 
