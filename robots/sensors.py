@@ -38,7 +38,7 @@ import numpy as np
 
 from robots.dataclass_io import from_dict
 from robots.model import Robot
-from robots.plant import contact_point_of_geom, observe_state
+from robots.plant import contact_point_of_geom
 from robots.plant_model import PlantModel
 from robots.profiles import get_profile
 from robots.sim import OBS_NOISE_STD
@@ -164,7 +164,7 @@ class SensorReading:
         arrays = [self.gyro_body, self.acc_body, self.quat_imu_wxyz, self.q_joints, self.qd_joints]
         if self.f_foot is not None:
             arrays.append(self.f_foot)
-        return math.isfinite(self.t) and all(bool(np.all(np.isfinite(a))) for a in arrays)
+        return math.isfinite(self.t) and bool(np.isfinite(np.concatenate(arrays)).all())
 
 
 def _sensor_adr(model: mujoco.MjModel, name: str) -> int:
@@ -177,7 +177,7 @@ def _sensor_adr(model: mujoco.MjModel, name: str) -> int:
 def _axis_angle_quat(axis_angle: np.ndarray) -> np.ndarray:
     """(4,) wxyz quaternion of a rotation vector [rad]."""
     q = np.empty(4)
-    angle = float(np.linalg.norm(axis_angle))
+    angle = math.sqrt(float(axis_angle.dot(axis_angle)))  # np.linalg.norm's own formula, without its checks
     if angle < 1e-12:
         return np.array([1.0, 0.0, 0.0, 0.0])
     mujoco.mju_axisAngle2Quat(q, axis_angle / angle, angle)
@@ -228,10 +228,15 @@ class Sensors:
             raise RuntimeError(f"site {imu!r} missing in the MuJoCo scene")
         self._plant_model = plant_model
         self._geom_to_point = contact_point_of_geom(robot, plant_model)
+        self._geom_to_point_order = robot.contact_names
+        self._n_points, self._n_feet = len(robot.contact_names), len(robot.config.feet)
+        self._floor = robot.mj_floor_geom if plant_model is None else plant_model.floor_geom
+        self._wrench = np.zeros(6)
         self._delay_samples = round(sensor_model.delay_s / self.sample_dt)
         if not (math.isfinite(obs_noise) and obs_noise >= 0.0):
             raise ValueError(f"obs_noise must be a finite number >= 0, got {obs_noise!r}")
         self.obs_noise = float(obs_noise)
+        self._noise = self._noise_layout()
         self.reset()
 
     def reset(self) -> None:
@@ -254,9 +259,68 @@ class Sensors:
             return self._queue.popleft()
         return None
 
+    def _noise_layout(self) -> tuple[np.ndarray, dict[str, slice]]:
+        """The scales of every white draw of one sample, in the order :meth:`sample` uses them, and each
+        channel's slice: one ``standard_normal`` call times these scales gives the same numbers, bit for
+        bit, as one ``rng.normal(0, scale, size)`` call per channel (numpy's normal is ``loc + scale * z``
+        on the same stream), at a tenth of the calls."""
+        c, dt, nj, nc = self.config, self.sample_dt, len(self._qpos_idx), len(self._geom_to_point_order)
+        sq, level = math.sqrt(c.rate_hz), self.obs_noise
+        parts: list[tuple[str, float, int]] = []
+        if c.gyro_bias_random_walk > 0:
+            parts.append(("gyro_bias", c.gyro_bias_random_walk * math.sqrt(dt), 3))
+        if c.acc_bias_random_walk > 0:
+            parts.append(("acc_bias", c.acc_bias_random_walk * math.sqrt(dt), 3))
+        if c.gyro_noise_density:
+            parts.append(("gyro", c.gyro_noise_density * sq, 3))
+        if c.acc_noise_density:
+            parts.append(("acc", c.acc_noise_density * sq, 3))
+        if c.orientation_noise_rad > 0:
+            parts.append(("orientation", c.orientation_noise_rad, 3))
+        if level > 0:
+            parts.append(("scenario_gyro", level * OBS_NOISE_STD["w_base_body"], 3))
+            parts.append(("scenario_tilt", level * OBS_NOISE_STD["gravity_body"], 2))
+        if c.joint_velocity_noise > 0:
+            parts.append(("qd", c.joint_velocity_noise, nj))
+        if level > 0:
+            parts.append(("scenario_q", level * OBS_NOISE_STD["q_joints"], nj))
+            parts.append(("scenario_qd", level * OBS_NOISE_STD["qd_joints"], nj))
+        if c.foot_force_noise_n > 0:
+            parts.append(("foot_force", c.foot_force_noise_n, nc))
+        scales, where, o = [], {}, 0
+        for name, scale, n in parts:
+            scales.append(np.full(n, scale))
+            where[name] = slice(o, o + n)
+            o += n
+        return (np.concatenate(scales) if scales else np.zeros(0)), where
+
+    def _point_normal_forces(self, data: mujoco.MjData) -> np.ndarray:
+        """(nc,) world-z contact force of the floor on each contact point [N] (the plant's contact
+        solution; the same arithmetic as :func:`robots.plant.observe_state`'s ``f_contact_world[:, 2]``)."""
+        f_world = np.zeros((self._n_points, 3))
+        n_con = data.ncon
+        if n_con:
+            floor, geom_to_point, wrench = self._floor, self._geom_to_point, self._wrench
+            contacts = data.contact
+            frames = None
+            for i, (g1, g2) in enumerate(contacts.geom[:n_con].tolist()):
+                if g1 == floor and g2 in geom_to_point:
+                    k, sign = geom_to_point[g2], 1.0
+                elif g2 == floor and g1 in geom_to_point:
+                    k, sign = geom_to_point[g1], -1.0
+                else:
+                    continue
+                if frames is None:
+                    frames = contacts.frame
+                mujoco.mj_contactForce(self.model, data, i, wrench)
+                f_world[k] += sign * frames[i].reshape(3, 3).T @ wrench[:3]
+        return f_world[:, 2]
+
     def sample(self, data: mujoco.MjData) -> SensorReading:
         """One corrupted sample of ``data`` now (advances the biases by one sample period)."""
-        c, rng, r, dt = self.config, self.rng, self.robot, self.sample_dt
+        c, r = self.config, self.robot
+        scales, where = self._noise
+        noise = self.rng.standard_normal(scales.size) * scales if scales.size else scales
         sd = data.sensordata
         # The IMU site's frame -> the base frame (the site's mounting rotation, constant).
         R_world_base = data.xmat[self._base_body].reshape(3, 3)
@@ -265,13 +329,12 @@ class Sensors:
         gyro = R_base_imu @ sd[self._adr_gyro : self._adr_gyro + 3]
         acc = R_base_imu @ sd[self._adr_acc : self._adr_acc + 3]
         quat_imu = sd[self._adr_quat : self._adr_quat + 4].copy()
-        sq = math.sqrt(c.rate_hz)
-        if c.gyro_bias_random_walk > 0:
-            self.gyro_bias = self.gyro_bias + rng.normal(0.0, c.gyro_bias_random_walk * math.sqrt(dt), 3)
-        if c.acc_bias_random_walk > 0:
-            self.acc_bias = self.acc_bias + rng.normal(0.0, c.acc_bias_random_walk * math.sqrt(dt), 3)
-        gyro = gyro + self.gyro_bias + (rng.normal(0.0, c.gyro_noise_density * sq, 3) if c.gyro_noise_density else 0)
-        acc = acc + self.acc_bias + (rng.normal(0.0, c.acc_noise_density * sq, 3) if c.acc_noise_density else 0)
+        if "gyro_bias" in where:
+            self.gyro_bias = self.gyro_bias + noise[where["gyro_bias"]]
+        if "acc_bias" in where:
+            self.acc_bias = self.acc_bias + noise[where["acc_bias"]]
+        gyro = gyro + self.gyro_bias + (noise[where["gyro"]] if "gyro" in where else 0)
+        acc = acc + self.acc_bias + (noise[where["acc"]] if "acc" in where else 0)
         # Orientation estimate of the base: the IMU's quaternion times the mounting rotation, then the
         # AHRS error (white noise, and a yaw drift about world z).
         R_imu_base = np.empty(4)
@@ -279,43 +342,41 @@ class Sensors:
         quat = np.empty(4)
         mujoco.mju_mulQuat(quat, quat_imu, R_imu_base)
         err = np.zeros(3)
-        if c.orientation_noise_rad > 0:
-            err += rng.normal(0.0, c.orientation_noise_rad, 3)
+        if "orientation" in where:
+            err += noise[where["orientation"]]
         err[2] += self._yaw_drift_sign * c.yaw_drift_rad_per_s * float(data.time)
-        level = self.obs_noise
-        if level > 0:
+        if "scenario_gyro" in where:
             # The scenario's noise, on the raw channels (after the datasheet noise: independent draws).
-            gyro = gyro + rng.normal(0.0, level * OBS_NOISE_STD["w_base_body"], 3)
-            err[:2] += rng.normal(0.0, level * OBS_NOISE_STD["gravity_body"], 2)
+            gyro = gyro + noise[where["scenario_gyro"]]
+            err[:2] += noise[where["scenario_tilt"]]
         if err.any():
             mujoco.mju_mulQuat(quat, _axis_angle_quat(err), quat.copy())
-        q = data.qpos[self._qpos_idx].copy()
+        q = data.qpos[self._qpos_idx]
         if c.encoder_resolution_rad > 0:
             q = np.round(q / c.encoder_resolution_rad) * c.encoder_resolution_rad
-        qd = data.qvel[self._qvel_idx].copy()
-        if c.joint_velocity_noise > 0:
-            qd = qd + rng.normal(0.0, c.joint_velocity_noise, qd.shape)
-        if level > 0:
-            q = q + rng.normal(0.0, level * OBS_NOISE_STD["q_joints"], q.shape)
-            qd = qd + rng.normal(0.0, level * OBS_NOISE_STD["qd_joints"], qd.shape)
+        else:
+            q = q.copy()
+        qd = data.qvel[self._qvel_idx]
+        qd = qd + noise[where["qd"]] if "qd" in where else qd.copy()
+        if "scenario_q" in where:
+            q = q + noise[where["scenario_q"]]
+            qd = qd + noise[where["scenario_qd"]]
         # Contact: the floor's normal force on each contact point (the plant's contact solution).
-        f_point = observe_state(r, self.model, data, np.zeros(3), self._geom_to_point, self._plant_model)
-        f_point = f_point.f_contact_world[:, 2]
-        if c.foot_force_noise_n > 0:
-            f_point = f_point + rng.normal(0.0, c.foot_force_noise_n, f_point.shape)
+        f_point = self._point_normal_forces(data)
+        if "foot_force" in where:
+            f_point = f_point + noise[where["foot_force"]]
         point_contact = f_point > c.contact_force_threshold_n
-        n_feet = len(r.config.feet)
-        foot_contact = np.zeros(n_feet, dtype=bool)
-        np.logical_or.at(foot_contact, r.contact_foot_index, point_contact)
+        foot_contact = np.zeros(self._n_feet, dtype=bool)
+        foot_contact[r.contact_foot_index[point_contact]] = True  # a foot touches if one of its points does
         f_foot = None
         if c.foot_force_sensor:
-            f_foot = np.zeros(n_feet)
+            f_foot = np.zeros(self._n_feet)
             np.add.at(f_foot, r.contact_foot_index, f_point)
         return SensorReading(
             t=float(data.time),
             gyro_body=gyro,
             acc_body=acc,
-            quat_imu_wxyz=quat / np.linalg.norm(quat),
+            quat_imu_wxyz=quat / math.sqrt(float(quat.dot(quat))),  # np.linalg.norm's own formula
             q_joints=q,
             qd_joints=qd,
             point_contact=point_contact,
