@@ -16,6 +16,7 @@ instead of the truth. It keeps the estimate-vs-truth error for the metrics
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -24,9 +25,12 @@ import pinocchio as pin
 from estimation.kalman import GRAVITY_WORLD, KalmanConfig, LinearKalmanFilter
 from robots.model import Robot
 from robots.plant import Plant, RobotState
-from robots.sensors import SensorModel, SensorReading, Sensors
+from robots.sensors import SensorModel, SensorReading, Sensors, sample_period
 
 __all__ = ["EstimatedStateSource", "EstimatorCounters", "StateEstimator"]
+
+if TYPE_CHECKING:
+    from estimation.batched import BatchedStateEstimator, EstimatorSlot
 
 
 @dataclass
@@ -187,7 +191,7 @@ class StateEstimator:
 
 
 class EstimatedStateSource:
-    """A :class:`robots.sim.StateSource`: the controller reads a :class:`StateEstimator` on :class:`Sensors`.
+    """A :class:`robots.sim.StateSource`: the controller reads a state estimator on :class:`Sensors`.
 
     Args:
         robot: the robot.
@@ -196,6 +200,11 @@ class EstimatedStateSource:
         config: the filter's noise levels.
         log_errors: keep the estimate-vs-truth error of every step for :meth:`metrics` (the RL
             environment, which needs no metrics, turns it off).
+
+    The filter is the fast one (:class:`estimation.batched.BatchedStateEstimator`, bit for bit the
+    :class:`StateEstimator`): a batch of one robot of its own, or robot ``i`` of a batch shared with
+    other sources (:meth:`share`: the RL environments of a vec-env worker), whose owner then steps
+    every source's reading together (:meth:`take_reading`).
 
     After a run, :meth:`metrics` gives ``estimator_vel_rmse`` (RMS of the base-velocity error, world
     frame, over every physics step after ``skip_s``) and ``estimator_drift_per_m`` (horizontal position
@@ -214,11 +223,45 @@ class EstimatedStateSource:
         self.config = config
         self.log_errors = log_errors
         self.sensors: Sensors | None = None
-        self.estimator: StateEstimator | None = None
+        #: This source's robot in the filter batch (``base_position_velocity()``, ``state()``, ``counters``).
+        self.estimator: EstimatorSlot | None = None
+        self._batch: BatchedStateEstimator | None = None
+        self._slot = 0
+        #: Whether :meth:`step` leaves the filter update to the batch's owner (:meth:`share`).
+        self.deferred = False
+        self._pending: SensorReading | None = None
 
     #: The scenario's observation noise (``Perturbations.obs_noise``) goes into the raw sensors here
     #: (:class:`robots.sensors.Sensors`), not on the estimated state: the simulator adds none on top.
     noise_in_sensors = True
+
+    def share(self, batch: BatchedStateEstimator, i: int) -> None:
+        """Be robot ``i`` of ``batch`` (same robot, sensor period and filter config): :meth:`step`
+        then only samples the sensors and keeps the reading for :meth:`take_reading`; the batch's owner
+        calls ``batch.update`` with every source's reading. No error log (``log_errors`` must be off)."""
+        if self.log_errors:
+            raise ValueError("a shared estimator keeps no error log: construct the source with log_errors=False")
+        period = sample_period(self.sensor_model, self.robot.dt)
+        if batch.robot is not self.robot or abs(batch.sample_dt - period) > 1e-12:
+            raise ValueError("the shared estimator batch is for another robot or sensor period")
+        self._batch, self._slot, self.deferred = batch, int(i), True
+
+    @property
+    def has_reading(self) -> bool:
+        """Whether the last :meth:`step` (shared) released a reading that the batch has not taken yet."""
+        return self._pending is not None
+
+    def update_alone(self) -> None:
+        """Shared: update this robot's filter with its pending reading on its own (the other robots of
+        the batch get none), for a caller that steps one environment."""
+        reading = self.take_reading()
+        if reading is not None:
+            self.estimator.update(reading)
+
+    def take_reading(self) -> SensorReading | None:
+        """The reading the last :meth:`step` released (None if none), for the batch's update; cleared."""
+        r, self._pending = self._pending, None
+        return r
 
     def reset(self, plant: Plant) -> None:
         """New sensors on ``plant``'s model (its name maps, its perturbations' ``obs_noise`` on the raw
@@ -231,8 +274,15 @@ class EstimatedStateSource:
             plant_model=plant.plant_model,
             obs_noise=plant.perturbations.obs_noise,
         )
-        self.estimator = StateEstimator(self.robot, self.sensors.sample_dt, self.config)
+        from estimation.batched import BatchedStateEstimator, EstimatorSlot  # it imports this module
+
+        b = self._batch
+        if b is None or b.sample_dt != self.sensors.sample_dt:
+            b = self._batch = BatchedStateEstimator(self.robot, 1, self.sensors.sample_dt, self.config)
+            self._slot = 0
+        self.estimator = EstimatorSlot(b, self._slot)
         self.estimator.reset(self.sensors.sample(plant.data), plant.data.qpos[:2].copy())
+        self._pending = None
         self._t: list[float] = []
         self._v_err: list[np.ndarray] = []
         self._p_err0 = self.estimator.base_position_velocity()[0][:2] - plant.data.qpos[:2]
@@ -240,8 +290,12 @@ class EstimatedStateSource:
         self._distance = 0.0
 
     def step(self, plant: Plant) -> None:
-        """After a physics step: a sensor sample when due, the filter update, the error log."""
+        """After a physics step: a sensor sample when due, the filter update (or, shared, the reading kept
+        for the batch), the error log."""
         reading = self.sensors.step(plant.data)
+        if self.deferred:
+            self._pending = reading
+            return
         if reading is not None:
             self.estimator.update(reading)
         if not self.log_errors:

@@ -13,7 +13,10 @@ same perturbations, ``hybrid`` with a zero action reproduces a harness run exact
 Where the state comes from (``EnvCfg.state``): by default the policy and the classical base read what
 the robot measures, :meth:`ResidualEnvCore.measured_state` (the harness's
 ``estimation.EstimatedStateSource`` on :class:`robots.sensors.Sensors`, stepped after every physics
-step); the critic and the reward read the true state.
+step); the critic and the reward read the true state. In a vec-env worker the estimators of all its
+environments are one :class:`estimation.batched.BatchedStateEstimator`: :meth:`ResidualEnvCore.step_iter`
+then yields :data:`ESTIMATOR_DUE` after each physics step with a sensor reading, and the worker updates
+every environment's filter together (the same numbers, bit for bit).
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ from robots.profiles import get_profile
 from robots.sim import Controller, RobotState, add_observation_noise, fallback_command, observe_state
 
 __all__ = [
+    "ESTIMATOR_DUE",
     "CLASSICAL_BASES",
     "ClassicalFactory",
     "EpisodeParams",
@@ -62,6 +66,18 @@ __all__ = [
 ]
 
 ClassicalFactory = Callable[[Robot], Controller]
+
+
+class _EstimatorDue:
+    """The type of :data:`ESTIMATOR_DUE`."""
+
+    def __repr__(self) -> str:
+        return "ESTIMATOR_DUE"
+
+
+#: What :meth:`ResidualEnvCore.step_iter` yields when its (shared, deferred) state estimator has a sensor
+#: reading to take: the caller updates the estimator batch and sends ``None`` back.
+ESTIMATOR_DUE = _EstimatorDue()
 
 
 def stand_factory(robot: Robot) -> Controller:
@@ -298,9 +314,15 @@ class ResidualEnvCore:
         self.policy_group = ObservationGroup("policy", cfg.terms_for("policy", mode), dims)
         self.critic_group = ObservationGroup("critic", cfg.terms_for("critic", mode), dims)
         self._sources = set(self.policy_group.sources) | set(self.critic_group.sources)
-        #: Seconds spent, summed over steps: mj_step (and the sensors + estimator) / classical compute /
+        #: Seconds spent, summed over steps: mj_step / the sensors + state estimator / classical compute /
         #: residual + actuator law + pushes / observations + reward (see :mod:`benchmarks.env_throughput`).
-        self.timing = {"physics_s": 0.0, "classical_s": 0.0, "actuator_s": 0.0, "obs_reward_s": 0.0}
+        self.timing = {
+            "physics_s": 0.0,
+            "estimator_s": 0.0,
+            "classical_s": 0.0,
+            "actuator_s": 0.0,
+            "obs_reward_s": 0.0,
+        }
         self.params: EpisodeParams | None = None
         #: Classical-controller exceptions or invalid commands since construction.
         self.controller_errors = 0
@@ -551,11 +573,23 @@ class ResidualEnvCore:
 
     def step(self, action: np.ndarray) -> StepResult:
         """Advance one policy step (``decimation`` physics steps) with ``action`` (nj,)."""
-        return _drive(self.step_iter(action), self.compute_classical)
+        return _drive(self.step_iter(action), self._answer)
 
-    def step_iter(self, action: np.ndarray) -> Generator[RobotState, JointCommand | Exception, StepResult]:
+    def _answer(self, request: RobotState | _EstimatorDue) -> JointCommand | Exception | None:
+        """This environment's own answer to a request of :meth:`step_iter`."""
+        if request is ESTIMATOR_DUE:
+            self.state_source.update_alone()
+            return None
+        return self.compute_classical(request)
+
+    def step_iter(
+        self, action: np.ndarray
+    ) -> Generator[RobotState | _EstimatorDue, JointCommand | Exception | None, StepResult]:
         """:meth:`step` as a generator: it yields each state whose classical command it needs and
-        receives the command (or the controller's exception); it returns the :class:`StepResult`."""
+        receives the command (or the controller's exception), and, with a shared state estimator
+        (:meth:`estimation.EstimatedStateSource.share`), :data:`ESTIMATOR_DUE` after each physics step
+        with a sensor reading, answered by ``None`` once the batch is updated; it returns the
+        :class:`StepResult`."""
         action = np.asarray(action, dtype=float).reshape(self.nj)
         if not np.all(np.isfinite(action)):
             raise ValueError(f"non-finite action {action}")
@@ -564,7 +598,7 @@ class ResidualEnvCore:
         self.action = np.clip(action, -self.action_clip, self.action_clip) * self.action_mask
         torque_sq = 0.0
         diverged = False
-        t_phys = t_ctrl = 0.0
+        t_phys = t_ctrl = t_est = 0.0
         applied_cmd = None
         clock = time.perf_counter
         actuate, integrate, diverged_now = plant.actuate, plant.integrate, plant.diverged
@@ -586,9 +620,15 @@ class ResidualEnvCore:
             torque_sq += float(tau @ tau)
             t1 = clock()
             integrate()
-            if source is not None:
-                source.step(plant)  # the sensors sample what this physics step left (as the harness)
             t2 = clock()
+            if source is not None:
+                t3 = t2
+                source.step(plant)  # the sensors sample what this physics step left (as the harness)
+                if source.deferred and source.has_reading:
+                    t_wait = clock()
+                    yield ESTIMATOR_DUE  # the batch's update is timed by its owner
+                    t3 += clock() - t_wait
+                t_est += clock() - t3
             t_ctrl += t1 - t0
             t_phys += t2 - t1
             if diverged_now():
@@ -645,6 +685,7 @@ class ResidualEnvCore:
                 "fell": float(terminated),
             }
         self.timing["physics_s"] += t_phys
+        self.timing["estimator_s"] += t_est
         self.timing["actuator_s"] += t_ctrl
         self.timing["obs_reward_s"] += time.perf_counter() - t0
         return StepResult(obs_p, obs_c, reward, terms, terminated, truncated, info)

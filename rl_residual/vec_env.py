@@ -6,7 +6,10 @@ environment's step is a generator (:meth:`ResidualEnvCore.step_iter`) that yield
 classical command it needs, and the block's ``ClassicalController`` bases compute the commands of one
 instant together (:class:`wbc.batched.BatchedClassicalController`: the same commands as each
 environment's own controller, ``tests/test_batched_controller.py``; ``batch_classical=False``: one
-environment after the other). The actions
+environment after the other). Their state estimators (``EnvCfg.state = "estimated"``) are one
+:class:`estimation.batched.BatchedStateEstimator`, updated for all environments after each physics step
+(bit for bit each environment's own filter, ``tests/test_estimation_batched.py``;
+``batch_estimator=False``: one filter per environment). The actions
 and the per-environment results (observations, rewards, terms, ends, episode steps) live in
 shared-memory arrays of all ``num_envs`` rows (:class:`_SharedArrays`), each worker reading and
 writing its own rows; a step is one short message to every worker and one back (the episodes that
@@ -39,7 +42,13 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from rl_residual.config import EnvCfg, validate_mode
-from rl_residual.core import ClassicalFactory, ResidualEnvCore, default_classical_factory, factory_name
+from rl_residual.core import (
+    ESTIMATOR_DUE,
+    ClassicalFactory,
+    ResidualEnvCore,
+    default_classical_factory,
+    factory_name,
+)
 from rl_residual.symmetry import ObservationMirror
 from robots import Robot, load_robot
 
@@ -67,6 +76,7 @@ class _BatchSpec:
     seeds: tuple[np.random.SeedSequence, ...]
     rows: tuple[int, int]  # [start, stop) of this block in the shared arrays
     batch_classical: bool = True
+    batch_estimator: bool = True
 
 
 class _SharedArrays:
@@ -132,6 +142,17 @@ class _EnvBatch:
 
             if all(type(c) is ClassicalController for c in controllers):
                 self.batched = BatchedClassicalController(robot, controllers=controllers)
+        #: The block's state estimators as one batch (when the environments read an estimated state).
+        self.estimator = None
+        sources = [core.state_source for core in self.cores]
+        if spec.batch_estimator and len(sources) > 1 and all(s is not None for s in sources):
+            from estimation.batched import BatchedStateEstimator
+            from robots.sensors import sample_period
+
+            period = sample_period(sources[0].sensor_model, robot.dt)
+            self.estimator = BatchedStateEstimator(robot, len(sources), period, sources[0].config, exact=False)
+            for i, source in enumerate(sources):
+                source.share(self.estimator, i)
 
     def reset(self) -> None:
         io = self.io
@@ -154,7 +175,7 @@ class _EnvBatch:
         names = self.term_names
         episodes: list[dict] = []
         controller_errors = qp_failures = 0
-        if self.batched is None:
+        if self.batched is None and self.estimator is None:
             results = [core.step(actions[i]) for i, core in enumerate(self.cores)]
         else:
             results = self._step_batched(actions)
@@ -179,8 +200,10 @@ class _EnvBatch:
 
     def _step_batched(self, actions: np.ndarray) -> list:
         """Every environment's step, in lockstep: the classical commands they need at one instant are
-        computed in one :meth:`BatchedClassicalController.compute` call (each environment's results are
-        the same as from its own controller's)."""
+        computed in one :meth:`BatchedClassicalController.compute` call (without a batched controller:
+        each environment's own), and, after a physics step, their state estimators are updated in one
+        :meth:`BatchedStateEstimator.update` call (each environment's results are the same as from its
+        own controller and filter)."""
         n = len(self.cores)
         gens = [core.step_iter(actions[i]) for i, core in enumerate(self.cores)]
         results: list = [None] * n
@@ -196,15 +219,33 @@ class _EnvBatch:
             advance(i, None)
         clock = time.perf_counter
         while requests:
-            robots = list(requests)
-            states = [requests[i] for i in robots]
-            requests = {}
+            robots = [i for i, q in requests.items() if q is not ESTIMATOR_DUE]
+            if robots:
+                # Classical commands first: those environments then run their physics step and join
+                # the others at the estimator, so that the batch update covers them all.
+                states = [requests.pop(i) for i in robots]
+                if self.batched is None:
+                    commands = [self.cores[i].compute_classical(s) for i, s in zip(robots, states, strict=True)]
+                else:
+                    t0 = clock()
+                    commands = self.batched.compute(states, [s.t for s in states], robots=robots)
+                    share = (clock() - t0) / len(robots)
+                    for i in robots:
+                        self.cores[i].timing["classical_s"] += share
+                for i, cmd in zip(robots, commands, strict=True):
+                    advance(i, cmd)
+                continue
+            due = list(requests)
+            requests.clear()
             t0 = clock()
-            commands = self.batched.compute(states, [s.t for s in states], robots=robots)
-            share = (clock() - t0) / len(robots)
-            for i, cmd in zip(robots, commands, strict=True):
-                self.cores[i].timing["classical_s"] += share
-                advance(i, cmd)
+            readings: list = [None] * n
+            for i in due:
+                readings[i] = self.cores[i].state_source.take_reading()
+            self.estimator.update(readings)
+            share = (clock() - t0) / len(due)
+            for i in due:
+                self.cores[i].timing["estimator_s"] += share
+                advance(i, None)
         return results
 
     def set_episode_steps(self, steps: np.ndarray) -> None:
@@ -278,6 +319,9 @@ class ResidualVecEnv(VecEnv):
         batch_classical: a worker's environments step their ``ClassicalController`` bases together
             (:class:`wbc.batched.BatchedClassicalController`: the same results, less time); False: one
             after the other.
+        batch_estimator: a worker's environments update their state estimators together
+            (:class:`estimation.batched.BatchedStateEstimator`: the same results bit for bit, less
+            time); False: one filter per environment.
 
     Attributes:
         num_envs, num_actions, max_episode_length, episode_length_buf, device, cfg: the VecEnv contract.
@@ -298,6 +342,7 @@ class ResidualVecEnv(VecEnv):
         start_method: str = "fork",
         envs_per_worker: int | None = None,
         batch_classical: bool = True,
+        batch_estimator: bool = True,
     ) -> None:
         if envs_per_worker is not None:
             if envs_per_worker < 1:
@@ -336,6 +381,7 @@ class ResidualVecEnv(VecEnv):
                     tuple(seeds[start : start + n]),
                     (start, start + n),
                     batch_classical,
+                    batch_estimator,
                 )
             )
             start += n

@@ -43,7 +43,7 @@ from robots.plant_model import PlantModel
 from robots.profiles import get_profile
 from robots.sim import OBS_NOISE_STD
 
-__all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sensor_model"]
+__all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sample_period", "sensor_model"]
 
 PRESETS = ("ideal", "realistic")
 
@@ -131,6 +131,11 @@ def sensor_model(robot_name: str, preset: str = "realistic", physics_dt: float |
         if physics_dt is not None:
             model = replace(model, rate_hz=1.0 / physics_dt)
     return model
+
+
+def sample_period(model: SensorModel, physics_dt: float) -> float:
+    """Time between two readings [s]: ``rate_hz`` rounded to a whole number of physics steps (>= 1)."""
+    return max(1, round(1.0 / (model.rate_hz * physics_dt))) * physics_dt
 
 
 @dataclass
