@@ -25,7 +25,7 @@ import pinocchio as pin
 from estimation.kalman import GRAVITY_WORLD, KalmanConfig, LinearKalmanFilter
 from robots.model import Robot
 from robots.plant import Plant, RobotState
-from robots.sensors import SensorModel, SensorReading, Sensors, sample_period
+from robots.sensors import SensorModel, SensorReading, Sensors, sample_many, sample_period
 
 __all__ = ["EstimatedStateSource", "EstimatorCounters", "StateEstimator"]
 
@@ -229,7 +229,7 @@ class EstimatedStateSource:
         self._slot = 0
         #: Whether :meth:`step` leaves the filter update to the batch's owner (:meth:`share`).
         self.deferred = False
-        self._pending: SensorReading | None = None
+        self._pending: Plant | None = None  # shared: the plant whose sensors have a sample due
 
     #: The scenario's observation noise (``Perturbations.obs_noise``) goes into the raw sensors here
     #: (:class:`robots.sensors.Sensors`), not on the estimated state: the simulator adds none on top.
@@ -238,7 +238,8 @@ class EstimatedStateSource:
     def share(self, batch: BatchedStateEstimator, i: int) -> None:
         """Be robot ``i`` of ``batch`` (same robot, sensor period and filter config): :meth:`step`
         then only samples the sensors and keeps the reading for :meth:`take_reading`; the batch's owner
-        calls ``batch.update`` with every source's reading. No error log (``log_errors`` must be off)."""
+        samples and updates every source together (:meth:`update_batch`). No error log (``log_errors`` must
+        be off)."""
         if self.log_errors:
             raise ValueError("a shared estimator keeps no error log: construct the source with log_errors=False")
         period = sample_period(self.sensor_model, self.robot.dt)
@@ -248,20 +249,33 @@ class EstimatedStateSource:
 
     @property
     def has_reading(self) -> bool:
-        """Whether the last :meth:`step` (shared) released a reading that the batch has not taken yet."""
+        """Shared: whether the last :meth:`step` left a sensor sample due that :meth:`update_batch` has
+        not taken yet."""
         return self._pending is not None
 
     def update_alone(self) -> None:
-        """Shared: update this robot's filter with its pending reading on its own (the other robots of
-        the batch get none), for a caller that steps one environment."""
-        reading = self.take_reading()
-        if reading is not None:
-            self.estimator.update(reading)
+        """Shared: take this robot's due sample and update its filter on its own (the other robots of the
+        batch get none), for a caller that steps one environment."""
+        plant, self._pending = self._pending, None
+        if plant is not None:
+            reading = self.sensors.push(self.sensors.sample(plant.data))
+            if reading is not None:
+                self.estimator.update(reading)
 
-    def take_reading(self) -> SensorReading | None:
-        """The reading the last :meth:`step` released (None if none), for the batch's update; cleared."""
-        r, self._pending = self._pending, None
-        return r
+    @staticmethod
+    def update_batch(sources: list[EstimatedStateSource], batch: BatchedStateEstimator) -> None:
+        """Shared sources of ``batch`` with a sample due (:attr:`has_reading`): sample their sensors together
+        (:func:`robots.sensors.sample_many`), put the samples through each one's delay line and update
+        the batch with the readings released (each source's as its own :meth:`step` would)."""
+        due = [s for s in sources if s._pending is not None]
+        if not due:
+            return
+        readings = sample_many([s.sensors for s in due], [s._pending.data for s in due])
+        released: list[SensorReading | None] = [None] * batch.n
+        for s, reading in zip(due, readings, strict=True):
+            s._pending = None
+            released[s._slot] = s.sensors.push(reading)
+        batch.update(released)
 
     def reset(self, plant: Plant) -> None:
         """New sensors on ``plant``'s model (its name maps, its perturbations' ``obs_noise`` on the raw
@@ -292,10 +306,11 @@ class EstimatedStateSource:
     def step(self, plant: Plant) -> None:
         """After a physics step: a sensor sample when due, the filter update (or, shared, the reading kept
         for the batch), the error log."""
-        reading = self.sensors.step(plant.data)
         if self.deferred:
-            self._pending = reading
+            if self.sensors.tick():
+                self._pending = plant  # sampled by update_batch, with the other sources'
             return
+        reading = self.sensors.step(plant.data)
         if reading is not None:
             self.estimator.update(reading)
         if not self.log_errors:

@@ -41,6 +41,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from estimation import EstimatedStateSource
 from rl_residual.config import EnvCfg, validate_mode
 from rl_residual.core import (
     ESTIMATOR_DUE,
@@ -238,10 +239,7 @@ class _EnvBatch:
             due = list(requests)
             requests.clear()
             t0 = clock()
-            readings: list = [None] * n
-            for i in due:
-                readings[i] = self.cores[i].state_source.take_reading()
-            self.estimator.update(readings)
+            EstimatedStateSource.update_batch([self.cores[i].state_source for i in due], self.estimator)
             share = (clock() - t0) / len(due)
             for i in due:
                 self.cores[i].timing["estimator_s"] += share

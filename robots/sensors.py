@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 
 import mujoco
@@ -43,7 +44,7 @@ from robots.plant_model import PlantModel
 from robots.profiles import get_profile
 from robots.sim import OBS_NOISE_STD
 
-__all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sample_period", "sensor_model"]
+__all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sample_many", "sample_period", "sensor_model"]
 
 PRESETS = ("ideal", "realistic")
 
@@ -228,6 +229,8 @@ class Sensors:
         self._adr_gyro = _sensor_adr(model, imu + "_gyro")
         self._adr_acc = _sensor_adr(model, imu + "_acc")
         self._adr_quat = _sensor_adr(model, imu + "_quat")
+        a, b, q = self._adr_gyro, self._adr_acc, self._adr_quat
+        self._sd_idx = np.r_[a : a + 3, b : b + 3, q : q + 4]  # gyro, acc, quat entries of sensordata
         self._site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, imu)
         if self._site < 0:
             raise RuntimeError(f"site {imu!r} missing in the MuJoCo scene")
@@ -255,11 +258,20 @@ class Sensors:
 
     def step(self, data: mujoco.MjData) -> SensorReading | None:
         """After a physics step: the reading released now (``None`` if no sample is due)."""
+        if not self.tick():
+            return None
+        return self.push(self.sample(data))
+
+    def tick(self) -> bool:
+        """:meth:`step` in parts: count a physics step; whether a sample is due now (then :meth:`sample`,
+        or :func:`sample_many` for many sensors, and :meth:`push`)."""
         due = self._steps % self.every == 0
         self._steps += 1
-        if not due:
-            return None
-        self._queue.append(self.sample(data))
+        return due
+
+    def push(self, reading: SensorReading) -> SensorReading | None:
+        """Put a new sample into the delay line; the reading released now (``None`` while it fills)."""
+        self._queue.append(reading)
         if len(self._queue) > self._delay_samples:
             return self._queue.popleft()
         return None
@@ -388,3 +400,102 @@ class Sensors:
             foot_contact=foot_contact,
             f_foot=f_foot,
         )
+
+
+def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> list[SensorReading]:
+    """``[s.sample(d) for s, d in zip(sensors, datas)]``, bit for bit, with the arithmetic on arrays of
+    all the robots (the MuJoCo reads, the noise draws from each one's own generator, the quaternion
+    products and the contact forces stay per robot).
+
+    Sensors of different robots, sensor models or noise layouts (a scenario noise level of zero for
+    some, not for others) are sampled one by one.
+    """
+    n = len(sensors)
+    s0 = sensors[0]
+    scales0, where = s0._noise
+    if n == 1 or any(
+        s.robot is not s0.robot or s.config != s0.config or s._noise[1] != where or s._site != s0._site
+        for s in sensors[1:]
+    ):
+        return [s.sample(d) for s, d in zip(sensors, datas, strict=True)]
+    c, r = s0.config, s0.robot
+    noise = np.array([s.rng.standard_normal(scales0.size) * s._noise[0] for s in sensors]) if scales0.size else None
+    base, site, sd_idx = s0._base_body, s0._site, s0._sd_idx
+    R_world_base = np.array([d.xmat[base] for d in datas]).reshape(n, 3, 3)
+    R_world_imu = np.array([d.site_xmat[site] for d in datas]).reshape(n, 3, 3)
+    sd = np.array([d.sensordata[sd_idx] for d in datas])  # (n, 10): gyro, acc, quat
+    R_base_imu = np.matmul(R_world_base.transpose(0, 2, 1), R_world_imu)
+    gyro = np.matmul(R_base_imu, sd[:, 0:3, None])[:, :, 0]
+    acc = np.matmul(R_base_imu, sd[:, 3:6, None])[:, :, 0]
+    quat_imu = sd[:, 6:10]
+
+    def channel(name: str) -> np.ndarray:
+        return noise[:, where[name]]
+
+    if "gyro_bias" in where:
+        gyro_bias = np.array([s.gyro_bias for s in sensors]) + channel("gyro_bias")
+    else:
+        gyro_bias = np.array([s.gyro_bias for s in sensors])
+    if "acc_bias" in where:
+        acc_bias = np.array([s.acc_bias for s in sensors]) + channel("acc_bias")
+    else:
+        acc_bias = np.array([s.acc_bias for s in sensors])
+    gyro = gyro + gyro_bias + (channel("gyro") if "gyro" in where else 0)
+    acc = acc + acc_bias + (channel("acc") if "acc" in where else 0)
+    R_imu_base_flat = R_base_imu.transpose(0, 2, 1).reshape(n, 9)
+    times = np.array([d.time for d in datas])
+    err = np.zeros((n, 3))
+    if "orientation" in where:
+        err += channel("orientation")
+    err[:, 2] += np.array([s._yaw_drift_sign for s in sensors]) * c.yaw_drift_rad_per_s * times
+    if "scenario_gyro" in where:
+        gyro = gyro + channel("scenario_gyro")
+        err[:, :2] += channel("scenario_tilt")
+    quat = np.empty((n, 4))
+    q_mount = np.empty(4)
+    has_err = err.any(axis=1)
+    for j in range(n):
+        mujoco.mju_mat2Quat(q_mount, R_imu_base_flat[j])
+        mujoco.mju_mulQuat(quat[j], quat_imu[j], q_mount)
+        if has_err[j]:
+            mujoco.mju_mulQuat(quat[j], _axis_angle_quat(err[j]), quat[j].copy())
+    qpos_idx, qvel_idx = s0._qpos_idx, s0._qvel_idx
+    q = np.array([d.qpos[qpos_idx] for d in datas])
+    if c.encoder_resolution_rad > 0:
+        q = np.round(q / c.encoder_resolution_rad) * c.encoder_resolution_rad
+    qd = np.array([d.qvel[qvel_idx] for d in datas])
+    if "qd" in where:
+        qd = qd + channel("qd")
+    if "scenario_q" in where:
+        q = q + channel("scenario_q")
+        qd = qd + channel("scenario_qd")
+    f_point = np.array([s._point_normal_forces(d) for s, d in zip(sensors, datas, strict=True)])
+    if "foot_force" in where:
+        f_point = f_point + channel("foot_force")
+    point_contact = f_point > c.contact_force_threshold_n
+    n_feet = s0._n_feet
+    foot_contact = np.zeros((n, n_feet), dtype=bool)
+    rows, points = np.nonzero(point_contact)
+    foot_contact[rows, r.contact_foot_index[points]] = True
+    f_foot = None
+    if c.foot_force_sensor:
+        f_foot = np.zeros((n, n_feet))
+        np.add.at(f_foot, (np.repeat(np.arange(n), s0._n_points), np.tile(r.contact_foot_index, n)), f_point.reshape(-1))
+    out = []
+    for j, s in enumerate(sensors):
+        s.gyro_bias, s.acc_bias = gyro_bias[j], acc_bias[j]
+        qj = quat[j]
+        out.append(
+            SensorReading(
+                t=float(times[j]),
+                gyro_body=gyro[j],
+                acc_body=acc[j],
+                quat_imu_wxyz=qj / math.sqrt(float(qj.dot(qj))),
+                q_joints=q[j],
+                qd_joints=qd[j],
+                point_contact=point_contact[j],
+                foot_contact=foot_contact[j],
+                f_foot=None if f_foot is None else f_foot[j],
+            )
+        )
+    return out
