@@ -313,24 +313,28 @@ class Sensors:
 
     def _point_normal_forces(self, data: mujoco.MjData) -> np.ndarray:
         """(nc,) world-z contact force of the floor on each contact point [N] (the plant's contact
-        solution; the same arithmetic as :func:`robots.plant.observe_state`'s ``f_contact_world[:, 2]``)."""
+        solution; the same arithmetic as :func:`robots.plant.observe_state`'s ``f_contact_world[:, 2]``:
+        each contact's ``frame.T @ wrench[:3]``, one matrix-vector product per contact, summed per point in
+        contact order)."""
         f_world = np.zeros((self._n_points, 3))
         n_con = data.ncon
         if n_con:
-            floor, geom_to_point, wrench = self._floor, self._geom_to_point, self._wrench
+            floor, geom_to_point, model = self._floor, self._geom_to_point, self.model
             contacts = data.contact
-            frames = None
+            found: list[tuple[int, int, float]] = []
             for i, (g1, g2) in enumerate(contacts.geom[:n_con].tolist()):
                 if g1 == floor and g2 in geom_to_point:
-                    k, sign = geom_to_point[g2], 1.0
+                    found.append((i, geom_to_point[g2], 1.0))
                 elif g2 == floor and g1 in geom_to_point:
-                    k, sign = geom_to_point[g1], -1.0
-                else:
-                    continue
-                if frames is None:
-                    frames = contacts.frame
-                mujoco.mj_contactForce(self.model, data, i, wrench)
-                f_world[k] += sign * frames[i].reshape(3, 3).T @ wrench[:3]
+                    found.append((i, geom_to_point[g1], -1.0))
+            if found:
+                idx, points, signs = zip(*found, strict=True)
+                wrench = np.empty((len(idx), 6))
+                for j, i in enumerate(idx):
+                    mujoco.mj_contactForce(model, data, i, wrench[j])
+                frames = contacts.frame[list(idx)].reshape(-1, 3, 3)
+                f = np.asarray(signs)[:, None] * np.matmul(frames.transpose(0, 2, 1), wrench[:, :3, None])[:, :, 0]
+                np.add.at(f_world, list(points), f)
         return f_world[:, 2]
 
     def sample(self, data: mujoco.MjData) -> SensorReading:
