@@ -123,6 +123,11 @@ class BatchedStateEstimator:
             r[o + 6] = c.meas_height**2
         self._H_full, self._r_full = H, r
         self._eye_rows = np.eye(_ROWS * nc, dtype=bool)
+        # The fast path's rows: each point's position (3) and height (1), then the first point's
+        # velocity rows (every point's are the same rows of H).
+        per_point = [_ROWS * i + j for i in range(nc) for j in (0, 1, 2, 6)]
+        self._collapsed_rows = np.array(per_point + [3, 4, 5])
+        self._eye_c = np.eye(4 * nc + 3, dtype=bool)
         self._block_diag = np.kron(np.eye(nc), np.ones((_ROWS, _ROWS)))  # (7 nc, 7 nc) each point's block
         self._eye = np.eye(ns)
         self._diag = np.diag_indices(ns)
@@ -349,11 +354,14 @@ class BatchedStateEstimator:
             self._correct(entries)
 
     def _update_masked(self, ids: np.ndarray, stance: np.ndarray, p_rel: np.ndarray, v_meas: np.ndarray) -> None:
-        """:meth:`LinearKalmanFilter.update` of the robots ``ids`` (G,) in fixed shapes: every point's 7
-        rows, those of the points out of stance or gated out replaced by decoupled identity rows (zero
-        measurement row, zero innovation, unit variance), which solve to exactly zero gain. The same
-        estimate as the single filter to rounding (~1e-15, other summation orders), in ~30 numpy calls
-        for the whole batch whatever its stance and gating pattern."""
+        """:meth:`LinearKalmanFilter.update` of the robots ``ids`` (G,) in fixed shapes, whatever their stance
+        and gating pattern: the gate on every point's 7-row block as the single filter's, then one update
+        of every point's position and height rows and one mean velocity measurement (the information of
+        the k stance points' velocity rows), the rows of the points out of stance or gated out replaced
+        by decoupled identity rows (zero measurement row, zero innovation, unit variance) that solve to
+        exactly zero gain. The same posterior as the single filter's to rounding (~1e-15: other
+        summation orders; ``tests/test_estimation_batched.py``); ``last_nis``/``last_dof`` are those of
+        this equivalent 4k + 3-row innovation."""
         g, nc, c = len(ids), self.n_points, self.config
         every = g == self.n
         x = self.x if every else self.x[ids]
@@ -395,27 +403,43 @@ class BatchedStateEstimator:
         self._gated_run[rid[active]] = 0
         if not active.any():
             return
-        use = np.repeat(keep, _ROWS, axis=1)  # (g, 7 nc) rows that count
-        both = use[:, :, None] & use[:, None, :]
-        S = np.where(both, S, self._eye_rows)
-        rhs = np.empty((g, _ROWS * nc, self.n_state + 1))
-        rhs[:, :, :-1] = np.where(use[:, :, None], HP, 0.0)
-        rhs[:, :, -1] = np.where(use, y, 0.0)
-        sol = _spd_solve(S, rhs)
-        K = sol[:, :, :-1].transpose(0, 2, 1)  # (g, n, 7 nc), zero columns for the rows out
+        # The update proper, with each kept point's 3 position rows and height row, and one velocity
+        # measurement: the mean of the kept points' (k equal rows of variance s^2 carry the information
+        # of their mean with variance s^2 / k: the same posterior with 4k + 3 rows instead of 7k).
+        sel = self._collapsed_rows  # (4 nc + 3,) rows of the full layout
+        kept = keep.sum(axis=1)
+        w_pt = keep / np.maximum(kept, 1)[:, None]  # (g, nc) weights of the velocity mean
+        y_c = y[:, sel]
+        y_c[:, -3:] = np.einsum("gk,gki->gi", w_pt, y.reshape(g, nc, _ROWS)[:, :, 3:6])
+        r_c = np.broadcast_to(self._r_full[sel], (g, sel.size)).copy()
+        r_c[:, -3:] = c.meas_vel**2 / np.maximum(kept, 1)[:, None]
+        use = np.empty((g, sel.size), dtype=bool)
+        use[:, :-3] = np.repeat(keep, 4, axis=1)
+        use[:, -3:] = active[:, None]
+        Hc = self._H_full[sel]
+        S_c = S[:, sel[:, None], sel]  # with the full rows' variances on the diagonal: replaced below
+        d = np.arange(sel.size)
+        S_c[:, d, d] += r_c - self._r_full[sel]
+        S_c = np.where(use[:, :, None] & use[:, None, :], S_c, self._eye_c)
+        rhs = np.empty((g, sel.size, self.n_state + 1))
+        rhs[:, :, :-1] = np.where(use[:, :, None], HP[:, sel], 0.0)
+        rhs[:, :, -1] = np.where(use, y_c, 0.0)
+        sol = _spd_solve(S_c, rhs)
+        K = sol[:, :, :-1].transpose(0, 2, 1)  # (g, n, 4 nc + 3), zero columns for the rows out
         y_used = rhs[:, :, -1]
         nis = np.einsum("gm,gm->g", y_used, sol[:, :, -1])
         x_new = x + np.matmul(K, y_used[:, :, None])[:, :, 0]
-        IKH = self._eye - np.matmul(K, H)
-        P_new = np.matmul(np.matmul(IKH, P), IKH.transpose(0, 2, 1)) + np.matmul(K * self._r_full, K.transpose(0, 2, 1))
+        IKH = self._eye - np.matmul(K, Hc)
+        P_new = np.matmul(np.matmul(IKH, P), IKH.transpose(0, 2, 1)) + np.matmul(K * r_c[:, None, :], K.transpose(0, 2, 1))
         P_new = 0.5 * (P_new + P_new.transpose(0, 2, 1))
         if not active.all():
             x_new = np.where(active[:, None], x_new, x)
             P_new = np.where(active[:, None, None], P_new, P)
         self.x[ids] = x_new
         self.P[ids] = P_new
+        # The collapsed innovation's NIS (4 k + 3 rows), not the single filter's 7 k-row one.
         self.last_nis[rid[active]] = nis[active]
-        self.last_dof[rid[active]] = _ROWS * n_kept[active]
+        self.last_dof[rid[active]] = 4 * n_kept[active] + 3
 
     def _correct(self, entries: list[tuple[np.ndarray, ...]]) -> None:
         """The gain and the Joseph-form covariance of robots with the same number of kept rows m: entries
