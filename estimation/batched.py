@@ -128,7 +128,14 @@ class BatchedStateEstimator:
         per_point = [_ROWS * i + j for i in range(nc) for j in (0, 1, 2, 6)]
         self._collapsed_rows = np.array(per_point + [3, 4, 5])
         self._eye_c = np.eye(4 * nc + 3, dtype=bool)
-        self._block_diag = np.kron(np.eye(nc), np.ones((_ROWS, _ROWS)))  # (7 nc, 7 nc) each point's block
+        self._H_c = H[self._collapsed_rows]
+        # Point i's 7-row block (position, velocity, height) in the compact rows, and its place in the
+        # block-diagonal (7 nc, 7 nc) matrix of the gate.
+        v0 = 4 * nc
+        self._block_rows = np.array([[4 * i, 4 * i + 1, 4 * i + 2, v0, v0 + 1, v0 + 2, 4 * i + 3] for i in range(nc)])
+        full = np.arange(_ROWS * nc).reshape(nc, _ROWS)
+        self._bd_rows = np.repeat(full, _ROWS, axis=1).reshape(-1)
+        self._bd_cols = np.tile(full, (1, _ROWS)).reshape(-1)
         self._eye = np.eye(ns)
         self._diag = np.diag_indices(ns)
         # Per robot.
@@ -366,20 +373,25 @@ class BatchedStateEstimator:
         every = g == self.n
         x = self.x if every else self.x[ids]
         P = self.P if every else self.P[ids]
-        H = self._H_full
+        # Compact rows: each point's position (3) and height (1) rows, then the velocity rows (3), which
+        # are the same for every point; the 7-row block of point i is rows self._block_rows[i].
+        Hc, m = self._H_c, self._H_c.shape[0]
         z = np.empty((g, nc, _ROWS))
         z[:, :, 0:3] = p_rel
         z[:, :, 3:6] = v_meas
         z[:, :, 6] = self.point_height_m
-        y = z.reshape(g, _ROWS * nc) - x @ H.T  # (g, 7 nc)
-        HP = np.matmul(H, P)  # (g, 7 nc, n)
-        S = np.matmul(HP, H.T)
-        S[:, self._eye_rows] += self._r_full
+        y = z.reshape(g, _ROWS * nc) - x @ self._H_full.T  # (g, 7 nc): every point's innovation
+        HP = np.matmul(Hc, P)  # (g, m, n)
+        S0 = np.matmul(HP, Hc.T)  # (g, m, m), no measurement noise yet
         keep = stance.copy()
         if math.isfinite(self._gate):
-            # Each point's own 7-row block: one Cholesky solve of the block-diagonal part per robot
-            # (LAPACK's LU, as np.linalg.solve, costs 4x more at these sizes).
-            w = _spd_solve(S * self._block_diag, y[:, :, None])[:, :, 0]
+            # Each point's own 7-row block, as the single filter's gate: the blocks on the diagonal of one
+            # (7 nc) matrix per robot, one Cholesky solve each (LAPACK's LU costs 4x more at these sizes).
+            bd = np.zeros((g, _ROWS * nc, _ROWS * nc))
+            br = self._block_rows
+            bd[:, self._bd_rows, self._bd_cols] = S0[:, br[:, :, None], br[:, None, :]].reshape(g, -1)
+            bd[:, self._eye_rows] += self._r_full
+            w = _spd_solve(bd, y[:, :, None])[:, :, 0]
             d2 = (y * w).reshape(g, nc, _ROWS).sum(axis=2)
             keep &= d2 <= self._gate
         k = stance.sum(axis=1)
@@ -403,29 +415,26 @@ class BatchedStateEstimator:
         self._gated_run[rid[active]] = 0
         if not active.any():
             return
-        # The update proper, with each kept point's 3 position rows and height row, and one velocity
-        # measurement: the mean of the kept points' (k equal rows of variance s^2 carry the information
-        # of their mean with variance s^2 / k: the same posterior with 4k + 3 rows instead of 7k).
-        sel = self._collapsed_rows  # (4 nc + 3,) rows of the full layout
-        kept = keep.sum(axis=1)
-        w_pt = keep / np.maximum(kept, 1)[:, None]  # (g, nc) weights of the velocity mean
-        y_c = y[:, sel]
-        y_c[:, -3:] = np.einsum("gk,gki->gi", w_pt, y.reshape(g, nc, _ROWS)[:, :, 3:6])
-        r_c = np.broadcast_to(self._r_full[sel], (g, sel.size)).copy()
-        r_c[:, -3:] = c.meas_vel**2 / np.maximum(kept, 1)[:, None]
-        use = np.empty((g, sel.size), dtype=bool)
+        # The update: the kept points' position and height rows and one velocity measurement, the mean of
+        # the kept points' (k equal rows of variance s^2 carry the information of their mean with
+        # variance s^2 / k: the same posterior with 4k + 3 rows instead of 7k).
+        kept = np.maximum(n_kept, 1)
+        y_c = y[:, self._collapsed_rows]
+        y_c[:, -3:] = np.einsum("gk,gki->gi", keep / kept[:, None], y.reshape(g, nc, _ROWS)[:, :, 3:6])
+        r_c = np.empty((g, m))
+        r_c[:, :-3] = self._r_full[self._collapsed_rows[:-3]]
+        r_c[:, -3:] = (c.meas_vel**2 / kept)[:, None]
+        use = np.empty((g, m), dtype=bool)
         use[:, :-3] = np.repeat(keep, 4, axis=1)
         use[:, -3:] = active[:, None]
-        Hc = self._H_full[sel]
-        S_c = S[:, sel[:, None], sel]  # with the full rows' variances on the diagonal: replaced below
-        d = np.arange(sel.size)
-        S_c[:, d, d] += r_c - self._r_full[sel]
-        S_c = np.where(use[:, :, None] & use[:, None, :], S_c, self._eye_c)
-        rhs = np.empty((g, sel.size, self.n_state + 1))
-        rhs[:, :, :-1] = np.where(use[:, :, None], HP[:, sel], 0.0)
+        d = np.arange(m)
+        S0[:, d, d] += r_c
+        S_c = np.where(use[:, :, None] & use[:, None, :], S0, self._eye_c)
+        rhs = np.empty((g, m, self.n_state + 1))
+        rhs[:, :, :-1] = np.where(use[:, :, None], HP, 0.0)
         rhs[:, :, -1] = np.where(use, y_c, 0.0)
         sol = _spd_solve(S_c, rhs)
-        K = sol[:, :, :-1].transpose(0, 2, 1)  # (g, n, 4 nc + 3), zero columns for the rows out
+        K = sol[:, :, :-1].transpose(0, 2, 1)  # (g, n, m), zero columns for the rows out
         y_used = rhs[:, :, -1]
         nis = np.einsum("gm,gm->g", y_used, sol[:, :, -1])
         x_new = x + np.matmul(K, y_used[:, :, None])[:, :, 0]
