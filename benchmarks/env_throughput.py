@@ -22,12 +22,15 @@ The first robot of ``--robots`` runs ``--modes`` (default: all) and its keys are
 other robot runs ``--other-modes`` (default: ``hybrid_full_rate physics_only``) with keys suffixed
 ``_<robot>`` (``hybrid_full_rate_steps_per_s_g1``). The JSON holds ``<mode>_steps_per_s`` (best
 worker count), ``<mode>_best_workers``, ``<mode>_parts_us`` and, per run, the CPU time per env step
-[us], summed over the workers: ``physics_us`` (mj_step), ``classical_us`` (classical controller and
+[us], summed over the workers: ``physics_us`` (mj_step), ``estimator_us`` (the sensors and the state
+estimator of ``EnvCfg.state = "estimated"``, the default: a worker's filters stepped as one batch),
+``classical_us`` (classical controller and
 its state), ``actuator_us`` (residual, latency buffer, actuator law, pushes), ``obs_reward_us``,
 ``policy_us`` (actor inference in the main process, amortised over the envs) and ``overhead_us``
 (worker time not spent in those parts: IPC, waiting, batching); ``wall_us`` is the wall time per env
 step (1e6 / steps_per_s) and ``cpu_us`` the CPU time of the main process and the workers together
 per env step (``/proc``), the figure to compare when other jobs share the cores.
+``<mode>_estimator_share`` is ``estimator_us`` over the sum of the worker-side parts of the best run.
 """
 
 from __future__ import annotations
@@ -259,7 +262,16 @@ def main() -> None:
         "platform": platform.platform(),
         "runs": runs,
     }
-    cols = ("physics_us", "classical_us", "actuator_us", "obs_reward_us", "policy_us", "overhead_us", "cpu_us")
+    cols = (
+        "physics_us",
+        "estimator_us",
+        "classical_us",
+        "actuator_us",
+        "obs_reward_us",
+        "policy_us",
+        "overhead_us",
+        "cpu_us",
+    )
     print(
         f"{'robot':>5} {'mode':>16} {'workers':>7} {'steps/s':>9} "
         + " ".join(f"{c[:-3]:>11}" for c in cols)
@@ -276,6 +288,10 @@ def main() -> None:
         result[f"{label}_steps_per_s{suffix}"] = best["steps_per_s"]
         result[f"{label}_best_workers{suffix}"] = best["num_workers"]
         result[f"{label}_parts_us{suffix}"] = {k: v for k, v in best.items() if k.endswith("_us")}
+        side = sum(
+            best.get(k) or 0.0 for k in ("physics_us", "estimator_us", "classical_us", "actuator_us", "obs_reward_us")
+        )
+        result[f"{label}_estimator_share{suffix}"] = (best.get("estimator_us") or 0.0) / side if side else None
         print(f"{label}{suffix}: {best['steps_per_s']:.0f} env steps/s (best: {best['num_workers']} workers)")
     if args.json:
         atomic_write_json(args.json, result)

@@ -160,10 +160,9 @@ class BatchedStateEstimator:
         v[3:6] = r.gyro_body
         v[6:] = r.qd_joints
         pin.forwardKinematics(m, d, q, v)
-        oMf, update, velocity, frame = d.oMf, pin.updateFramePlacement, pin.getFrameVelocity, pin.LOCAL_WORLD_ALIGNED
+        update, velocity, frame = pin.updateFramePlacement, pin.getFrameVelocity, pin.LOCAL_WORLD_ALIGNED
         for i, f in enumerate(self.frame_ids):
-            update(m, d, f)
-            p_body[i] = oMf[f].translation
+            p_body[i] = update(m, d, f).translation  # it returns the placement it updated
             vel = velocity(m, d, f, frame)
             v_body[i] = vel.linear
             w_body[i] = vel.angular
@@ -206,8 +205,7 @@ class BatchedStateEstimator:
         self.x[i] = np.concatenate([p_imu, np.zeros(3), *bias, (p_imu + p_rel).reshape(-1)])
         bias_var = [np.full(3, c.init_acc_bias_std**2)] if c.acc_bias else []
         diag = np.concatenate(
-            [np.full(3, c.init_pos_std**2), np.full(3, c.init_vel_std**2), *bias_var]
-            + [np.full(3 * nc, c.meas_pos**2)]
+            [np.full(3, c.init_pos_std**2), np.full(3, c.init_vel_std**2), *bias_var] + [np.full(3 * nc, c.meas_pos**2)]
         )
         self.P[i] = np.diag(diag)
         self._gated_run[i] = 0
@@ -439,7 +437,9 @@ class BatchedStateEstimator:
         nis = np.einsum("gm,gm->g", y_used, sol[:, :, -1])
         x_new = x + np.matmul(K, y_used[:, :, None])[:, :, 0]
         IKH = self._eye - np.matmul(K, Hc)
-        P_new = np.matmul(np.matmul(IKH, P), IKH.transpose(0, 2, 1)) + np.matmul(K * r_c[:, None, :], K.transpose(0, 2, 1))
+        P_new = np.matmul(np.matmul(IKH, P), IKH.transpose(0, 2, 1)) + np.matmul(
+            K * r_c[:, None, :], K.transpose(0, 2, 1)
+        )
         P_new = 0.5 * (P_new + P_new.transpose(0, 2, 1))
         if not active.all():
             x_new = np.where(active[:, None], x_new, x)

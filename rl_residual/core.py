@@ -48,8 +48,8 @@ from robots.profiles import get_profile
 from robots.sim import Controller, RobotState, add_observation_noise, fallback_command, observe_state
 
 __all__ = [
-    "ESTIMATOR_DUE",
     "CLASSICAL_BASES",
+    "ESTIMATOR_DUE",
     "ClassicalFactory",
     "EpisodeParams",
     "ResidualEnvCore",

@@ -484,7 +484,9 @@ def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> l
     f_foot = None
     if c.foot_force_sensor:
         f_foot = np.zeros((n, n_feet))
-        np.add.at(f_foot, (np.repeat(np.arange(n), s0._n_points), np.tile(r.contact_foot_index, n)), f_point.reshape(-1))
+        np.add.at(
+            f_foot, (np.repeat(np.arange(n), s0._n_points), np.tile(r.contact_foot_index, n)), f_point.reshape(-1)
+        )
     out = []
     for j, s in enumerate(sensors):
         s.gyro_bias, s.acc_bias = gyro_bias[j], acc_bias[j]
