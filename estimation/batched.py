@@ -533,6 +533,9 @@ class EstimatorSlot:
         """The last reading the filter took (None before reset)."""
         return self.batch._last[self.i]
 
+    #: :class:`StateEstimator`'s name of :attr:`last_reading` (read by tests and tools).
+    _last = last_reading
+
     def reset(self, reading: SensorReading, p_base_xy_world: np.ndarray | None = None) -> None:
         self.batch.reset(self.i, reading, p_base_xy_world)
 

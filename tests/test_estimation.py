@@ -287,7 +287,8 @@ def test_cli_state_flags(capsys):
 
 
 def test_estimation_imports_only_robots():
-    allowed = {"estimation", "robots", "numpy", "scipy", "pinocchio", "mujoco", "math", "dataclasses", "__future__"}
+    allowed = {"estimation", "robots", "numpy", "scipy", "pinocchio", "mujoco", "__future__"}
+    allowed |= {"math", "dataclasses", "collections", "typing"}  # the standard library's, no other layer
     imported = set()
     for path in (ROOT / "estimation").rglob("*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
