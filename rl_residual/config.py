@@ -339,6 +339,10 @@ class EnvCfg:
             terms' ``noise_std`` are then not added on top) or ``truth`` (the simulator's state, with the
             terms' noise). The critic and the reward always read the true state.
         sensors: the sensor preset of an estimated state (``ideal`` or ``realistic``).
+        sensor_rate_hz: the sample rate of the sensors, and so of the state estimator, of an estimated
+            state [Hz], over the preset's (``None``: the preset's, 500 Hz realistic; the physics rate
+            ideal). A lower rate costs proportionally less (the filter runs once per sample) and
+            estimates worse (see ``docs/results/estimation.md``); off by default.
     """
 
     policy_dt: float = 0.02
@@ -359,6 +363,7 @@ class EnvCfg:
     plant_mjcf: str | None = None
     state: str = "estimated"
     sensors: str = "realistic"
+    sensor_rate_hz: float | None = None
 
     def __post_init__(self) -> None:
         if self.plant_mjcf is not None and not isinstance(self.plant_mjcf, str):
@@ -367,6 +372,8 @@ class EnvCfg:
             raise ValueError(f"unknown state source {self.state!r}; available: truth, estimated")
         if self.sensors not in ("ideal", "realistic"):
             raise ValueError(f"unknown sensor preset {self.sensors!r}; available: ideal, realistic")
+        if self.sensor_rate_hz is not None and not (math.isfinite(self.sensor_rate_hz) and self.sensor_rate_hz > 0):
+            raise ValueError(f"sensor_rate_hz must be a positive number of Hz (or None), got {self.sensor_rate_hz!r}")
         if not self.policy_dt > 0.0 or not self.episode_length_s >= self.policy_dt:
             raise ValueError(f"need policy_dt > 0 and episode_length_s >= policy_dt, got {self}")
         if not self.action_scale > 0.0 or not self.pure_rl_action_clip > 0.0:

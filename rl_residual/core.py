@@ -340,6 +340,8 @@ class ResidualEnvCore:
             from robots.sensors import sensor_model
 
             model = sensor_model(robot.config.name, cfg.sensors, robot.dt)
+            if cfg.sensor_rate_hz is not None:
+                model = replace(model, rate_hz=cfg.sensor_rate_hz)
             self.state_source = EstimatedStateSource(robot, model, rng, log_errors=False)
 
     # ------------------------------------------------------------------ randomisation

@@ -142,3 +142,18 @@ def test_sensor_noise_is_one_draw_per_sample() -> None:
     one = rng_a.standard_normal(scales.size) * scales
     per_channel = np.concatenate([rng_b.normal(0.0, scales[s.start], s.stop - s.start) for s in where.values()])
     np.testing.assert_array_equal(one, per_channel)
+
+
+def test_lower_sensor_rate_option() -> None:
+    """``EnvCfg.sensor_rate_hz``: the sensors (and the filter) sample every k-th physics step."""
+    with pytest.raises(ValueError, match="sensor_rate_hz"):
+        EnvCfg(sensor_rate_hz=0.0)
+    env = ResidualVecEnv("go2", 2, "pure_rl", cfg=EnvCfg(sensor_rate_hz=100.0), num_workers=0, seed=1)
+    env.reset()
+    batch = env._local.estimator
+    assert batch.sample_dt == pytest.approx(0.01) and env._local.cores[0].state_source.sensors.every == 5
+    for _ in range(10):  # 0.2 s: 20 readings per env, less the delay line's
+        env.step(torch.zeros(2, env.num_actions))
+    assert all(c.readings == 20 for c in batch.counters), [c.readings for c in batch.counters]
+    assert np.all(np.isfinite(batch.x)) and np.all(np.linalg.eigvalsh(batch.P) > 0)
+    env.close()
