@@ -55,6 +55,23 @@ def _spd_solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     return out
 
 
+def _spd_quadratic(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(B,) ``b[j]^T A[j]^-1 b[j]`` of B small symmetric positive definite matrices A (B, m, m) and b (B, m):
+    a Cholesky factorisation and forward substitution written over the batch (m steps of array
+    operations for all B at once: for the gate's 7 x 7 blocks this is cheaper than a LAPACK call each)."""
+    m = A.shape[-1]
+    L = np.zeros(A.shape)
+    w = np.empty(b.shape)
+    for j in range(m):
+        Lj = L[:, j, :j]
+        d = np.sqrt(A[:, j, j] - np.einsum("bk,bk->b", Lj, Lj))
+        L[:, j, j] = d
+        if j + 1 < m:
+            L[:, j + 1 :, j] = (A[:, j + 1 :, j] - np.einsum("bik,bk->bi", L[:, j + 1 :, :j], Lj)) / d[:, None]
+        w[:, j] = (b[:, j] - np.einsum("bk,bk->b", Lj, w[:, :j])) / d
+    return np.einsum("bk,bk->b", w, w)
+
+
 class BatchedStateEstimator:
     """N state estimators of one robot model, as arrays.
 
@@ -133,9 +150,7 @@ class BatchedStateEstimator:
         # block-diagonal (7 nc, 7 nc) matrix of the gate.
         v0 = 4 * nc
         self._block_rows = np.array([[4 * i, 4 * i + 1, 4 * i + 2, v0, v0 + 1, v0 + 2, 4 * i + 3] for i in range(nc)])
-        full = np.arange(_ROWS * nc).reshape(nc, _ROWS)
-        self._bd_rows = np.repeat(full, _ROWS, axis=1).reshape(-1)
-        self._bd_cols = np.tile(full, (1, _ROWS)).reshape(-1)
+        self._r_block = np.diag(r[:_ROWS])  # (7, 7) one point's measurement variances
         self._eye = np.eye(ns)
         self._diag = np.diag_indices(ns)
         # Per robot.
@@ -383,14 +398,10 @@ class BatchedStateEstimator:
         S0 = np.matmul(HP, Hc.T)  # (g, m, m), no measurement noise yet
         keep = stance.copy()
         if math.isfinite(self._gate):
-            # Each point's own 7-row block, as the single filter's gate: the blocks on the diagonal of one
-            # (7 nc) matrix per robot, one Cholesky solve each (LAPACK's LU costs 4x more at these sizes).
-            bd = np.zeros((g, _ROWS * nc, _ROWS * nc))
+            # Each point's own 7-row block, as the single filter's gate, all blocks of the batch at once.
             br = self._block_rows
-            bd[:, self._bd_rows, self._bd_cols] = S0[:, br[:, :, None], br[:, None, :]].reshape(g, -1)
-            bd[:, self._eye_rows] += self._r_full
-            w = _spd_solve(bd, y[:, :, None])[:, :, 0]
-            d2 = (y * w).reshape(g, nc, _ROWS).sum(axis=2)
+            blocks = S0[:, br[:, :, None], br[:, None, :]] + self._r_block  # (g, nc, 7, 7)
+            d2 = _spd_quadratic(blocks.reshape(g * nc, _ROWS, _ROWS), y.reshape(g * nc, _ROWS)).reshape(g, nc)
             keep &= d2 <= self._gate
         k = stance.sum(axis=1)
         n_kept = keep.sum(axis=1)

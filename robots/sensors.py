@@ -316,26 +316,27 @@ class Sensors:
         solution; the same arithmetic as :func:`robots.plant.observe_state`'s ``f_contact_world[:, 2]``:
         each contact's ``frame.T @ wrench[:3]``, one matrix-vector product per contact, summed per point in
         contact order)."""
-        f_world = np.zeros((self._n_points, 3))
+        return _point_normal_forces_many([self], [data])[0]
+
+    def _floor_contacts(self, data: mujoco.MjData) -> tuple[list[int], list[int], list[float]]:
+        """The contacts of ``data`` between the floor and a contact point: their indices, points and the
+        sign of the force on the point (+1: the point's geom is the contact's second)."""
+        idx: list[int] = []
+        points: list[int] = []
+        signs: list[float] = []
         n_con = data.ncon
         if n_con:
-            floor, geom_to_point, model = self._floor, self._geom_to_point, self.model
-            contacts = data.contact
-            found: list[tuple[int, int, float]] = []
-            for i, (g1, g2) in enumerate(contacts.geom[:n_con].tolist()):
+            floor, geom_to_point = self._floor, self._geom_to_point
+            for i, (g1, g2) in enumerate(data.contact.geom[:n_con].tolist()):
                 if g1 == floor and g2 in geom_to_point:
-                    found.append((i, geom_to_point[g2], 1.0))
+                    idx.append(i)
+                    points.append(geom_to_point[g2])
+                    signs.append(1.0)
                 elif g2 == floor and g1 in geom_to_point:
-                    found.append((i, geom_to_point[g1], -1.0))
-            if found:
-                idx, points, signs = zip(*found, strict=True)
-                wrench = np.empty((len(idx), 6))
-                for j, i in enumerate(idx):
-                    mujoco.mj_contactForce(model, data, i, wrench[j])
-                frames = contacts.frame[list(idx)].reshape(-1, 3, 3)
-                f = np.asarray(signs)[:, None] * np.matmul(frames.transpose(0, 2, 1), wrench[:, :3, None])[:, :, 0]
-                np.add.at(f_world, list(points), f)
-        return f_world[:, 2]
+                    idx.append(i)
+                    points.append(geom_to_point[g1])
+                    signs.append(-1.0)
+        return idx, points, signs
 
     def sample(self, data: mujoco.MjData) -> SensorReading:
         """One corrupted sample of ``data`` now (advances the biases by one sample period)."""
@@ -473,7 +474,7 @@ def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> l
     if "scenario_q" in where:
         q = q + channel("scenario_q")
         qd = qd + channel("scenario_qd")
-    f_point = np.array([s._point_normal_forces(d) for s, d in zip(sensors, datas, strict=True)])
+    f_point = _point_normal_forces_many(sensors, datas)
     if "foot_force" in where:
         f_point = f_point + channel("foot_force")
     point_contact = f_point > c.contact_force_threshold_n
@@ -505,3 +506,32 @@ def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> l
             )
         )
     return out
+
+
+def _point_normal_forces_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> np.ndarray:
+    """(n, nc) :meth:`Sensors._point_normal_forces` of n robots (of one model), the products stacked."""
+    s0 = sensors[0]
+    f_world = np.zeros((len(sensors), s0._n_points, 3))
+    rows: list[int] = []
+    points: list[int] = []
+    signs: list[float] = []
+    wrenches: list[np.ndarray] = []
+    frames: list[np.ndarray] = []
+    for j, (s, d) in enumerate(zip(sensors, datas, strict=True)):
+        idx, pts, sg = s._floor_contacts(d)
+        if not idx:
+            continue
+        wrench = np.empty((len(idx), 6))
+        for k, i in enumerate(idx):
+            mujoco.mj_contactForce(s.model, d, i, wrench[k])
+        wrenches.append(wrench)
+        frames.append(d.contact.frame[idx])
+        rows += [j] * len(idx)
+        points += pts
+        signs += sg
+    if rows:
+        wrench = np.concatenate(wrenches) if len(wrenches) > 1 else wrenches[0]
+        frame = (np.concatenate(frames) if len(frames) > 1 else frames[0]).reshape(-1, 3, 3)
+        f = np.asarray(signs)[:, None] * np.matmul(frame.transpose(0, 2, 1), wrench[:, :3, None])[:, :, 0]
+        np.add.at(f_world, (rows, points), f)
+    return f_world[:, :, 2]
