@@ -4,19 +4,22 @@
 :class:`~estimation.kalman.LinearKalmanFilter` as arrays with a leading batch dimension (``x`` (N, n),
 ``P`` (N, n, n)) and updates every robot that has a reading in one pass: the sensor readings and the
 Pinocchio leg kinematics are per robot (each has its own joints), the Kalman predict and update are
-numpy calls on the whole batch. It computes exactly what N ``StateEstimator``s compute, **bit for bit**
-(``tests/test_estimation_batched.py``): every matrix product is the same BLAS call on the same
-operands, slice by slice (``np.matmul`` on stacks calls ``gemm``/``gemv`` per matrix with the inner
-strides of the 2-D case), and every elementwise operation is the same expression. The update's shapes
-depend on how many points are in stance and kept by the gate, so the robots are grouped by that count
-(Go2: at most 5 groups, G1 9; in a trot nearly all robots share one or two).
+numpy calls on the whole batch. Two update paths (``tests/test_estimation_batched.py`` checks both
+against one ``StateEstimator`` per robot, fed the same readings, over closed-loop episodes):
+
+* ``exact=True``: **bit for bit** what N ``StateEstimator``s compute: every matrix product is the same
+  BLAS call on the same operands, slice by slice (``np.matmul`` on stacks calls ``gemm``/``gemv`` per
+  matrix with the inner strides of the 2-D case), every elementwise operation the same expression. The
+  single filter's shapes depend on how many points are in stance and kept by the gate, so the robots
+  are grouped by those counts. :class:`~estimation.EstimatedStateSource` uses it for its one robot
+  (``hwbc run``/``compare``: their results are unchanged).
+* ``exact=False`` (the RL environments of a vec-env worker, :mod:`rl_residual.vec_env`): fixed shapes
+  whatever the stance and gating pattern (:meth:`BatchedStateEstimator._update_masked`), the same
+  posterior to rounding (~1e-14 over an episode), a few dozen numpy calls for the whole batch.
 
 Where the single filter builds ``H`` from a loop per point, the batch takes rows of the constant full
 measurement matrix (all points; the filter is linear and ``H`` depends on nothing but which points
 count), which is the same matrix.
-
-Used by :class:`~estimation.EstimatedStateSource` (one robot: ``hwbc run``/``compare``) and by the RL
-environments of a vec-env worker (all of them: :mod:`rl_residual.vec_env`).
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ the robot measures, :meth:`ResidualEnvCore.measured_state` (the harness's
 step); the critic and the reward read the true state. In a vec-env worker the estimators of all its
 environments are one :class:`estimation.batched.BatchedStateEstimator`: :meth:`ResidualEnvCore.step_iter`
 then yields :data:`ESTIMATOR_DUE` after each physics step with a sensor reading, and the worker updates
-every environment's filter together (the same numbers, bit for bit).
+every environment's filter together (the same estimates to rounding).
 """
 
 from __future__ import annotations

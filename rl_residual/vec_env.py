@@ -8,8 +8,8 @@ instant together (:class:`wbc.batched.BatchedClassicalController`: the same comm
 environment's own controller, ``tests/test_batched_controller.py``; ``batch_classical=False``: one
 environment after the other). Their state estimators (``EnvCfg.state = "estimated"``) are one
 :class:`estimation.batched.BatchedStateEstimator`, updated for all environments after each physics step
-(bit for bit each environment's own filter, ``tests/test_estimation_batched.py``;
-``batch_estimator=False``: one filter per environment). The actions
+(each environment's own filter to rounding, ~1e-14, ``tests/test_estimation_batched.py``;
+``batch_estimator=False``: one filter per environment, bit for bit the harness's). The actions
 and the per-environment results (observations, rewards, terms, ends, episode steps) live in
 shared-memory arrays of all ``num_envs`` rows (:class:`_SharedArrays`), each worker reading and
 writing its own rows; a step is one short message to every worker and one back (the episodes that
@@ -318,8 +318,8 @@ class ResidualVecEnv(VecEnv):
             (:class:`wbc.batched.BatchedClassicalController`: the same results, less time); False: one
             after the other.
         batch_estimator: a worker's environments update their state estimators together
-            (:class:`estimation.batched.BatchedStateEstimator`: the same results bit for bit, less
-            time); False: one filter per environment.
+            (:class:`estimation.batched.BatchedStateEstimator`, fast path: the same estimates to
+            rounding, less time); False: one filter per environment (bit for bit the harness's).
 
     Attributes:
         num_envs, num_actions, max_episode_length, episode_length_buf, device, cfg: the VecEnv contract.
