@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 
 import mujoco
@@ -38,12 +39,12 @@ import numpy as np
 
 from robots.dataclass_io import from_dict
 from robots.model import Robot
-from robots.plant import contact_point_of_geom, observe_state
+from robots.plant import contact_point_of_geom
 from robots.plant_model import PlantModel
 from robots.profiles import get_profile
 from robots.sim import OBS_NOISE_STD
 
-__all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sensor_model"]
+__all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sample_many", "sample_period", "sensor_model"]
 
 PRESETS = ("ideal", "realistic")
 
@@ -133,6 +134,11 @@ def sensor_model(robot_name: str, preset: str = "realistic", physics_dt: float |
     return model
 
 
+def sample_period(model: SensorModel, physics_dt: float) -> float:
+    """Time between two readings [s]: ``rate_hz`` rounded to a whole number of physics steps (>= 1)."""
+    return max(1, round(1.0 / (model.rate_hz * physics_dt))) * physics_dt
+
+
 @dataclass
 class SensorReading:
     """One sample of the robot's sensors, base frame (the IMU's mounting rotation is removed).
@@ -164,7 +170,7 @@ class SensorReading:
         arrays = [self.gyro_body, self.acc_body, self.quat_imu_wxyz, self.q_joints, self.qd_joints]
         if self.f_foot is not None:
             arrays.append(self.f_foot)
-        return math.isfinite(self.t) and all(bool(np.all(np.isfinite(a))) for a in arrays)
+        return math.isfinite(self.t) and bool(np.isfinite(np.concatenate(arrays)).all())
 
 
 def _sensor_adr(model: mujoco.MjModel, name: str) -> int:
@@ -177,7 +183,7 @@ def _sensor_adr(model: mujoco.MjModel, name: str) -> int:
 def _axis_angle_quat(axis_angle: np.ndarray) -> np.ndarray:
     """(4,) wxyz quaternion of a rotation vector [rad]."""
     q = np.empty(4)
-    angle = float(np.linalg.norm(axis_angle))
+    angle = math.sqrt(float(axis_angle.dot(axis_angle)))  # np.linalg.norm's own formula, without its checks
     if angle < 1e-12:
         return np.array([1.0, 0.0, 0.0, 0.0])
     mujoco.mju_axisAngle2Quat(q, axis_angle / angle, angle)
@@ -223,15 +229,22 @@ class Sensors:
         self._adr_gyro = _sensor_adr(model, imu + "_gyro")
         self._adr_acc = _sensor_adr(model, imu + "_acc")
         self._adr_quat = _sensor_adr(model, imu + "_quat")
+        a, b, q = self._adr_gyro, self._adr_acc, self._adr_quat
+        self._sd_idx = np.r_[a : a + 3, b : b + 3, q : q + 4]  # gyro, acc, quat entries of sensordata
         self._site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, imu)
         if self._site < 0:
             raise RuntimeError(f"site {imu!r} missing in the MuJoCo scene")
         self._plant_model = plant_model
         self._geom_to_point = contact_point_of_geom(robot, plant_model)
+        self._geom_to_point_order = robot.contact_names
+        self._n_points, self._n_feet = len(robot.contact_names), len(robot.config.feet)
+        self._floor = robot.mj_floor_geom if plant_model is None else plant_model.floor_geom
+        self._wrench = np.zeros(6)
         self._delay_samples = round(sensor_model.delay_s / self.sample_dt)
         if not (math.isfinite(obs_noise) and obs_noise >= 0.0):
             raise ValueError(f"obs_noise must be a finite number >= 0, got {obs_noise!r}")
         self.obs_noise = float(obs_noise)
+        self._noise = self._noise_layout()
         self.reset()
 
     def reset(self) -> None:
@@ -245,18 +258,91 @@ class Sensors:
 
     def step(self, data: mujoco.MjData) -> SensorReading | None:
         """After a physics step: the reading released now (``None`` if no sample is due)."""
+        if not self.tick():
+            return None
+        return self.push(self.sample(data))
+
+    def tick(self) -> bool:
+        """:meth:`step` in parts: count a physics step; whether a sample is due now (then :meth:`sample`,
+        or :func:`sample_many` for many sensors, and :meth:`push`)."""
         due = self._steps % self.every == 0
         self._steps += 1
-        if not due:
-            return None
-        self._queue.append(self.sample(data))
+        return due
+
+    def push(self, reading: SensorReading) -> SensorReading | None:
+        """Put a new sample into the delay line; the reading released now (``None`` while it fills)."""
+        self._queue.append(reading)
         if len(self._queue) > self._delay_samples:
             return self._queue.popleft()
         return None
 
+    def _noise_layout(self) -> tuple[np.ndarray, dict[str, slice]]:
+        """The scales of every white draw of one sample, in the order :meth:`sample` uses them, and each
+        channel's slice: one ``standard_normal`` call times these scales gives the same numbers, bit for
+        bit, as one ``rng.normal(0, scale, size)`` call per channel (numpy's normal is ``loc + scale * z``
+        on the same stream), at a tenth of the calls."""
+        c, dt, nj, nc = self.config, self.sample_dt, len(self._qpos_idx), len(self._geom_to_point_order)
+        sq, level = math.sqrt(c.rate_hz), self.obs_noise
+        parts: list[tuple[str, float, int]] = []
+        if c.gyro_bias_random_walk > 0:
+            parts.append(("gyro_bias", c.gyro_bias_random_walk * math.sqrt(dt), 3))
+        if c.acc_bias_random_walk > 0:
+            parts.append(("acc_bias", c.acc_bias_random_walk * math.sqrt(dt), 3))
+        if c.gyro_noise_density:
+            parts.append(("gyro", c.gyro_noise_density * sq, 3))
+        if c.acc_noise_density:
+            parts.append(("acc", c.acc_noise_density * sq, 3))
+        if c.orientation_noise_rad > 0:
+            parts.append(("orientation", c.orientation_noise_rad, 3))
+        if level > 0:
+            parts.append(("scenario_gyro", level * OBS_NOISE_STD["w_base_body"], 3))
+            parts.append(("scenario_tilt", level * OBS_NOISE_STD["gravity_body"], 2))
+        if c.joint_velocity_noise > 0:
+            parts.append(("qd", c.joint_velocity_noise, nj))
+        if level > 0:
+            parts.append(("scenario_q", level * OBS_NOISE_STD["q_joints"], nj))
+            parts.append(("scenario_qd", level * OBS_NOISE_STD["qd_joints"], nj))
+        if c.foot_force_noise_n > 0:
+            parts.append(("foot_force", c.foot_force_noise_n, nc))
+        scales, where, o = [], {}, 0
+        for name, scale, n in parts:
+            scales.append(np.full(n, scale))
+            where[name] = slice(o, o + n)
+            o += n
+        return (np.concatenate(scales) if scales else np.zeros(0)), where
+
+    def _point_normal_forces(self, data: mujoco.MjData) -> np.ndarray:
+        """(nc,) world-z contact force of the floor on each contact point [N] (the plant's contact
+        solution; the same arithmetic as :func:`robots.plant.observe_state`'s ``f_contact_world[:, 2]``:
+        each contact's ``frame.T @ wrench[:3]``, one matrix-vector product per contact, summed per point in
+        contact order)."""
+        return _point_normal_forces_many([self], [data])[0]
+
+    def _floor_contacts(self, data: mujoco.MjData) -> tuple[list[int], list[int], list[float]]:
+        """The contacts of ``data`` between the floor and a contact point: their indices, points and the
+        sign of the force on the point (+1: the point's geom is the contact's second)."""
+        idx: list[int] = []
+        points: list[int] = []
+        signs: list[float] = []
+        n_con = data.ncon
+        if n_con:
+            floor, geom_to_point = self._floor, self._geom_to_point
+            for i, (g1, g2) in enumerate(data.contact.geom[:n_con].tolist()):
+                if g1 == floor and g2 in geom_to_point:
+                    idx.append(i)
+                    points.append(geom_to_point[g2])
+                    signs.append(1.0)
+                elif g2 == floor and g1 in geom_to_point:
+                    idx.append(i)
+                    points.append(geom_to_point[g1])
+                    signs.append(-1.0)
+        return idx, points, signs
+
     def sample(self, data: mujoco.MjData) -> SensorReading:
         """One corrupted sample of ``data`` now (advances the biases by one sample period)."""
-        c, rng, r, dt = self.config, self.rng, self.robot, self.sample_dt
+        c, r = self.config, self.robot
+        scales, where = self._noise
+        noise = self.rng.standard_normal(scales.size) * scales if scales.size else scales
         sd = data.sensordata
         # The IMU site's frame -> the base frame (the site's mounting rotation, constant).
         R_world_base = data.xmat[self._base_body].reshape(3, 3)
@@ -265,13 +351,12 @@ class Sensors:
         gyro = R_base_imu @ sd[self._adr_gyro : self._adr_gyro + 3]
         acc = R_base_imu @ sd[self._adr_acc : self._adr_acc + 3]
         quat_imu = sd[self._adr_quat : self._adr_quat + 4].copy()
-        sq = math.sqrt(c.rate_hz)
-        if c.gyro_bias_random_walk > 0:
-            self.gyro_bias = self.gyro_bias + rng.normal(0.0, c.gyro_bias_random_walk * math.sqrt(dt), 3)
-        if c.acc_bias_random_walk > 0:
-            self.acc_bias = self.acc_bias + rng.normal(0.0, c.acc_bias_random_walk * math.sqrt(dt), 3)
-        gyro = gyro + self.gyro_bias + (rng.normal(0.0, c.gyro_noise_density * sq, 3) if c.gyro_noise_density else 0)
-        acc = acc + self.acc_bias + (rng.normal(0.0, c.acc_noise_density * sq, 3) if c.acc_noise_density else 0)
+        if "gyro_bias" in where:
+            self.gyro_bias = self.gyro_bias + noise[where["gyro_bias"]]
+        if "acc_bias" in where:
+            self.acc_bias = self.acc_bias + noise[where["acc_bias"]]
+        gyro = gyro + self.gyro_bias + (noise[where["gyro"]] if "gyro" in where else 0)
+        acc = acc + self.acc_bias + (noise[where["acc"]] if "acc" in where else 0)
         # Orientation estimate of the base: the IMU's quaternion times the mounting rotation, then the
         # AHRS error (white noise, and a yaw drift about world z).
         R_imu_base = np.empty(4)
@@ -279,46 +364,174 @@ class Sensors:
         quat = np.empty(4)
         mujoco.mju_mulQuat(quat, quat_imu, R_imu_base)
         err = np.zeros(3)
-        if c.orientation_noise_rad > 0:
-            err += rng.normal(0.0, c.orientation_noise_rad, 3)
+        if "orientation" in where:
+            err += noise[where["orientation"]]
         err[2] += self._yaw_drift_sign * c.yaw_drift_rad_per_s * float(data.time)
-        level = self.obs_noise
-        if level > 0:
+        if "scenario_gyro" in where:
             # The scenario's noise, on the raw channels (after the datasheet noise: independent draws).
-            gyro = gyro + rng.normal(0.0, level * OBS_NOISE_STD["w_base_body"], 3)
-            err[:2] += rng.normal(0.0, level * OBS_NOISE_STD["gravity_body"], 2)
+            gyro = gyro + noise[where["scenario_gyro"]]
+            err[:2] += noise[where["scenario_tilt"]]
         if err.any():
             mujoco.mju_mulQuat(quat, _axis_angle_quat(err), quat.copy())
-        q = data.qpos[self._qpos_idx].copy()
+        q = data.qpos[self._qpos_idx]
         if c.encoder_resolution_rad > 0:
             q = np.round(q / c.encoder_resolution_rad) * c.encoder_resolution_rad
-        qd = data.qvel[self._qvel_idx].copy()
-        if c.joint_velocity_noise > 0:
-            qd = qd + rng.normal(0.0, c.joint_velocity_noise, qd.shape)
-        if level > 0:
-            q = q + rng.normal(0.0, level * OBS_NOISE_STD["q_joints"], q.shape)
-            qd = qd + rng.normal(0.0, level * OBS_NOISE_STD["qd_joints"], qd.shape)
+        else:
+            q = q.copy()
+        qd = data.qvel[self._qvel_idx]
+        qd = qd + noise[where["qd"]] if "qd" in where else qd.copy()
+        if "scenario_q" in where:
+            q = q + noise[where["scenario_q"]]
+            qd = qd + noise[where["scenario_qd"]]
         # Contact: the floor's normal force on each contact point (the plant's contact solution).
-        f_point = observe_state(r, self.model, data, np.zeros(3), self._geom_to_point, self._plant_model)
-        f_point = f_point.f_contact_world[:, 2]
-        if c.foot_force_noise_n > 0:
-            f_point = f_point + rng.normal(0.0, c.foot_force_noise_n, f_point.shape)
+        f_point = self._point_normal_forces(data)
+        if "foot_force" in where:
+            f_point = f_point + noise[where["foot_force"]]
         point_contact = f_point > c.contact_force_threshold_n
-        n_feet = len(r.config.feet)
-        foot_contact = np.zeros(n_feet, dtype=bool)
-        np.logical_or.at(foot_contact, r.contact_foot_index, point_contact)
+        foot_contact = np.zeros(self._n_feet, dtype=bool)
+        foot_contact[r.contact_foot_index[point_contact]] = True  # a foot touches if one of its points does
         f_foot = None
         if c.foot_force_sensor:
-            f_foot = np.zeros(n_feet)
+            f_foot = np.zeros(self._n_feet)
             np.add.at(f_foot, r.contact_foot_index, f_point)
         return SensorReading(
             t=float(data.time),
             gyro_body=gyro,
             acc_body=acc,
-            quat_imu_wxyz=quat / np.linalg.norm(quat),
+            quat_imu_wxyz=quat / math.sqrt(float(quat.dot(quat))),  # np.linalg.norm's own formula
             q_joints=q,
             qd_joints=qd,
             point_contact=point_contact,
             foot_contact=foot_contact,
             f_foot=f_foot,
         )
+
+
+def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> list[SensorReading]:
+    """``[s.sample(d) for s, d in zip(sensors, datas)]``, bit for bit, with the arithmetic on arrays of
+    all the robots (the MuJoCo reads, the noise draws from each one's own generator, the quaternion
+    products and the contact forces stay per robot).
+
+    Sensors of different robots, sensor models or noise layouts (a scenario noise level of zero for
+    some, not for others) are sampled one by one.
+    """
+    n = len(sensors)
+    s0 = sensors[0]
+    scales0, where = s0._noise
+    if n == 1 or any(
+        s.robot is not s0.robot or s.config != s0.config or s._noise[1] != where or s._site != s0._site
+        for s in sensors[1:]
+    ):
+        return [s.sample(d) for s, d in zip(sensors, datas, strict=True)]
+    c, r = s0.config, s0.robot
+    noise = np.array([s.rng.standard_normal(scales0.size) * s._noise[0] for s in sensors]) if scales0.size else None
+    base, site, sd_idx = s0._base_body, s0._site, s0._sd_idx
+    R_world_base = np.array([d.xmat[base] for d in datas]).reshape(n, 3, 3)
+    R_world_imu = np.array([d.site_xmat[site] for d in datas]).reshape(n, 3, 3)
+    sd = np.array([d.sensordata[sd_idx] for d in datas])  # (n, 10): gyro, acc, quat
+    R_base_imu = np.matmul(R_world_base.transpose(0, 2, 1), R_world_imu)
+    gyro = np.matmul(R_base_imu, sd[:, 0:3, None])[:, :, 0]
+    acc = np.matmul(R_base_imu, sd[:, 3:6, None])[:, :, 0]
+    quat_imu = sd[:, 6:10]
+
+    def channel(name: str) -> np.ndarray:
+        return noise[:, where[name]]
+
+    if "gyro_bias" in where:
+        gyro_bias = np.array([s.gyro_bias for s in sensors]) + channel("gyro_bias")
+    else:
+        gyro_bias = np.array([s.gyro_bias for s in sensors])
+    if "acc_bias" in where:
+        acc_bias = np.array([s.acc_bias for s in sensors]) + channel("acc_bias")
+    else:
+        acc_bias = np.array([s.acc_bias for s in sensors])
+    gyro = gyro + gyro_bias + (channel("gyro") if "gyro" in where else 0)
+    acc = acc + acc_bias + (channel("acc") if "acc" in where else 0)
+    R_imu_base_flat = R_base_imu.transpose(0, 2, 1).reshape(n, 9)
+    times = np.array([d.time for d in datas])
+    err = np.zeros((n, 3))
+    if "orientation" in where:
+        err += channel("orientation")
+    err[:, 2] += np.array([s._yaw_drift_sign for s in sensors]) * c.yaw_drift_rad_per_s * times
+    if "scenario_gyro" in where:
+        gyro = gyro + channel("scenario_gyro")
+        err[:, :2] += channel("scenario_tilt")
+    quat = np.empty((n, 4))
+    q_mount = np.empty(4)
+    has_err = err.any(axis=1)
+    for j in range(n):
+        mujoco.mju_mat2Quat(q_mount, R_imu_base_flat[j])
+        mujoco.mju_mulQuat(quat[j], quat_imu[j], q_mount)
+        if has_err[j]:
+            mujoco.mju_mulQuat(quat[j], _axis_angle_quat(err[j]), quat[j].copy())
+    qpos_idx, qvel_idx = s0._qpos_idx, s0._qvel_idx
+    q = np.array([d.qpos[qpos_idx] for d in datas])
+    if c.encoder_resolution_rad > 0:
+        q = np.round(q / c.encoder_resolution_rad) * c.encoder_resolution_rad
+    qd = np.array([d.qvel[qvel_idx] for d in datas])
+    if "qd" in where:
+        qd = qd + channel("qd")
+    if "scenario_q" in where:
+        q = q + channel("scenario_q")
+        qd = qd + channel("scenario_qd")
+    f_point = _point_normal_forces_many(sensors, datas)
+    if "foot_force" in where:
+        f_point = f_point + channel("foot_force")
+    point_contact = f_point > c.contact_force_threshold_n
+    n_feet = s0._n_feet
+    foot_contact = np.zeros((n, n_feet), dtype=bool)
+    rows, points = np.nonzero(point_contact)
+    foot_contact[rows, r.contact_foot_index[points]] = True
+    f_foot = None
+    if c.foot_force_sensor:
+        f_foot = np.zeros((n, n_feet))
+        np.add.at(
+            f_foot, (np.repeat(np.arange(n), s0._n_points), np.tile(r.contact_foot_index, n)), f_point.reshape(-1)
+        )
+    out = []
+    for j, s in enumerate(sensors):
+        s.gyro_bias, s.acc_bias = gyro_bias[j], acc_bias[j]
+        qj = quat[j]
+        out.append(
+            SensorReading(
+                t=float(times[j]),
+                gyro_body=gyro[j],
+                acc_body=acc[j],
+                quat_imu_wxyz=qj / math.sqrt(float(qj.dot(qj))),
+                q_joints=q[j],
+                qd_joints=qd[j],
+                point_contact=point_contact[j],
+                foot_contact=foot_contact[j],
+                f_foot=None if f_foot is None else f_foot[j],
+            )
+        )
+    return out
+
+
+def _point_normal_forces_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> np.ndarray:
+    """(n, nc) :meth:`Sensors._point_normal_forces` of n robots (of one model), the products stacked."""
+    s0 = sensors[0]
+    f_world = np.zeros((len(sensors), s0._n_points, 3))
+    rows: list[int] = []
+    points: list[int] = []
+    signs: list[float] = []
+    wrenches: list[np.ndarray] = []
+    frames: list[np.ndarray] = []
+    for j, (s, d) in enumerate(zip(sensors, datas, strict=True)):
+        idx, pts, sg = s._floor_contacts(d)
+        if not idx:
+            continue
+        wrench = np.empty((len(idx), 6))
+        for k, i in enumerate(idx):
+            mujoco.mj_contactForce(s.model, d, i, wrench[k])
+        wrenches.append(wrench)
+        frames.append(d.contact.frame[idx])
+        rows += [j] * len(idx)
+        points += pts
+        signs += sg
+    if rows:
+        wrench = np.concatenate(wrenches) if len(wrenches) > 1 else wrenches[0]
+        frame = (np.concatenate(frames) if len(frames) > 1 else frames[0]).reshape(-1, 3, 3)
+        f = np.asarray(signs)[:, None] * np.matmul(frame.transpose(0, 2, 1), wrench[:, :3, None])[:, :, 0]
+        np.add.at(f_world, (rows, points), f)
+    return f_world[:, :, 2]
