@@ -685,15 +685,25 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         duration_s=args.duration,
         sampler_seed=args.sampler_seed,
+        rerank=args.rerank,
+        rerank_seeds=args.rerank_seeds,
     )
     score, study = doc["score"], doc["study"]
+    if "rerank" in doc:
+        rr = doc["rerank"]
+        print(
+            f"re-ranked the top {rr['k']} trials on seeds {rr['seeds']}: trial {rr['best_trial']} "
+            f"(the study's best: trial {rr['study_best_trial']})"
+        )
+        print((Path(args.out) / "rerank.md").read_text().split("\n\n")[-1].rstrip())
+    best = doc["rerank"]["best_trial"] if "rerank" in doc else study["best_trial"]
     print(
-        f"best trial {study['best_trial']} of {study['complete']}: score {score['value']:.3f} (untuned 0), wins "
+        f"best trial {best} of {study['complete']}: score {score['value']:.3f} (untuned 0), wins "
         f"{score['wins']}, survival losses {score['losses']}, survival {score['survived']:g} vs "
         f"{score['reference_survived']:g}, tracking sum {score['tracking_sum']:.4f} vs "
         f"{score['reference_tracking_sum']:.4f}, nominal ratio {score['nominal_ratio']:.3f}"
     )
-    for f in ("best_config.json", "history.png", "study.db"):
+    for f in ("best_config.json", "history.png", "study.db", *(("rerank.md",) if "rerank" in doc else ())):
         print(f"wrote {Path(args.out) / f}")
     return 0
 
@@ -994,6 +1004,22 @@ def build_parser() -> argparse.ArgumentParser:
         help="episode worker processes, >= 1 (1: in-process; default: one per core)",
     )
     p.add_argument("--sampler-seed", type=_number(0, MAX_SEED, integer=True), default=0, help="TPE seed")
+    p.add_argument(
+        "--rerank",
+        type=_number(0, 10_000, integer=True),
+        default=0,
+        metavar="K",
+        help="after the search, re-run the top K trials (and the untuned config) on --rerank-seeds seeds of the "
+        "same scenarios and write the best of that ranking, by the same score, as best_config.json (table: "
+        "rerank.md; episodes cached in rerank/, so a rerun or a larger K reuses them); 0: the study's best",
+    )
+    p.add_argument(
+        "--rerank-seeds",
+        type=_number(2, 1000, integer=True),
+        default=3,
+        metavar="S",
+        help="seeds 0 .. S-1 per scenario for --rerank (more than --seeds)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_tune)
 

@@ -23,6 +23,14 @@ Output folder: ``study.db`` (Optuna SQLite storage: rerunning the same command c
 several processes may share it), ``study.json`` (what the study is: robot, scenarios, seeds, space),
 ``reference.json`` (the untuned episodes' aggregates), ``best_config.json`` (best parameters, its score,
 the study's summary; the form of ``wbc/tuned/<robot>.json``) and ``history.png`` (score per trial).
+
+Re-ranking (``rerank=K``): a study run on one seed per scenario ranks configs on one push draw, one noise
+draw; its best may fit those draws. The top K trials by study score (trial 0 excepted) are then run on
+``rerank_seeds`` seeds (0 .. S-1, the same validation scenarios: still no comparison scenario), the
+untuned config too (the reference of that ranking), and scored by the same rule; the best of that ranking
+is ``best_config.json``'s config (ties: the higher study score). Its episodes are cached in
+``rerank/episodes.json`` (keyed by parameters, scenario and seed), so an interrupted re-ranking continues,
+and a larger K or a rerun reuses what ran; the table is ``rerank.md`` and ``best_config.json["rerank"]``.
 """
 
 from __future__ import annotations
@@ -37,13 +45,21 @@ from pathlib import Path
 
 import numpy as np
 
-from hwbc.compare import EpisodeJob, _run_all, aggregate
+from hwbc.compare import TIMING_METRICS, EpisodeJob, _run_all, aggregate
 from hwbc.scenarios import Scenario, load_scenarios
 from robots import load_robot
-from robots.io import OutputError, atomic_write_json, check_output_dir
+from robots.io import OutputError, atomic_write_json, atomic_write_text, check_output_dir
 from wbc.search_space import SEARCH_SPACE, Param, untuned_values
 
-__all__ = ["NOMINAL_BOUND", "TUNE_MARKERS", "is_nominal", "score_against_reference", "tune"]
+__all__ = [
+    "NOMINAL_BOUND",
+    "TUNE_MARKERS",
+    "is_nominal",
+    "rerank_table",
+    "rerank_trials",
+    "score_against_reference",
+    "tune",
+]
 
 #: Nominal tracking may be at most this much (relative) worse than the untuned config's.
 NOMINAL_BOUND = 0.10
@@ -212,6 +228,8 @@ def tune(
     duration_s: float | None = None,
     sampler_seed: int = 0,
     dt: float = 0.002,
+    rerank: int = 0,
+    rerank_seeds: int = 3,
 ) -> dict:
     """Run (or continue) a search until the study holds ``trials`` complete trials; returns the best config
     document written to ``out_dir/best_config.json``.
@@ -228,16 +246,23 @@ def tune(
         duration_s: run every scenario for this long instead (a shorter search; later events do not happen).
         sampler_seed: TPE's seed (offset by the trials already in the study, so a continued study does not
             repeat its first samples).
+        rerank: after the search, re-run the top ``rerank`` trials on ``rerank_seeds`` seeds and choose the
+            best config by that ranking (0: the study's best; see the module docstring).
+        rerank_seeds: seeds 0 .. rerank_seeds-1 of the re-ranking; more than ``seeds``.
 
     Raises:
-        ValueError: unknown robot, unreadable scenarios, trials/seeds < 1; :class:`robots.io.OutputError`
-            for the folder (see :func:`_prepare_dir`).
+        ValueError: unknown robot, unreadable scenarios, trials/seeds < 1, rerank < 0, rerank_seeds <= seeds;
+            :class:`robots.io.OutputError` for the folder (see :func:`_prepare_dir`).
     """
     import optuna
     from tqdm import tqdm
 
     if int(trials) < 1 or int(seeds) < 1:
         raise ValueError(f"--trials and --seeds must be >= 1, got {trials} and {seeds}")
+    if int(rerank) < 0:
+        raise ValueError(f"--rerank must be >= 0 (0: no re-ranking), got {rerank}")
+    if int(rerank) > 0 and int(rerank_seeds) <= int(seeds):
+        raise ValueError(f"--rerank-seeds must exceed --seeds ({seeds}) to rank on more draws, got {rerank_seeds}")
     rob = load_robot(robot, dt=dt)
     name = rob.config.name
     scenario_file = Path(scenario_file)
@@ -310,7 +335,197 @@ def tune(
             done = now
     finally:
         bar.close()
-    return write_summary(study, out, desc, nominal)
+    doc = write_summary(study, out, desc, nominal)
+    if int(rerank) > 0:
+        ranking = rerank_trials(
+            study, name, scs, list(range(int(rerank_seeds))), int(rerank), out, dt, n_workers, nominal, progress
+        )
+        doc = _apply_rerank(doc, ranking, out)
+    return doc
+
+
+# ---------------------------------------------------------------------------------------------- re-ranking
+def _episode_key(params: dict | None, scenario: str, seed: int) -> str:
+    """Cache key of one re-ranking episode: the parameters (None: untuned), scenario and seed."""
+    p = None if params is None else {k: float(params[k]) for k in sorted(params)}
+    return hashlib.sha256(json.dumps([p, scenario, int(seed)]).encode()).hexdigest()[:16]
+
+
+def _slim(ep: dict) -> dict:
+    """What :func:`hwbc.compare.aggregate` reads of an episode (the cache keeps no logs, traces or timings)."""
+    return {
+        "scenario": ep["scenario"],
+        "controller": ep["controller"],
+        "seed": ep["seed"],
+        "fell": bool(ep["fell"]),
+        "fall_time_s": ep["fall_time_s"],
+        # No wall-clock metrics: a cached episode is the same whichever run produced it.
+        "metrics": {
+            k: v
+            for k, v in ep["metrics"].items()
+            if k not in TIMING_METRICS and (v is None or isinstance(v, int | float))
+        },
+    }
+
+
+def rerank_trials(
+    study,
+    robot: str,
+    scs: dict[str, Scenario],
+    seeds: list[int],
+    k: int,
+    out: Path,
+    dt: float,
+    workers: int,
+    nominal: list[str],
+    progress: bool = True,
+) -> list[dict]:
+    """Score the study's top ``k`` complete trials (trial 0 excepted) on ``seeds`` against the untuned
+    config (trial 0) on the same episodes; returns the ``k + 1`` rows (trial 0 included: score 0), best
+    first, ties by the study score (see :func:`rerank_table`): ``trial``, ``study_value``, ``params`` and
+    ``score`` (:func:`score_against_reference`'s dict).
+
+    Episodes are cached in ``out/rerank/episodes.json`` one trial at a time (interrupted: what ran is kept).
+    """
+    import optuna
+    from tqdm import tqdm
+
+    complete = study.get_trials(deepcopy=False, states=(optuna.trial.TrialState.COMPLETE,))
+    ranked = sorted((t for t in complete if t.number != 0), key=lambda t: (-t.value, t.number))[:k]
+    cache_file = out / "rerank" / "episodes.json"
+    cache: dict[str, dict] = json.loads(cache_file.read_text()) if cache_file.is_file() else {}
+    cache_file.parent.mkdir(parents=True, exist_ok=True)
+    configs: list[tuple[int | None, dict | None]] = [(None, None), *((t.number, dict(t.params)) for t in ranked)]
+    pairs = [(sc, seed) for sc in scs for seed in seeds]
+    total = len(configs) * len(pairs)
+    cached = sum(_episode_key(p, sc, seed) in cache for _, p in configs for sc, seed in pairs)
+    bar = tqdm(total=total, initial=cached, desc="re-rank episodes", unit="ep", disable=not progress)
+    aggregates: dict[int | None, dict] = {}
+    try:
+        for number, params in configs:
+            todo = [(sc, seed) for sc, seed in pairs if _episode_key(params, sc, seed) not in cache]
+            if todo:
+                opts = {"variant": "untuned"} if params is None else {"params": dict(params)}
+                jobs = [EpisodeJob(i, robot, "classical", scs[sc], seed, opts, dt) for i, (sc, seed) in enumerate(todo)]
+                for (sc, seed), ep in zip(
+                    todo, _run_all(jobs, max(1, min(workers, len(jobs))), progress=False), strict=True
+                ):
+                    cache[_episode_key(params, sc, seed)] = _slim(ep)
+                # One trial's episodes at a time: an interrupted re-ranking keeps the trials that finished.
+                atomic_write_json(cache_file, cache)
+                bar.update(len(todo))
+            episodes = [cache[_episode_key(params, sc, seed)] for sc, seed in pairs]
+            aggregates[number] = {sc: by_ctrl["classical"] for sc, by_ctrl in aggregate(episodes).items()}
+    finally:
+        bar.close()
+    reference = aggregates[None]
+    ref_row = score_against_reference(reference, reference, nominal)
+    # The untuned config (trial 0, scored 0 by construction) is a candidate too, as in the study: when no
+    # re-ranked trial beats it on more seeds, it stays the choice.
+    untuned = next((t for t in complete if t.number == 0), None)
+    rows = [
+        {
+            "trial": t.number,
+            "study_value": float(t.value),
+            "params": dict(t.params),
+            "score": score_against_reference(aggregates[t.number], reference, nominal),
+        }
+        for t in ranked
+    ]
+    if untuned is not None:
+        rows.append({"trial": 0, "study_value": float(untuned.value), "params": dict(untuned.params), "score": ref_row})
+    rows.sort(key=lambda r: (-r["score"]["value"], -r["study_value"], r["trial"]))
+    atomic_write_json(out / "rerank" / "ranking.json", {"seeds": seeds, "k": k, "reference": ref_row, "rows": rows})
+    return rows
+
+
+def rerank_table(rows: list[dict]) -> str:
+    """Markdown table of a re-ranking (rows as :func:`rerank_trials` returns them, best first): study score,
+    re-ranked score, wins / survival losses, survival (summed over scenarios), tracking sum, nominal ratio,
+    and per scenario survival rate / linear / yaw-rate RMSE."""
+    if not rows:
+        return ""
+    scenarios = list(rows[0]["score"]["scenarios"])
+    head = [
+        "trial",
+        "study score (1 seed)",
+        "re-ranked score",
+        "wins",
+        "survival losses",
+        "survived",
+        "tracking sum",
+        "nominal ratio",
+        *scenarios,
+    ]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def cells(label: str, study_value: str, s: dict) -> list[str]:
+        per = [
+            f"{v[0]:.2f} / {v[1]:.3f} / {v[2]:.3f}" if v[1] is not None and v[2] is not None else f"{v[0]:.2f} / – / –"
+            for v in (s["scenarios"][sc] for sc in scenarios)
+        ]
+        return [
+            label,
+            study_value,
+            f"{s['value']:.3f}",
+            ", ".join(s["wins"]) or "–",
+            ", ".join(s["losses"]) or "–",
+            f"{s['survived']:g}",
+            f"{s['tracking_sum']:.4f}",
+            f"{s['nominal_ratio']:.3f}",
+            *per,
+        ]
+
+    for r in rows:
+        label = "0 (untuned)" if r["trial"] == 0 else str(r["trial"])
+        lines.append("| " + " | ".join(cells(label, f"{r['study_value']:.3f}", r["score"])) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _apply_rerank(doc: dict, rows: list[dict], out: Path) -> dict:
+    """``doc`` (:func:`write_summary`'s) with the re-ranking's best config, its score and the table;
+    rewrites ``best_config.json`` and writes ``rerank.md``."""
+    ranking = json.loads((out / "rerank" / "ranking.json").read_text())
+    best = rows[0]
+    seeds = ranking["seeds"]
+    doc = {
+        **doc,
+        "params": dict(best["params"]),
+        "score": best["score"],
+        "study_score": doc["score"],
+        "rerank": {
+            "k": ranking["k"],
+            "seeds": seeds,
+            "best_trial": best["trial"],
+            "study_best_trial": doc["study"]["best_trial"],
+            "rows": [
+                {
+                    "trial": r["trial"],
+                    "study_value": r["study_value"],
+                    **{
+                        k: r["score"][k]
+                        for k in ("value", "wins", "losses", "survived", "tracking_sum", "nominal_ratio")
+                    },
+                }
+                for r in rows
+            ],
+            "reference": {k: ranking["reference"][k] for k in ("survived", "tracking_sum")},
+        },
+    }
+    doc["study"] = {
+        **doc["study"],
+        "command": f"{doc['study']['command']} --rerank {ranking['k']} --rerank-seeds {len(seeds)}",
+    }
+    table = rerank_table(rows)
+    atomic_write_text(
+        out / "rerank.md",
+        f"# Re-ranking of {doc['study']['name']}: top {ranking['k']} trials and the untuned on seeds {seeds}\n\n"
+        f"`{doc['study']['command']}`\n\nBest first; per scenario: survival rate / lin. vel. RMSE [m/s] / "
+        f"yaw-rate RMSE [rad/s] (means over the seeds). Chosen: trial {best['trial']} "
+        f"(the 1-seed study's best: trial {doc['study']['best_trial']}).\n\n{table}",
+    )
+    atomic_write_json(out / "best_config.json", doc)
+    return doc
 
 
 def _untuned(rob):

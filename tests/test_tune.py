@@ -11,7 +11,7 @@ import pytest
 
 from hwbc.cli import main
 from hwbc.runner import make_controller
-from hwbc.tune import is_nominal, score_against_reference, tune
+from hwbc.tune import _episode_key, is_nominal, score_against_reference, tune
 from mpc.convex_mpc import _friction_block
 from robots import load_robot
 from robots.profiles import available_profiles
@@ -195,6 +195,56 @@ def test_tune_runs_and_resumes(tmp_path, go2):
     assert code == 2
     code = main(["tune", "go2", "--scenario-file", str(sc_file), "--resume", "--out", str(tmp_path / "new")])
     assert code == 2
+    _check_rerank(out, sc_file, doc)
+
+
+def _check_rerank(out, sc_file, doc: dict) -> None:
+    """Re-ranking the 3-trial study's top 2 on 2 seeds: the chosen config is the ranking's best by the same
+    score, the untuned reference scores 0, seed 0 reproduces the study's episodes (bit-identical runs), an
+    interrupted re-ranking reruns only the missing episodes and ranks the same, and a rerun runs nothing."""
+    ranked = tune("go2", sc_file, trials=3, seeds=1, out_dir=out, workers=1, progress=False, rerank=2, rerank_seeds=2)
+    rr = ranked["rerank"]
+    assert rr["k"] == 2 and rr["seeds"] == [0, 1] and rr["study_best_trial"] == doc["study"]["best_trial"]
+    ranking = json.loads((out / "rerank" / "ranking.json").read_text())
+    rows = ranking["rows"]
+    assert [r["trial"] for r in rows] == [r["trial"] for r in rr["rows"]]
+    assert sorted(r["trial"] for r in rows) == [0, 1, 2]  # the top 2 and the untuned trial 0
+    values = [r["score"]["value"] for r in rows]
+    assert values == sorted(values, reverse=True)  # best first
+    assert ranked["params"] == rows[0]["params"] and rr["best_trial"] == rows[0]["trial"]
+    assert ranked["score"] == rows[0]["score"] and ranked["study_score"] == doc["score"]
+    assert ranking["reference"]["value"] == 0.0 and ranked["score"]["value"] >= 0.0  # never below the untuned
+    assert (out / "rerank.md").read_text().count("\n| ") == 1 + 3  # separator, untuned row, 2 trials
+    cache_file = out / "rerank" / "episodes.json"
+    cache = json.loads(cache_file.read_text())
+    assert len(cache) == 3 * 2 * 2  # (untuned + 2 trials) x 2 scenarios x 2 seeds
+    # Seed 0 of every ranked trial is the study's episode again: survival and both RMSEs equal.
+    import optuna
+
+    study = optuna.load_study(study_name=ranked["study"]["name"], storage=f"sqlite:///{(out / 'study.db').resolve()}")
+    for r in (r for r in rows if r["trial"] != 0):  # trial 0 was never run: it is the reference
+        trial_score = study.trials[r["trial"]].user_attrs["score"]
+        for sc, (surv, lin, yaw) in trial_score["scenarios"].items():
+            ep = cache[_episode_key(r["params"], sc, 0)]
+            assert (0.0 if ep["fell"] else 1.0) == surv
+            assert ep["metrics"].get("lin_vel_rmse") == lin and ep["metrics"].get("yaw_rate_rmse") == yaw
+    # Interrupted after the first trial's episodes: the missing ones run again, the ranking is the same.
+    second = next(r["params"] for r in rows if r["trial"] != 0)
+    kept = {
+        k: v
+        for k, v in cache.items()
+        if k not in {_episode_key(second, sc, s) for sc in ("tiny_nominal", "tiny_low_friction") for s in (0, 1)}
+    }
+    assert len(kept) == len(cache) - 4
+    cache_file.write_text(json.dumps(kept))
+    again = tune("go2", sc_file, trials=3, seeds=1, out_dir=out, workers=1, progress=False, rerank=2, rerank_seeds=2)
+    assert again["rerank"] == rr and again["params"] == ranked["params"]
+    assert json.loads(cache_file.read_text()) == cache
+    # Through the CLI, all cached: nothing runs (the cache file is not rewritten), the table is printed.
+    mtime = cache_file.stat().st_mtime_ns
+    argv = ["tune", "go2", "--scenario-file", str(sc_file), "--trials", "3", "--out", str(out), "--workers", "1"]
+    assert main([*argv, "--rerank", "2", "--rerank-seeds", "2", "--no-progress"]) == 0
+    assert cache_file.stat().st_mtime_ns == mtime
 
 
 def test_is_nominal():
@@ -212,6 +262,12 @@ def test_is_nominal():
         (["tune", "go2", "--scenario-file", "nope.yaml"], "scenario file not found"),
         (["tune", "go2", "--scenario-file", VAL, "--controller", "hybrid"], "classical"),
         (["tune", "go2", "--scenario-file", VAL, "--trials", "0"], "--trials"),
+        (["tune", "go2", "--scenario-file", VAL, "--rerank", "-1"], "--rerank"),
+        (["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-seeds", "1"], "--rerank-seeds"),
+        (
+            ["tune", "go2", "--scenario-file", VAL, "--seeds", "3", "--rerank", "2"],
+            "--rerank-seeds must exceed --seeds",
+        ),
         (["tune", "go2"], "--scenario-file"),
     ],
 )
@@ -222,3 +278,36 @@ def test_tune_cli_bad_input(argv, contains, capsys, tmp_path):
     lines = [ln for ln in err.strip().splitlines() if ln]
     assert contains in lines[-1]
     assert not (tmp_path / "o").exists()
+
+
+def test_default_true_makes_classical_the_tuned_config(tmp_path, monkeypatch, go2):
+    """A tuned file with ``"default": true`` makes ``classical`` (and ``classical_config(robot)``) the tuned
+    config, ``classical_untuned`` still the profile's; ``"default": false`` leaves ``classical`` untuned.
+    The shipped file is copied into a temporary tuned folder, so this holds whatever it says."""
+    import wbc.search_space as ss
+
+    shipped = json.loads((TUNED_DIR / "go2.json").read_text())
+    monkeypatch.setattr(ss, "TUNED_DIR", tmp_path)
+    untuned = default_classical_config(go2)
+    tuned = apply_params(go2, untuned, shipped["params"])
+    assert tuned != untuned
+    for default in (True, False):
+        (tmp_path / "go2.json").write_text(json.dumps({**shipped, "default": default}))
+        expected = tuned if default else untuned
+        assert classical_config(go2) == expected
+        assert make_controller("classical", go2).config == expected
+        assert make_controller("classical_tuned", go2).config == tuned
+        assert make_controller("classical_untuned", go2).config == untuned
+
+
+def test_shipped_tuned_file_matches_search_space():
+    """Every shipped tuned file names every searched parameter, inside its range (a space change that
+    leaves a file stale fails here), and records the study and, when re-ranked, the seeds it ranked on."""
+    for f in TUNED_DIR.glob("*.json"):
+        data = load_tuned(f.stem)
+        assert set(data["params"]) == {p.name for p in SEARCH_SPACE}, f
+        raw = json.loads(f.read_text())
+        assert raw["robot"] == f.stem and "command" in raw["study"]
+        if "rerank" in raw:
+            assert raw["rerank"]["best_trial"] == raw["rerank"]["rows"][0]["trial"]
+            assert len(raw["rerank"]["seeds"]) > len(raw["study"]["seeds"])
