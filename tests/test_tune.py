@@ -282,7 +282,8 @@ def test_tune_cli_bad_input(argv, contains, capsys, tmp_path):
 
 def test_default_true_makes_classical_the_tuned_config(tmp_path, monkeypatch, go2):
     """A tuned file with ``"default": true`` makes ``classical`` (and ``classical_config(robot)``) the tuned
-    config, ``classical_untuned`` still the profile's; ``"default": false`` leaves ``classical`` untuned.
+    config, ``classical_untuned`` still the profile's; ``"default": false`` leaves ``classical`` untuned;
+    the hybrid keeps its training base (untuned) either way.
     The shipped file is copied into a temporary tuned folder, so this holds whatever it says."""
     import wbc.search_space as ss
 
@@ -298,6 +299,9 @@ def test_default_true_makes_classical_the_tuned_config(tmp_path, monkeypatch, go
         assert make_controller("classical", go2).config == expected
         assert make_controller("classical_tuned", go2).config == tuned
         assert make_controller("classical_untuned", go2).config == untuned
+        # The shipped residual runs on the base it was trained on (its metadata: the full-rate untuned
+        # config), whatever the tuned file says: the hybrid row's base does not move with the default.
+        assert make_controller("hybrid", go2).classical.config == untuned
 
 
 def test_shipped_tuned_file_matches_search_space():
