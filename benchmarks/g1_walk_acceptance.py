@@ -134,7 +134,8 @@ def table(rows: list[dict]) -> str:
             lim = f"{metric} < {bound:g}"
             ok = ok and all(r[metric] < bound for r in rs)
         cols = [" / ".join(_fmt(r[k]) for r in rs) for k in ("vx_rmse", "vy_rmse", "yaw_rate_rmse")]
-        out.append(f"| {name} | {state} | `{c.flags().strip()}` | {falls} | {' | '.join(cols)} | {lim} | {'yes' if ok else 'NO'} |")
+        verdict = "yes" if ok else "NO"
+        out.append(f"| {name} | {state} | `{c.flags().strip()}` | {falls} | {' | '.join(cols)} | {lim} | {verdict} |")
     return "\n".join(out)
 
 
