@@ -42,6 +42,7 @@ from mpc.convex_mpc import (
 from mpc.footstep import (
     FootstepConfig,
     contact_offsets_foot,
+    dcm_step_offset,
     foot_offsets_base,
     foothold_height,
     footholds_to_contacts,
@@ -73,6 +74,7 @@ __all__ = [
     "build_mpc_qp",
     "contact_offsets_foot",
     "continuous_dynamics",
+    "dcm_step_offset",
     "discretize",
     "foot_offsets_base",
     "foothold_height",

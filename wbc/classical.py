@@ -25,6 +25,7 @@ from mpc import (
     SwingConfig,
     SwingTrajectory,
     contact_offsets_foot,
+    dcm_step_offset,
     foot_offsets_base,
     foothold_height,
     footholds_to_contacts,
@@ -847,9 +848,8 @@ class ClassicalController:
 
         With the stance foot at u_s, the DCM ``xi = c + c_dot / w`` (w = sqrt(g / h)) evolves as
         ``xi(t) = u_s + (xi_0 - u_s) e^(w t)``; the swing foot lands at ``xi(t_touchdown) - b`` with the
-        offset ``b`` of the periodic gait: ``b_x = L / (e^(w T) - 1)`` for the step length ``L = v T``
-        and ``b_y = -side 2 d / (e^(w T) + 1)`` for a step width ``2 d`` (Englsberger et al. 2015), in
-        the heading frame the base will have at touchdown (turning).
+        offset ``b`` of the periodic gait (:func:`mpc.dcm_step_offset`: step length ``v_x T``, step widths
+        per side from ``2 d`` and ``v_y``), in the heading frame the base will have at touchdown (turning).
         """
         cfg = self.config
         n_feet = len(contact)
@@ -859,7 +859,6 @@ class ClassicalController:
         h = max(float(p_com[2]) - self._z_foothold, 0.1)
         w = np.sqrt(self.srb.gravity / h)
         T = 0.5 * self.gait.period_s
-        eT = np.exp(w * T)
         c, s = np.cos(yaw), np.sin(yaw)
         R = np.array([[c, -s], [s, c]])
         v_cmd_h = R.T @ v_cmd_world[:2]
@@ -875,7 +874,7 @@ class ClassicalController:
             xi_td = u_st + (xi - u_st) * np.exp(w * t_i)
             c, s = np.cos(yaw + yaw_rate * t_i), np.sin(yaw + yaw_rate * t_i)
             R = np.array([[c, -s], [s, c]])
-            b = np.array([v_cmd_h[0] * T / (eT - 1.0), v_cmd_h[1] * T / (eT - 1.0) - side * 2.0 * d / (eT + 1.0)])
+            b = dcm_step_offset(v_cmd_h, side, d, T, w)  # per-side step widths when side-stepping
             rel = R.T @ (xi_td - u_st) - b  # step from the stance foot, heading frame
             rel[0] = np.clip(rel[0], -cfg.max_step_length, cfg.max_step_length)
             rel[1] = side * np.clip(side * rel[1], cfg.min_step_width, cfg.max_step_width)
