@@ -136,7 +136,12 @@ def raibert_footholds(
 
 
 def dcm_step_offset(
-    v_cmd_heading: np.ndarray, side: float, half_width: float, step_time: float, omega: float
+    v_cmd_heading: np.ndarray,
+    side: float,
+    half_width: float,
+    step_time: float,
+    omega: float,
+    min_trailing_width: float | None = None,
 ) -> np.ndarray:
     """(2,) DCM offset ``b = xi_touchdown - u`` [m] of a biped foothold ``u``, that of the periodic LIPM gait.
 
@@ -144,10 +149,11 @@ def dcm_step_offset(
     are ``r_next`` and ``r_after``; on the LIPM ``xi(T) = u + b e^(wT)`` and deadbeat placement give
     ``b = (r_next e^(wT) + r_after) / (e^(2wT) - 1)`` per axis (Englsberger et al. 2015). Forward:
     ``r = v_x T`` both, so ``b_x = v_x T / (e^(wT) - 1)``. Sideways the step widths differ per side: the
-    foot leading in the direction of ``v_y`` opens the stance to ``2 d + 2 |v_y| T``, the trailing foot
-    closes it to ``2 d`` (never narrower), so the feet never close in on each other when side-stepping
-    (with one symmetric width ``2 d`` the trailing foot lands ``|v_y| T`` nearer the stance foot, and a
-    small DCM error crossed the legs); at ``v_y = 0`` both are ``2 d``.
+    trailing foot closes the stance to ``W_t = max(2 d - |v_y| T, min_trailing_width)``, the foot leading
+    in the direction of ``v_y`` opens it to ``W_t + 2 |v_y| T`` (a stride of ``2 v_y T``). With the
+    symmetric widths ``2 d -+ |v_y| T`` (``min_trailing_width`` None or 0) the trailing foot lands
+    ``|v_y| T`` nearer the stance foot, and a small DCM error crosses the legs; at ``v_y = 0`` both are
+    ``2 d`` (when ``min_trailing_width <= 2 d``).
 
     Args:
         v_cmd_heading: (2,) commanded velocity in the heading frame [m/s].
@@ -155,10 +161,12 @@ def dcm_step_offset(
         half_width: half the nominal step width ``d`` [m].
         step_time: step duration ``T`` [s] > 0.
         omega: LIPM natural frequency ``w = sqrt(g / h)`` [1/s] > 0.
+        min_trailing_width: lower bound of the trailing step width ``W_t`` [m] (None: 0).
     """
     vx, vy = float(v_cmd_heading[0]), float(v_cmd_heading[1])
     eT = float(np.exp(omega * step_time))
-    w_lead, w_trail = 2.0 * half_width + 2.0 * abs(vy) * step_time, 2.0 * half_width
+    w_trail = max(2.0 * half_width - abs(vy) * step_time, min_trailing_width or 0.0)
+    w_lead = w_trail + 2.0 * abs(vy) * step_time
     w_this, w_other = (w_lead, w_trail) if side * vy > 0.0 else (w_trail, w_lead)
     # r_next = -side w_other, r_after = side w_this.
     b_y = side * (w_this - w_other * eT) / (eT * eT - 1.0)

@@ -116,6 +116,14 @@ class ClassicalConfig:
             stance foot, heading frame [m]. A 100 N lateral push needs a step in line with the stance foot
             (min 0) and then a wide one; wider than ~0.45 m the G1's ankle roll (+-0.26 rad) cannot keep
             the sole flat.
+        dcm_switch_fraction: capture-point footholds: the LIPM's pivot moves from the stance foot to the new
+            foot this fraction of the way through the double support that follows the touchdown (0: at
+            touchdown). While both feet carry weight the CoP lies between them, not on the new foot, and
+            the DCM keeps diverging from the old one: predicting it only to touchdown left a lateral error
+            that grew step to step when side-stepping (the trailing foot then closed in on the stance foot).
+        min_trailing_step_width: capture-point footholds, side-stepping: the nominal width the trailing foot
+            closes the stance to is at least this [m] (:func:`mpc.dcm_step_offset`); 0: the symmetric
+            widths ``2 d -+ |v_y| T``.
         max_command_accel: rate limits of the (vx, vy, yaw_rate) command [m/s^2, m/s^2, rad/s^2]
             (None: the command is used as given).
         contact_detection: use the measured foot contacts around the scheduled touchdown: a swing foot that
@@ -180,6 +188,8 @@ class ClassicalConfig:
     max_step_width: float = 0.45
     max_command_accel: tuple[float, float, float] | None = None
     max_step_length: float = 0.35
+    dcm_switch_fraction: float = 0.0
+    min_trailing_step_width: float = 0.0
     velocity_filter_hz: float | None = None
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
@@ -859,6 +869,8 @@ class ClassicalController:
         h = max(float(p_com[2]) - self._z_foothold, 0.1)
         w = np.sqrt(self.srb.gravity / h)
         T = 0.5 * self.gait.period_s
+        # When the pivot switches: the same time after every touchdown, so the step-to-step time stays T.
+        t_switch = cfg.dcm_switch_fraction * max(0.0, self.gait.stance_duration - T)
         c, s = np.cos(yaw), np.sin(yaw)
         R = np.array([[c, -s], [s, c]])
         v_cmd_h = R.T @ v_cmd_world[:2]
@@ -870,11 +882,11 @@ class ClassicalController:
             side = 1.0 if self._p_foot_base[i, 1] > self._p_foot_base[st, 1] else -1.0
             d = 0.5 * abs(self._p_foot_base[i, 1] - self._p_foot_base[st, 1])
             u_st = p_contact_now[self._idx == st].mean(axis=0)[:2]
-            t_i = float(min(t_td[i], T))
+            t_i = float(min(t_td[i], T)) + t_switch
             xi_td = u_st + (xi - u_st) * np.exp(w * t_i)
             c, s = np.cos(yaw + yaw_rate * t_i), np.sin(yaw + yaw_rate * t_i)
             R = np.array([[c, -s], [s, c]])
-            b = dcm_step_offset(v_cmd_h, side, d, T, w)  # per-side step widths when side-stepping
+            b = dcm_step_offset(v_cmd_h, side, d, T, w, cfg.min_trailing_step_width)  # widths per side
             rel = R.T @ (xi_td - u_st) - b  # step from the stance foot, heading frame
             rel[0] = np.clip(rel[0], -cfg.max_step_length, cfg.max_step_length)
             rel[1] = side * np.clip(side * rel[1], cfg.min_step_width, cfg.max_step_width)
