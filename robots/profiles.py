@@ -281,17 +281,6 @@ G1_PROFILE = RobotProfile(
         "foothold": "capture_point",
         "contact_detection": True,
         "max_command_accel": (0.5, 0.5, 1.0),
-        # The integrated xy reference leads the base by at most 2 cm (default 0.1 m): the WBC's base task
-        # (kp 100 1/s^2) otherwise pulls the CoM toward the straight reference line in double support,
-        # against the lateral sway the capture-point footholds plan for; at vy 0.3 m/s the DCM then ran
-        # past the stance foot and the next step crossed the legs (fall at 1.5 s; benchmarks/
-        # g1_walk_acceptance.py). The MPC's velocity reference still tracks the command.
-        "max_position_error": 0.02,
-        # The capture-point footholds take the LIPM's pivot to move to the new foot 0.3 of the way through
-        # the 0.07 s double support: predicted only to touchdown, the DCM ran several cm further toward the
-        # leading foot each lateral step than planned and the trailing foot closed in on the stance foot
-        # (vy 0.3 fell). 0.5 tracks vy as well but fell in the 0.5 sensor-noise walk (tests/test_g1_walk.py).
-        "dcm_switch_fraction": 0.3,
         # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the
         # set-points come from a measured state that is noisy and, behind actuator latency, stale, and
         # stiff gains feed both straight to the motors; the WBC torques carry the motion (the Go2 uses 5/1

@@ -126,11 +126,21 @@ def test_dcm_step_offset_gives_the_periodic_lipm_gait_with_per_side_widths(vy, t
         np.testing.assert_allclose(dcm_step_offset(v, 1.0, d, T, omega)[1], -2 * d / (eT + 1), atol=1e-12)
 
 
+# The G1 side-stepping settings (issue 15): the integrated xy reference leads the base by at most 2 cm (the
+# WBC's base task otherwise pulls the CoM toward the straight reference line against the lateral sway the
+# capture-point footholds plan for), and the LIPM pivot moves to the new foot 0.3 into the double support.
+G1_SIDE_STEP = {"max_position_error": 0.02, "dcm_switch_fraction": 0.3}
+
+
 def test_g1_side_steps(g1):
     """vy 0.3 m/s for 3 s: it fell at 1.5 s with crossed legs before issue 15 (the WBC pulled the CoM to
     the straight reference line against the sway the capture-point footholds planned for, and the DCM was
-    predicted to touchdown only, not through the double support)."""
-    ctrl = ClassicalController(g1)
+    predicted to touchdown only, not through the double support).
+
+    The side-stepping settings (``G1_SIDE_STEP``) are not the G1 profile's default yet: they cost the
+    -y 150 N push, one payload seed of the comparison and yaw tracking (session 7, README "The humanoid
+    with the same controller")."""
+    ctrl = ClassicalController(g1, config=replace(default_classical_config(g1), **G1_SIDE_STEP))
     sim = Simulator(g1, ctrl, None, command=constant_command(0.0, 0.3, 0.0))
     log = sim.run(3.0)
     assert not sim.fell
