@@ -38,6 +38,7 @@ from wbc.constraints import (
     FrictionPyramid,
     TorqueLimits,
 )
+from wbc.fallback import solve_lexicographic
 from wbc.qp import ProxQPSolver, QPProblem, QPResult, QPSolver, build_qp, make_solver
 from wbc.tasks import (
     ComTask,
@@ -103,6 +104,11 @@ class WBCConfig:
             it answers every G1 soak failure (0 previous-torque answers per 1,000 steps against 17.8),
             but falls in 7 of 12 G1 100 N push runs against 6 and loses a Go2 `combined` seed (README
             "Failed QPs and non-finite input").
+        lexicographic_fallback: when the relaxations above are not used, answer the failed QP by the
+            feasibility-first two-stage QP of :mod:`wbc.fallback` (stage 1: the smallest held-contact
+            acceleration error under the hard dynamics, friction pyramids and torque limits; stage 2:
+            the tasks with that error held) before the previous torques; solved by ``relaxed_solver``.
+            Its answer has ``relaxed=True`` and its status starts with ``"lexicographic"``.
     """
 
     dt: float = 0.002
@@ -137,6 +143,7 @@ class WBCConfig:
     relaxed_max_slack: float = 1.0
     relaxed_solver: str = "daqp"
     w_torque_slack: float | None = None
+    lexicographic_fallback: bool = False
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -386,6 +393,7 @@ class WholeBodyController:
         # Its own solver (never the primary's: the primary QP's warm starts must not see relaxed problems).
         self._relaxed_solver = make_solver(cfg.relaxed_solver) if cfg.relaxed_fallback else None
         self._last_relaxed_slack = math.inf  # slack of a relaxed solution rejected by relaxed_max_slack
+        self._lex_solver = make_solver(cfg.relaxed_solver) if cfg.lexicographic_fallback else None
 
     # ------------------------------------------------------------------ public
     def contact_set(self, stance: np.ndarray) -> ContactSet:
@@ -650,6 +658,10 @@ class WholeBodyController:
                 soft = self._solve_torque_relaxed(q, v, problem, contacts, status, t0)
                 if soft is not None:
                     return soft
+            if self._lex_solver is not None and contacts.n_held_rows:
+                lex = self._solve_lexicographic(q, v, problem, contacts, status, t0)
+                if lex is not None:
+                    return lex
             return self._fallback(q, v, status, t0, problem, result)
         sol = self._from_x(q, v, result.x, contacts, result.status)
         sol.solve_time = time.perf_counter() - t0
@@ -745,6 +757,24 @@ class WholeBodyController:
         sol.qp_time, sol.iterations = result.solve_time, result.iterations
         sol.primal_residual, sol.dual_residual = result.primal_residual, result.dual_residual
         sol.problem, sol.qp = soft, result
+        return sol
+
+    def _solve_lexicographic(
+        self, q: np.ndarray, v: np.ndarray, problem: QPProblem, contacts: ContactSet, why: str, t0: float
+    ) -> WBCSolution | None:
+        """The two-stage feasibility-first answer (:func:`wbc.fallback.solve_lexicographic`; ``relaxed=True``,
+        ``slack``: its held-contact acceleration error), or None when a stage failed."""
+        lex = solve_lexicographic(problem, self._lex_solver, feasibility_tol=self.config.feasibility_tol)
+        if not lex.success:
+            return None
+        sol = self._from_x(
+            q, v, lex.x, contacts, f"lexicographic (contact slack {lex.slack:.2e}, {lex.status}) after {why}"
+        )
+        sol.success, sol.relaxed, sol.slack = False, True, lex.slack
+        sol.solve_time = time.perf_counter() - t0
+        sol.qp_time, sol.iterations = lex.solve_time, lex.iterations
+        sol.primal_residual, sol.dual_residual = lex.result2.primal_residual, lex.result2.dual_residual
+        sol.problem, sol.qp = lex.stage2, lex.result2
         return sol
 
     # ------------------------------------------------------------------ internals
