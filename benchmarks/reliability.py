@@ -17,7 +17,12 @@ Counted per robot and controller (the JSON's ``rows``; the markdown table is pri
 - ``nonfinite_tau``: physics steps whose logged motor torques are not all finite;
 - ``overlimit_tau``: physics steps with a logged ``|tau| > tau_max``;
 - ``invalid_commands``: commands the harness refused (NaN or wrong shape) and replaced by a PD hold;
-- ``qp_failures`` and ``qp_failures_per_1k``: from ``controller.info()`` (None: no QP);
+- ``qp_failures`` and ``qp_failures_per_1k``: from ``controller.info()`` (None: no QP): control steps
+  without a QP solution. They are split into ``nonfinite_inputs`` (a NaN/inf state, command or time:
+  the damped stand, no QP built) and ``qp_failures_finite_input`` (a QP built on finite input that was
+  neither solved nor answered by a fallback QP: previous torques, or an MPC that kept its forces);
+  ``fallback_qp_answers``: failed WBC QPs answered by a fallback QP (the weighted relaxation with slack
+  <= 1 m/s^2, or the two-stage lexicographic QP of ``wbc/fallback.py``), not in ``qp_failures``;
 - ``exceptions``: episodes that raised (the first message of each kind is kept);
 - ``hangs``: control steps whose CPU time (``time.thread_time`` around the controller's ``compute``)
   is over ``--step-budget-ms`` (100 ms), the first call of an episode (solver set-up) excepted, plus
@@ -296,6 +301,13 @@ def run_plan(plan: EpisodePlan) -> dict:
     )
     q = result["metrics"].get("qp_failures")
     out["qp_failures"] = None if q is None else int(q)
+    # What the QP failures are made of (classical-based controllers report these): calls answered by the
+    # damped stand because the state was NaN/inf (no QP was built), and the failed WBC QPs answered by a
+    # fallback QP (the weighted relaxation or the two-stage lexicographic QP: a solution of a defined,
+    # checked problem, not in qp_failures).
+    info = result.get("controller_info") or {}
+    out["nonfinite_inputs"] = int(info.get("nonfinite_inputs", 0)) if q is not None else None
+    out["fallback_qp_answers"] = int(info.get("wbc_relaxed", 0)) if q is not None else None
     return out
 
 
@@ -482,6 +494,21 @@ def summarize(episodes: list[dict]) -> dict:
     qp = [e["qp_failures"] for e in episodes if e["qp_failures"] is not None]
     row["qp_failures"] = int(sum(qp)) if qp else None
     row["qp_failures_per_1k"] = 1e3 * row["qp_failures"] / row["control_steps"] if qp and row["control_steps"] else None
+    # QP failures split: NaN/inf-input calls (damped stand, no QP built) and failures of a QP that was built
+    # on finite input (neither solved nor answered by a fallback QP: the previous torques or an MPC that
+    # kept its forces). Fallback-QP answers are counted beside them.
+    for key in ("nonfinite_inputs", "fallback_qp_answers"):
+        vals = [e.get(key) for e in episodes if e.get(key) is not None]
+        row[key] = int(sum(vals)) if vals and qp else None
+    if qp and row["control_steps"]:
+        k = 1e3 / row["control_steps"]
+        row["qp_failures_finite_input"] = row["qp_failures"] - (row["nonfinite_inputs"] or 0)
+        row["qp_failures_finite_input_per_1k"] = k * row["qp_failures_finite_input"]
+        row["nonfinite_inputs_per_1k"] = k * (row["nonfinite_inputs"] or 0)
+        row["fallback_qp_answers_per_1k"] = k * (row["fallback_qp_answers"] or 0)
+    else:
+        row["qp_failures_finite_input"] = row["qp_failures_finite_input_per_1k"] = None
+        row["nonfinite_inputs_per_1k"] = row["fallback_qp_answers_per_1k"] = None
     row["max_step_ms"] = max((e["max_step_ms"] for e in episodes), default=0.0)
     row["max_step_cpu_ms"] = max((e.get("max_step_cpu_ms", 0.0) for e in episodes), default=0.0)
     errors: dict[str, int] = {}
@@ -514,6 +541,9 @@ def markdown(rows: list[dict]) -> str:
         ("overlimit_tau", "over-limit tau"),
         ("invalid_commands", "refused commands"),
         ("qp_failures_per_1k", "QP failures / 1k steps"),
+        ("nonfinite_inputs_per_1k", "of them NaN input / 1k"),
+        ("qp_failures_finite_input_per_1k", "failed QPs (finite input) / 1k"),
+        ("fallback_qp_answers_per_1k", "fallback-QP answers / 1k"),
         ("exceptions", "exceptions"),
         ("hangs", "steps > budget (CPU)"),
         ("slow_wall_steps", "steps > budget (wall)"),

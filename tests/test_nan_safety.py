@@ -205,8 +205,10 @@ def test_relaxed_qp_answers_an_infeasible_wbc_problem(robot) -> None:
     sol = wbc.solve(q, v, ref)
     check_relaxed(wbc, q, v, ref, sol)
     # Without the relaxed QP the same problem falls back to the static torques (no previous solution), and
-    # so it does by default: the slack is far above relaxed_max_slack (the feet would have to accelerate).
-    for cfg in (WBCConfig(f_min=f_min, relaxed_fallback=False), WBCConfig(f_min=f_min)):
+    # so it does with the default relaxed_max_slack when the two-stage fallback is off (tests/
+    # test_wbc_fallback.py has it on): the slack is far above the limit (the feet would have to accelerate).
+    off = dict(f_min=f_min, lexicographic_fallback=False)
+    for cfg in (WBCConfig(**off, relaxed_fallback=False), WBCConfig(**off)):
         plain = WholeBodyController(robot, cfg).solve(q, v, ref)
         assert not plain.success and not plain.relaxed and plain.slack == np.inf
         assert np.all(np.abs(plain.tau) <= wbc.tau_max)
@@ -297,6 +299,6 @@ def test_torque_relaxed_qp_holds_the_contacts_and_exceeds_only_the_torque_limits
     fs = sol.f_world[ref.stance]
     assert np.all(fs[:, 2] >= f_min - TOL)
     assert np.all(np.abs(fs[:, :2]) <= wbc.config.mu * fs[:, 2:3] + TOL)
-    # Off by default: the same problem falls back (static torques, no previous solution).
-    plain = WholeBodyController(robot, WBCConfig(f_min=f_min)).solve(q, v, ref)
+    # Off by default (and with the two-stage fallback off): the same problem falls back (static torques).
+    plain = WholeBodyController(robot, WBCConfig(f_min=f_min, lexicographic_fallback=False)).solve(q, v, ref)
     assert not plain.relaxed and plain.slack == np.inf

@@ -17,7 +17,8 @@ This module answers such a problem with the solution of two defined QPs, both al
 The residual vector at the optimum of a least-squares problem over a convex set is unique, so holding
 the rows at ``r1`` (to ``band``) is the lexicographic optimum: the tasks are served only as far as the
 contact error is not made larger. ``eps`` keeps stage 1 strictly convex for the active-set solver; it
-moves ``r1`` by far less than ``band`` (tested on captured failing G1 problems).
+moves ``r1`` by at most 2e-4 m/s^2 on the captured failing G1 problems (1e-9 against 1e-12), which
+stage 2 does not need: it holds the residual stage 1 reached, which is feasible whatever eps was.
 
 The build is separate from the solve (:func:`stage1_problem`, :func:`stage2_problem`), so both QPs can
 be inspected and tested without a solver; :func:`solve_lexicographic` runs both and checks each answer
@@ -102,7 +103,7 @@ def solve_lexicographic(
     solver: QPSolver,
     *,
     n_dyn: int = 6,
-    eps: float = 1e-9,
+    eps: tuple[float, ...] = (1e-9, 1e-7, 1e-5),
     band: float = 1e-4,
     stage2_regs: tuple[float, ...] = (0.0, 1e-4, 1e-3, 1e-2),
     feasibility_tol: float = 1e-5,
@@ -110,6 +111,11 @@ def solve_lexicographic(
     """Both stages with ``solver`` (an exact active-set backend such as DAQP is meant; it must not carry
     warm starts from other problems). Each stage's answer is checked against its own hard rows; a stage
     that fails or breaks them by more than ``feasibility_tol`` gives ``success=False``.
+
+    ``eps``: stage 1 is tried with each regularisation in turn until one solves and meets its rows. The
+    smallest moves stage 1's residual least; with forces of several body weights (a deliberately
+    infeasible f_min in the tests) the active-set solver meets the rows only to 1e-5 N there, and 1e-7
+    meets them to 1e-7 (the residual moves by far less than a physical slack: they are 1 .. 2000 m/s^2).
 
     ``band`` [m/s^2, rad/s^2]: how far stage 2 may move a contact row from stage 1's residual (it must be
     above the solver's tolerance, or stage 2's rows are degenerate, and well below any physical slack).
@@ -123,10 +129,14 @@ def solve_lexicographic(
     _, _, A_c, b_c = _split(problem, n_dyn)
     n = problem.H.shape[0]
     nan_x = np.full(n, np.nan)
-    p1 = stage1_problem(problem, n_dyn, eps)
-    r1 = solver.solve(p1)
-    iters, t = max(r1.iterations, 0), r1.solve_time
-    if not r1.success or p1.max_violation(r1.x) > feasibility_tol:
+    iters, t = 0, 0.0
+    for e in eps:
+        p1 = stage1_problem(problem, n_dyn, e)
+        r1 = solver.solve(p1)
+        iters, t = iters + max(r1.iterations, 0), t + r1.solve_time
+        if r1.success and p1.max_violation(r1.x) <= feasibility_tol:
+            break
+    else:
         return LexicographicResult(
             nan_x, False, np.full(A_c.shape[0], np.nan), np.inf, f"stage 1 failed: {r1.status}", p1, None, r1, None,
             iters, t,
@@ -141,7 +151,7 @@ def solve_lexicographic(
         if r2.success and p2.max_violation(r2.x) <= feasibility_tol:
             slack = float(np.max(np.abs(A_c @ r2.x - b_c), initial=0.0))
             return LexicographicResult(
-                r2.x, True, residual, slack, f"ok (stage 2 reg {reg:g})", p1, p2, r1, r2, iters, t
+                r2.x, True, residual, slack, f"ok (stage 1 eps {e:g}, stage 2 reg {reg:g})", p1, p2, r1, r2, iters, t
             )
     status = f"stage 2 failed: {r2.status if r2 is not None else 'not run'}"
     return LexicographicResult(nan_x, False, residual, np.inf, status, p1, p2, r1, r2, iters, t)

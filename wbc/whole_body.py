@@ -143,7 +143,7 @@ class WBCConfig:
     relaxed_max_slack: float = 1.0
     relaxed_solver: str = "daqp"
     w_torque_slack: float | None = None
-    lexicographic_fallback: bool = False
+    lexicographic_fallback: bool = True
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
