@@ -61,6 +61,10 @@ def test_quick_soak_writes_integer_counts(tmp_path):
             assert e["nan_steps"] <= e["control_steps"]
         # Whatever a NaN burst did, the harness never sent a non-finite or over-limit torque.
         assert row["nonfinite_tau"] == 0 and row["overlimit_tau"] == 0
+    # The QP failures split into NaN-input calls (damped stand) and failed QPs built on finite input.
+    c = rows[("go2", "classical")]
+    assert c["qp_failures"] == c["nonfinite_inputs"] + c["qp_failures_finite_input"]
+    assert c["nonfinite_inputs"] <= c["nan_steps"] and c["fallback_qp_answers"] >= 0
     # The standing PD controller has no QP, so no QP-failure count.
     assert rows[("go2", "stand")]["qp_failures"] is None
     assert rows[("go2", "stand")]["control_steps"] >= 40
