@@ -21,9 +21,16 @@ Worst times: the whole WBC call (build, ProxQP's warm attempt and cold retry, th
 MPC's QP solve (``MPCSolution.solve_time_s``), on this machine.
 
 Reported per 1,000 control steps: primary WBC failures (by class), those answered by the relaxed
-fallback QP (``relaxed``, when the WBC has one) and those that fell back to the previous torques
-(``fallback``; among them those whose relaxed solution had a slack above ``relaxed_max_slack``), MPC
-failures, and the worst WBC / MPC solve times seen. Timings are this machine's.
+fallback QP (``relaxed``, when the WBC has one), by the two-stage lexicographic QP (``lexicographic``,
+``wbc/fallback.py``) and those that fell back to the previous torques (``fallback``; among them those
+whose relaxed solution had a slack above ``relaxed_max_slack``), MPC failures, and the worst WBC / MPC
+solve times seen. Timings are this machine's.
+
+Per failure (``failures`` in the JSON; summary in ``failure_context``, :func:`summarise_failures`): sim
+time, the plant's true base tilt, tilt rate and height, the feet in stance, what answered it, the
+episode's observation noise, friction and push, and the time to the episode's fall (None: it survived).
+A failure within ``RECOVERY_S`` (0.3 s) before a fall counts as late (beyond recovery, in hindsight);
+every other one as up and recoverable.
 """
 
 from __future__ import annotations

@@ -14,8 +14,10 @@ the task and constraint objects of :mod:`wbc.tasks` / :mod:`wbc.constraints` sum
 Failures: NaN/inf in the state, the reference or any QP array never reaches a solver. A QP that fails
 (infeasible, or at ProxQP's iteration limits) is answered by a relaxed QP with the held contacts' rows
 as a heavy least-squares task (always feasible: :meth:`WholeBodyController.relaxed_problem`) when its
-contact slack is small, and otherwise (or if it fails) by the previous torques. The primary QP is the
-same either way, so a run in which it never fails is unchanged by the fallbacks.
+contact slack is small, otherwise by the two-stage feasibility-first QP of :mod:`wbc.fallback` (the
+smallest held-contact error the limits allow, then the tasks), and only if that fails too by the previous
+torques. The primary QP is the same either way, so a run in which it never fails is unchanged by the
+fallbacks.
 """
 
 from __future__ import annotations
