@@ -276,7 +276,13 @@ G1_PROFILE = RobotProfile(
         },
         # Upper body (waist, arms) held to its posture 100x more than the legs: otherwise the WBC swings
         # the arms and bends the torso to make up for infeasible base tasks in single support.
-        "wbc": {"posture_joint_weights": ((r".*(hip|knee|ankle).*", 1.0), (r".*", 100.0))},
+        "wbc": {
+            "posture_joint_weights": ((r".*(hip|knee|ankle).*", 1.0), (r".*", 100.0)),
+            # Failed WBC QPs (held feet that cannot stay still within the torque limits and friction) get
+            # the two-stage feasibility-first QP of wbc/fallback.py, not the previous torques: the same
+            # falls, 0.1 instead of 15 failures per 1,000 soak steps (docs/results/qp_failures_lexicographic.md).
+            "lexicographic_fallback": True,
+        },
         "swing": {"lift_height": 0.06},
         "foothold": "capture_point",
         "contact_detection": True,

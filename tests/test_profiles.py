@@ -55,6 +55,9 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
             # Also on purpose (issue 16): the trot's period by commanded speed, scale 1 up to 1 m/s, so the
             # acceptance runs (|v| <= 0.5 m/s) are unchanged bit for bit.
             ref[key] = {**ref[key], "gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8), (2.0, 1.1))}
+        # Changed on purpose (issue 18): the G1's failed WBC QPs get the two-stage fallback (its profile).
+        if name == "g1":
+            ref[key]["wbc"] = {**ref[key]["wbc"], "lexicographic_fallback": True}
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
     assert rl_classical_factory(robot).config == from_dict(ClassicalConfig, ref["rl_base"], where=where)

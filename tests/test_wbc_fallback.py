@@ -147,19 +147,27 @@ def _check_wbc_answer(wbc: WholeBodyController, q: np.ndarray, v: np.ndarray, re
 
 def test_wbc_answers_an_infeasible_problem_lexicographically(robot) -> None:
     """Normal forces of 3 body weights per contact point with the feet held need torques beyond the
-    limits: the primary QP and the weighted relaxation (slack above 1 m/s^2) are not used; the default
-    WBC answers with the two-stage fallback, whose answer is physically consistent; without it, the
-    static torques follow (no previous solution)."""
+    limits: the primary QP and the weighted relaxation (slack above 1 m/s^2) are not used; the WBC with
+    ``lexicographic_fallback`` answers with the two-stage QP, whose answer is physically consistent;
+    without it (the default; the G1 profile turns it on), the static torques follow (no previous solution)."""
     f_min = 3.0 * robot.mass * 9.81
     rng = np.random.default_rng(3)
     q = pin.integrate(robot.model, robot.q_nominal, 0.02 * rng.standard_normal(robot.nv))
     v = 0.1 * rng.standard_normal(robot.nv)
     ref = WBCReference.standing(robot)
-    wbc = WholeBodyController(robot, WBCConfig(f_min=f_min))
+    wbc = WholeBodyController(robot, WBCConfig(f_min=f_min, lexicographic_fallback=True))
     sol = wbc.solve(q, v, ref)
     assert sol.relaxed and not sol.success and sol.status.startswith("lexicographic"), sol.status
     assert "relaxed QP slack" in sol.status  # the weighted relaxation came first and was rejected
     assert sol.slack > wbc.config.relaxed_max_slack
     _check_wbc_answer(wbc, q, v, ref, sol)
-    plain = WholeBodyController(robot, WBCConfig(f_min=f_min, lexicographic_fallback=False)).solve(q, v, ref)
+    plain = WholeBodyController(robot, WBCConfig(f_min=f_min)).solve(q, v, ref)
     assert not plain.success and not plain.relaxed and plain.slack == np.inf
+
+
+def test_the_g1_profile_turns_the_fallback_on_and_the_go2_keeps_the_previous_torques() -> None:
+    from robots import load_robot
+    from wbc import default_classical_config
+
+    assert default_classical_config(load_robot("g1")).wbc.lexicographic_fallback
+    assert not default_classical_config(load_robot("go2")).wbc.lexicographic_fallback

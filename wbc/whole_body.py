@@ -110,7 +110,11 @@ class WBCConfig:
             feasibility-first two-stage QP of :mod:`wbc.fallback` (stage 1: the smallest held-contact
             acceleration error under the hard dynamics, friction pyramids and torque limits; stage 2:
             the tasks with that error held) before the previous torques; solved by ``relaxed_solver``.
-            Its answer has ``relaxed=True`` and its status starts with ``"lexicographic"``.
+            Its answer has ``relaxed=True`` and its status starts with ``"lexicographic"``. Off by default,
+            on in the G1 profile: on the G1 it answers all but 1 of 118 soak failures and loses no
+            episode (100 N push series, ``hwbc compare g1 ... --scenarios all --seeds 3``: the same falls);
+            on the Go2 it loses `combined` seed 2, which survives 8 previous-torque answers
+            (docs/results/qp_failures_lexicographic.md).
     """
 
     dt: float = 0.002
@@ -145,7 +149,7 @@ class WBCConfig:
     relaxed_max_slack: float = 1.0
     relaxed_solver: str = "daqp"
     w_torque_slack: float | None = None
-    lexicographic_fallback: bool = True
+    lexicographic_fallback: bool = False
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
