@@ -32,7 +32,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.linalg.lapack import dposv as _dposv
 
-from estimation.estimator import EstimatorCounters, _cross
+from estimation.estimator import EstimatorCounters, _cross, state_from_reading
 from estimation.kalman import _ROWS, GRAVITY_WORLD, KalmanConfig
 from robots.model import Robot
 from robots.plant import RobotState
@@ -497,27 +497,8 @@ class BatchedStateEstimator:
         r = self._last[i]
         if r is None:
             raise RuntimeError("BatchedStateEstimator.state before reset")
-        R = self._R_last[i].copy()
-        w_body = r.gyro_body.copy()
         p_world, v_world = self.base_position_velocity(i)
-        return RobotState(
-            t=float(t),
-            p_base_world=p_world,
-            quat_base_wxyz=np.asarray(r.quat_imu_wxyz, float).copy(),
-            R_world_base=R,
-            v_base_world=v_world,
-            w_base_world=R @ w_body,
-            v_base_body=R.T @ v_world,
-            w_base_body=w_body,
-            gravity_body=-R[2, :].copy(),
-            q_joints=r.q_joints.copy(),
-            qd_joints=r.qd_joints.copy(),
-            foot_contact=r.foot_contact.copy(),
-            point_contact=r.point_contact.copy(),
-            # Per-point force vectors are not measured (a Go2 foot sensor gives one normal force).
-            f_contact_world=np.zeros((self.n_points, 3)),
-            command=np.asarray(command, float).copy(),
-        )
+        return state_from_reading(t, r, self._R_last[i].copy(), p_world, v_world, self.n_points, command)
 
 
 class EstimatorSlot:

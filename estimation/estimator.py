@@ -56,6 +56,39 @@ def _quat_to_R(quat_wxyz: np.ndarray) -> np.ndarray:
     return R.reshape(3, 3)
 
 
+def state_from_reading(
+    t: float,
+    r: SensorReading,
+    R: np.ndarray,
+    p_world: np.ndarray,
+    v_world: np.ndarray,
+    n_points: int,
+    command: np.ndarray,
+) -> RobotState:
+    """A :class:`RobotState` at controller time ``t`` [s] from a sensor reading ``r``, the base rotation
+    ``R`` (3, 3) (world <- base) and the filter's base position / velocity (3,) [m, m/s] in the world
+    frame; ``n_points`` contact points (their force vectors are not measured: zeros (n_points, 3))."""
+    w_body = r.gyro_body.copy()
+    return RobotState(
+        t=float(t),
+        p_base_world=p_world,
+        quat_base_wxyz=np.asarray(r.quat_imu_wxyz, float).copy(),
+        R_world_base=R,
+        v_base_world=v_world,
+        w_base_world=R @ w_body,
+        v_base_body=R.T @ v_world,
+        w_base_body=w_body,
+        gravity_body=-R[2, :].copy(),
+        q_joints=r.q_joints.copy(),
+        qd_joints=r.qd_joints.copy(),
+        foot_contact=r.foot_contact.copy(),
+        point_contact=r.point_contact.copy(),
+        # Per-point force vectors are not measured (a Go2 foot sensor gives one normal force).
+        f_contact_world=np.zeros((n_points, 3)),
+        command=np.asarray(command, float).copy(),
+    )
+
+
 class StateEstimator:
     """Sensor readings -> :class:`RobotState`.
 
@@ -166,28 +199,8 @@ class StateEstimator:
         r = self._last
         if r is None:
             raise RuntimeError("StateEstimator.state before reset")
-        R = _quat_to_R(r.quat_imu_wxyz)
-        w_body = r.gyro_body.copy()
         p_world, v_world = self.base_position_velocity()
-        nc = len(self.frame_ids)
-        return RobotState(
-            t=float(t),
-            p_base_world=p_world,
-            quat_base_wxyz=np.asarray(r.quat_imu_wxyz, float).copy(),
-            R_world_base=R,
-            v_base_world=v_world,
-            w_base_world=R @ w_body,
-            v_base_body=R.T @ v_world,
-            w_base_body=w_body,
-            gravity_body=-R[2, :].copy(),
-            q_joints=r.q_joints.copy(),
-            qd_joints=r.qd_joints.copy(),
-            foot_contact=r.foot_contact.copy(),
-            point_contact=r.point_contact.copy(),
-            # Per-point force vectors are not measured (a Go2 foot sensor gives one normal force).
-            f_contact_world=np.zeros((nc, 3)),
-            command=np.asarray(command, float).copy(),
-        )
+        return state_from_reading(t, r, _quat_to_R(r.quat_imu_wxyz), p_world, v_world, len(self.frame_ids), command)
 
 
 class EstimatedStateSource:

@@ -25,7 +25,7 @@ from robots.config import RobotConfig, erd_share_dir, get_config
 from robots.rotations import R_world_base_of, quat_wxyz_to_xyzw, quat_xyzw_to_wxyz
 from robots.visual_meshes import add_visual_geoms
 
-__all__ = ["Robot", "load_robot", "quat_wxyz_to_xyzw", "quat_xyzw_to_wxyz"]
+__all__ = ["Robot", "contact_forces_fext", "load_robot", "quat_wxyz_to_xyzw", "quat_xyzw_to_wxyz"]
 
 # Collision bits: feet (1) touch the floor and each other; other robot geoms (2) touch only the
 # floor, so the overlapping URDF meshes of the Go2 base and thighs never collide with each other.
@@ -357,6 +357,24 @@ def _scale_link_inertials(urdf_text: str, table: tuple[tuple[str, float], ...]) 
 
 
 _CACHE: dict[tuple[str, float], Robot] = {}
+
+
+def contact_forces_fext(robot: Robot, data: pin.Data, f_world: np.ndarray) -> list[pin.Force]:
+    """Point forces at the robot's contact frames as Pinocchio external forces, one per joint.
+
+    f_world: (n_contacts, 3) [N], world frame, in the order of ``robot.contact_frame_ids``. ``data`` must
+    hold the frame placements of the configuration (``pin.framesForwardKinematics``). Each force is
+    expressed in its parent joint's LOCAL frame, with the moment of its lever arm, as ``pin.aba`` and
+    ``pin.rnea`` take ``fext``."""
+    model = robot.model
+    fext = [pin.Force.Zero() for _ in range(model.njoints)]
+    for i, fid in enumerate(robot.contact_frame_ids):
+        frame = model.frames[fid]
+        oMi = data.oMi[frame.parentJoint]
+        f_local = oMi.rotation.T @ f_world[i]
+        p_local = oMi.actInv(data.oMf[fid].translation)
+        fext[frame.parentJoint] += pin.Force(f_local, np.cross(p_local, f_local))
+    return fext
 
 
 def load_robot(name: str, dt: float = 0.002) -> Robot:

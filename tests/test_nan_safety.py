@@ -15,6 +15,7 @@ import pytest
 
 from mpc import ConvexMPC, MPCConfig, SRBModel
 from robots.actuator import apply_actuator_law
+from robots.model import contact_forces_fext
 from robots.sim import Simulator
 from wbc import ClassicalController
 from wbc.qp import NONFINITE_STATUS, QPProblem, kkt_residuals, make_solver
@@ -168,13 +169,7 @@ def check_relaxed(
     assert np.all(np.abs(fs[:, :2]) <= cfg.mu * fs[:, 2:3] + TOL)
     # Dynamics: aba with the recovered torques and forces gives back a.
     pin.framesForwardKinematics(model, data, q)
-    fext = [pin.Force.Zero() for _ in range(model.njoints)]
-    for i, fid in enumerate(robot.contact_frame_ids):
-        frame = model.frames[fid]
-        oMi = data.oMi[frame.parentJoint]
-        f_local = oMi.rotation.T @ sol.f_world[i]
-        p_local = oMi.actInv(data.oMf[fid].translation)
-        fext[frame.parentJoint] += pin.Force(f_local, np.cross(p_local, f_local))
+    fext = contact_forces_fext(robot, data, sol.f_world)
     a_fd = pin.aba(model, data, q, v, np.concatenate([np.zeros(6), sol.tau]), fext)
     np.testing.assert_allclose(a_fd, sol.a, atol=1e-6 * max(1.0, np.max(np.abs(sol.a))))
     # The slack is the held contacts' residual J a + Jdot v + kd J v, measured with Pinocchio.

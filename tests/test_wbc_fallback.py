@@ -17,6 +17,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
+from robots.model import contact_forces_fext
 from wbc.fallback import solve_lexicographic, stage1_problem, stage2_problem
 from wbc.qp import QPProblem, kkt_residuals, make_solver
 from wbc.whole_body import WBCConfig, WBCReference, WholeBodyController
@@ -126,13 +127,7 @@ def _check_wbc_answer(wbc: WholeBodyController, q: np.ndarray, v: np.ndarray, re
     assert np.all(fs[:, 2] >= cfg.f_min - TOL)
     assert np.all(np.abs(fs[:, :2]) <= cfg.mu * fs[:, 2:3] + TOL)
     pin.framesForwardKinematics(model, data, q)
-    fext = [pin.Force.Zero() for _ in range(model.njoints)]
-    for i, fid in enumerate(robot.contact_frame_ids):
-        frame = model.frames[fid]
-        oMi = data.oMi[frame.parentJoint]
-        f_local = oMi.rotation.T @ sol.f_world[i]
-        p_local = oMi.actInv(data.oMf[fid].translation)
-        fext[frame.parentJoint] += pin.Force(f_local, np.cross(p_local, f_local))
+    fext = contact_forces_fext(robot, data, sol.f_world)
     a_fd = pin.aba(model, data, q, v, np.concatenate([np.zeros(6), sol.tau]), fext)
     np.testing.assert_allclose(a_fd, sol.a, atol=1e-6 * max(1.0, np.max(np.abs(sol.a))))
     pin.forwardKinematics(model, data, q, v, a)

@@ -17,6 +17,7 @@ import pinocchio as pin
 import pytest
 
 from robots import load_robot
+from robots.model import contact_forces_fext
 from wbc.qp import QPProblem, available_solvers, kkt_residuals, make_solver
 from wbc.whole_body import WBCConfig, WBCReference, WholeBodyController
 
@@ -64,13 +65,7 @@ def check_physics(wbc: WholeBodyController, q: np.ndarray, v: np.ndarray, ref: W
     assert np.all(np.isfinite(sol.tau)) and np.all(np.isfinite(sol.a))
     # External forces: world force at each contact point, expressed in its parent joint's LOCAL frame.
     pin.framesForwardKinematics(model, data, q)
-    fext = [pin.Force.Zero() for _ in range(model.njoints)]
-    for i, fid in enumerate(robot.contact_frame_ids):
-        frame = model.frames[fid]
-        oMi = data.oMi[frame.parentJoint]
-        f_local = oMi.rotation.T @ sol.f_world[i]
-        p_local = oMi.actInv(data.oMf[fid].translation)
-        fext[frame.parentJoint] += pin.Force(f_local, np.cross(p_local, f_local))
+    fext = contact_forces_fext(robot, data, sol.f_world)
     tau_full = np.concatenate([np.zeros(6), sol.tau])
     a_fd = pin.aba(model, data, q, v, tau_full, fext)
     assert np.max(np.abs(a_fd - sol.a)) < TOL_DYN
