@@ -69,6 +69,7 @@ class _ActorConnection:
         self._io = io  # the main process's arrays: this block's rows are [rows[0], rows[1])
         self._rows = slice(*rows)
         self._ref = actor.ready.remote()  # the first recv() waits for the block to be built
+        self._reply: tuple | None = None  # the pending call's reply, when fetched together with the others'
         self.alive = True
 
     def send(self, message: tuple[str, object]) -> None:
@@ -86,7 +87,7 @@ class _ActorConnection:
             return ("error", f"nothing was sent to the Ray env worker {self.label}")
         exceptions = self._ray.exceptions
         try:
-            reply = self._ray.get(ref)
+            reply, self._reply = (self._ray.get(ref), None) if self._reply is None else (self._reply[0], None)
             if reply is None:  # ready()
                 return ("ok", None)
             out, rows = reply
@@ -164,6 +165,24 @@ class RayResidualVecEnv(ResidualVecEnv):
         except BaseException:
             self.close()
             raise
+
+    def _call(self, cmd: str, payloads: list | None = None) -> list:
+        """:meth:`ResidualVecEnv._call`, with every actor's reply fetched by one ``ray.get`` (one round of
+        Ray's object fetching per step instead of one per actor); if any call failed, nothing is kept and
+        each connection fetches, and reports, its own."""
+        if self._closed:
+            raise RuntimeError("the environment is closed")
+        payloads = payloads or [None] * len(self.envs_per_worker)
+        for conn, p in zip(self._conns, payloads):
+            conn.send((cmd, p))
+        pending = [conn for conn in self._conns if conn._ref is not None]
+        try:
+            replies = self._ray.get([conn._ref for conn in pending])
+        except Exception:  # an actor died or raised: recv() below names it
+            replies = None
+        for conn, reply in zip(pending, replies or ()):
+            conn._reply = (reply,)
+        return [self._receive(conn) for conn in self._conns]
 
     def kill_worker(self, index: int) -> None:
         """Kill env worker ``index``'s actor (as a crash would): the next call reports it (fault tests)."""
