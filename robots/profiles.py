@@ -285,6 +285,16 @@ G1_PROFILE = RobotProfile(
         },
         "swing": {"lift_height": 0.06},
         "foothold": "capture_point",
+        # Side-stepping (issue 15): while |vy| >= 0.05 m/s is commanded, the xy reference leads the base by
+        # at most 2 cm and the LIPM pivot moves to the new foot 0.3 into the double support (vy 0.3 m/s
+        # fell at 1.5 s without). Only then: at every command they cost the -y 150 N push, a payload seed
+        # and yaw tracking (README "The humanoid with the same controller").
+        "side_step": {
+            "enabled": True,
+            "min_lateral_speed": 0.05,
+            "max_position_error": 0.02,
+            "dcm_switch_fraction": 0.3,
+        },
         "contact_detection": True,
         "max_command_accel": (0.5, 0.5, 1.0),
         # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the

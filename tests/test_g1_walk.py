@@ -126,21 +126,14 @@ def test_dcm_step_offset_gives_the_periodic_lipm_gait_with_per_side_widths(vy, t
         np.testing.assert_allclose(dcm_step_offset(v, 1.0, d, T, omega)[1], -2 * d / (eT + 1), atol=1e-12)
 
 
-# The G1 side-stepping settings (issue 15): the integrated xy reference leads the base by at most 2 cm (the
-# WBC's base task otherwise pulls the CoM toward the straight reference line against the lateral sway the
-# capture-point footholds plan for), and the LIPM pivot moves to the new foot 0.3 into the double support.
-G1_SIDE_STEP = {"max_position_error": 0.02, "dcm_switch_fraction": 0.3}
-
-
 def test_g1_side_steps(g1):
-    """vy 0.3 m/s for 3 s: it fell at 1.5 s with crossed legs before issue 15 (the WBC pulled the CoM to
-    the straight reference line against the sway the capture-point footholds planned for, and the DCM was
-    predicted to touchdown only, not through the double support).
-
-    The side-stepping settings (``G1_SIDE_STEP``) are not the G1 profile's default yet: they cost the
-    -y 150 N push, one payload seed of the comparison and yaw tracking (session 7, README "The humanoid
-    with the same controller")."""
-    ctrl = ClassicalController(g1, config=replace(default_classical_config(g1), **G1_SIDE_STEP))
+    """vy 0.3 m/s for 3 s on the G1 default config: it fell at 1.5 s with crossed legs before issue 15 (the
+    WBC pulled the CoM to the straight reference line against the sway the capture-point footholds planned
+    for, and the DCM was predicted to touchdown only, not through the double support). The profile's
+    ``side_step`` settings (a 2 cm reference lead, the pivot switch 0.3 into the double support) apply
+    while |vy| is commanded."""
+    ctrl = ClassicalController(g1)
+    assert ctrl.config.side_step.enabled
     sim = Simulator(g1, ctrl, None, command=constant_command(0.0, 0.3, 0.0))
     log = sim.run(3.0)
     assert not sim.fell
@@ -148,3 +141,25 @@ def test_g1_side_steps(g1):
     assert np.mean(log.v_base_world[late, 1]) > 0.25  # it moves sideways at about the command
     assert abs(np.mean(log.v_base_world[late, 0])) < 0.1
     assert ctrl.info()["qp_failures"] <= 2
+
+
+def test_g1_side_step_settings_leave_forward_walking_unchanged(g1):
+    """Without a lateral command the side-step settings are not used: the forward walk (and with it its
+    push, payload and yaw figures, which they cost as settings for every command) is bit for bit the walk
+    without them."""
+    cfg = default_classical_config(g1)
+    runs = []
+    for side_step in (cfg.side_step, replace(cfg.side_step, enabled=False)):
+        ctrl = ClassicalController(g1, config=replace(cfg, side_step=side_step))
+        sim = Simulator(g1, ctrl, None, command=constant_command(0.3, 0.0, 0.2))
+        runs.append(sim.run(1.5))
+    np.testing.assert_array_equal(runs[0].q_joints, runs[1].q_joints)
+    np.testing.assert_array_equal(runs[0].p_base_world, runs[1].p_base_world)
+
+
+def test_side_step_config_rejects_bad_values():
+    from wbc.classical import SideStepConfig
+
+    for bad in ({"min_lateral_speed": 0.0}, {"max_position_error": -0.01}, {"dcm_switch_fraction": 1.5}):
+        with pytest.raises(ValueError, match="side_step"):
+            SideStepConfig(**bad)

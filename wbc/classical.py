@@ -96,6 +96,39 @@ def friction_feedforward(
 
 
 @dataclass(frozen=True)
+class SideStepConfig:
+    """Settings that replace the walk's own while a lateral velocity is commanded (biped side-stepping).
+
+    They let the base sway with the capture-point footholds, which forward walking and pushes do not
+    want: as the default for every command they cost the G1 its -y 150 N push, a payload seed and yaw
+    tracking (README "The humanoid with the same controller").
+
+    Attributes:
+        enabled: off: the walk's settings at every command.
+        min_lateral_speed: they apply while the rate-limited lateral command ``|vy|`` is at least this [m/s].
+        max_position_error: replaces ``ClassicalConfig.max_position_error`` [m] (G1: 0.02; the WBC's base
+            task otherwise pulls the CoM back to a straight reference line in double support, against the
+            sway the footholds plan for, and the trailing foot crosses over).
+        dcm_switch_fraction: replaces ``ClassicalConfig.dcm_switch_fraction`` (G1: 0.3).
+    """
+
+    enabled: bool = False
+    min_lateral_speed: float = 0.05
+    max_position_error: float = 0.02
+    dcm_switch_fraction: float = 0.3
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_lateral_speed) and self.min_lateral_speed > 0.0):
+            raise ValueError(
+                f"side_step.min_lateral_speed must be a finite number > 0 [m/s], got {self.min_lateral_speed}"
+            )
+        if not self.max_position_error > 0.0:
+            raise ValueError(f"side_step.max_position_error must be > 0 [m], got {self.max_position_error}")
+        if not 0.0 <= self.dcm_switch_fraction <= 1.0:
+            raise ValueError(f"side_step.dcm_switch_fraction must be in [0, 1], got {self.dcm_switch_fraction}")
+
+
+@dataclass(frozen=True)
 class ClassicalConfig:
     """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
 
@@ -159,6 +192,8 @@ class ClassicalConfig:
             commanded speed ``|(vx, vy)|``, the cycle's phase kept where it is when it changes; empty: the
             period at every speed. A shorter period at speed shortens the stance, and with it the sway
             its diagonal support line makes (``benchmarks/go2_gaits.py --sway``).
+        side_step: :class:`SideStepConfig`, the settings that replace ``max_position_error`` and
+            ``dcm_switch_fraction`` while a lateral velocity is commanded (off by default).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -199,6 +234,7 @@ class ClassicalConfig:
     lead_in_s: float = 0.0
     switch_settle_s: float = 0.0
     gait_period_scale_by_speed: tuple[tuple[float, float], ...] = ()
+    side_step: SideStepConfig = field(default_factory=SideStepConfig)
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -682,13 +718,19 @@ class ClassicalController:
         self._p_ref_xy += v_cmd_world[:2] * self.control_dt
         err = self._p_ref_xy - state.p_base_world[:2]
         n = np.linalg.norm(err)
-        if n > cfg.max_position_error:
-            self._p_ref_xy = state.p_base_world[:2] + err * (cfg.max_position_error / n)
+        max_err = cfg.side_step.max_position_error if self._side_stepping(cmd) else cfg.max_position_error
+        if n > max_err:
+            self._p_ref_xy = state.p_base_world[:2] + err * (max_err / n)
         self._yaw_ref += cmd[2] * self.control_dt
         dyaw = (self._yaw_ref - yaw + np.pi) % (2 * np.pi) - np.pi
         # min/max of Python scalars: np.clip's value (NaN included) without its ~4 us call.
         self._yaw_ref = yaw + float(min(max(dyaw, -cfg.max_yaw_error), cfg.max_yaw_error))
         return v_cmd_world
+
+    def _side_stepping(self, cmd: np.ndarray) -> bool:
+        """Whether ``config.side_step``'s settings apply to the (rate-limited) command (3,)."""
+        side = self.config.side_step
+        return side.enabled and abs(float(cmd[1])) >= side.min_lateral_speed
 
     def _stage_footholds(self, state, x0, cmd, v_cmd_world, tg, contact, p_contact_now) -> np.ndarray:
         """(nfeet, 3) footholds [m, world] of every foot for its next touchdown."""
@@ -701,8 +743,9 @@ class ClassicalController:
             p_hip, p_com, v_com, v_cmd_world, cmd[2], self.gait.stance_duration, t_td, self._z_foothold, cfg.footstep
         )
         if cfg.foothold == "capture_point":
+            fraction = cfg.side_step.dcm_switch_fraction if self._side_stepping(cmd) else cfg.dcm_switch_fraction
             footholds = self._capture_point_footholds(
-                footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td, contact, p_contact_now
+                footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td, contact, p_contact_now, fraction
             )
         return footholds
 
@@ -852,7 +895,7 @@ class ClassicalController:
                 self._f_mpc = sol.f_world_now
 
     def _capture_point_footholds(
-        self, footholds, p_com, v_com, v_cmd_world, yaw, yaw_rate, t_td, contact, p_contact_now
+        self, footholds, p_com, v_com, v_cmd_world, yaw, yaw_rate, t_td, contact, p_contact_now, switch_fraction=None
     ):
         """Biped footholds of the swing feet from the LIPM's divergent component of motion (DCM).
 
@@ -860,6 +903,7 @@ class ClassicalController:
         ``xi(t) = u_s + (xi_0 - u_s) e^(w t)``; the swing foot lands at ``xi(t_touchdown) - b`` with the
         offset ``b`` of the periodic gait (:func:`mpc.dcm_step_offset`: step length ``v_x T``, step widths
         per side from ``2 d`` and ``v_y``), in the heading frame the base will have at touchdown (turning).
+        ``switch_fraction``: the pivot's switch into the double support (None: ``config.dcm_switch_fraction``).
         """
         cfg = self.config
         n_feet = len(contact)
@@ -870,7 +914,8 @@ class ClassicalController:
         w = np.sqrt(self.srb.gravity / h)
         T = 0.5 * self.gait.period_s
         # When the pivot switches: the same time after every touchdown, so the step-to-step time stays T.
-        t_switch = cfg.dcm_switch_fraction * max(0.0, self.gait.stance_duration - T)
+        fraction = cfg.dcm_switch_fraction if switch_fraction is None else switch_fraction
+        t_switch = fraction * max(0.0, self.gait.stance_duration - T)
         c, s = np.cos(yaw), np.sin(yaw)
         R = np.array([[c, -s], [s, c]])
         v_cmd_h = R.T @ v_cmd_world[:2]
