@@ -295,6 +295,10 @@ G1_PROFILE = RobotProfile(
             "max_position_error": 0.02,
             "dcm_switch_fraction": 0.3,
         },
+        # Turning (issue 15): while |yaw rate| >= 0.05 rad/s is commanded, the base yaw task's gains are
+        # 500 / 45 instead of 100 / 20 (roll and pitch stay): yaw-rate RMSE at 0.5 rad/s 0.135 -> 0.052.
+        # At every command they make it fall on friction x0.5 (1.3 s: the stance foot slips in yaw).
+        "turn": {"enabled": True, "min_yaw_rate": 0.05, "extra_kp_yaw": 400.0, "extra_kd_yaw": 25.0},
         "contact_detection": True,
         "max_command_accel": (0.5, 0.5, 1.0),
         # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the

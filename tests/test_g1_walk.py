@@ -143,18 +143,33 @@ def test_g1_side_steps(g1):
     assert ctrl.info()["qp_failures"] <= 2
 
 
-def test_g1_side_step_settings_leave_forward_walking_unchanged(g1):
-    """Without a lateral command the side-step settings are not used: the forward walk (and with it its
-    push, payload and yaw figures, which they cost as settings for every command) is bit for bit the walk
-    without them."""
+def test_g1_side_step_and_turn_settings_leave_forward_walking_unchanged(g1):
+    """Without a lateral command or a yaw rate the side-step and turn settings are not used: the forward
+    walk (and with it its push, payload and friction figures, which they cost as settings for every
+    command) is bit for bit the walk without them."""
     cfg = default_classical_config(g1)
     runs = []
-    for side_step in (cfg.side_step, replace(cfg.side_step, enabled=False)):
-        ctrl = ClassicalController(g1, config=replace(cfg, side_step=side_step))
-        sim = Simulator(g1, ctrl, None, command=constant_command(0.3, 0.0, 0.2))
+    off = replace(cfg, side_step=replace(cfg.side_step, enabled=False), turn=replace(cfg.turn, enabled=False))
+    for config in (cfg, off):
+        ctrl = ClassicalController(g1, config=config)
+        sim = Simulator(g1, ctrl, None, command=constant_command(0.3, 0.0, 0.0))
         runs.append(sim.run(1.5))
     np.testing.assert_array_equal(runs[0].q_joints, runs[1].q_joints)
     np.testing.assert_array_equal(runs[0].p_base_world, runs[1].p_base_world)
+
+
+def test_g1_turns_at_half_a_radian_per_second(g1):
+    """Yaw rate 0.5 rad/s for 5 s on the G1 default config: RMSE < 0.1 rad/s (issue 15). The stride's yaw
+    oscillation gave 0.135 over 10 s with the WBC's yaw gains (100 / 20); the profile's ``turn`` settings
+    raise them to 500 / 45 while a yaw rate is commanded (10 s: 0.052)."""
+    ctrl = ClassicalController(g1)
+    assert ctrl.config.turn.enabled
+    sim = Simulator(g1, ctrl, None, command=constant_command(0.0, 0.0, 0.5))
+    log = sim.run(5.0)
+    m = compute_metrics(log, qp_failures=ctrl.info()["qp_failures"])
+    assert not sim.fell
+    assert m["yaw_rate_rmse"] < 0.1, m["yaw_rate_rmse"]
+    assert abs(log.yaw[-1] - log.yaw[0]) > 0.5 * 4.0  # it turned (the command ramps up at 1 rad/s^2)
 
 
 def test_side_step_config_rejects_bad_values():
@@ -163,3 +178,8 @@ def test_side_step_config_rejects_bad_values():
     for bad in ({"min_lateral_speed": 0.0}, {"max_position_error": -0.01}, {"dcm_switch_fraction": 1.5}):
         with pytest.raises(ValueError, match="side_step"):
             SideStepConfig(**bad)
+    from wbc.classical import TurnConfig
+
+    for bad in ({"min_yaw_rate": -1.0}, {"extra_kp_yaw": float("nan")}, {"extra_kd_yaw": -1.0}):
+        with pytest.raises(ValueError, match="turn"):
+            TurnConfig(**bad)

@@ -129,6 +129,38 @@ class SideStepConfig:
 
 
 @dataclass(frozen=True)
+class TurnConfig:
+    """A stiffer base yaw while a yaw rate is commanded: extra PD gains on the WBC's base-orientation task
+    about the world z axis, given to it as an angular-acceleration reference
+    ``dw_z = extra_kp_yaw e_yaw + extra_kd_yaw (yaw_rate_cmd - w_z)`` (``e_yaw``: the z component of
+    ``log3(R_ref R^T)``, as the task's own error), so that the task's gains about z become
+    ``kp_base_rot + extra_kp_yaw`` and ``kd_base_rot + extra_kd_yaw`` and those about x, y stay.
+
+    The G1's yaw rate oscillates with every stride (the swing leg's reaction about z). A stiffer yaw at every
+    command costs it the walk on friction x0.5 (the stance foot slips in yaw); only while turning it
+    tracks 0.5 rad/s within 0.1 rad/s (README "The humanoid with the same controller").
+
+    Attributes:
+        enabled: off: the WBC's gains at every command.
+        min_yaw_rate: the extra gains apply while the rate-limited ``|yaw rate|`` command is at least this [rad/s].
+        extra_kp_yaw [1/s^2], extra_kd_yaw [1/s]: the gains added about z.
+    """
+
+    enabled: bool = False
+    min_yaw_rate: float = 0.05
+    extra_kp_yaw: float = 0.0
+    extra_kd_yaw: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_yaw_rate) and self.min_yaw_rate > 0.0):
+            raise ValueError(f"turn.min_yaw_rate must be a finite number > 0 [rad/s], got {self.min_yaw_rate}")
+        for name in ("extra_kp_yaw", "extra_kd_yaw"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"turn.{name} must be a finite number >= 0, got {value}")
+
+
+@dataclass(frozen=True)
 class ClassicalConfig:
     """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
 
@@ -194,6 +226,8 @@ class ClassicalConfig:
             its diagonal support line makes (``benchmarks/go2_gaits.py --sway``).
         side_step: :class:`SideStepConfig`, the settings that replace ``max_position_error`` and
             ``dcm_switch_fraction`` while a lateral velocity is commanded (off by default).
+        turn: :class:`TurnConfig`, extra yaw gains of the WBC's base orientation while a yaw rate is
+            commanded (off by default).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -235,6 +269,7 @@ class ClassicalConfig:
     switch_settle_s: float = 0.0
     gait_period_scale_by_speed: tuple[tuple[float, float], ...] = ()
     side_step: SideStepConfig = field(default_factory=SideStepConfig)
+    turn: TurnConfig = field(default_factory=TurnConfig)
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -441,6 +476,7 @@ class ClassicalController:
         self._a_wbc = np.zeros(self.robot.model.nv)  # (nv,) WBC accelerations of the last period
         self._f_mpc = None
         self._a_ff, self._dw_ff = _ZERO3, _ZERO3  # the WBC's base acceleration references (wbc_feedforward)
+        self._dw_turn: np.ndarray | None = None  # (3,) the turn's extra yaw acceleration reference (config.turn)
         self._last_cmd: JointCommand | None = None
         self._k = 0
         if self._observer is not None:
@@ -621,6 +657,7 @@ class ClassicalController:
         self._k += 1
         if self.config.wbc_feedforward:
             self._a_ff, self._dw_ff = self._srb_accelerations(x0, state.yaw, contact, p_contact_now)
+        self._dw_turn = self._turn_yaw_acceleration(state, cmd)
         p_sw, v_sw, a_sw = self._stage_swing(state, tg, contact, late, footholds, p_swing_now)
         return measured, q, v, cmd, v_cmd_world, contact, p_sw, v_sw, a_sw
 
@@ -732,6 +769,17 @@ class ClassicalController:
         side = self.config.side_step
         return side.enabled and abs(float(cmd[1])) >= side.min_lateral_speed
 
+    def _turn_yaw_acceleration(self, state: RobotState, cmd: np.ndarray) -> np.ndarray | None:
+        """(3,) world angular-acceleration reference [rad/s^2] of ``config.turn``'s extra yaw gains (only z
+        non-zero), or None while no yaw rate is commanded (or the turn settings are off)."""
+        turn = self.config.turn
+        if not (turn.enabled and abs(float(cmd[2])) >= turn.min_yaw_rate):
+            return None
+        R_ref = pin.rpy.rpyToMatrix(0.0, 0.0, self._yaw_ref)
+        e_z = float(pin.log3(R_ref @ state.R_world_base.T)[2])  # the orientation task's error about z
+        dw_z = turn.extra_kp_yaw * e_z + turn.extra_kd_yaw * (float(cmd[2]) - float(state.w_base_world[2]))
+        return np.array([0.0, 0.0, dw_z])
+
     def _stage_footholds(self, state, x0, cmd, v_cmd_world, tg, contact, p_contact_now) -> np.ndarray:
         """(nfeet, 3) footholds [m, world] of every foot for its next touchdown."""
         cfg = self.config
@@ -800,7 +848,7 @@ class ClassicalController:
             R_base_world=R_ref,
             w_base_world=np.array([0.0, 0.0, cmd[2]]),
             a_base_world=self._a_ff,
-            dw_base_world=self._dw_ff,
+            dw_base_world=self._dw_ff if self._dw_turn is None else self._dw_ff + self._dw_turn,
             q_joints=robot.q_joints_nominal,
             p_swing_world=p_sw,
             v_swing_world=v_sw,
