@@ -58,6 +58,19 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
         # Changed on purpose (issue 18): the G1's failed WBC QPs get the two-stage fallback (its profile).
         if name == "g1":
             ref[key]["wbc"] = {**ref[key]["wbc"], "lexicographic_fallback": True}
+            # Also on purpose (issue 15): the G1's side-step and turn settings, used only while a lateral
+            # velocity / a yaw rate is commanded; without one the walk is unchanged bit for bit
+            # (tests/test_g1_walk.py), and so are the acceptance runs and scenarios without one.
+            ref[key] = {
+                **ref[key],
+                "side_step": {
+                    "enabled": True,
+                    "min_lateral_speed": 0.05,
+                    "max_position_error": 0.02,
+                    "dcm_switch_fraction": 0.3,
+                },
+                "turn": {"enabled": True, "min_yaw_rate": 0.05, "extra_kp_yaw": 400.0, "extra_kd_yaw": 25.0},
+            }
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
     assert rl_classical_factory(robot).config == from_dict(ClassicalConfig, ref["rl_base"], where=where)
