@@ -2,9 +2,10 @@
 
 :class:`BatchedStateEstimator` holds N copies of :class:`~estimation.estimator.StateEstimator` +
 :class:`~estimation.kalman.LinearKalmanFilter` as arrays with a leading batch dimension (``x`` (N, n),
-``P`` (N, n, n)) and updates every robot that has a reading in one pass: the sensor readings and the
-Pinocchio leg kinematics are per robot (each has its own joints), the Kalman predict and update are
-numpy calls on the whole batch. Two update paths (``tests/test_estimation_batched.py`` checks both
+``P`` (N, n, n)) and updates every robot that has a reading in one pass: the sensor readings are per
+robot, the leg kinematics per robot through Pinocchio (exact path) or for the whole batch in numpy
+(:class:`estimation.leg_kinematics.BatchedPointKinematics`, fast path), the Kalman predict and update
+are numpy calls on the whole batch. Two update paths (``tests/test_estimation_batched.py`` checks both
 against one ``StateEstimator`` per robot, fed the same readings, over closed-loop episodes):
 
 * ``exact=True``: **bit for bit** what N ``StateEstimator``s compute: every matrix product is the same
@@ -34,6 +35,7 @@ from scipy.linalg.lapack import dposv as _dposv
 
 from estimation.estimator import EstimatorCounters, _cross, state_from_reading
 from estimation.kalman import _ROWS, GRAVITY_WORLD, KalmanConfig
+from estimation.leg_kinematics import BatchedPointKinematics
 from robots.model import Robot
 from robots.plant import RobotState
 from robots.sensors import SensorReading
@@ -113,6 +115,7 @@ class BatchedStateEstimator:
         #: (3,) IMU position in the base frame [m].
         self.p_imu_base = self.data.oMf[imu_frame].translation.copy()
         self._w_imu_cross = None
+        self._point_kinematics = BatchedPointKinematics(self.model, self.frame_ids)
         # The filter's constants (LinearKalmanFilter's, for every robot).
         self.o = 9 if c.acc_bias else 6
         self.n_state = ns = self.o + 3 * nc
@@ -192,11 +195,17 @@ class BatchedStateEstimator:
         stance point implies (world), of G readings with their (G, 3, 3) orientations and (G, 3) gyros
         (:meth:`StateEstimator._kinematics` per robot)."""
         g, nc = len(readings), self.n_points
-        p_rel_body = np.empty((g, nc, 3))
-        v_pt_body = np.empty((g, nc, 3))
-        w_pt_body = np.empty((g, nc, 3))
-        for j, r in enumerate(readings):
-            self._kinematics_into(r, p_rel_body[j], v_pt_body[j], w_pt_body[j])
+        if self.exact:
+            p_rel_body = np.empty((g, nc, 3))
+            v_pt_body = np.empty((g, nc, 3))
+            w_pt_body = np.empty((g, nc, 3))
+            for j, r in enumerate(readings):
+                self._kinematics_into(r, p_rel_body[j], v_pt_body[j], w_pt_body[j])
+        else:
+            # The fast path: every robot's chains in numpy (Pinocchio's values to ~1e-15 m).
+            q = np.array([r.q_joints for r in readings])
+            qd = np.array([r.qd_joints for r in readings])
+            p_rel_body, v_pt_body, w_pt_body = self._point_kinematics(q, qd, gyro)
         p_rel_body -= self.p_imu_base
         # The material point touching the floor: the contact frame minus the point height along world z.
         v_pt_body += _cross(w_pt_body, -self.point_height_m * R[:, None, 2, :])
