@@ -135,6 +135,7 @@ class BatchedStateEstimator:
         self._collapsed_rows = np.array(per_point + [3, 4, 5])
         self._eye_c = np.eye(4 * nc + 3, dtype=bool)
         self._H_c = H[self._collapsed_rows]
+        self._H_c_T = np.ascontiguousarray(self._H_c.T)
         # Point i's 7-row block (position, velocity, height) in the compact rows, and its place in the
         # block-diagonal (7 nc, 7 nc) matrix of the gate.
         v0 = 4 * nc
@@ -416,7 +417,9 @@ class BatchedStateEstimator:
         z[:, :, 6] = self.point_height_m
         y = z.reshape(g, _ROWS * nc) - x @ self._H_full.T  # (g, 7 nc): every point's innovation
         HP = np.matmul(Hc, P)  # (g, m, n)
-        S0 = np.matmul(HP, Hc.T)  # (g, m, m), no measurement noise yet
+        # Contiguous operands throughout: numpy's stacked matmul hands those to BLAS, a transposed view
+        # goes through its own loop (measured 2-4x slower on these (16, 21, 21) stacks).
+        S0 = np.matmul(HP, self._H_c_T)  # (g, m, m), no measurement noise yet
         keep = stance.copy()
         if math.isfinite(self._gate):
             # Each point's own 7-row block, as the single filter's gate, all blocks of the batch at once.
@@ -468,13 +471,14 @@ class BatchedStateEstimator:
         rhs[:, :, :-1] = np.where(use[:, :, None], HP, 0.0)
         rhs[:, :, -1] = np.where(use, y_c, 0.0)
         sol = _spd_solve(S_c, rhs)
-        K = sol[:, :, :-1].transpose(0, 2, 1)  # (g, n, m), zero columns for the rows out
+        Kt = sol[:, :, :-1]  # (g, m, n) K^T, zero rows for the rows out
+        K = np.ascontiguousarray(Kt.transpose(0, 2, 1))  # (g, n, m)
         y_used = rhs[:, :, -1]
         nis = np.einsum("gm,gm->g", y_used, sol[:, :, -1])
         x_new = x + np.matmul(K, y_used[:, :, None])[:, :, 0]
         IKH = self._eye - np.matmul(K, Hc)
-        P_new = np.matmul(np.matmul(IKH, P), IKH.transpose(0, 2, 1)) + np.matmul(
-            K * r_c[:, None, :], K.transpose(0, 2, 1)
+        P_new = np.matmul(np.matmul(IKH, P), np.ascontiguousarray(IKH.transpose(0, 2, 1))) + np.matmul(
+            K * r_c[:, None, :], np.ascontiguousarray(Kt)
         )
         P_new = 0.5 * (P_new + P_new.transpose(0, 2, 1))
         if not active.all():
