@@ -99,6 +99,9 @@ class BatchedStateEstimator:
         self.p_imu_base = self.data.oMf[imu_frame].translation.copy()
         self._w_imu_cross = None
         self._point_kinematics = BatchedPointKinematics(self.model, self.frame_ids)
+        #: The fast path's leg kinematics: numpy over the batch (True) or Pinocchio per robot, as the
+        #: exact path (``benchmarks/estimator_update.py`` compares the two).
+        self.numpy_kinematics = True
         # The filter's constants (LinearKalmanFilter's, for every robot).
         self.o = 9 if c.acc_bias else 6
         self.n_state = ns = self.o + 3 * nc
@@ -185,7 +188,7 @@ class BatchedStateEstimator:
         (:meth:`StateEstimator._kinematics` per robot); ``q``/``qd``: their (G, nj) joint readings stacked
         (the fast path stacks them itself when not given)."""
         g, nc = len(readings), self.n_points
-        if self.exact:
+        if self.exact or not self.numpy_kinematics:
             p_rel_body = np.empty((g, nc, 3))
             v_pt_body = np.empty((g, nc, 3))
             w_pt_body = np.empty((g, nc, 3))
@@ -471,15 +474,15 @@ class BatchedStateEstimator:
         rhs[:, :, :-1] = np.where(use[:, :, None], HP, 0.0)
         rhs[:, :, -1] = np.where(use, y_c, 0.0)
         sol = _spd_solve(S_c, rhs)
-        Kt = sol[:, :, :-1]  # (g, m, n) K^T, zero rows for the rows out
-        K = np.ascontiguousarray(Kt.transpose(0, 2, 1))  # (g, n, m)
+        K = np.ascontiguousarray(sol[:, :, :-1].transpose(0, 2, 1))  # (g, n, m), zero columns for the rows out
         y_used = rhs[:, :, -1]
         nis = np.einsum("gm,gm->g", y_used, sol[:, :, -1])
         x_new = x + np.matmul(K, y_used[:, :, None])[:, :, 0]
-        IKH = self._eye - np.matmul(K, Hc)
-        P_new = np.matmul(np.matmul(IKH, P), np.ascontiguousarray(IKH.transpose(0, 2, 1))) + np.matmul(
-            K * r_c[:, None, :], np.ascontiguousarray(Kt)
-        )
+        # P - K H P, symmetrised: with the gain that is optimal to rounding (K = P H^T S^-1, solved above)
+        # the same matrix as the single filter's Joseph form (I - K H) P (I - K H)^T + K R K^T to
+        # rounding (~1e-16 relative per update), at a quarter of its products (G1: 33 states, 35 rows).
+        # The zero columns of K for the rows out drop their (unmasked) H P rows.
+        P_new = P - np.matmul(K, HP)
         P_new = 0.5 * (P_new + P_new.transpose(0, 2, 1))
         if not active.all():
             x_new = np.where(active[:, None], x_new, x)
