@@ -110,9 +110,13 @@ def main() -> None:
         "us_per_robot_update": {v: min(ts) for v, ts in times.items()},
         "max_abs_state_diff_vs_per_robot": {v: float(np.max(np.abs(states[v] - ref))) for v in VARIANTS},
     }
-    print(f"{args.robot}: {args.envs} robots, {out['updates']} updates, thread CPU us per robot per update (lowest of {args.repeats})")
+    print(
+        f"{args.robot}: {args.envs} robots, {out['updates']} updates, "
+        f"thread CPU us per robot per update (lowest of {args.repeats})"
+    )
     for v in VARIANTS:
-        print(f"  {v:>28} {out['us_per_robot_update'][v]:8.1f}   max |x - per_robot| {out['max_abs_state_diff_vs_per_robot'][v]:.1e}")
+        us, diff = out["us_per_robot_update"][v], out["max_abs_state_diff_vs_per_robot"][v]
+        print(f"  {v:>28} {us:8.1f}   max |x - per_robot| {diff:.1e}")
     if args.json:
         atomic_write_json(args.json, out)
 
