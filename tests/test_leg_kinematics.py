@@ -59,3 +59,18 @@ def test_point_kinematics_reject_prismatic_chains() -> None:
     foot = model.addFrame(pin.Frame("foot", slider, 0, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
     with pytest.raises(ValueError, match="revolute"):
         BatchedPointKinematics(model, [foot])
+
+
+def test_estimator_update_benchmark_variants_agree() -> None:
+    """``benchmarks/estimator_update.py``: on the same recorded readings the exact path is the per-robot
+    filters bit for bit, the fast path (numpy or Pinocchio kinematics) equal to rounding."""
+    from benchmarks.estimator_update import VARIANTS, record, run
+
+    sample_dt, readings = record("go2", 3, 2)
+    assert len(readings) >= 10 and all(len(rs) == 3 for rs in readings)
+    states = {v: run(v, "go2", sample_dt, readings)[1] for v in VARIANTS}
+    ref = states["per_robot"]
+    assert np.array_equal(states["exact"], ref)
+    for v in ("fast", "fast_pinocchio_kinematics"):
+        np.testing.assert_allclose(states[v], ref, rtol=0, atol=1e-12)
+    assert np.ptp(ref[:, 0]) > 0.0  # the robots' filters moved apart (different readings per robot)
