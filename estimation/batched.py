@@ -113,6 +113,7 @@ class BatchedStateEstimator:
             F[0:3, 6:9] = -0.5 * dt * dt * np.eye(3)
             F[3:6, 6:9] = -dt * np.eye(3)
             self._F = F
+            self._F_T = np.ascontiguousarray(F.T)
         self._q_base = np.empty(self.o)
         self._q_base[0:3] = c.process_pos**2 * dt
         self._q_base[3:6] = c.process_vel**2 * dt
@@ -314,7 +315,8 @@ class BatchedStateEstimator:
         x[:, 3:6] += a * dt
         P = self.P if every else self.P[ids]
         if c.acc_bias:
-            P = np.matmul(np.matmul(self._F, P), self._F.T)
+            # The exact path keeps the single filter's operands; the fast path a contiguous F^T (BLAS).
+            P = np.matmul(np.matmul(self._F, P), self._F.T if self.exact else self._F_T)
         else:
             P[:, 0:3, :] += dt * P[:, 3:6, :]
             P[:, :, 0:3] += dt * P[:, :, 3:6]

@@ -511,7 +511,7 @@ def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> l
 def _point_normal_forces_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> np.ndarray:
     """(n, nc) :meth:`Sensors._point_normal_forces` of n robots (of one model), the products stacked."""
     s0 = sensors[0]
-    f_world = np.zeros((len(sensors), s0._n_points, 3))
+    n, nc = len(sensors), s0._n_points
     rows: list[int] = []
     points: list[int] = []
     signs: list[float] = []
@@ -525,7 +525,10 @@ def _point_normal_forces_many(sensors: Sequence[Sensors], datas: Sequence[mujoco
         for k, i in enumerate(idx):
             mujoco.mj_contactForce(s.model, d, i, wrench[k])
         wrenches.append(wrench)
-        frames.append(d.contact.frame[idx])
+        frame = d.contact.frame
+        # The floor contacts are usually the first ones (idx ascending): a slice, not a gather (the
+        # same numbers; a list index on the contact array costs ~4 us a robot).
+        frames.append(frame[: len(idx)] if idx[-1] == len(idx) - 1 else frame[idx])
         rows += [j] * len(idx)
         points += pts
         signs += sg
@@ -533,5 +536,8 @@ def _point_normal_forces_many(sensors: Sequence[Sensors], datas: Sequence[mujoco
         wrench = np.concatenate(wrenches) if len(wrenches) > 1 else wrenches[0]
         frame = (np.concatenate(frames) if len(frames) > 1 else frames[0]).reshape(-1, 3, 3)
         f = np.asarray(signs)[:, None] * np.matmul(frame.transpose(0, 2, 1), wrench[:, :3, None])[:, :, 0]
-        np.add.at(f_world, (rows, points), f)
-    return f_world[:, :, 2]
+        # The world-z force summed per (robot, point) in contact order: bincount adds its weights one by
+        # one from zero, as np.add.at did on the 3-vectors (the same sums), at a fraction of its cost.
+        key = np.asarray(rows) * nc + np.asarray(points)
+        return np.bincount(key, weights=f[:, 2], minlength=n * nc).reshape(n, nc)
+    return np.zeros((n, nc))
