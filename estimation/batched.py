@@ -102,6 +102,9 @@ class BatchedStateEstimator:
         #: The fast path's leg kinematics: numpy over the batch (True) or Pinocchio per robot, as the
         #: exact path (``benchmarks/estimator_update.py`` compares the two).
         self.numpy_kinematics = True
+        # (3, 9): row i is the skew matrix of the i-th unit vector ([b]x = b @ this, reshaped).
+        self._skew_basis = np.array([pin.skew(e) for e in np.eye(3)]).reshape(3, 9)
+        self._skew_p_imu = pin.skew(self.p_imu_base)
         # The filter's constants (LinearKalmanFilter's, for every robot).
         self.o = 9 if c.acc_bias else 6
         self.n_state = ns = self.o + 3 * nc
@@ -201,6 +204,13 @@ class BatchedStateEstimator:
                 q = np.array([r.q_joints for r in readings])
                 qd = np.array([r.qd_joints for r in readings])
             p_rel_body, v_pt_body, w_pt_body = self._point_kinematics(q, qd, gyro)
+            # The same corrections as below in a few BLAS products (a x b = a @ [b]x for row vectors).
+            p_rel_body -= self.p_imu_base
+            S_floor = (R[:, 2, :] @ self._skew_basis).reshape(g, 3, 3) * -self.point_height_m  # [-h R_z]x
+            v_pt_body += np.matmul(w_pt_body, S_floor)
+            v_pt_body -= (gyro @ self._skew_p_imu)[:, None, :]
+            Rt = np.ascontiguousarray(R.transpose(0, 2, 1))
+            return np.matmul(p_rel_body, Rt), -np.matmul(v_pt_body, Rt)
         p_rel_body -= self.p_imu_base
         # The material point touching the floor: the contact frame minus the point height along world z.
         v_pt_body += _cross(w_pt_body, -self.point_height_m * R[:, None, 2, :])
