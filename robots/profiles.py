@@ -195,7 +195,10 @@ GO2_PROFILE = RobotProfile(
             # 1 m/s (the trot of every acceptance run, unchanged); 0.4 s at 1.5 m/s, where it halves the sway
             # of the 0.5 s trot (vy RMSE 0.128 -> 0.085 m/s; 0.3 s sways more, 0.18); 0.55 s from 2 m/s, where
             # shorter swings saturate the thigh torques (2 m/s vx RMSE: 0.4 s 0.30, 0.5 s 0.135, 0.55 s 0.09).
-            "trot": {"gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8), (2.0, 1.1))},
+            "trot": {
+                "gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8), (2.0, 1.1), (2.5, 0.8)),
+                "gait_duty_by_speed": ((2.0, 0.5), (2.5, 0.4)),
+            },
             # Feet 0.4 of the nominal stance width from the CoM: one side's support has a roll moment of
             # m g times that lever, more than the friction cone's lateral forces can balance at 0.163 m. The
             # pace starts behind 0.6 s of trot, which brings the feet in from the wide stand.

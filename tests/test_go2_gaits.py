@@ -134,3 +134,37 @@ def test_bad_gait_schedules_fail_in_one_line(schedule, contains, capsys, monkeyp
 def test_gait_schedule_is_for_the_classical_controllers(capsys):
     assert main(["run", "go2", "--controller", "stand", "--gait-schedule", "0:trot"]) == 2
     assert "classical" in capsys.readouterr().err
+
+
+def test_trot_duty_follows_the_commanded_speed(go2):
+    """The profile's flying trot: duty 0.5 (the plain trot, every speed <= 2 m/s unchanged) up to 2 m/s,
+    0.4 at 2.5 m/s (a flight phase between the diagonal pairs), the cycle phase kept at the change."""
+    controller = ClassicalController(go2, "trot")
+    state = Simulator(go2, controller, command=constant_command(0.0)).observe()
+    controller.reset(state)
+    dt = controller.control_dt
+    for vx, duty, period in ((2.0, 0.5, 0.55), (2.5, 0.4, 0.4), (1.0, 0.5, 0.5)):
+        t = 0.0
+        for _ in range(5):
+            before = controller.scheduler.phase(t - controller._gait_t0)
+            controller._stage_contacts(state, t, np.array([vx, 0.0, 0.0]))
+            assert controller.scheduler.phase(t - controller._gait_t0) == pytest.approx(before, abs=1e-9)
+            t += dt
+        assert controller.gait.duty_factor == pytest.approx(duty)
+        assert controller.gait.period_s == pytest.approx(period)
+    plan = GaitScheduler(controller.gait).contact_plan(0.0, 0.002, 250)  # back at 1 m/s: no flight phase
+    assert plan.any(axis=1).all()
+    with pytest.raises(ValueError, match="gait_duty_by_speed"):
+        type(controller.config)(gait_duty_by_speed=((1.0, 0.5), (2.0, 1.2)))
+
+
+@pytest.mark.slow
+def test_go2_flying_trot_at_2_5_m_s(go2):
+    """The trot at 2.5 m/s from a stand (a step command): the 0.5-duty trot fell at 2.97 s with its thighs
+    at the torque limit; the flying trot holds the speed (10 s acceptance: vx RMSE 0.062)."""
+    controller = ClassicalController(go2, "trot")
+    sim, log = _run(go2, controller, 2.5, 4.0)
+    assert not sim.fell
+    assert controller.gait.duty_factor == pytest.approx(0.4)
+    assert _mean_vx(log, 2.0) == pytest.approx(2.5, rel=0.05)
+    assert np.all(np.isfinite(log.tau)) and np.all(np.abs(log.tau) <= go2.limits.tau_max + 1e-9)

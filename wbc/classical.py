@@ -224,6 +224,12 @@ class ClassicalConfig:
             commanded speed ``|(vx, vy)|``, the cycle's phase kept where it is when it changes; empty: the
             period at every speed. A shorter period at speed shortens the stance, and with it the sway
             its diagonal support line makes (``benchmarks/go2_gaits.py --sway``).
+        gait_duty_by_speed: ``((speed [m/s], duty factor), ...)``, speeds increasing: the gait's duty factor
+            interpolated (held beyond the ends) at the commanded speed, the cycle's phase kept (a foot whose
+            phase crosses the new stance/swing boundary changes its contact flag); empty: the gait's own.
+            A duty below 0.5 makes a trot a flying trot: a shorter stance keeps the stance stride within the
+            legs' reach at speed, and a longer swing slows the swing joints (``v d / (1 - d)`` relative to
+            the hip).
         side_step: :class:`SideStepConfig`, the settings that replace ``max_position_error`` and
             ``dcm_switch_fraction`` while a lateral velocity is commanded (off by default).
         turn: :class:`TurnConfig`, extra yaw gains of the WBC's base orientation while a yaw rate is
@@ -268,6 +274,7 @@ class ClassicalConfig:
     lead_in_s: float = 0.0
     switch_settle_s: float = 0.0
     gait_period_scale_by_speed: tuple[tuple[float, float], ...] = ()
+    gait_duty_by_speed: tuple[tuple[float, float], ...] = ()
     side_step: SideStepConfig = field(default_factory=SideStepConfig)
     turn: TurnConfig = field(default_factory=TurnConfig)
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
@@ -282,11 +289,12 @@ class ClassicalConfig:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
             raise ValueError(f"mpc_every must be >= 1, got {self.mpc_every}")
-        table = self.gait_period_scale_by_speed
-        if any(not (math.isfinite(v) and math.isfinite(k) and v >= 0.0 and k > 0.0) for v, k in table):
-            raise ValueError(f"gait_period_scale_by_speed needs (speed >= 0, scale > 0) pairs, got {table}")
-        if any(b <= a for a, b in itertools.pairwise(v for v, _ in table)):
-            raise ValueError(f"gait_period_scale_by_speed speeds must increase, got {table}")
+        for name, k_max in (("gait_period_scale_by_speed", math.inf), ("gait_duty_by_speed", 1.0)):
+            table = getattr(self, name)
+            if any(not (math.isfinite(v) and math.isfinite(k) and v >= 0.0 and 0.0 < k <= k_max) for v, k in table):
+                raise ValueError(f"{name} needs (speed >= 0, value in (0, {k_max}]) pairs, got {table}")
+            if any(b <= a for a, b in itertools.pairwise(v for v, _ in table)):
+                raise ValueError(f"{name} speeds must increase, got {table}")
         for name in ("lead_in_s", "switch_settle_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -553,6 +561,7 @@ class ClassicalController:
         self._p_foot_base = mode.p_foot_base
         self._gain_cache = {}
         self._base_period = self.gait.period_s  # gait_period_scale_by_speed scales it
+        self._base_duty = self.gait.duty_factor  # gait_duty_by_speed replaces it
 
     def _begin_gait(self, name: str, t: float, lead_in: bool = True) -> None:
         """Start the gait ``name`` at time ``t`` [s], behind its lead-in (``config.lead_in_gait``) if it
@@ -567,15 +576,23 @@ class ClassicalController:
         self.gait, self.scheduler = lead, GaitScheduler(lead)
         self._pending_gait, self._pending_after = name, t + cfg.lead_in_s
 
-    def _adapt_period(self, speed: float, t: float) -> None:
-        """The period of ``config.gait_period_scale_by_speed`` at ``speed`` [m/s]; the cycle phase at ``t``
-        [s] is kept (the gait clock's origin moves), so no foot's contact flag jumps."""
-        table = self.config.gait_period_scale_by_speed
-        period = self._base_period * float(np.interp(speed, [v for v, _ in table], [k for _, k in table]))
+    def _adapt_timing(self, speed: float, t: float) -> None:
+        """The period of ``config.gait_period_scale_by_speed`` and the duty factor of
+        ``config.gait_duty_by_speed`` at ``speed`` [m/s]; the cycle phase at ``t`` [s] is kept (the gait
+        clock's origin moves), so a period change flips no foot's contact flag."""
+        cfg = self.config
+        period, duty = self._base_period, self._base_duty
+        if cfg.gait_period_scale_by_speed:
+            table = cfg.gait_period_scale_by_speed
+            period *= float(np.interp(speed, [v for v, _ in table], [k for _, k in table]))
+        if cfg.gait_duty_by_speed:
+            table = cfg.gait_duty_by_speed
+            duty = float(np.interp(speed, [v for v, _ in table], [d for _, d in table]))
         old = self.gait.period_s
-        if abs(period - old) < 1e-3:  # a ramped command changes it every step: in 1 ms steps
+        # A ramped command changes them every step: in steps of 1 ms and 0.005 of the cycle.
+        if abs(period - old) < 1e-3 and abs(duty - self.gait.duty_factor) < 5e-3:
             return
-        self.gait = replace(self.gait, period_s=period)
+        self.gait = replace(self.gait, period_s=period, duty_factor=duty)
         self.scheduler = GaitScheduler(self.gait)
         self._gait_t0 = t - (t - self._gait_t0) * period / old
 
@@ -698,8 +715,8 @@ class ClassicalController:
         idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
         if self.gait_schedule:
             self._switch_gait_if_due(t)
-        if cfg.gait_period_scale_by_speed:
-            self._adapt_period(float(np.hypot(cmd[0], cmd[1])), t)
+        if cfg.gait_period_scale_by_speed or cfg.gait_duty_by_speed:
+            self._adapt_timing(float(np.hypot(cmd[0], cmd[1])), t)
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)
         if self._pending_gait is not None and t >= self._pending_after:
