@@ -897,7 +897,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=_number(0.0, MAX_DURATION_S, unit="s"),
         default=None,
         metavar="S",
-        help="end locomotion at this time and sit down (go2: to lying, then damped)",
+        help="end locomotion at this time and sit down (go2: to lying, then damped; g1: the walk stops in "
+        "double support, then to crouched, held)",
     )
     p.set_defaults(func=_cmd_run)
 

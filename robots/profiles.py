@@ -355,10 +355,14 @@ G1_PROFILE = RobotProfile(
     # Encoder step 1e-4 rad: assumption (Unitree publishes no G1 encoder resolution).
     sensors={"foot_force_sensor": False, "contact_force_threshold_n": 10.0, "encoder_resolution_rad": 1e-4},
     # Crouched: hips, knees and ankles bent with hip + knee + ankle pitch = 0 (the torso upright over flat
-    # soles). It cannot be damped in a crouch: no damping phase before standing up (damping_s 0). No sit pose
-    # yet: switching from the walk to a crouch mid-step falls (measured: 1.2 s into a crouch from a 0.3 m/s
-    # walk; it needs the walk to stop in double support first). Slower transitions
-    # than the Go2's (0.5 rad/s): the CoM must stay over the soles. Gains: the robot's defaults.
+    # soles). It cannot be damped in a crouch: no damping phase before standing up (damping_s 0), and it sits
+    # down to the crouch and holds it (PD + gravity compensation). Sitting down, the walk first stops: the
+    # command ramps to zero over 0.6 s, then both feet stand 0.2 s and the base slows below 0.1 m/s (the stop
+    # mode). Switched from the walk
+    # to the crouch mid-step it fell 1.1 s later (0.3 m/s, sit at 8 s); after a zero command at once the
+    # feet stood 0.12 m apart fore-aft with the body still at 0.21 m/s, and the crouch tipped it (20 deg,
+    # 0.44 m/s 2 s later); with the ramp they stand side by side (2 cm), the body at rest. Slower
+    # transitions than the Go2's (0.5 rad/s): the CoM must stay over the soles. Gains: the robot's defaults.
     modes={
         "poses": {
             "crouched": {
@@ -368,6 +372,11 @@ G1_PROFILE = RobotProfile(
             }
         },
         "floor_poses": (),
+        "sit_pose": "crouched",
+        "after_sit": "hold",
+        "stop_ramp_s": 0.6,
+        "stop_settle_s": 0.2,
+        "stop_max_speed": 0.1,
         "damping_s": 0.0,
         "max_velocity": 0.5,
         "max_acceleration": 2.0,

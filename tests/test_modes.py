@@ -1,5 +1,7 @@
 """Operating modes: ruckig transitions within their limits; the Go2 stands up from lying, trots and sits down."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -80,3 +82,71 @@ def test_cli_unknown_start_pose_is_one_line(capsys):
     assert main(["run", "go2", "--start", "sitting", "--duration", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "hwbc: error: go2 has no start pose 'sitting'; its poses: lying"
+
+
+def test_stop_mode_ramps_the_command_to_zero_then_waits_for_all_feet(g1):
+    """The stop before a sit-down (G1 profile): the gated command falls linearly from its value to zero over
+    ``stop_ramp_s``, and the sit-down starts only once every foot has stood ``stop_settle_s``."""
+    from robots.sim import Simulator
+
+    cfg = ModesConfig.for_robot("g1", stop_max_speed=np.inf)  # the state below stands still anyway
+    assert cfg.stop_ramp_s > 0.0 and cfg.stop_settle_s > 0.0 and cfg.sit_pose == "crouched"
+    mc = ModeController(g1, StandController(g1, control_dt=0.004), cfg, sit_down_at_s=1.0)
+    gated = mc.gate(constant_command(0.3, 0.1, 0.2))
+    state = Simulator(g1, mc, command=gated).observe()
+    mc.reset(state)
+    assert mc.mode.value == "locomotion"
+    np.testing.assert_allclose(gated(0.5), [0.3, 0.1, 0.2])
+    one_up, down = np.array([True, False]), np.array([True, True])
+    for t, feet in ((1.0, one_up), (1.3, one_up), (1.4, down)):
+        mc.compute(replace(state, t=t, foot_contact=feet), t)
+        assert mc.mode.value == "stop"
+    assert mc.locomotion_end_s == pytest.approx(1.0)
+    np.testing.assert_allclose(gated(1.0 + 0.5 * cfg.stop_ramp_s), [0.15, 0.05, 0.1])
+    np.testing.assert_allclose(gated(1.0 + cfg.stop_ramp_s), 0.0)
+    t_settled = 1.4 + cfg.stop_settle_s
+    mc.compute(replace(state, t=t_settled - 0.01, foot_contact=down), t_settled - 0.01)
+    assert mc.mode.value == "stop"  # down, but not yet for stop_settle_s
+    moving = replace(state, t=t_settled, foot_contact=down, v_base_world=np.array([0.15, 0.0, 0.0]))
+    mc.config = replace(cfg, stop_max_speed=0.1)
+    assert not mc._stopped(moving, t_settled - 1.0)  # every foot down for long enough, but the base moves
+    mc.config = cfg
+    mc.compute(replace(state, t=t_settled, foot_contact=down), t_settled)
+    assert mc.mode.value == "sit_down"
+
+
+@pytest.mark.slow
+def test_g1_walk_stops_in_double_support_and_sits_down(g1):
+    """Walking at 0.3 m/s, then sitting down mid-stride: the walk stops (command ramp, both feet down), then
+    the ruckig crouch. Without the stop (a crouch from mid-step) it fell 1.07 s after the sit-down time."""
+    spec = EpisodeSpec(
+        robot="g1",
+        controller="classical",
+        duration_s=6.5,
+        command=constant_command(0.3, 0.0, 0.0),
+        start="crouched",
+        sit_down_at_s=4.1,
+    )
+    r = run_episode(spec, return_log=True)
+    log = r.pop("_log")
+    assert not r["fell"]
+    timeline = {m["mode"]: m["start_s"] for m in r["modes"]["timeline"]}
+    assert list(timeline)[-4:] == ["locomotion", "stop", "sit_down", "hold"]
+    # The sit-down starts at rest on both feet, side by side: every sole corner down, feet within 5 cm fore-aft.
+    k = int(np.searchsorted(log.t, timeline["sit_down"]))
+    assert log.point_contact[k].all() and np.linalg.norm(log.v_base_world[k]) < 0.12  # stop_max_speed 0.1
+    assert timeline["sit_down"] - timeline["stop"] < 0.5 * ModesConfig.for_robot("g1").stop_timeout_s
+    x = log.p_contact_world[k, :, 0]
+    assert abs(x[:4].mean() - x[4:].mean()) < 0.05
+    # It ends crouched: the base as low as the crouched start pose, the joints at the pose, within the limits.
+    assert r["final_base_height_m"] == pytest.approx(log.p_base_world[0, 2], abs=0.02)
+    q_end = np.array(r["final_q_joints"])
+    # The crouch's joints (hip pitch, knee, ankle pitch) at the pose; the rest (ankle roll with the feet
+    # where the walk left them) need not be.
+    crouch = [
+        i for i, j in enumerate(g1.joint_names) if j.endswith(("hip_pitch_joint", "knee_joint", "ankle_pitch_joint"))
+    ]
+    pose = ModeController(g1, StandController(g1)).pose("crouched")
+    np.testing.assert_allclose(q_end[crouch], pose[crouch], atol=0.08)
+    assert (log.q_joints >= g1.limits.q_min - 0.01).all() and (log.q_joints <= g1.limits.q_max + 0.01).all()
+    assert np.isfinite(log.tau).all() and (np.abs(log.tau) <= g1.limits.tau_max + 1e-9).all()

@@ -1,4 +1,4 @@
-"""Operating modes: damping -> stand up -> stand -> locomotion -> sit down -> damping (or hold).
+"""Operating modes: damping -> stand up -> stand -> locomotion -> (stop ->) sit down -> damping (or hold).
 
 What every legged robot's own stack has (unitree_guide's finite-state machine): a run starts with the
 robot lying (or crouched), its joints damped; it stands up along a joint-space trajectory, holds the
@@ -20,6 +20,10 @@ Modes and the joint command each sends (``q`` measured, all vectors (nj,) in joi
   the static torques at the reference pose;
 * ``stand``: :class:`wbc.stand.StandController` (PD + gravity compensation) for ``settle_s``;
 * ``locomotion``: the wrapped controller, reset on entry;
+* ``stop``: the wrapped controller on a zero command (the gated command is zero from here on) until every
+  foot has stood on the floor for ``stop_settle_s`` (``state.foot_contact``), at most ``stop_timeout_s``:
+  a walk ends its step in double support before the joint-space sit-down starts (a robot whose profile
+  sets ``stop_settle_s`` > 0; a biped switched from mid-step to a crouch falls);
 * ``hold``: the stand controller holding the sit pose (a robot that cannot be damped in it: a crouched
   humanoid).
 
@@ -60,6 +64,7 @@ class Mode(StrEnum):
     STAND_UP = "stand_up"
     STAND = "stand"
     LOCOMOTION = "locomotion"
+    STOP = "stop"
     SIT_DOWN = "sit_down"
     HOLD = "hold"
 
@@ -79,6 +84,15 @@ class ModesConfig:
         damping_kd: joint damping of the ``damping`` mode [N m s/rad].
         damping_s: time damped at the start of a run from a pose, before standing up [s].
         settle_s: time in ``stand`` between standing up and locomotion [s].
+        stop_settle_s: before sitting down, the locomotion controller runs on a zero command until
+            every foot has touched the floor for this long [s] (the ``stop`` mode); 0: it sits down at once.
+        stop_min_s: the ``stop`` mode lasts at least this long [s].
+        stop_max_speed: the ``stop`` mode also waits for the base's speed ``|v_base_world|`` to fall below
+            this [m/s] (the body at rest over the feet before the crouch moves it).
+        stop_timeout_s: the ``stop`` mode ends after this long [s] even if a foot is still up.
+        stop_ramp_s: the ``stop`` mode first ramps the command linearly from its value to zero over this
+            long [s] (0: zero at once): a walk that slows down step by step ends with its feet side by side
+            instead of one step ahead of the other.
     """
 
     poses: dict[str, dict[str, float]] = field(default_factory=dict)
@@ -93,13 +107,20 @@ class ModesConfig:
     damping_kd: float = 1.0
     damping_s: float = 0.5
     settle_s: float = 0.5
+    stop_settle_s: float = 0.0
+    stop_min_s: float = 0.0
+    stop_max_speed: float = math.inf
+    stop_timeout_s: float = 3.0
+    stop_ramp_s: float = 0.0
 
     def __post_init__(self) -> None:
+        if not self.stop_max_speed > 0.0:  # inf: no speed condition
+            raise ValueError(f"modes.stop_max_speed must be > 0, got {self.stop_max_speed!r}")
         for name in ("max_velocity", "max_acceleration", "max_jerk", "damping_kd"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"modes.{name} must be a positive finite number, got {value!r}")
-        for name in ("damping_s", "settle_s"):
+        for name in ("damping_s", "settle_s", "stop_settle_s", "stop_min_s", "stop_timeout_s", "stop_ramp_s"):
             if not (math.isfinite(getattr(self, name)) and getattr(self, name) >= 0.0):
                 raise ValueError(f"modes.{name} must be >= 0, got {getattr(self, name)!r}")
         for name in ("kp", "kd"):
@@ -240,6 +261,7 @@ class ModeController:
         self._t_mode = 0.0
         self.locomotion_start_s: float | None = None
         self.locomotion_end_s: float | None = None
+        self._all_down_since = math.inf  # the stop mode: since when every foot has been down [s]
 
     # ------------------------------------------------------------------ data
     def pose(self, name: str) -> np.ndarray:
@@ -272,12 +294,17 @@ class ModeController:
 
     def gate(self, command: CommandSchedule) -> CommandSchedule:
         """``command`` during locomotion, zero before it starts and after it ends (what the harness logs and
-        the controllers read)."""
+        the controllers read); in the ``stop`` mode, ramped down to zero over ``config.stop_ramp_s``."""
         zero = np.zeros(3)
+        ramp = self.config.stop_ramp_s
 
         def gated(t: float) -> np.ndarray:
             t0, t1 = self.locomotion_start_s, self.locomotion_end_s
-            if t0 is None or t < t0 - 1e-9 or (t1 is not None and t >= t1 - 1e-9):
+            if t0 is None or t < t0 - 1e-9:
+                return zero
+            if t1 is not None and t >= t1 - 1e-9:
+                if ramp > 0.0 and t < t1 + ramp:
+                    return (1.0 - (t - t1) / ramp) * np.asarray(command(t1), dtype=float)
                 return zero
             return command(t)
 
@@ -310,8 +337,25 @@ class ModeController:
             self.locomotion_start_s = t
             # What the locomotion controller reads from its first call: the (gated) command now applies.
             self.locomotion.reset(state)
-        if mode == Mode.SIT_DOWN and self.locomotion_start_s is not None:
-            self.locomotion_end_s = t
+        elif mode == Mode.STOP:
+            self._all_down_since = math.inf
+        if mode in (Mode.STOP, Mode.SIT_DOWN) and self.locomotion_start_s is not None and self.locomotion_end_s is None:
+            self.locomotion_end_s = t  # the gated command is zero from here on
+
+    def _stopped(self, state: RobotState, elapsed: float) -> bool:
+        """Whether the ``stop`` mode is over at ``state.t``: every foot down for ``stop_settle_s``, the base
+        slower than ``stop_max_speed``, the command ramp over and ``stop_min_s`` spent in it; or
+        ``stop_timeout_s`` reached."""
+        cfg, t = self.config, float(state.t)
+        if elapsed >= cfg.stop_timeout_s - 1e-9:
+            return True
+        if not np.all(state.foot_contact):
+            self._all_down_since = math.inf
+        elif self._all_down_since == math.inf:
+            self._all_down_since = t
+        settled = t - self._all_down_since >= cfg.stop_settle_s - 1e-9
+        at_rest = float(np.linalg.norm(state.v_base_world)) < cfg.stop_max_speed
+        return settled and at_rest and elapsed >= max(cfg.stop_min_s, cfg.stop_ramp_s) - 1e-9
 
     def _next(self, state: RobotState) -> None:
         """Mode changes due at ``state.t`` (several in one call when a phase has zero length)."""
@@ -326,6 +370,8 @@ class ModeController:
             elif self.mode == Mode.STAND and elapsed >= cfg.settle_s - 1e-9:
                 self._enter(Mode.SIT_DOWN if sit_due else Mode.LOCOMOTION, state)
             elif self.mode == Mode.LOCOMOTION and sit_due:
+                self._enter(Mode.STOP if cfg.stop_settle_s > 0.0 else Mode.SIT_DOWN, state)
+            elif self.mode == Mode.STOP and self._stopped(state, elapsed):
                 self._enter(Mode.SIT_DOWN, state)
             elif self.mode == Mode.SIT_DOWN and elapsed >= self.trajectory.duration_s:
                 self._enter(Mode.DAMPING if cfg.after_sit == "damping" else Mode.HOLD, state)
@@ -335,7 +381,7 @@ class ModeController:
     def compute(self, state: RobotState, t: float) -> JointCommand:
         self._next(state)
         nj = self.robot.nj
-        if self.mode == Mode.LOCOMOTION:
+        if self.mode in (Mode.LOCOMOTION, Mode.STOP):
             return self.locomotion.compute(state, t)
         if self.mode in (Mode.STAND, Mode.HOLD):
             return self.stand.compute(state, t)
