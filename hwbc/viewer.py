@@ -6,8 +6,10 @@ harness's frame callback and paced to real time. Keys (:data:`KEYS`, a GLFW key 
 
 * arrows / W A S D: forward/backward and left/right velocity command, in steps of ``speed_step`` [m/s];
 * Q / E: yaw rate left / right, in steps of ``yaw_step`` [rad/s]; X or space: stop (zero command);
-* G: the next gait of the robot (the classical controller is rebuilt with it and reset on the current
-  state: a restart of the gait cycle, not a blended switch);
+* G: the next gait of the robot: a controller with ``request_gait`` (the classical ones) switches on the
+  fly as ``--gait-schedule`` does (feet in stance stay down, swinging feet land, then the new gait starts
+  its cycle; the overlay shows ``old -> new`` until then); any other controller that takes a ``gait``
+  (hybrid, pure_rl) is rebuilt with it and reset on the current state (a restart of the gait cycle);
 * P: a push, a lateral base velocity change of ``push_dv`` [m/s] (an impulse, heading frame).
 
 A status overlay (labels floating above the robot, drawn in the viewer's user scene) shows the command,
@@ -23,11 +25,12 @@ import os
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["KEYS", "KeyboardCommand", "check_display", "view"]
+__all__ = ["KEYS", "KeyboardCommand", "check_display", "switch_gait", "view"]
 
 # GLFW key codes (glfw.KEY_*), written out so that parsing keys needs no window system.
 _KEY = {"up": 265, "down": 264, "left": 263, "right": 262, "space": 32}
@@ -123,10 +126,15 @@ class _TimedController:
     def reset(self, state: object) -> None:
         """The first reset goes to the controller; a later one (the next harness chunk) restarts only a
         walking controller: an operating-mode machine goes on where it is (it would lie down and stand up
-        again)."""
+        again), and so does a controller that switches gaits on the fly (``request_gait``: a reset would
+        take it back to its first gait)."""
         if self._started and hasattr(self.inner, "timeline"):
-            if self.inner.locomotion_start_s is not None and self.inner.locomotion_end_s is None:
-                self.inner.locomotion.reset(state)
+            loco = self.inner.locomotion
+            walking = self.inner.locomotion_start_s is not None and self.inner.locomotion_end_s is None
+            if walking and not hasattr(loco, "request_gait"):
+                loco.reset(state)
+            return
+        if self._started and hasattr(self.inner, "request_gait"):
             return
         self._started = True
         self.inner.reset(state)
@@ -222,7 +230,7 @@ def view(
             ("command", f"vx {cmd[0]:+.2f}  vy {cmd[1]:+.2f} m/s  yaw {cmd[2]:+.2f} rad/s"),
             ("measured", f"vx {vh[0]:+.2f}  vy {vh[1]:+.2f} m/s"),
             (f"{timed.name} time", f"{ms:.2f} ms (median, last 250 calls)"),
-            ("gait", gait_now or "-"),
+            ("gait", _gait_label(modes.locomotion if modes is not None else timed.inner, gait_now)),
             ("keys", "arrows/WASD velocity, Q/E yaw, X stop, G gait, P push"),
         )
         return "\n".join(k for k, _ in rows), "\n".join(v for _, v in rows)
@@ -247,16 +255,20 @@ def view(
                 d.qvel[0] -= math.sin(yaw) * push_dv
                 d.qvel[1] += math.cos(yaw) * push_dv
             keys.push_requests = 0
-            if keys.gait_requests and gait_now in gaits and "gait" in _gait_options(controller):
+            current = modes.locomotion if modes is not None else timed.inner
+            if keys.gait_requests and gait_now in gaits and _switches_gaits(current, controller):
                 gait_now = gaits[(gaits.index(gait_now) + keys.gait_requests) % len(gaits)]
-                switched = make_controller(controller, robot, **{**options, "gait": gait_now})
+                switched = switch_gait(
+                    current,
+                    gait_now,
+                    lambda name: make_controller(controller, robot, **{**options, "gait": name}),
+                    sim.observe,
+                    walking=modes is None or modes.locomotion_start_s is not None,
+                )
                 if modes is None:
                     timed.inner = switched
-                    switched.reset(sim.observe())
-                else:  # the locomotion mode's controller; reset when (or if already) walking
+                else:
                     modes.locomotion = switched
-                    if modes.locomotion_start_s is not None:
-                        switched.reset(sim.observe())
             keys.gait_requests = 0
             labels, values = status(d)
             state["line"] = "  ".join(
@@ -328,3 +340,40 @@ def _draw_status(handle: object, lines: list[str], p_world: np.ndarray) -> None:
 def _gait_options(controller: str) -> tuple[str, ...]:
     """The options of a controller factory that switch gaits (the classical ones take ``gait``)."""
     return ("gait",) if controller in ("classical", "hybrid", "pure_rl") else ()
+
+
+def _switches_gaits(locomotion: object, controller: str) -> bool:
+    """Whether the G key can switch this controller's gait (on the fly, or by rebuilding it)."""
+    return hasattr(locomotion, "request_gait") or "gait" in _gait_options(controller)
+
+
+def switch_gait(
+    locomotion: object,
+    gait: str,
+    rebuild: Callable[[str], object],
+    observe: Callable[[], object],
+    walking: bool = True,
+) -> object:
+    """The G key: switch ``locomotion`` to ``gait``; returns the controller to run from now on.
+
+    A walking controller with ``request_gait`` (:class:`wbc.ClassicalController`) is asked for the gait and
+    kept: it switches at the next instant all feet stand, its MPC, filters and gait clock going on (no
+    reset). Any other is replaced by ``rebuild(gait)``, reset on ``observe()`` (the current state) when
+    ``walking``; one not yet walking (an operating-mode machine standing up: its reset on entering
+    locomotion would drop a request) is rebuilt and left for that reset.
+    """
+    if walking and hasattr(locomotion, "request_gait"):
+        locomotion.request_gait(gait)
+        return locomotion
+    switched = rebuild(gait)
+    if walking:
+        switched.reset(observe())
+    return switched
+
+
+def _gait_label(locomotion: object, gait_now: str | None) -> str:
+    """The overlay's gait: the one running, ``running -> requested`` while a switch waits for the feet."""
+    running = locomotion.info().get("gait") if hasattr(locomotion, "request_gait") else None
+    if not isinstance(running, str) or running == gait_now:
+        return gait_now or "-"
+    return f"{running} -> {gait_now}"

@@ -153,3 +153,55 @@ def test_view_without_display_is_one_line(monkeypatch, capsys):
     assert main(["view", "go2"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and err.startswith("hwbc: error: hwbc view needs a display (DISPLAY is not set")
+
+
+def test_g_key_switches_a_classical_controller_on_the_fly(go2):
+    """The G key's switch (``hwbc.viewer.switch_gait``, no display needed): the classical controller is
+    kept and asked for the gait (its clock, MPC and filters go on), switches once all feet stand, and trots
+    into the bound without a fall; a harness chunk's reset does not take it back to the trot."""
+    from hwbc.viewer import _gait_label, _TimedController, switch_gait
+    from robots.sim import Simulator, constant_command
+    from wbc import ClassicalController
+
+    controller = ClassicalController(go2, "trot")
+    timed = _TimedController(controller)
+    sim = Simulator(go2, timed, command=constant_command(1.0))
+    seen = {}
+
+    def rebuild(name):
+        raise AssertionError("a controller with request_gait is not rebuilt")
+
+    def on_frame(d):
+        if "switched" not in seen and d.time >= 1.0:
+            seen["switched"] = switch_gait(controller, "bound", rebuild, sim.observe)
+            seen["calls"] = controller.n_calls
+            seen["label"] = _gait_label(controller, "bound")
+        if "switched" in seen and "label_after" not in seen and controller.gait.name == "bound":
+            seen["label_after"] = _gait_label(controller, "bound")
+            seen["t_switch"] = d.time
+
+    sim.run(3.0, on_frame=on_frame, frame_every=5)
+    assert not sim.fell
+    assert seen["switched"] is controller and controller.n_calls > seen["calls"]  # kept, never reset
+    assert seen["label"] == "trot -> bound" and seen["label_after"] == "bound"
+    assert 1.0 <= seen["t_switch"] <= 1.0 + controller._gait_mode("trot").gait.period_s
+    assert controller.info()["gait"] == "bound" and controller.info()["gait_switches"] == 1
+    timed.reset(sim.observe())  # the viewer's next chunk
+    assert controller.gait.name == "bound" and controller.n_calls > seen["calls"]
+
+
+def test_g_key_rebuilds_a_controller_without_request_gait(go2):
+    from hwbc.viewer import switch_gait
+    from robots.sim import Simulator
+    from wbc import StandController
+
+    built = []
+
+    def rebuild(name):
+        built.append(name)
+        return StandController(go2)
+
+    old = StandController(go2)
+    state = Simulator(go2, old).observe()
+    new = switch_gait(old, "bound", rebuild, lambda: state)
+    assert built == ["bound"] and new is not old
