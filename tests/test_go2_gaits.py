@@ -138,12 +138,12 @@ def test_gait_schedule_is_for_the_classical_controllers(capsys):
 
 def test_trot_duty_follows_the_commanded_speed(go2):
     """The profile's flying trot: duty 0.5 (the plain trot, every speed <= 2 m/s unchanged) up to 2 m/s,
-    0.4 at 2.5 m/s (a flight phase between the diagonal pairs), the cycle phase kept at the change."""
+    0.38 at 2.5 m/s (a flight phase between the diagonal pairs), the cycle phase kept at the change."""
     controller = ClassicalController(go2, "trot")
     state = Simulator(go2, controller, command=constant_command(0.0)).observe()
     controller.reset(state)
     dt = controller.control_dt
-    for vx, duty, period in ((2.0, 0.5, 0.55), (2.5, 0.4, 0.4), (1.0, 0.5, 0.5)):
+    for vx, duty, period in ((2.0, 0.5, 0.55), (2.5, 0.38, 0.4), (1.0, 0.5, 0.5)):
         t = 0.0
         for _ in range(5):
             before = controller.scheduler.phase(t - controller._gait_t0)
@@ -161,10 +161,10 @@ def test_trot_duty_follows_the_commanded_speed(go2):
 @pytest.mark.slow
 def test_go2_flying_trot_at_2_5_m_s(go2):
     """The trot at 2.5 m/s from a stand (a step command): the 0.5-duty trot fell at 2.97 s with its thighs
-    at the torque limit; the flying trot holds the speed (10 s acceptance: vx RMSE 0.062)."""
+    at the torque limit; the flying trot holds the speed (10 s acceptance: vx RMSE 0.020)."""
     controller = ClassicalController(go2, "trot")
     sim, log = _run(go2, controller, 2.5, 4.0)
     assert not sim.fell
-    assert controller.gait.duty_factor == pytest.approx(0.4)
+    assert controller.gait.duty_factor == pytest.approx(0.38)
     assert _mean_vx(log, 2.0) == pytest.approx(2.5, rel=0.05)
     assert np.all(np.isfinite(log.tau)) and np.all(np.abs(log.tau) <= go2.limits.tau_max + 1e-9)
