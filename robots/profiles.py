@@ -190,20 +190,19 @@ GO2_PROFILE = RobotProfile(
         # of MIT's Cheetah gaits (0.26 s): the one-side or one-end support of a pace or bound lasts
         # shorter than the body takes to tip (sqrt(h / g) ~ 0.18 s).
         "gaits": {
-            # The trot's period by commanded speed, as scales of its 0.5 s (measured, benchmarks/go2_gaits.py;
-            # 10 s runs): 0.5 s up to
-            # 1 m/s (the trot of every acceptance run, unchanged); 0.4 s at 1.5 m/s, where it halves the sway
-            # of the 0.5 s trot (vy RMSE 0.128 -> 0.085 m/s; 0.3 s sways more, 0.18); 0.55 s from 2 m/s, where
-            # shorter swings saturate the thigh torques (2 m/s vx RMSE: 0.4 s 0.30, 0.5 s 0.135, 0.55 s 0.09).
-            # Above 2 m/s a flying trot: at 2.5 m/s duty 0.38 of 0.4 s (stance 0.15 s, 0.38 m of stride
-            # under the hip, swing 0.25 s). The 0.5-duty trot's 0.69 m stance stride at 0.55 s was beyond
-            # the legs' reach: the body sank to 0.27 m, thighs at their torque limit, calves at 50 rad/s, a
-            # fall at 2.97 s. 2.5 m/s vx RMSE, true state / estimated seeds 0-2: duty 0.38 0.020 / 0.077-0.079,
-            # 0.40 0.062 / 0.080-0.102, 0.42 0.079 / 0.051-0.054, 0.44 0.091 / 0.25-0.29 (one fall);
-            # periods 0.375 or 0.425 s at duty 0.38: 0.066, 0.029.
+            # The trot's period and duty factor by commanded speed (measured, benchmarks/go2_gaits.py; 10 s
+            # runs, vx RMSE true state / estimated seeds 0-2). 0.5 s, duty 0.5 up to 1 m/s (the trot of every
+            # acceptance run, unchanged); 0.4 s from 1.5 m/s, where it halves the sway of the 0.5 s trot (vy
+            # RMSE 0.128 -> 0.085 m/s; 0.3 s sways more, 0.18). From 1.5 to 2 m/s the duty falls to 0.38, a
+            # flying trot (at 2.5 m/s stance 0.15 s, 0.38 m of stride under the hip; swing 0.25 s). The
+            # 0.5-duty trot's stance stride at 2.5 m/s (0.69 m at 0.55 s) was beyond the legs' reach: the body
+            # sank to 0.27 m, thighs at their torque limit, calves at 50 rad/s, a fall at 2.97 s. Duty at
+            # 2.5 m/s: 0.38 0.020 / 0.077-0.079, 0.40 0.062 / 0.080-0.102, 0.42 0.079 / 0.051-0.054, 0.44
+            # 0.091 / 0.25-0.29 (one fall); periods 0.375 / 0.425 s at 0.38: 0.066 / 0.029. At 2 m/s the
+            # flying trot gives 0.006 / 0.043-0.045 (the 0.55 s, 0.5-duty trot before: 0.091).
             "trot": {
-                "gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8), (2.0, 1.1), (2.5, 0.8)),
-                "gait_duty_by_speed": ((2.0, 0.5), (2.5, 0.38)),
+                "gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8)),
+                "gait_duty_by_speed": ((1.5, 0.5), (2.0, 0.38)),
             },
             # Feet 0.4 of the nominal stance width from the CoM: one side's support has a roll moment of
             # m g times that lever, more than the friction cone's lateral forces can balance at 0.163 m. The

@@ -137,13 +137,13 @@ def test_gait_schedule_is_for_the_classical_controllers(capsys):
 
 
 def test_trot_duty_follows_the_commanded_speed(go2):
-    """The profile's flying trot: duty 0.5 (the plain trot, every speed <= 2 m/s unchanged) up to 2 m/s,
-    0.38 at 2.5 m/s (a flight phase between the diagonal pairs), the cycle phase kept at the change."""
+    """The profile's flying trot: duty 0.5 (the plain trot) up to 1.5 m/s, 0.38 from 2 m/s (a flight phase
+    between the diagonal pairs), the cycle phase kept at the change."""
     controller = ClassicalController(go2, "trot")
     state = Simulator(go2, controller, command=constant_command(0.0)).observe()
     controller.reset(state)
     dt = controller.control_dt
-    for vx, duty, period in ((2.0, 0.5, 0.55), (2.5, 0.38, 0.4), (1.0, 0.5, 0.5)):
+    for vx, duty, period in ((1.5, 0.5, 0.4), (2.5, 0.38, 0.4), (1.75, 0.44, 0.4), (1.0, 0.5, 0.5)):
         t = 0.0
         for _ in range(5):
             before = controller.scheduler.phase(t - controller._gait_t0)

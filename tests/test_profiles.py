@@ -52,13 +52,13 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
         # contact_mu, 0.4), not WBCConfig's default 0.5.
         ref[key] = {**ref[key], "wbc": {**ref[key]["wbc"], "mu": ref[key]["mpc"]["mu"]}}
         if name == "go2":
-            # Also on purpose (issue 16): the trot's period by commanded speed, scale 1 up to 1 m/s, so the
-            # acceptance runs (|v| <= 0.5 m/s) are unchanged bit for bit; above 2 m/s a flying trot (duty
-            # 0.38 at 2.5 m/s), so every trot up to 2 m/s is too.
+            # Also on purpose (issue 16): the trot's period and duty by commanded speed, the plain 0.5 s trot
+            # up to 1 m/s, so the acceptance runs (|v| <= 0.5 m/s) are unchanged bit for bit; a flying trot
+            # (duty 0.38) from 2 m/s.
             ref[key] = {
                 **ref[key],
-                "gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8), (2.0, 1.1), (2.5, 0.8)),
-                "gait_duty_by_speed": ((2.0, 0.5), (2.5, 0.38)),
+                "gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8)),
+                "gait_duty_by_speed": ((1.5, 0.5), (2.0, 0.38)),
             }
         # Changed on purpose (issue 18): the G1's failed WBC QPs get the two-stage fallback (its profile).
         if name == "g1":
