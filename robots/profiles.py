@@ -190,12 +190,20 @@ GO2_PROFILE = RobotProfile(
         # of MIT's Cheetah gaits (0.26 s): the one-side or one-end support of a pace or bound lasts
         # shorter than the body takes to tip (sqrt(h / g) ~ 0.18 s).
         "gaits": {
-            # The trot's period by commanded speed, as scales of its 0.5 s (measured, benchmarks/go2_gaits.py;
-            # 10 s runs): 0.5 s up to
-            # 1 m/s (the trot of every acceptance run, unchanged); 0.4 s at 1.5 m/s, where it halves the sway
-            # of the 0.5 s trot (vy RMSE 0.128 -> 0.085 m/s; 0.3 s sways more, 0.18); 0.55 s from 2 m/s, where
-            # shorter swings saturate the thigh torques (2 m/s vx RMSE: 0.4 s 0.30, 0.5 s 0.135, 0.55 s 0.09).
-            "trot": {"gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8), (2.0, 1.1))},
+            # The trot's period and duty factor by commanded speed (measured, benchmarks/go2_gaits.py; 10 s
+            # runs, vx RMSE true state / estimated seeds 0-2). 0.5 s, duty 0.5 up to 1 m/s (the trot of every
+            # acceptance run, unchanged); 0.4 s from 1.5 m/s, where it halves the sway of the 0.5 s trot (vy
+            # RMSE 0.128 -> 0.085 m/s; 0.3 s sways more, 0.18). From 1.5 to 2 m/s the duty falls to 0.38, a
+            # flying trot (at 2.5 m/s stance 0.15 s, 0.38 m of stride under the hip; swing 0.25 s). The
+            # 0.5-duty trot's stance stride at 2.5 m/s (0.69 m at 0.55 s) was beyond the legs' reach: the body
+            # sank to 0.27 m, thighs at their torque limit, calves at 50 rad/s, a fall at 2.97 s. Duty at
+            # 2.5 m/s: 0.38 0.020 / 0.077-0.079, 0.40 0.062 / 0.080-0.102, 0.42 0.079 / 0.051-0.054, 0.44
+            # 0.091 / 0.25-0.29 (one fall); periods 0.375 / 0.425 s at 0.38: 0.066 / 0.029. At 2 m/s the
+            # flying trot gives 0.006 / 0.043-0.045 (the 0.55 s, 0.5-duty trot before: 0.091).
+            "trot": {
+                "gait_period_scale_by_speed": ((1.0, 1.0), (1.5, 0.8)),
+                "gait_duty_by_speed": ((1.5, 0.5), (2.0, 0.38)),
+            },
             # Feet 0.4 of the nominal stance width from the CoM: one side's support has a roll moment of
             # m g times that lever, more than the friction cone's lateral forces can balance at 0.163 m. The
             # pace starts behind 0.6 s of trot, which brings the feet in from the wide stand.
@@ -352,10 +360,14 @@ G1_PROFILE = RobotProfile(
     # Encoder step 1e-4 rad: assumption (Unitree publishes no G1 encoder resolution).
     sensors={"foot_force_sensor": False, "contact_force_threshold_n": 10.0, "encoder_resolution_rad": 1e-4},
     # Crouched: hips, knees and ankles bent with hip + knee + ankle pitch = 0 (the torso upright over flat
-    # soles). It cannot be damped in a crouch: no damping phase before standing up (damping_s 0). No sit pose
-    # yet: switching from the walk to a crouch mid-step falls (measured: 1.2 s into a crouch from a 0.3 m/s
-    # walk; it needs the walk to stop in double support first). Slower transitions
-    # than the Go2's (0.5 rad/s): the CoM must stay over the soles. Gains: the robot's defaults.
+    # soles). It cannot be damped in a crouch: no damping phase before standing up (damping_s 0), and it sits
+    # down to the crouch and holds it (PD + gravity compensation). Sitting down, the walk first stops: the
+    # command ramps to zero over 0.6 s, then both feet stand 0.2 s and the base slows below 0.1 m/s (the stop
+    # mode). Switched from the walk
+    # to the crouch mid-step it fell 1.1 s later (0.3 m/s, sit at 8 s); after a zero command at once the
+    # feet stood 0.12 m apart fore-aft with the body still at 0.21 m/s, and the crouch tipped it (20 deg,
+    # 0.44 m/s 2 s later); with the ramp they stand side by side (2 cm), the body at rest. Slower
+    # transitions than the Go2's (0.5 rad/s): the CoM must stay over the soles. Gains: the robot's defaults.
     modes={
         "poses": {
             "crouched": {
@@ -365,6 +377,11 @@ G1_PROFILE = RobotProfile(
             }
         },
         "floor_poses": (),
+        "sit_pose": "crouched",
+        "after_sit": "hold",
+        "stop_ramp_s": 0.6,
+        "stop_settle_s": 0.2,
+        "stop_max_speed": 0.1,
         "damping_s": 0.0,
         "max_velocity": 0.5,
         "max_acceleration": 2.0,
