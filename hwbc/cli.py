@@ -714,6 +714,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         sampler_seed=args.sampler_seed,
         rerank=args.rerank,
         rerank_seeds=args.rerank_seeds,
+        rerank_extra=args.rerank_extra_scenarios,
     )
     score, study = doc["score"], doc["study"]
     if "rerank" in doc:
@@ -1055,6 +1056,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=3,
         metavar="S",
         help="seeds 0 .. S-1 per scenario for --rerank (more than --seeds)",
+    )
+    p.add_argument(
+        "--rerank-extra-scenarios",
+        type=Path,
+        default=None,
+        metavar="YAML",
+        help="scenarios the --rerank step runs besides --scenario-file's (held out from the search too; "
+        "names distinct from the study's)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_tune)

@@ -31,6 +31,9 @@ untuned config too (the reference of that ranking), and scored by the same rule;
 is ``best_config.json``'s config (ties: the higher study score). Its episodes are cached in
 ``rerank/episodes.json`` (keyed by parameters, scenario and seed), so an interrupted re-ranking continues,
 and a larger K or a rerun reuses what ran; the table is ``rerank.md`` and ``best_config.json["rerank"]``.
+``rerank_extra`` adds a second file's scenarios to the re-ranking only (held out from the search as well:
+a failure mode the study's file under-samples, e.g. pushes during a turn, without changing what the study
+is); cached episodes of a scenario whose definition changed are dropped (``rerank/scenarios.json``).
 """
 
 from __future__ import annotations
@@ -230,6 +233,7 @@ def tune(
     dt: float = 0.002,
     rerank: int = 0,
     rerank_seeds: int = 3,
+    rerank_extra: str | os.PathLike | None = None,
 ) -> dict:
     """Run (or continue) a search until the study holds ``trials`` complete trials; returns the best config
     document written to ``out_dir/best_config.json``.
@@ -249,9 +253,12 @@ def tune(
         rerank: after the search, re-run the top ``rerank`` trials on ``rerank_seeds`` seeds and choose the
             best config by that ranking (0: the study's best; see the module docstring).
         rerank_seeds: seeds 0 .. rerank_seeds-1 of the re-ranking; more than ``seeds``.
+        rerank_extra: a scenario file whose scenarios the re-ranking runs besides the study's (names
+            distinct from the study's); None: the study's scenarios only.
 
     Raises:
-        ValueError: unknown robot, unreadable scenarios, trials/seeds < 1, rerank < 0, rerank_seeds <= seeds;
+        ValueError: unknown robot, unreadable scenarios, trials/seeds < 1, rerank < 0, rerank_seeds <= seeds,
+            rerank_extra without rerank or with a scenario name of the study's;
             :class:`robots.io.OutputError` for the folder (see :func:`_prepare_dir`).
     """
     import optuna
@@ -271,6 +278,18 @@ def tune(
     scs = {k: s.scaled(name) for k, s in load_scenarios(scenario_file).items()}
     if duration_s is not None:
         scs = {k: s.with_duration(duration_s) for k, s in scs.items()}
+    extra: dict[str, Scenario] = {}
+    if rerank_extra is not None:
+        if int(rerank) == 0:
+            raise ValueError("--rerank-extra-scenarios needs --rerank K (it adds scenarios to the re-ranking)")
+        extra_file = Path(rerank_extra)
+        if not extra_file.is_file():
+            raise FileNotFoundError(f"scenario file not found: {extra_file}")
+        extra = {k: s.scaled(name) for k, s in load_scenarios(extra_file).items()}
+        if duration_s is not None:
+            extra = {k: s.with_duration(duration_s) for k, s in extra.items()}
+        if clash := sorted(set(extra) & set(scs)):
+            raise ValueError(f"--rerank-extra-scenarios: scenario(s) {', '.join(clash)} are in the study's file too")
     seed_list = list(range(int(seeds)))
     desc = _study_description(name, scenario_file, scs, seed_list, dt)
     fp = _fingerprint(desc)
@@ -337,10 +356,12 @@ def tune(
         bar.close()
     doc = write_summary(study, out, desc, nominal)
     if int(rerank) > 0:
+        rr_scs = {**scs, **extra}
+        rr_nominal = [k for k, s in rr_scs.items() if is_nominal(s)]
         ranking = rerank_trials(
-            study, name, scs, list(range(int(rerank_seeds))), int(rerank), out, dt, n_workers, nominal, progress
+            study, name, rr_scs, list(range(int(rerank_seeds))), int(rerank), out, dt, n_workers, rr_nominal, progress
         )
-        doc = _apply_rerank(doc, ranking, out)
+        doc = _apply_rerank(doc, ranking, out, None if rerank_extra is None else str(rerank_extra))
     return doc
 
 
@@ -395,6 +416,13 @@ def rerank_trials(
     cache_file = out / "rerank" / "episodes.json"
     cache: dict[str, dict] = json.loads(cache_file.read_text()) if cache_file.is_file() else {}
     cache_file.parent.mkdir(parents=True, exist_ok=True)
+    # The key names a scenario, not its definition: episodes of a scenario defined otherwise than when they
+    # ran are dropped (a cache from before this record holds the study's scenarios, fingerprinted).
+    defs_file = out / "rerank" / "scenarios.json"
+    defs: dict[str, dict] = json.loads(defs_file.read_text()) if defs_file.is_file() else {}
+    changed = {sc for sc in scs if sc in defs and defs[sc] != scs[sc].to_dict()}
+    cache = {key: ep for key, ep in cache.items() if ep["scenario"] not in changed}
+    atomic_write_json(defs_file, {**defs, **{sc: s.to_dict() for sc, s in scs.items()}})
     configs: list[tuple[int | None, dict | None]] = [(None, None), *((t.number, dict(t.params)) for t in ranked)]
     pairs = [(sc, seed) for sc in scs for seed in seeds]
     total = len(configs) * len(pairs)
@@ -435,7 +463,10 @@ def rerank_trials(
     if untuned is not None:
         rows.append({"trial": 0, "study_value": float(untuned.value), "params": dict(untuned.params), "score": ref_row})
     rows.sort(key=lambda r: (-r["score"]["value"], -r["study_value"], r["trial"]))
-    atomic_write_json(out / "rerank" / "ranking.json", {"seeds": seeds, "k": k, "reference": ref_row, "rows": rows})
+    atomic_write_json(
+        out / "rerank" / "ranking.json",
+        {"seeds": seeds, "k": k, "scenarios": list(scs), "reference": ref_row, "rows": rows},
+    )
     return rows
 
 
@@ -482,9 +513,10 @@ def rerank_table(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _apply_rerank(doc: dict, rows: list[dict], out: Path) -> dict:
+def _apply_rerank(doc: dict, rows: list[dict], out: Path, extra_file: str | None = None) -> dict:
     """``doc`` (:func:`write_summary`'s) with the re-ranking's best config, its score and the table;
-    rewrites ``best_config.json`` and writes ``rerank.md``."""
+    rewrites ``best_config.json`` and writes ``rerank.md``. ``extra_file``: the re-ranking's extra
+    scenario file (``--rerank-extra-scenarios``), if any."""
     ranking = json.loads((out / "rerank" / "ranking.json").read_text())
     best = rows[0]
     seeds = ranking["seeds"]
@@ -496,6 +528,8 @@ def _apply_rerank(doc: dict, rows: list[dict], out: Path) -> dict:
         "rerank": {
             "k": ranking["k"],
             "seeds": seeds,
+            "scenarios": ranking.get("scenarios", doc["study"]["scenarios"]),
+            "extra_scenario_file": extra_file,
             "best_trial": best["trial"],
             "study_best_trial": doc["study"]["best_trial"],
             "rows": [
@@ -514,7 +548,8 @@ def _apply_rerank(doc: dict, rows: list[dict], out: Path) -> dict:
     }
     doc["study"] = {
         **doc["study"],
-        "command": f"{doc['study']['command']} --rerank {ranking['k']} --rerank-seeds {len(seeds)}",
+        "command": f"{doc['study']['command']} --rerank {ranking['k']} --rerank-seeds {len(seeds)}"
+        + (f" --rerank-extra-scenarios {extra_file}" if extra_file else ""),
     }
     table = rerank_table(rows)
     atomic_write_text(

@@ -245,6 +245,42 @@ def _check_rerank(out, sc_file, doc: dict) -> None:
     argv = ["tune", "go2", "--scenario-file", str(sc_file), "--trials", "3", "--out", str(out), "--workers", "1"]
     assert main([*argv, "--rerank", "2", "--rerank-seeds", "2", "--no-progress"]) == 0
     assert cache_file.stat().st_mtime_ns == mtime
+    _check_rerank_extra(out, sc_file, cache)
+
+
+TINY_TURN_PUSH = """\
+- name: tiny_turn_push
+  duration_s: 0.6
+  schedule: [[0, 0.2, 0, 0.5]]
+  pushes: [{{t_s: 0.2, delta_v_mps: {dv}, direction_deg: 90.0, duration_s: 0.1}}]
+"""
+
+
+def _check_rerank_extra(out, sc_file, cache: dict) -> None:
+    """``rerank_extra`` adds a file's scenarios to the re-ranking only: the study is the same (no trial
+    runs), the 3 configs run the extra scenario on both seeds (6 episodes), the rows score all three
+    scenarios and the command names the file; a changed definition of a scenario reruns its episodes
+    (the cache is keyed by name); a name of the study's is refused."""
+    extra = sc_file.parent / "turn_push.yaml"
+    extra.write_text(TINY_TURN_PUSH.format(dv=0.3))
+    kw = {"trials": 3, "seeds": 1, "out_dir": out, "workers": 1, "progress": False, "rerank": 2, "rerank_seeds": 2}
+    doc = tune("go2", sc_file, **kw, rerank_extra=extra)
+    assert doc["study"]["complete"] == 3
+    assert doc["rerank"]["scenarios"] == ["tiny_nominal", "tiny_low_friction", "tiny_turn_push"]
+    assert doc["rerank"]["extra_scenario_file"] == str(extra)
+    assert doc["study"]["command"].endswith(f"--rerank-extra-scenarios {extra}")
+    ranking = json.loads((out / "rerank" / "ranking.json").read_text())
+    assert all(set(r["score"]["scenarios"]) == set(doc["rerank"]["scenarios"]) for r in ranking["rows"])
+    grown = json.loads((out / "rerank" / "episodes.json").read_text())
+    assert len(grown) == len(cache) + 3 * 2 and all(grown[k] == v for k, v in cache.items())
+    # A stronger push under the same name: its 6 episodes run again (the base moves more), the rest stay.
+    extra.write_text(TINY_TURN_PUSH.format(dv=1.0))
+    tune("go2", sc_file, **kw, rerank_extra=extra)
+    again = json.loads((out / "rerank" / "episodes.json").read_text())
+    changed = [k for k in grown if again[k] != grown[k]]
+    assert len(again) == len(grown) and changed and all(grown[k]["scenario"] == "tiny_turn_push" for k in changed)
+    with pytest.raises(ValueError, match="in the study's file too"):
+        tune("go2", sc_file, **kw, rerank_extra=sc_file)
 
 
 def test_is_nominal():
@@ -268,6 +304,9 @@ def test_is_nominal():
             ["tune", "go2", "--scenario-file", VAL, "--seeds", "3", "--rerank", "2"],
             "--rerank-seeds must exceed --seeds",
         ),
+        (["tune", "go2", "--scenario-file", VAL, "--rerank-extra-scenarios", VAL], "needs --rerank"),
+        (["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-extra-scenarios", VAL], "study's file"),
+        (["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-extra-scenarios", "x.yaml"], "not found"),
         (["tune", "go2"], "--scenario-file"),
     ],
 )
