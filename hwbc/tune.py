@@ -27,10 +27,14 @@ the study's summary; the form of ``wbc/tuned/<robot>.json``) and ``history.png``
 Re-ranking (``rerank=K``): a study run on one seed per scenario ranks configs on one push draw, one noise
 draw; its best may fit those draws. The top K trials by study score (trial 0 excepted) are then run on
 ``rerank_seeds`` seeds (0 .. S-1, the same validation scenarios: still no comparison scenario), the
-untuned config too (the reference of that ranking), and scored by the same rule; the best of that ranking
-is ``best_config.json``'s config (ties: the higher study score). Its episodes are cached in
-``rerank/episodes.json`` (keyed by parameters, scenario and seed), so an interrupted re-ranking continues,
-and a larger K or a rerun reuses what ran; the table is ``rerank.md`` and ``best_config.json["rerank"]``.
+untuned config too (the reference of that ranking), and scored by the same rule; the best *eligible* row
+of that ranking is ``best_config.json``'s config (ties: the higher study score). Eligible (:func:`eligible`):
+what the acceptance comparison then asks, on the validation episodes: nominal within the bound, no survival
+loss on any scenario and a tracking sum no larger than the untuned's. The untuned config is eligible by
+construction, so a ranking where no trial is stays with it (a score's wins cannot buy a survival loss).
+Its episodes are cached in ``rerank/episodes.json`` (keyed by parameters, scenario and seed), so an
+interrupted re-ranking continues, and a larger K or a rerun reuses what ran; the table is ``rerank.md``
+and ``best_config.json["rerank"]``.
 ``rerank_extra`` adds a second file's scenarios to the re-ranking only (held out from the search as well:
 a failure mode the study's file under-samples, e.g. pushes during a turn, without changing what the study
 is); cached episodes of a scenario whose definition changed are dropped (``rerank/scenarios.json``).
@@ -57,6 +61,7 @@ from wbc.search_space import SEARCH_SPACE, Param, untuned_values
 __all__ = [
     "NOMINAL_BOUND",
     "TUNE_MARKERS",
+    "eligible",
     "is_nominal",
     "rerank_table",
     "rerank_trials",
@@ -144,6 +149,14 @@ def score_against_reference(
             s: [candidate[s]["survival_rate"], *(_mean(candidate[s], m) for m in _TRACKING)] for s in reference
         },
     }
+
+
+def eligible(score: dict) -> bool:
+    """True when a re-ranked config may be chosen (:func:`score_against_reference`'s dict): nominal
+    within the bound, no survival loss, tracking sum <= the reference's (the untuned config: always)."""
+    return bool(
+        score["nominal_ok"] and not score["losses"] and score["tracking_sum"] <= score["reference_tracking_sum"] + 1e-12
+    )
 
 
 def _distributions() -> dict:
@@ -403,7 +416,8 @@ def rerank_trials(
 ) -> list[dict]:
     """Score the study's top ``k`` complete trials (trial 0 excepted) on ``seeds`` against the untuned
     config (trial 0) on the same episodes; returns the ``k + 1`` rows (trial 0 included: score 0), best
-    first, ties by the study score (see :func:`rerank_table`): ``trial``, ``study_value``, ``params`` and
+    first (eligible rows, :func:`eligible`, before the others), ties by the study score (see
+    :func:`rerank_table`): ``trial``, ``study_value``, ``params`` and
     ``score`` (:func:`score_against_reference`'s dict).
 
     Episodes are cached in ``out/rerank/episodes.json`` one trial at a time (interrupted: what ran is kept).
@@ -462,7 +476,8 @@ def rerank_trials(
     ]
     if untuned is not None:
         rows.append({"trial": 0, "study_value": float(untuned.value), "params": dict(untuned.params), "score": ref_row})
-    rows.sort(key=lambda r: (-r["score"]["value"], -r["study_value"], r["trial"]))
+    # Eligible rows first (the untuned is one), then by score: an ineligible trial is never chosen.
+    rows.sort(key=lambda r: (not eligible(r["score"]), -r["score"]["value"], -r["study_value"], r["trial"]))
     atomic_write_json(
         out / "rerank" / "ranking.json",
         {"seeds": seeds, "k": k, "scenarios": list(scs), "reference": ref_row, "rows": rows},
@@ -483,6 +498,7 @@ def rerank_table(rows: list[dict]) -> str:
         "re-ranked score",
         "wins",
         "survival losses",
+        "eligible",
         "survived",
         "tracking sum",
         "nominal ratio",
@@ -501,6 +517,7 @@ def rerank_table(rows: list[dict]) -> str:
             f"{s['value']:.3f}",
             ", ".join(s["wins"]) or "–",
             ", ".join(s["losses"]) or "–",
+            "yes" if eligible(s) else "no",
             f"{s['survived']:g}",
             f"{s['tracking_sum']:.4f}",
             f"{s['nominal_ratio']:.3f}",
@@ -540,6 +557,7 @@ def _apply_rerank(doc: dict, rows: list[dict], out: Path, extra_file: str | None
                         k: r["score"][k]
                         for k in ("value", "wins", "losses", "survived", "tracking_sum", "nominal_ratio")
                     },
+                    "eligible": eligible(r["score"]),
                 }
                 for r in rows
             ],
@@ -556,7 +574,8 @@ def _apply_rerank(doc: dict, rows: list[dict], out: Path, extra_file: str | None
         out / "rerank.md",
         f"# Re-ranking of {doc['study']['name']}: top {ranking['k']} trials and the untuned on seeds {seeds}\n\n"
         f"`{doc['study']['command']}`\n\nBest first; per scenario: survival rate / lin. vel. RMSE [m/s] / "
-        f"yaw-rate RMSE [rad/s] (means over the seeds). Chosen: trial {best['trial']} "
+        f"yaw-rate RMSE [rad/s] (means over the seeds). Eligible: no survival loss, tracking sum <= the "
+        f"untuned's, nominal within the bound. Chosen (the best eligible): trial {best['trial']} "
         f"(the 1-seed study's best: trial {doc['study']['best_trial']}).\n\n{table}",
     )
     atomic_write_json(out / "best_config.json", doc)

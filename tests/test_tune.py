@@ -11,7 +11,7 @@ import pytest
 
 from hwbc.cli import main
 from hwbc.runner import make_controller
-from hwbc.tune import _episode_key, is_nominal, score_against_reference, tune
+from hwbc.tune import _episode_key, eligible, is_nominal, score_against_reference, tune
 from mpc.convex_mpc import _friction_block
 from robots import load_robot
 from robots.profiles import available_profiles
@@ -173,6 +173,12 @@ def test_score_rule():
     lost = {**ref, "b": agg(0.0, 0.01, 0.01)}  # fell in b: a survival loss, however low its RMSEs
     assert score_against_reference(lost, ref, ["nom"])["losses"] == ["b"]
     assert score_against_reference(lost, ref, ["nom"])["value"] < 0.0
+    # Eligible for the re-ranking's choice: the acceptance's rule on validation episodes.
+    assert eligible(score_against_reference(ref, ref, ["nom"]))
+    assert eligible(score_against_reference({**ref, "b": agg(1.0, 0.09, 0.04)}, ref, ["nom"]))
+    assert not eligible(s)  # two wins, but a's RMSEs (walking where the reference fell) raise the sum
+    assert not eligible(score_against_reference(lost, ref, ["nom"]))  # a survival loss
+    assert not eligible(score_against_reference(worse_nominal, ref, ["nom"]))
 
 
 def test_tune_runs_and_resumes(tmp_path, go2):
@@ -209,8 +215,9 @@ def _check_rerank(out, sc_file, doc: dict) -> None:
     rows = ranking["rows"]
     assert [r["trial"] for r in rows] == [r["trial"] for r in rr["rows"]]
     assert sorted(r["trial"] for r in rows) == [0, 1, 2]  # the top 2 and the untuned trial 0
-    values = [r["score"]["value"] for r in rows]
-    assert values == sorted(values, reverse=True)  # best first
+    keys = [(not eligible(r["score"]), -r["score"]["value"]) for r in rows]
+    assert keys == sorted(keys)  # eligible first, best first
+    assert eligible(rows[0]["score"]) and eligible(ranking["reference"])
     assert ranked["params"] == rows[0]["params"] and rr["best_trial"] == rows[0]["trial"]
     assert ranked["score"] == rows[0]["score"] and ranked["study_score"] == doc["score"]
     assert ranking["reference"]["value"] == 0.0 and ranked["score"]["value"] >= 0.0  # never below the untuned
