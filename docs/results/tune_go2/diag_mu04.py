@@ -1,5 +1,6 @@
 """Diagnosis on validation only (not a selection step): trial 39 with contact_mu 0.4 scored like a re-ranked row
 (9 validation scenarios x seeds 0-2, against the cached untuned episodes)."""
+
 import json
 
 from hwbc.compare import EpisodeJob, _run_all, aggregate
@@ -8,18 +9,39 @@ from hwbc.tune import _episode_key, _slim, eligible, is_nominal, score_against_r
 
 
 def main() -> None:
-    scs = {k: s.scaled("go2") for f in ("examples/validation_scenarios.yaml", "examples/validation_turn_push.yaml")
-           for k, s in load_scenarios(f).items()}
+    scs = {
+        k: s.scaled("go2")
+        for f in ("examples/validation_scenarios.yaml", "examples/validation_turn_push.yaml")
+        for k, s in load_scenarios(f).items()
+    }
     cache = json.load(open("out/tune_go2/rerank/episodes.json"))
     params = {**json.load(open("wbc/tuned/go2.json"))["params"], "contact_mu": 0.4}
     pairs = [(sc, seed) for sc in scs for seed in range(3)]
-    jobs = [EpisodeJob(i, "go2", "classical", scs[sc], seed, {"params": params}, 0.002) for i, (sc, seed) in enumerate(pairs)]
+    jobs = [
+        EpisodeJob(i, "go2", "classical", scs[sc], seed, {"params": params}, 0.002)
+        for i, (sc, seed) in enumerate(pairs)
+    ]
     eps = [_slim(e) for e in _run_all(jobs, 2, progress=False)]
     ref = [cache[_episode_key(None, sc, seed)] for sc, seed in pairs]
     agg = lambda e: {sc: by["classical"] for sc, by in aggregate(e).items()}  # noqa: E731
     nominal = [k for k, s in scs.items() if is_nominal(s)]
     s = score_against_reference(agg(eps), agg(ref), nominal)
-    print(json.dumps({k: s[k] for k in ("value", "wins", "losses", "survived", "tracking_sum", "reference_tracking_sum", "nominal_ratio")}))
+    print(
+        json.dumps(
+            {
+                k: s[k]
+                for k in (
+                    "value",
+                    "wins",
+                    "losses",
+                    "survived",
+                    "tracking_sum",
+                    "reference_tracking_sum",
+                    "nominal_ratio",
+                )
+            }
+        )
+    )
     print("eligible", eligible(s))
     for sc, v in s["scenarios"].items():
         print(sc, [round(x, 3) for x in v])
