@@ -263,8 +263,10 @@ class DomainRandCfg:
         )
 
 
-#: The default weight of every registered reward term, in registry order.
-_DEFAULT_WEIGHTS: tuple[tuple[str, float], ...] = tuple((name, t.weight) for name, t in REWARD_TERMS.items())
+#: The default weight of every registered reward term that is in the defaults, in registry order.
+_DEFAULT_WEIGHTS: tuple[tuple[str, float], ...] = tuple(
+    (name, t.weight) for name, t in REWARD_TERMS.items() if t.in_defaults
+)
 
 
 @dataclass(frozen=True)
@@ -280,12 +282,25 @@ class RewardCfg:
         base_height_target: [m]; ``None`` = the robot's nominal standing height.
         oscillation_window_s: trailing window of the ``*_oscillation`` terms [s] (one trot cycle:
             an oscillation at the gait frequency averages out of the window mean).
+        only_positive_rewards: legged_gym's clip: the step's reward is the sum of the terms but
+            ``termination`` clipped at 0, plus ``termination`` (pure-RL stage configs; off by default).
+        feet_air_time_target: [s] swing time beyond which ``feet_air_time`` pays (legged_gym 0.5).
+        air_time_min_command: [m/s] ``|v_xy_cmd|`` at or below which ``feet_air_time`` is 0.
+        soft_dof_pos_limit: fraction of each joint's range, centred on its middle, inside which
+            ``dof_pos_limits`` is 0 (legged_gym 0.9).
+        collision_bodies: regular expression of the MuJoCo body names whose floor contacts
+            ``collision`` counts (Go2 stage configs: ``_(thigh|calf)$``); ``None``: none counted.
     """
 
     weights: tuple[tuple[str, float], ...] = _DEFAULT_WEIGHTS
     tracking_sigma: float = 0.25
     base_height_target: float | None = None
     oscillation_window_s: float = 0.5
+    only_positive_rewards: bool = False
+    feet_air_time_target: float = 0.5
+    air_time_min_command: float = 0.1
+    soft_dof_pos_limit: float = 0.9
+    collision_bodies: str | None = None
 
     def __post_init__(self) -> None:
         names = [n for n, _ in self.weights]
@@ -298,6 +313,15 @@ class RewardCfg:
             raise ValueError(f"tracking_sigma must be positive, got {self.tracking_sigma}")
         if not self.oscillation_window_s > 0.0:
             raise ValueError(f"oscillation_window_s must be positive, got {self.oscillation_window_s}")
+        if not 0.0 < self.soft_dof_pos_limit <= 1.0:
+            raise ValueError(f"soft_dof_pos_limit must be in (0, 1], got {self.soft_dof_pos_limit}")
+        if self.feet_air_time_target < 0.0 or self.air_time_min_command < 0.0:
+            raise ValueError("feet_air_time_target and air_time_min_command must be >= 0")
+        if self.collision_bodies is not None:
+            try:
+                re.compile(self.collision_bodies)
+            except (re.error, TypeError) as e:
+                raise ValueError(f"collision_bodies is not a regular expression: {self.collision_bodies!r}") from e
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -332,6 +332,15 @@ class ResidualEnvCore:
         self._last_obs: tuple[np.ndarray, np.ndarray] | None = None
         self._privileged_fixed: tuple | None = None
         self._slip_sites = [int(site) for site in pm.contact_site]
+        # The legged_gym reward terms' fixed inputs: the soft joint limits (a fraction of each range about
+        # its middle) and the geoms of the bodies whose floor contacts ``collision`` counts.
+        rc = cfg.rewards
+        mid, half = 0.5 * (robot.limits.q_max + robot.limits.q_min), 0.5 * (robot.limits.q_max - robot.limits.q_min)
+        self._q_soft_min, self._q_soft_max = mid - rc.soft_dof_pos_limit * half, mid + rc.soft_dof_pos_limit * half
+        self._floor_geom = int(pm.floor_geom)
+        self._collision_geoms: np.ndarray | None = None
+        if rc.collision_bodies is not None and dict(rc.weights).get("collision", 0.0) != 0.0:
+            self._collision_geoms = collision_geom_bodies(self.model, rc.collision_bodies)
         #: The sensors and the estimator the policy and the classical base read (``cfg.state``
         #: ``estimated``); None: they read the true state.
         self.state_source = None
@@ -449,6 +458,10 @@ class ResidualEnvCore:
         self.residual = np.zeros(self.nj)
         state = self.observe()
         measured = self.measured_state(state)
+        # legged_gym's per-foot swing clocks and last contacts (feet_air_time), last joint velocities (dof_acc).
+        self._qd_prev = state.qd_joints.copy()
+        self._air_time = np.zeros(self.n_feet)
+        self._last_foot_contact = np.asarray(state.foot_contact, dtype=bool).copy()
         self._classical: JointCommand | None = None
         self._classical_step = -1
         self._qp_failures0 = 0
@@ -673,8 +686,17 @@ class ResidualEnvCore:
                 base_height_target=self.base_height_target,
                 tracking_sigma=self.cfg.rewards.tracking_sigma,
                 velocity_window_mean=np.mean(self._velocity_window, axis=0),
+                qd_prev=self._qd_prev,
+                policy_dt=self.cfg.policy_dt,
+                feet_touchdown_air_time=self._update_air_time(state),
+                feet_air_time_target=self.cfg.rewards.feet_air_time_target,
+                air_time_min_command=self.cfg.rewards.air_time_min_command,
+                q_soft_min=self._q_soft_min,
+                q_soft_max=self._q_soft_max,
+                collision_count=None if self._collision_geoms is None else self._collision_count(),
             )
             reward, terms = compute_reward(ctx, self.cfg.rewards, self.cfg.policy_dt)
+            self._qd_prev = state.qd_joints.copy()
         self._last_obs = (obs_p, obs_c)
         # Counted after this step's last classical call.
         info["controller_errors"], info["nonfinite_states"] = self.controller_errors, self.nonfinite_states
@@ -714,6 +736,37 @@ class ResidualEnvCore:
         )
         return cmd
 
+    def _update_air_time(self, state: RobotState) -> np.ndarray:
+        """Advance the feet's swing clocks by one policy step; returns (n_feet,) the air time [s] of each
+        foot that touched down this step (0 for the others).
+
+        As legged_gym's ``_reward_feet_air_time``: a foot counts as in contact if it is now or was at the
+        last step (a one-step filter against contact flicker), a touchdown is the first contact after
+        some air time, and the clock of a foot in contact restarts at 0.
+        """
+        contact = np.asarray(state.foot_contact, dtype=bool)
+        contact_filt = contact | self._last_foot_contact
+        self._last_foot_contact = contact.copy()
+        first_contact = (self._air_time > 0.0) & contact_filt
+        self._air_time += self.cfg.policy_dt
+        touchdown = np.where(first_contact, self._air_time, 0.0)
+        self._air_time[contact_filt] = 0.0
+        return touchdown
+
+    def _collision_count(self) -> int:
+        """Number of the ``collision_bodies`` that touch the floor now (penetrating contacts)."""
+        d, floor, geoms = self.data, self._floor_geom, self._collision_geoms
+        touching: set[int] = set()
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.dist > 0.0:
+                continue
+            g1, g2 = int(c.geom1), int(c.geom2)
+            other = g2 if g1 == floor else g1 if g2 == floor else -1
+            if other >= 0 and geoms[other] >= 0:
+                touching.add(int(geoms[other]))
+        return len(touching)
+
     def _contact_slip_sq(self) -> np.ndarray:
         """(nc,) squared horizontal world speed of each contact site."""
         out = np.zeros(len(self._slip_sites))
@@ -724,6 +777,27 @@ class ResidualEnvCore:
             mujoco.mj_objectVelocity(m, d, site_type, site, v, 0)
             out[i] = v[3] ** 2 + v[4] ** 2
         return out
+
+
+def collision_geom_bodies(model: mujoco.MjModel, pattern: str) -> np.ndarray:
+    """(ngeom,) for each geom the id of its body if the body's name matches ``pattern`` (``re.search``),
+    else -1: the geoms whose floor contacts the ``collision`` reward term counts, by body.
+
+    Raises:
+        ValueError: ``pattern`` matches no body of the model that has a colliding geom.
+    """
+    rx = re.compile(pattern)
+    out = np.full(model.ngeom, -1, dtype=int)
+    for g in range(model.ngeom):
+        if model.geom_contype[g] == 0 and model.geom_conaffinity[g] == 0:
+            continue  # visual only
+        body = int(model.geom_bodyid[g])
+        name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, body) or ""
+        if rx.search(name):
+            out[g] = body
+    if not (out >= 0).any():
+        raise ValueError(f"collision_bodies {pattern!r} matches no body with a colliding geom")
+    return out
 
 
 def _drive(gen: Generator, compute: Callable[[RobotState], JointCommand | Exception]):

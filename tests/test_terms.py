@@ -129,7 +129,7 @@ def test_external_adapter_terms_are_registry_terms():
 
 
 def test_every_reward_term_has_a_default_weight_and_a_known_value(go2):
-    assert RewardCfg().weights == tuple((n, t.weight) for n, t in REWARD_TERMS.items())
+    assert RewardCfg().weights == tuple((n, t.weight) for n, t in REWARD_TERMS.items() if t.in_defaults)
     assert all(isinstance(t.weight, float) and t.name == n and t.doc for n, t in REWARD_TERMS.items())
     nj = go2.nj
     state = ResidualEnvCore(go2, "pure_rl", EnvCfg(), None, np.random.default_rng(0))
@@ -147,7 +147,13 @@ def test_every_reward_term_has_a_default_weight_and_a_known_value(go2):
     ctx = RewardContext(
         s, action, last, np.full(nj, 0.1), 7.0, np.array([1.0, 2.0, 3.0, 4.0]), np.array([True, False, True, False]),
         True, 0.3, 0.25, np.array([0.0, 0.1, 0.5]),
+        qd_prev=s.qd_joints - 0.02 * np.arange(nj), policy_dt=0.02,
+        feet_touchdown_air_time=np.array([0.0, 0.7, 0.2, 0.0]), feet_air_time_target=0.5,
+        air_time_min_command=0.1, q_soft_min=s.q_joints - 0.1, q_soft_max=s.q_joints + 0.1, collision_count=2,
     )  # fmt: skip
+    lo, hi = ctx.q_soft_min.copy(), ctx.q_soft_max.copy()
+    lo[0], hi[1] = s.q_joints[0] + 0.3, s.q_joints[1] - 0.2  # joint 0 0.3 rad below, joint 1 0.2 rad above
+    ctx = replace(ctx, q_soft_min=lo, q_soft_max=hi)
     raw = {
         "track_lin_vel": np.exp(-(0.4**2 + 0.3**2) / 0.25),
         "track_ang_vel": np.exp(-(0.4**2) / 0.25),
@@ -164,6 +170,11 @@ def test_every_reward_term_has_a_default_weight_and_a_known_value(go2):
         "residual": nj * 0.01,
         "foot_slip": 1.0 + 3.0,
         "termination": 1.0,
+        "dof_acc": float(np.sum(np.arange(nj) ** 2)),  # (qd - qd_prev) / dt = 0, 1, ..., nj - 1 rad/s^2
+        "dof_vel": float(s.qd_joints @ s.qd_joints),
+        "feet_air_time": (0.7 - 0.5) + (0.2 - 0.5),  # two touchdowns, one long and one short step
+        "dof_pos_limits": 0.3 + 0.2,
+        "collision": 2.0,
     }
     assert set(raw) == set(REWARD_TERMS)
     cfg = RewardCfg(weights=tuple((n, -1.0 - i) for i, n in enumerate(REWARD_TERMS)))

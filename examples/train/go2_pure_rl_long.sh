@@ -1,0 +1,54 @@
+#!/usr/bin/env bash
+# Long, resumable training of the Go2 pure-RL policy, in chunks of ITERS PPO iterations.
+#
+# Usage (from the repository root; docs/results/go2_pure_rl_training.md):
+#   nohup nice -n 19 examples/train/go2_pure_rl_long.sh runs/go2_pure_rl_s8 >> runs/go2_pure_rl_s8.log 2>&1 &
+#
+# Each chunk is one `hwbc train go2 --mode pure_rl` into RUN_ROOT/cNNN, resuming from the newest
+# checkpoint under RUN_ROOT (a finished chunk's, or one still in a chunk's staging folder
+# RUN_ROOT/.cNNN.partial-*: `hwbc train` writes there and renames it to cNNN when the chunk ends). Why
+# chunks: a run that ends by an exception deletes its staging folder, checkpoints included; a chunk
+# loses at most its own iterations, and a run stopped by a kill or the end of a session restarts from
+# its newest checkpoint when this script is started again. rsl_rl numbers the checkpoints by the global
+# iteration (model_<it>.pt continues across resumes). Chunk i seeds its environments with SEED0 + i (a
+# resumed chunk must not replay the previous chunk's episodes).
+set -u
+ROOT=${1:-runs/go2_pure_rl_s8}
+CHUNKS=${2:-1000}        # chunks to run at most
+ITERS=${3:-100}          # PPO iterations per chunk (checkpoints every 50, ppo config's save_interval)
+NUM_ENVS=${NUM_ENVS:-64}
+WORKERS=${WORKERS:-2}
+SEED0=${SEED0:-0}
+ENV_CFG=${ENV_CFG:-examples/train/go2_pure_rl_stage1.json}
+TRAIN_CFG=${TRAIN_CFG:-examples/train/go2_pure_rl_ppo.json}
+PY=${PY:-/work/main/.venv/bin/python}
+export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl}
+export PYTHONPATH=${PYTHONPATH:-$PWD}
+mkdir -p "$ROOT"
+failures=0
+
+newest_checkpoint() {
+  # The model_<it>.pt with the highest iteration under ROOT's chunks and staging folders.
+  find "$ROOT" -maxdepth 2 -name 'model_*.pt' -path "$ROOT/*c[0-9]*" 2>/dev/null \
+    | awk -F'model_' '{ it = $NF; sub(/\.pt$/, "", it); print it "\t" $0 }' | sort -n | tail -1 | cut -f2
+}
+
+for ((i = 0; i < CHUNKS; i++)); do
+  out=$(printf '%s/c%03d' "$ROOT" "$i")
+  [ -d "$out" ] && continue  # finished chunk
+  ckpt=$(newest_checkpoint)
+  resume=()
+  [ -n "$ckpt" ] && resume=(--resume "$ckpt")
+  echo "=== $(date -u +%FT%TZ) chunk $i -> $out, resume: ${ckpt:-none}"
+  "$PY" -m hwbc.cli train go2 --mode pure_rl --iterations "$ITERS" --num-envs "$NUM_ENVS" --workers "$WORKERS" \
+    --seed $((SEED0 + i)) --env-cfg "$ENV_CFG" --train-cfg "$TRAIN_CFG" --out "$out" "${resume[@]}"
+  rc=$?
+  echo "=== $(date -u +%FT%TZ) chunk $i exit $rc"
+  if [ $rc -ne 0 ] && [ ! -d "$out" ]; then
+    failures=$((failures + 1))
+    [ $failures -ge 5 ] && { echo "5 failures in a row; stopping"; exit 1; }
+    echo "chunk $i failed; retrying it in 60 s"; sleep 60; i=$((i - 1))
+  else
+    failures=0
+  fi
+done
