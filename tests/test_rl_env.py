@@ -53,7 +53,7 @@ def test_vec_env_contract(short_env):
         for group in ("policy", "critic"):
             assert torch.isfinite(obs[group]).all()
         assert torch.isfinite(rewards).all()
-        assert {f"/reward/{n}" for n in REWARD_TERMS} <= set(extras["log"])
+        assert {f"/reward/{n}" for n in RewardCfg().names} <= set(extras["log"])
         if k == 9:
             # Step 10 of a 10-step episode: a time-out, auto-reset, the new episode's observation.
             assert extras["time_outs"].all() and (dones == 1).all()
@@ -82,7 +82,8 @@ def test_reward_equals_the_terms_recomputed_by_hand(go2):
     # from it with its formula written out here (the oscillation window from the previous steps'
     # states). Torques and foot slip are read inside the substeps: each is the difference to a second
     # rollout with the same seed and that one weight at 0 (the dynamics do not depend on the weights).
-    weights = {n: (t.weight or 0.7) for n, t in REWARD_TERMS.items()}
+    # The legged_gym terms (not in the defaults) are checked in tests/test_pure_rl_rewards.py.
+    weights = {n: (t.weight or 0.7) for n, t in REWARD_TERMS.items() if t.in_defaults}
     rewards = RewardCfg(weights=tuple(weights.items()), tracking_sigma=0.2, oscillation_window_s=0.06)
     cfg = replace(NOMINAL, commands=CommandCfg.fixed(0.4, -0.1, 0.3), rewards=rewards, init_base_vel=0.2)
     actions = np.random.default_rng(4).uniform(-1.5, 1.5, (5, go2.nj))  # beyond the clip of 1
@@ -374,7 +375,7 @@ def test_config_errors_list_valid_names():
     with pytest.raises(ValueError, match="available sources"):
         ObsTermCfg("joint_torque")
     with pytest.raises(ValueError, match="available terms"):
-        RewardCfg().with_weights(feet_air_time=1.0)
+        RewardCfg().with_weights(feet_stumble=1.0)
     with pytest.raises(ValueError, match="critic only"):
         EnvCfg(policy_terms=(ObsTermCfg("friction"),))
     assert split_envs(5, 2) == (3, 2) and split_envs(3, 0) == (3,)

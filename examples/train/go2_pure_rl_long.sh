@@ -22,7 +22,7 @@ SEED0=${SEED0:-0}
 ENV_CFG=${ENV_CFG:-examples/train/go2_pure_rl_stage1.json}
 TRAIN_CFG=${TRAIN_CFG:-examples/train/go2_pure_rl_ppo.json}
 PY=${PY:-/work/main/.venv/bin/python}
-export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl}
+export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl} PYTHONUNBUFFERED=1
 export PYTHONPATH=${PYTHONPATH:-$PWD}
 mkdir -p "$ROOT"
 failures=0
