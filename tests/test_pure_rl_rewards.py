@@ -180,3 +180,13 @@ def test_stage1_config_is_the_legged_gym_go2_recipe(go2):
         res = core.step(np.zeros(go2.nj))
         assert set(res.terms) == set(w) and all(np.isfinite(v) for v in res.terms.values())
         assert res.reward >= 0.0 or res.terminated  # only positive rewards
+
+
+def test_stage2_config_adds_the_plant_realism_randomisation():
+    s1 = EnvCfg.from_dict(json.loads(STAGE1.read_text()))
+    s2 = EnvCfg.from_dict(json.loads((STAGE1.parent / "go2_pure_rl_stage2.json").read_text()))
+    # The same task and rewards; the residual's randomisation plus joint friction / damping and model mismatch.
+    assert s2.rewards == s1.rewards and s2.commands == s1.commands and s2.pure_rl_kp == s1.pure_rl_kp
+    dr = s2.domain_rand
+    assert dr.friction == EnvCfg.for_robot("go2").domain_rand.friction and dr.payload_kg == (-1.0, 3.0)
+    assert dr.joint_damping[1] >= 2.0 and dr.joint_friction[1] >= 0.3 and dr.link_mass_scale is not None
