@@ -56,7 +56,7 @@ from hwbc.compare import TIMING_METRICS, EpisodeJob, _run_all, aggregate
 from hwbc.scenarios import Scenario, load_scenarios
 from robots import load_robot
 from robots.io import OutputError, atomic_write_json, atomic_write_text, check_output_dir
-from wbc.search_space import SEARCH_SPACE, Param, untuned_values
+from wbc.search_space import LEGACY_SPACE, SEARCH_SPACE, Param, project_params, untuned_values
 
 __all__ = [
     "NOMINAL_BOUND",
@@ -182,7 +182,14 @@ def _episodes(
     return {sc: by_ctrl["classical"] for sc, by_ctrl in aggregate(episodes).items()}
 
 
-def _study_description(robot: str, scenario_file: Path, scs: dict[str, Scenario], seeds: list[int], dt: float) -> dict:
+def _study_description(
+    robot: str,
+    scenario_file: Path,
+    scs: dict[str, Scenario],
+    seeds: list[int],
+    dt: float,
+    space: Sequence[Param] = SEARCH_SPACE,
+) -> dict:
     return {
         "robot": robot,
         "controller": "classical",
@@ -190,7 +197,7 @@ def _study_description(robot: str, scenario_file: Path, scs: dict[str, Scenario]
         "scenarios": {k: s.to_dict() for k, s in scs.items()},
         "seeds": seeds,
         "dt": dt,
-        "search_space": [asdict(p) for p in SEARCH_SPACE],
+        "search_space": [asdict(p) for p in space],
         "nominal_bound": NOMINAL_BOUND,
     }
 
@@ -201,8 +208,9 @@ def _fingerprint(desc: dict) -> str:
     return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:12]
 
 
-def _prepare_dir(out: Path, fingerprint: str, resume: bool, overwrite: bool) -> bool:
+def _prepare_dir(out: Path, fingerprint: str | Sequence[str], resume: bool, overwrite: bool) -> bool:
     """Check ``out`` for this study; returns True when it already holds it (the run continues it).
+    ``fingerprint``: this study's, or several (the current space's and the legacy space's: either is it).
 
     Raises:
         OutputError: ``out`` holds another study (without ``overwrite``) or other files, or ``resume`` and
@@ -211,7 +219,8 @@ def _prepare_dir(out: Path, fingerprint: str, resume: bool, overwrite: bool) -> 
     existing = out / "study.json"
     if existing.is_file():
         try:
-            same = json.loads(existing.read_text()).get("fingerprint") == fingerprint
+            fps = (fingerprint,) if isinstance(fingerprint, str) else tuple(fingerprint)
+            same = json.loads(existing.read_text()).get("fingerprint") in fps
         except (json.JSONDecodeError, AttributeError):
             same = False
         if same and not overwrite:
@@ -306,8 +315,13 @@ def tune(
     seed_list = list(range(int(seeds)))
     desc = _study_description(name, scenario_file, scs, seed_list, dt)
     fp = _fingerprint(desc)
+    # A study that searched the legacy space (contact_mu included) is the same study: it continues, and its
+    # trials are used projected (wbc.search_space.project_params); new trials sample SEARCH_SPACE.
+    legacy_fp = _fingerprint(_study_description(name, scenario_file, scs, seed_list, dt, LEGACY_SPACE))
     out = Path(out_dir)
-    continuing = _prepare_dir(out, fp, resume, overwrite)
+    continuing = _prepare_dir(out, (fp, legacy_fp), resume, overwrite)
+    if continuing and json.loads((out / "study.json").read_text()).get("fingerprint") == legacy_fp:
+        fp = legacy_fp  # the storage's study name
     out.mkdir(parents=True, exist_ok=True)
     if not continuing:
         atomic_write_json(out / "study.json", {**desc, "fingerprint": fp})
@@ -437,7 +451,11 @@ def rerank_trials(
     changed = {sc for sc in scs if sc in defs and defs[sc] != scs[sc].to_dict()}
     cache = {key: ep for key, ep in cache.items() if ep["scenario"] not in changed}
     atomic_write_json(defs_file, {**defs, **{sc: s.to_dict() for sc, s in scs.items()}})
-    configs: list[tuple[int | None, dict | None]] = [(None, None), *((t.number, dict(t.params)) for t in ranked)]
+    # A legacy study's trials searched contact_mu: they run projected (the profile's value).
+    configs: list[tuple[int | None, dict | None]] = [
+        (None, None),
+        *((t.number, project_params(t.params)) for t in ranked),
+    ]
     pairs = [(sc, seed) for sc in scs for seed in seeds]
     total = len(configs) * len(pairs)
     cached = sum(_episode_key(p, sc, seed) in cache for _, p in configs for sc, seed in pairs)
@@ -469,13 +487,20 @@ def rerank_trials(
         {
             "trial": t.number,
             "study_value": float(t.value),
-            "params": dict(t.params),
+            "params": project_params(t.params),
             "score": score_against_reference(aggregates[t.number], reference, nominal),
         }
         for t in ranked
     ]
     if untuned is not None:
-        rows.append({"trial": 0, "study_value": float(untuned.value), "params": dict(untuned.params), "score": ref_row})
+        rows.append(
+            {
+                "trial": 0,
+                "study_value": float(untuned.value),
+                "params": project_params(untuned.params),
+                "score": ref_row,
+            }
+        )
     # Eligible rows first (the untuned is one), then by score: an ineligible trial is never chosen.
     rows.sort(key=lambda r: (not eligible(r["score"]), -r["score"]["value"], -r["study_value"], r["trial"]))
     atomic_write_json(
@@ -596,7 +621,7 @@ def write_summary(study, out: Path, desc: dict, nominal: list[str]) -> dict:
     best = study.best_trial
     doc = {
         "robot": desc["robot"],
-        "params": dict(best.params),
+        "params": project_params(best.params),
         # The tuned config becomes the ``classical`` controller's only by editing this to true after a
         # comparison on every scenario (wbc/search_space.py).
         "default": False,

@@ -14,10 +14,13 @@ from hwbc.runner import make_controller
 from hwbc.tune import _episode_key, eligible, is_nominal, score_against_reference, tune
 from mpc.convex_mpc import _friction_block
 from robots import load_robot
+from robots.io import OutputError
 from robots.profiles import available_profiles
 from wbc import ClassicalConfig, ClassicalController, default_classical_config
 from wbc.constraints import FrictionPyramid
 from wbc.search_space import (
+    GROUND_PARAMS,
+    LEGACY_SPACE,
     SEARCH_SPACE,
     TUNED_DIR,
     Param,
@@ -25,6 +28,8 @@ from wbc.search_space import (
     check_params,
     classical_config,
     load_tuned,
+    param_names,
+    project_params,
     untuned_values,
 )
 
@@ -75,8 +80,9 @@ def test_search_space_round_trip(go2):
         assert check_params(s) == s
         cfg = apply_params(go2, base, s)
         assert isinstance(cfg, ClassicalConfig)
-        assert cfg.mpc.mu == pytest.approx(s["contact_mu"])
-        assert cfg.wbc.mu == pytest.approx(s["contact_mu"] * s["wbc_mu_ratio"])
+        # The MPC keeps the profile's friction coefficient (the assumed ground is not searched).
+        assert cfg.mpc.mu == base.mpc.mu
+        assert cfg.wbc.mu == pytest.approx(base.mpc.mu * s["wbc_mu_ratio"])
         assert cfg.wbc.kp_base == pytest.approx(base.wbc.kp_base * s["wbc_kp_base"])
         # kd scales with sqrt(kp): the damping ratio kd / (2 sqrt(kp)) is the untuned one.
         assert cfg.wbc.kd_base / np.sqrt(cfg.wbc.kp_base) == pytest.approx(base.wbc.kd_base / np.sqrt(base.wbc.kp_base))
@@ -85,10 +91,10 @@ def test_search_space_round_trip(go2):
         assert cfg.mpc.state_weights[0] == pytest.approx(base.mpc.state_weights[0] * s["mpc_w_orientation"])
         assert _cone_inside(cfg.wbc.mu, cfg.mpc.mu)
     ClassicalController(go2, config=cfg)  # the last sample builds a controller
-    with pytest.raises(ValueError, match="unknown parameter 'bogus'; valid: contact_mu"):
+    with pytest.raises(ValueError, match="unknown parameter 'bogus'; valid: wbc_mu_ratio"):
         check_params({"bogus": 1.0})
-    with pytest.raises(ValueError, match=r"outside its range \[0.2, 0.7\]"):
-        check_params({"contact_mu": 0.9})
+    with pytest.raises(ValueError, match=r"outside its range \[0.7, 1\]"):
+        check_params({"wbc_mu_ratio": 1.2})
     for bad in ((1.0, 1.0, False), (2.0, 1.0, False), (0.0, 1.0, True), (float("nan"), 1.0, False)):
         with pytest.raises(ValueError, match="search parameter 'x'"):
             Param("x", bad[0], bad[1], log=bad[2])
@@ -122,6 +128,42 @@ def test_contact_mu_is_one_place(go2):
     assert cfg.mpc.mu == cfg.wbc.mu == get_profile("go2").classical["contact_mu"]
 
 
+def test_contact_mu_is_not_tunable(tmp_path, go2):
+    """The friction coefficient is the ground the controller assumes (the profile's ``contact_mu``), not a
+    gain: out of the space, refused in a sample or a tuned file (one-line error naming the profile), and a
+    trial of a study that searched it runs projected, i.e. exactly as the same trial without it."""
+    from robots.profiles import get_profile
+
+    assert "contact_mu" in GROUND_PARAMS and "contact_mu" not in param_names()
+    with pytest.raises(ValueError, match=r"'contact_mu' is not tunable: .*profile's contact_mu"):
+        check_params({"contact_mu": 0.4})
+    f = tmp_path / "t.json"
+    f.write_text(json.dumps({"params": {"contact_mu": 0.5, "wbc_mu_ratio": 0.9}}))
+    with pytest.raises(ValueError, match="not tunable"):
+        load_tuned("go2", f)
+    legacy_trial = {"contact_mu": 0.514, "wbc_mu_ratio": 0.89, "mpc_alpha": 2.0}
+    projected = project_params(legacy_trial)
+    assert projected == {"wbc_mu_ratio": 0.89, "mpc_alpha": 2.0}
+    base = default_classical_config(go2)
+    cfg = apply_params(go2, base, projected)
+    mu = get_profile("go2").classical["contact_mu"]
+    assert cfg.mpc.mu == mu and cfg.wbc.mu == pytest.approx(0.89 * mu)
+    assert _cone_inside(cfg.wbc.mu, cfg.mpc.mu)
+    # The legacy space is the current one plus the retired ground parameter, nothing else.
+    assert [p.name for p in LEGACY_SPACE] == ["contact_mu", *param_names()]
+
+
+def test_legacy_study_fingerprint_continues(tmp_path):
+    """A study folder fingerprinted with the legacy space (contact_mu searched) is recognised as this study
+    (it continues), another fingerprint is refused."""
+    from hwbc.tune import _prepare_dir
+
+    (tmp_path / "study.json").write_text(json.dumps({"fingerprint": "legacy000000"}))
+    assert _prepare_dir(tmp_path, ("current00000", "legacy000000"), resume=True, overwrite=False)
+    with pytest.raises(OutputError, match="holds a different study"):
+        _prepare_dir(tmp_path, ("current00000", "other0000000"), resume=True, overwrite=False)
+
+
 def test_classical_untuned_controller(go2):
     """``classical_untuned`` runs the profile's config; ``classical`` is the same unless a shipped tuned file
     says it is the default."""
@@ -142,9 +184,9 @@ def test_classical_untuned_controller(go2):
 
 def test_load_tuned_file(tmp_path, go2):
     f = tmp_path / "t.json"
-    f.write_text(json.dumps({"params": {"contact_mu": 0.3}, "default": True}))
-    assert load_tuned("go2", f)["params"] == {"contact_mu": 0.3}
-    f.write_text(json.dumps({"params": {"contact_mu": 3.0}}))
+    f.write_text(json.dumps({"params": {"wbc_mu_ratio": 0.8}, "default": True}))
+    assert load_tuned("go2", f)["params"] == {"wbc_mu_ratio": 0.8}
+    f.write_text(json.dumps({"params": {"wbc_mu_ratio": 3.0}}))
     with pytest.raises(ValueError, match="outside its range"):
         load_tuned("go2", f)
     f.write_text("{")

@@ -7,8 +7,12 @@ the robot's untuned value (``"scale"``: gains and weights, whose sensible magnit
 so one space serves every robot. :func:`apply_params` turns a ``{name: value}`` sample into a validated
 ``ClassicalConfig`` over the untuned one.
 
-Friction: ``contact_mu`` sets both pyramids (MPC and WBC), ``wbc_mu_ratio`` <= 1 makes the WBC's cone
-at most as wide as the MPC's: the WBC must not ask the ground for forces the MPC's plan did not assume.
+Friction: the coefficient both pyramids assume is the robot profile's ``contact_mu`` (the ground the
+controller is told it stands on, one place: issue 21 item 4), not a searched gain; ``wbc_mu_ratio`` <= 1
+makes the WBC's cone at most as wide as the MPC's: the WBC must not ask the ground for forces the MPC's
+plan did not assume. A sample or tuned file that names ``contact_mu`` is refused (:data:`GROUND_PARAMS`);
+a study that searched it before it left the space (``hwbc tune``'s legacy space) is used *projected*
+(:func:`project_params`: the parameter dropped, i.e. the profile's value).
 
 Tuned parameters: ``wbc/tuned/<robot>.json`` (package data, read as JSON, never executed):
 ``{"params": {name: value}, "default": bool, "study": {...}}``; ``hwbc tune --out DIR`` writes the same
@@ -28,6 +32,8 @@ from typing import Literal
 from robots import Robot
 
 __all__ = [
+    "GROUND_PARAMS",
+    "LEGACY_SPACE",
     "SEARCH_SPACE",
     "TUNED_DIR",
     "Param",
@@ -36,6 +42,7 @@ __all__ = [
     "classical_config",
     "load_tuned",
     "param_names",
+    "project_params",
     "untuned_values",
 ]
 
@@ -82,10 +89,16 @@ def _scale(name: str, lo: float, hi: float, doc: str) -> Param:
     return Param(name, lo, hi, log=True, kind="scale", doc=doc)
 
 
+#: Parameters that are the assumed ground, not gains: never searched, refused in a sample or tuned file
+#: (name -> why). Trials of a study that searched them are used without them (:func:`project_params`).
+GROUND_PARAMS: dict[str, str] = {
+    "contact_mu": "the friction coefficient the controller assumes is the robot profile's contact_mu "
+    "(robots/profiles.py), not a tuned parameter",
+}
+
 #: The searched parameters (names, ranges, log/linear). Scale ranges span 2x (gains) to 4x (weights) each
-#: way around the untuned values; the friction range brackets the scenarios' floors (x0.37 .. x1 of 0.8).
+#: way around the untuned values.
 SEARCH_SPACE: tuple[Param, ...] = (
-    Param("contact_mu", 0.2, 0.7, doc="friction coefficient of the MPC's and the WBC's pyramids"),
     Param("wbc_mu_ratio", 0.7, 1.0, doc="WBC mu / MPC mu (<= 1: the WBC's cone is never wider)"),
     *(
         _scale(f"mpc_w_{g}", 0.33, 3.0, f"factor on the MPC's {g} state weights")
@@ -107,6 +120,19 @@ SEARCH_SPACE: tuple[Param, ...] = (
     _scale("gait_period", 0.8, 1.25, "factor on the gait period [s]"),
 )
 
+#: The space before ``contact_mu`` left it (sessions 5-8: the committed Go2 study searched this one); only
+#: so that ``hwbc tune`` recognises (fingerprints) such a study and uses its trials projected.
+LEGACY_SPACE: tuple[Param, ...] = (
+    Param("contact_mu", 0.2, 0.7, doc="friction coefficient of the MPC's and the WBC's pyramids"),
+    *SEARCH_SPACE,
+)
+
+
+def project_params(params: Mapping[str, object]) -> dict[str, object]:
+    """``params`` without the :data:`GROUND_PARAMS` (a trial of a study that searched them, projected onto
+    :data:`SEARCH_SPACE`: the profile's values stand instead)."""
+    return {k: v for k, v in params.items() if k not in GROUND_PARAMS}
+
 
 def param_names() -> list[str]:
     return [p.name for p in SEARCH_SPACE]
@@ -126,6 +152,8 @@ def check_params(params: Mapping[str, object], where: str = "tuned parameters") 
     space = _by_name()
     out: dict[str, float] = {}
     for k, v in params.items():
+        if k in GROUND_PARAMS:
+            raise ValueError(f"{where}: {k!r} is not tunable: {GROUND_PARAMS[k]}")
         if k not in space:
             raise ValueError(f"{where}: unknown parameter {k!r}; valid: {', '.join(space)}")
         try:
@@ -141,12 +169,10 @@ def check_params(params: Mapping[str, object], where: str = "tuned parameters") 
 
 def untuned_values(base: object) -> dict[str, float]:
     """The point of :data:`SEARCH_SPACE` that reproduces ``base`` (a ``ClassicalConfig``): all scales 1,
-    ``contact_mu`` = the MPC's mu, ``wbc_mu_ratio`` = WBC mu / MPC mu (clipped into the range)."""
+    ``wbc_mu_ratio`` = WBC mu / MPC mu (clipped into the range)."""
     cfg = base
     out = {p.name: 1.0 for p in SEARCH_SPACE if p.kind == "scale"}
     space = _by_name()
-    mu = space["contact_mu"]
-    out["contact_mu"] = min(max(cfg.mpc.mu, mu.low), mu.high)
     ratio = space["wbc_mu_ratio"]
     out["wbc_mu_ratio"] = min(max(cfg.wbc.mu / cfg.mpc.mu, ratio.low), ratio.high)
     return out
@@ -165,10 +191,9 @@ def apply_params(robot: Robot, base: object, params: Mapping[str, object]) -> ob
     cfg = base
     mpc, wbc = cfg.mpc, cfg.wbc
     top: dict[str, object] = {}
-    if "contact_mu" in p or "wbc_mu_ratio" in p:
-        mu = p.get("contact_mu", mpc.mu)
-        ratio = p.get("wbc_mu_ratio", min(1.0, wbc.mu / mpc.mu))
-        mpc, wbc = replace(mpc, mu=mu), replace(wbc, mu=mu * ratio)
+    if "wbc_mu_ratio" in p:
+        # The MPC keeps the profile's mu (the assumed ground); the WBC's cone is a fraction of it.
+        wbc = replace(wbc, mu=mpc.mu * p["wbc_mu_ratio"])
     weights = list(mpc.state_weights)
     for group, idx in _MPC_WEIGHT_GROUPS.items():
         for i in idx:

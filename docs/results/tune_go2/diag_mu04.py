@@ -15,7 +15,14 @@ def main() -> None:
         for k, s in load_scenarios(f).items()
     }
     cache = json.load(open("out/tune_go2/rerank/episodes.json"))
-    params = {**json.load(open("wbc/tuned/go2.json"))["params"], "contact_mu": 0.4}
+    # Trial 39 with contact_mu at the profile's 0.4: since session 8b, trial 39 projected (contact_mu is not
+    # tunable any more; wbc.search_space.project_params). The same config as the run recorded here.
+    import optuna
+
+    from wbc.search_space import project_params
+
+    study = optuna.load_study(study_name="go2-classical-c008129eb0eb", storage="sqlite:///out/tune_go2/study.db")
+    params = project_params(next(t for t in study.trials if t.number == 39).params)
     pairs = [(sc, seed) for sc in scs for seed in range(3)]
     jobs = [
         EpisodeJob(i, "go2", "classical", scs[sc], seed, {"params": params}, 0.002)
