@@ -172,6 +172,53 @@ def test_g1_turns_at_half_a_radian_per_second(g1):
     assert abs(log.yaw[-1] - log.yaw[0]) > 0.5 * 4.0  # it turned (the command ramps up at 1 rad/s^2)
 
 
+def test_g1_walks_at_0_8_m_per_s(g1):
+    """vx 0.8 m/s for 4 s on the G1 default config (issue 15): no fall, vx RMSE < 0.1. It fell at 2.36 s before:
+    the WBC let the pelvis rise to help the swing foot's reach until the stance knee hit its joint limit.
+    The profile's speed tables (period x0.9, duty 0.55 at 0.8 m/s) and ``fast_walk`` settings (base position
+    weight 10, pivot switch 0.3 into the double support, from 0.6 m/s) apply at speed."""
+    ctrl = ClassicalController(g1)
+    assert ctrl.config.fast_walk.enabled
+    sim = Simulator(g1, ctrl, None, command=constant_command(0.8, 0.0, 0.0))
+    log = sim.run(4.0)
+    m = compute_metrics(log, qp_failures=ctrl.info()["qp_failures"])
+    assert not sim.fell
+    assert m["vx_rmse"] < 0.1, m["vx_rmse"]
+    assert np.mean(log.v_base_world[log.t > 2.5, 0]) > 0.7
+    assert ctrl.wbc.position_task.weight == ctrl.config.fast_walk.w_base  # the fast settings were on
+
+
+def test_g1_fast_walk_settings_leave_walking_up_to_half_a_metre_per_second_unchanged(g1):
+    """At vx 0.5 m/s (the fastest walk of the acceptance figures) the speed tables and ``fast_walk`` settings
+    change nothing: the walk is bit for bit the one without them."""
+    cfg = default_classical_config(g1)
+    off = replace(
+        cfg,
+        fast_walk=replace(cfg.fast_walk, enabled=False),
+        gait_period_scale_by_speed=(),
+        gait_duty_by_speed=(),
+        base_height_by_speed=(),
+    )
+    runs = []
+    for config in (cfg, off):
+        ctrl = ClassicalController(g1, config=config)
+        sim = Simulator(g1, ctrl, None, command=constant_command(0.5, 0.0, 0.0))
+        runs.append(sim.run(2.0))
+    np.testing.assert_array_equal(runs[0].q_joints, runs[1].q_joints)
+    np.testing.assert_array_equal(runs[0].p_base_world, runs[1].p_base_world)
+
+
+def test_fast_walk_config_rejects_bad_values():
+    from wbc.classical import ClassicalConfig, FastWalkConfig
+
+    for bad in ({"min_forward_speed": 0.0}, {"w_base": -1.0}, {"w_base": float("inf")}, {"dcm_switch_fraction": 2.0}):
+        with pytest.raises(ValueError, match="fast_walk"):
+            FastWalkConfig(**bad)
+    for table in (((0.5, 0.0), (0.4, -0.02)), ((0.5, 0.5),), ((-1.0, 0.0),)):
+        with pytest.raises(ValueError, match="base_height_by_speed"):
+            ClassicalConfig(base_height_by_speed=table)
+
+
 def test_side_step_config_rejects_bad_values():
     from wbc.classical import SideStepConfig
 

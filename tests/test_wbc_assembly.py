@@ -92,6 +92,27 @@ def test_default_sole_orientation_is_the_base_yaw(robots) -> None:
     assert_same_problem(fast, wbc.build_reference(q, v, ref)[0])
 
 
+def test_base_position_weight_set_later_equals_the_configured_one(robots) -> None:
+    """``set_base_position_weight`` (ClassicalConfig.fast_walk) on a WBC with cached layouts gives the QP of
+    a WBC configured with that weight, on the fast and the reference path, and back again."""
+    robot = robots["g1"]
+    wbc, heavy = WholeBodyController(robot), WholeBodyController(robot, WBCConfig(w_base=10.0))
+    rng = np.random.default_rng(15)
+    for stance in STANCES["g1"][:3]:
+        q, v = random_state(robot, rng)
+        ref = random_reference(wbc, stance, rng)
+        light = [np.array(a, copy=True) for a in wbc.build(q, v, ref)[0]]  # caches this stance's layout
+        wbc.set_base_position_weight(10.0)
+        fast = [np.array(a, copy=True) for a in wbc.build(q, v, ref)[0]]
+        assert_same_problem(fast, [np.array(a, copy=True) for a in heavy.build(q, v, ref)[0]], tol=1e-12)
+        assert_same_problem(fast, wbc.build_reference(q, v, ref)[0])
+        assert not np.allclose(fast[0], light[0])  # the Hessian changed
+        wbc.set_base_position_weight(1.0)
+        assert_same_problem([np.array(a, copy=True) for a in wbc.build(q, v, ref)[0]], light, tol=0.0)
+    with pytest.raises(ValueError, match="base position weight"):
+        wbc.set_base_position_weight(float("nan"))
+
+
 @pytest.mark.parametrize("robot_name", ["go2", "g1"])
 def test_batch_assembly_equals_single_robots(robots, robot_name: str) -> None:
     """B = 5 robots in one batch layout (one contact layout, different states and references) give the

@@ -31,7 +31,7 @@ from wbc.classical import ClassicalConfig, ClassicalController
 from wbc.constraints import ContactSet
 from wbc.friction import JointFrictionObserver
 from wbc.qp import ProxQPSolver
-from wbc.whole_body import WBCSolution
+from wbc.whole_body import WBCSolution, WholeBodyController
 
 __all__ = ["BatchedClassicalController"]
 
@@ -124,11 +124,11 @@ class BatchedClassicalController:
         """Start robot ``i``'s episode at ``state`` (:meth:`ClassicalController.reset`)."""
         self.controllers[i].reset(state)
 
-    def _group(self, key: bytes, B: int, contacts: ContactSet) -> _Group:
+    def _group(self, key: tuple[bytes, float], B: int, wbc: WholeBodyController, contacts: ContactSet) -> _Group:
         g = self._groups.get((key, B))
         if g is None:
             nq, nv, n_frames, n_slots, nj, nc = self._dims
-            layout = self.controllers[0].wbc.make_layout(contacts, batch=B)
+            layout = wbc.make_layout(contacts, batch=B)  # a member's WBC: the group's weights
             g = self._groups[(key, B)] = _Group(
                 layout, FrameTerms(B, nq, nv, n_frames), TaskTargets.zeros(B, n_slots, nj, nc)
             )
@@ -178,12 +178,14 @@ class BatchedClassicalController:
             pending.append((k, c, tk, begun, ref, c.wbc.contact_set(ref.stance), t0))
         t_wbc = clock()
         # Robots grouped by stance mask, each group assembled in one batch.
-        groups: dict[bytes, list[int]] = {}
+        # The key holds the base position weight too: a robot's WBC may change it with the command
+        # (ClassicalConfig.fast_walk), and a layout carries the weights.
+        groups: dict[tuple[bytes, float], list[int]] = {}
         for j, p in enumerate(pending):
-            groups.setdefault(p[4].stance.tobytes(), []).append(j)
+            groups.setdefault((p[4].stance.tobytes(), p[1].wbc.position_task.weight), []).append(j)
         problems: list[QPProblem | WBCSolution | None] = [None] * len(pending)
         for key, members in groups.items():
-            g = self._group(key, len(members), pending[members[0]][5])
+            g = self._group(key, len(members), pending[members[0]][1].wbc, pending[members[0]][5])
             L, terms, targets = g.layout, g.terms, g.targets
             try:
                 for b, j in enumerate(members):

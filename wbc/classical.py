@@ -46,7 +46,13 @@ from wbc.friction import FrictionObserverConfig, JointFrictionObserver
 from wbc.stand import gravity_compensation
 from wbc.whole_body import WBCConfig, WBCReference, WholeBodyController
 
-__all__ = ["ClassicalConfig", "ClassicalController", "JointFrictionModel", "default_classical_config"]
+__all__ = [
+    "ClassicalConfig",
+    "ClassicalController",
+    "FastWalkConfig",
+    "JointFrictionModel",
+    "default_classical_config",
+]
 
 
 @dataclass(frozen=True)
@@ -161,6 +167,40 @@ class TurnConfig:
 
 
 @dataclass(frozen=True)
+class FastWalkConfig:
+    """Settings that replace the walk's own while a fast forward walk is commanded (biped at speed).
+
+    At speed the WBC's weighted tasks trade the base height for the swing foot's reach: with the base
+    position task at the weight of the slower walk, the G1's pelvis rose 4.5 cm above its reference at
+    0.8 m/s until the stance knee straightened onto its joint limit, whose impulse stopped the body (README
+    "The humanoid with the same controller"). A heavier base task holds the height; at every command it
+    would change the walk that the acceptance figures at 0.3-0.5 m/s were measured on.
+
+    Attributes:
+        enabled: off: the walk's settings at every command.
+        min_forward_speed: they apply while the rate-limited forward command ``|vx|`` is at least this [m/s].
+        w_base: replaces ``WBCConfig.w_base``, the weight of the WBC's base (or CoM) position task.
+        dcm_switch_fraction: replaces ``ClassicalConfig.dcm_switch_fraction`` (None: kept). At speed the
+            CoM travels further in the double support, and the DCM predicted only to touchdown lags it.
+    """
+
+    enabled: bool = False
+    min_forward_speed: float = 0.6
+    w_base: float = 1.0
+    dcm_switch_fraction: float | None = None
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.min_forward_speed) and self.min_forward_speed > 0.0):
+            raise ValueError(
+                f"fast_walk.min_forward_speed must be a finite number > 0 [m/s], got {self.min_forward_speed}"
+            )
+        if not (math.isfinite(self.w_base) and self.w_base >= 0.0):
+            raise ValueError(f"fast_walk.w_base must be a finite number >= 0, got {self.w_base}")
+        if self.dcm_switch_fraction is not None and not 0.0 <= self.dcm_switch_fraction <= 1.0:
+            raise ValueError(f"fast_walk.dcm_switch_fraction must be in [0, 1] or None, got {self.dcm_switch_fraction}")
+
+
+@dataclass(frozen=True)
 class ClassicalConfig:
     """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
 
@@ -230,9 +270,16 @@ class ClassicalConfig:
             A duty below 0.5 makes a trot a flying trot: a shorter stance keeps the stance stride within the
             legs' reach at speed, and a longer swing slows the swing joints (``v d / (1 - d)`` relative to
             the hip).
+        base_height_by_speed: ``((speed [m/s], offset [m]), ...)``, speeds increasing: the commanded base
+            height plus the offset interpolated (held beyond the ends) at the commanded speed ``|(vx, vy)|``;
+            empty: the height at every speed. A lower pelvis at speed lengthens the legs' reach: the G1's
+            trailing stance leg straightened onto its knee limit at 0.8 m/s (the foot trails the hip by
+            about half a step plus the double support's travel when it lifts off).
         side_step: :class:`SideStepConfig`, the settings that replace ``max_position_error`` and
             ``dcm_switch_fraction`` while a lateral velocity is commanded (off by default).
         turn: :class:`TurnConfig`, extra yaw gains of the WBC's base orientation while a yaw rate is
+            commanded (off by default).
+        fast_walk: :class:`FastWalkConfig`, the WBC's base position weight while a fast forward walk is
             commanded (off by default).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
@@ -275,8 +322,10 @@ class ClassicalConfig:
     switch_settle_s: float = 0.0
     gait_period_scale_by_speed: tuple[tuple[float, float], ...] = ()
     gait_duty_by_speed: tuple[tuple[float, float], ...] = ()
+    base_height_by_speed: tuple[tuple[float, float], ...] = ()
     side_step: SideStepConfig = field(default_factory=SideStepConfig)
     turn: TurnConfig = field(default_factory=TurnConfig)
+    fast_walk: FastWalkConfig = field(default_factory=FastWalkConfig)
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -295,6 +344,11 @@ class ClassicalConfig:
                 raise ValueError(f"{name} needs (speed >= 0, value in (0, {k_max}]) pairs, got {table}")
             if any(b <= a for a, b in itertools.pairwise(v for v, _ in table)):
                 raise ValueError(f"{name} speeds must increase, got {table}")
+        table = self.base_height_by_speed
+        if any(not (math.isfinite(v) and math.isfinite(dz) and v >= 0.0 and abs(dz) <= 0.2) for v, dz in table):
+            raise ValueError(f"base_height_by_speed needs (speed >= 0, |offset| <= 0.2 m) pairs, got {table}")
+        if any(b <= a for a, b in itertools.pairwise(v for v, _ in table)):
+            raise ValueError(f"base_height_by_speed speeds must increase, got {table}")
         for name in ("lead_in_s", "switch_settle_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -468,6 +522,9 @@ class ClassicalController:
         for mode in self._modes.values():
             mode.mpc.reset()
         self.wbc.reset()
+        self.wbc.set_base_position_weight(self.wbc.config.w_base)  # config.fast_walk's may be set
+        self._fast_now = False
+        self._height_now = self.base_height  # config.base_height_by_speed moves it
         self._t0 = state.t
         self._gait_t0 = state.t
         self._p_ref_xy = state.p_base_world[:2].copy()
@@ -663,6 +720,14 @@ class ClassicalController:
         measured = state  # the friction observer differentiates the unfiltered velocities
         state, q, v, x0, p_contact_now, p_swing_now = self._stage_state(state)
         cmd = self._stage_command(state)
+        self._fast_now = self._fast_walking(cmd)
+        if self.config.base_height_by_speed:
+            table = self.config.base_height_by_speed
+            speed = float(np.hypot(cmd[0], cmd[1]))
+            self._height_now = self.base_height + float(np.interp(speed, [v for v, _ in table], [d for _, d in table]))
+        if self.config.fast_walk.enabled:
+            fast = self.config.fast_walk
+            self.wbc.set_base_position_weight(fast.w_base if self._fast_now else self.wbc.config.w_base)
         tg, contact, late = self._stage_contacts(state, t, cmd)
         v_cmd_world = self._stage_reference(state, cmd)
         footholds = self._stage_footholds(state, x0, cmd, v_cmd_world, tg, contact, p_contact_now)
@@ -781,6 +846,11 @@ class ClassicalController:
         self._yaw_ref = yaw + float(min(max(dyaw, -cfg.max_yaw_error), cfg.max_yaw_error))
         return v_cmd_world
 
+    def _fast_walking(self, cmd: np.ndarray) -> bool:
+        """Whether ``config.fast_walk``'s settings apply to the (rate-limited) command (3,)."""
+        fast = self.config.fast_walk
+        return fast.enabled and abs(float(cmd[0])) >= fast.min_forward_speed
+
     def _side_stepping(self, cmd: np.ndarray) -> bool:
         """Whether ``config.side_step``'s settings apply to the (rate-limited) command (3,)."""
         side = self.config.side_step
@@ -808,7 +878,11 @@ class ClassicalController:
             p_hip, p_com, v_com, v_cmd_world, cmd[2], self.gait.stance_duration, t_td, self._z_foothold, cfg.footstep
         )
         if cfg.foothold == "capture_point":
-            fraction = cfg.side_step.dcm_switch_fraction if self._side_stepping(cmd) else cfg.dcm_switch_fraction
+            fraction = cfg.dcm_switch_fraction
+            if self._side_stepping(cmd):
+                fraction = cfg.side_step.dcm_switch_fraction
+            elif self._fast_now and cfg.fast_walk.dcm_switch_fraction is not None:
+                fraction = cfg.fast_walk.dcm_switch_fraction
             footholds = self._capture_point_footholds(
                 footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td, contact, p_contact_now, fraction
             )
@@ -860,7 +934,7 @@ class ClassicalController:
         R_ref = pin.rpy.rpyToMatrix(0.0, 0.0, self._yaw_ref)
         return WBCReference(
             stance=stance_pts,
-            p_base_world=np.array([self._p_ref_xy[0], self._p_ref_xy[1], self.base_height]),
+            p_base_world=np.array([self._p_ref_xy[0], self._p_ref_xy[1], self._height_now]),
             v_base_world=v_cmd_world,
             R_base_world=R_ref,
             w_base_world=np.array([0.0, 0.0, cmd[2]]),
@@ -937,7 +1011,7 @@ class ClassicalController:
     def _solve_mpc(self, x0, cmd, yaw, tg, contact, footholds, p_contact_now, xy_error) -> None:
         robot, cfg = self.robot, self.config
         N, dt = cfg.mpc.horizon, cfg.mpc.dt
-        x_ref = reference_trajectory(x0, cmd[:2], float(cmd[2]), self.base_height + self._com_offset_z, N, dt)
+        x_ref = reference_trajectory(x0, cmd[:2], float(cmd[2]), self._height_now + self._com_offset_z, N, dt)
         # The reference path starts at the integrated reference position, not at the measured one.
         x_ref[:, 3:5] += xy_error
         plan_feet = self.scheduler.contact_plan(tg, dt, N) | self._holding[None, :]

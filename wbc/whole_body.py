@@ -470,6 +470,23 @@ class WholeBodyController:
         tasks += [self.posture_task, self.force_task, *self.regularization]
         return build_qp(tasks, self.constraints, state, contacts), contacts
 
+    def set_base_position_weight(self, weight: float) -> None:
+        """Set the weight of the base (or CoM) position task (``config.w_base`` at construction), a setting
+        the caller changes with the command (:class:`wbc.classical.FastWalkConfig`). The cached QP layouts
+        carry the task weights, so a new value drops them (each stance's is rebuilt at its next solve).
+
+        Raises:
+            ValueError: a weight that is not a finite number >= 0.
+        """
+        weight = float(weight)
+        if weight == self.position_task.weight:
+            return
+        if not (math.isfinite(weight) and weight >= 0.0):
+            raise ValueError(f"base position weight must be a finite number >= 0, got {weight}")
+        self.position_task.weight = weight
+        self._grid.w[0, :3] = weight
+        self._layouts.clear()
+
     def layout(self, stance: np.ndarray) -> tuple[WBCLayout, ContactSet]:
         """The (cached) preallocated :class:`wbc.assembly.WBCLayout` and :class:`ContactSet` of a stance
         mask (nc,) bool."""
