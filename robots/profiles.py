@@ -308,12 +308,12 @@ G1_PROFILE = RobotProfile(
         # At every command they make it fall on friction x0.5 (1.3 s: the stance foot slips in yaw).
         "turn": {"enabled": True, "min_yaw_rate": 0.05, "extra_kp_yaw": 400.0, "extra_kd_yaw": 25.0},
         # Fast walking (issue 15, vx 0.8 m/s fell at 2.4 s): above 0.5 m/s shorter steps (period x0.9 at
-        # 0.8 m/s) with a shorter double support (duty 0.6 -> 0.55); from 0.6 m/s a 10x heavier WBC base
+        # 0.8 m/s) with a shorter double support (duty 0.6 -> 0.55); from 0.55 m/s a 10x heavier WBC base
         # position task (it let the pelvis rise 4.5 cm to help the swing foot's reach until the stance knee
         # hit its limit) and the LIPM pivot switched 0.3 into the double support. Below 0.5 m/s nothing changes.
         "gait_period_scale_by_speed": ((0.5, 1.0), (0.8, 0.9)),
         "gait_duty_by_speed": ((0.5, 0.6), (0.8, 0.55)),
-        "fast_walk": {"enabled": True, "min_forward_speed": 0.6, "w_base": 10.0, "dcm_switch_fraction": 0.3},
+        "fast_walk": {"enabled": True, "min_forward_speed": 0.55, "w_base": 10.0, "dcm_switch_fraction": 0.3},
         "contact_detection": True,
         "max_command_accel": (0.5, 0.5, 1.0),
         # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the

@@ -176,7 +176,7 @@ def test_g1_walks_at_0_8_m_per_s(g1):
     """vx 0.8 m/s for 4 s on the G1 default config (issue 15): no fall, vx RMSE < 0.1. It fell at 2.36 s before:
     the WBC let the pelvis rise to help the swing foot's reach until the stance knee hit its joint limit.
     The profile's speed tables (period x0.9, duty 0.55 at 0.8 m/s) and ``fast_walk`` settings (base position
-    weight 10, pivot switch 0.3 into the double support, from 0.6 m/s) apply at speed."""
+    weight 10, pivot switch 0.3 into the double support, from 0.55 m/s) apply at speed."""
     ctrl = ClassicalController(g1)
     assert ctrl.config.fast_walk.enabled
     sim = Simulator(g1, ctrl, None, command=constant_command(0.8, 0.0, 0.0))
