@@ -197,7 +197,6 @@ def test_g1_fast_walk_settings_leave_walking_up_to_half_a_metre_per_second_uncha
         fast_walk=replace(cfg.fast_walk, enabled=False),
         gait_period_scale_by_speed=(),
         gait_duty_by_speed=(),
-        base_height_by_speed=(),
     )
     runs = []
     for config in (cfg, off):
@@ -209,14 +208,11 @@ def test_g1_fast_walk_settings_leave_walking_up_to_half_a_metre_per_second_uncha
 
 
 def test_fast_walk_config_rejects_bad_values():
-    from wbc.classical import ClassicalConfig, FastWalkConfig
+    from wbc.classical import FastWalkConfig
 
     for bad in ({"min_forward_speed": 0.0}, {"w_base": -1.0}, {"w_base": float("inf")}, {"dcm_switch_fraction": 2.0}):
         with pytest.raises(ValueError, match="fast_walk"):
             FastWalkConfig(**bad)
-    for table in (((0.5, 0.0), (0.4, -0.02)), ((0.5, 0.5),), ((-1.0, 0.0),)):
-        with pytest.raises(ValueError, match="base_height_by_speed"):
-            ClassicalConfig(base_height_by_speed=table)
 
 
 def test_side_step_config_rejects_bad_values():

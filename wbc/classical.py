@@ -270,17 +270,12 @@ class ClassicalConfig:
             A duty below 0.5 makes a trot a flying trot: a shorter stance keeps the stance stride within the
             legs' reach at speed, and a longer swing slows the swing joints (``v d / (1 - d)`` relative to
             the hip).
-        base_height_by_speed: ``((speed [m/s], offset [m]), ...)``, speeds increasing: the commanded base
-            height plus the offset interpolated (held beyond the ends) at the commanded speed ``|(vx, vy)|``;
-            empty: the height at every speed. A lower pelvis at speed lengthens the legs' reach: the G1's
-            trailing stance leg straightened onto its knee limit at 0.8 m/s (the foot trails the hip by
-            about half a step plus the double support's travel when it lifts off).
         side_step: :class:`SideStepConfig`, the settings that replace ``max_position_error`` and
             ``dcm_switch_fraction`` while a lateral velocity is commanded (off by default).
         turn: :class:`TurnConfig`, extra yaw gains of the WBC's base orientation while a yaw rate is
             commanded (off by default).
-        fast_walk: :class:`FastWalkConfig`, the WBC's base position weight while a fast forward walk is
-            commanded (off by default).
+        fast_walk: :class:`FastWalkConfig`, the WBC's base position weight and the pivot switch while a fast
+            forward walk is commanded (off by default).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -322,7 +317,6 @@ class ClassicalConfig:
     switch_settle_s: float = 0.0
     gait_period_scale_by_speed: tuple[tuple[float, float], ...] = ()
     gait_duty_by_speed: tuple[tuple[float, float], ...] = ()
-    base_height_by_speed: tuple[tuple[float, float], ...] = ()
     side_step: SideStepConfig = field(default_factory=SideStepConfig)
     turn: TurnConfig = field(default_factory=TurnConfig)
     fast_walk: FastWalkConfig = field(default_factory=FastWalkConfig)
@@ -344,11 +338,6 @@ class ClassicalConfig:
                 raise ValueError(f"{name} needs (speed >= 0, value in (0, {k_max}]) pairs, got {table}")
             if any(b <= a for a, b in itertools.pairwise(v for v, _ in table)):
                 raise ValueError(f"{name} speeds must increase, got {table}")
-        table = self.base_height_by_speed
-        if any(not (math.isfinite(v) and math.isfinite(dz) and v >= 0.0 and abs(dz) <= 0.2) for v, dz in table):
-            raise ValueError(f"base_height_by_speed needs (speed >= 0, |offset| <= 0.2 m) pairs, got {table}")
-        if any(b <= a for a, b in itertools.pairwise(v for v, _ in table)):
-            raise ValueError(f"base_height_by_speed speeds must increase, got {table}")
         for name in ("lead_in_s", "switch_settle_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -524,7 +513,6 @@ class ClassicalController:
         self.wbc.reset()
         self.wbc.set_base_position_weight(self.wbc.config.w_base)  # config.fast_walk's may be set
         self._fast_now = False
-        self._height_now = self.base_height  # config.base_height_by_speed moves it
         self._t0 = state.t
         self._gait_t0 = state.t
         self._p_ref_xy = state.p_base_world[:2].copy()
@@ -721,10 +709,6 @@ class ClassicalController:
         state, q, v, x0, p_contact_now, p_swing_now = self._stage_state(state)
         cmd = self._stage_command(state)
         self._fast_now = self._fast_walking(cmd)
-        if self.config.base_height_by_speed:
-            table = self.config.base_height_by_speed
-            speed = float(np.hypot(cmd[0], cmd[1]))
-            self._height_now = self.base_height + float(np.interp(speed, [v for v, _ in table], [d for _, d in table]))
         if self.config.fast_walk.enabled:
             fast = self.config.fast_walk
             self.wbc.set_base_position_weight(fast.w_base if self._fast_now else self.wbc.config.w_base)
@@ -934,7 +918,7 @@ class ClassicalController:
         R_ref = pin.rpy.rpyToMatrix(0.0, 0.0, self._yaw_ref)
         return WBCReference(
             stance=stance_pts,
-            p_base_world=np.array([self._p_ref_xy[0], self._p_ref_xy[1], self._height_now]),
+            p_base_world=np.array([self._p_ref_xy[0], self._p_ref_xy[1], self.base_height]),
             v_base_world=v_cmd_world,
             R_base_world=R_ref,
             w_base_world=np.array([0.0, 0.0, cmd[2]]),
@@ -1011,7 +995,7 @@ class ClassicalController:
     def _solve_mpc(self, x0, cmd, yaw, tg, contact, footholds, p_contact_now, xy_error) -> None:
         robot, cfg = self.robot, self.config
         N, dt = cfg.mpc.horizon, cfg.mpc.dt
-        x_ref = reference_trajectory(x0, cmd[:2], float(cmd[2]), self._height_now + self._com_offset_z, N, dt)
+        x_ref = reference_trajectory(x0, cmd[:2], float(cmd[2]), self.base_height + self._com_offset_z, N, dt)
         # The reference path starts at the integrated reference position, not at the measured one.
         x_ref[:, 3:5] += xy_error
         plan_feet = self.scheduler.contact_plan(tg, dt, N) | self._holding[None, :]
