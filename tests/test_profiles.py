@@ -75,6 +75,13 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
                     "dcm_switch_fraction": 0.3,
                 },
                 "turn": {"enabled": True, "min_yaw_rate": 0.05, "extra_kp_yaw": 400.0, "extra_kd_yaw": 25.0},
+                # Also on purpose (issue 15): the G1's fast walk, its period and duty by commanded speed (the
+                # walk's own up to 0.5 m/s) and its fast_walk settings from 0.55 m/s; up to 0.5 m/s the walk
+                # is unchanged bit for bit (tests/test_g1_walk.py), and so are the acceptance runs and
+                # scenarios (all at |v| <= 0.5 m/s).
+                "gait_period_scale_by_speed": ((0.5, 1.0), (0.8, 0.9)),
+                "gait_duty_by_speed": ((0.5, 0.6), (0.8, 0.55)),
+                "fast_walk": {"enabled": True, "min_forward_speed": 0.55, "w_base": 10.0, "dcm_switch_fraction": 0.3},
             }
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
