@@ -38,7 +38,7 @@ from estimation.kalman import _ROWS, GRAVITY_WORLD, KalmanConfig
 from estimation.leg_kinematics import BatchedPointKinematics
 from robots.model import Robot
 from robots.plant import RobotState
-from robots.sensors import SensorReading
+from robots.sensors import SensorBatch, SensorReading
 
 __all__ = ["BatchedStateEstimator", "EstimatorSlot"]
 
@@ -250,34 +250,55 @@ class BatchedStateEstimator:
         self.counters[i] = EstimatorCounters()
 
     # ------------------------------------------------------------------ the batch
-    def update(self, readings: Sequence[SensorReading | None]) -> None:
+    def update(
+        self,
+        readings: Sequence[SensorReading | None],
+        stacked: SensorBatch | None = None,
+        rows: np.ndarray | None = None,
+    ) -> None:
         """One sensor sample of every robot whose entry in ``readings`` (n,) is not None: predict over
-        the sample period, then correct with the stance points (:meth:`StateEstimator.update` each)."""
+        the sample period, then correct with the stance points (:meth:`StateEstimator.update` each).
+
+        ``stacked``: the readings' fields already stacked (:func:`robots.sensors.sample_batch`), row
+        ``rows[k]`` holding the k-th present reading's (robots in ascending order; ``rows`` None: row k);
+        the same update without stacking the readings again."""
         present = [i for i, r in enumerate(readings) if r is not None]
         if not present:
             return
         # Every reading's arrays stacked once: the finiteness check of all (SensorReading.is_finite's
         # test, row by row) and the update's inputs.
         rs_all = [readings[i] for i in present]
-        acc_all = np.array([r.acc_body for r in rs_all])
-        gyro_all = np.array([r.gyro_body for r in rs_all])
-        q_all = np.array([r.q_joints for r in rs_all])
-        qd_all = np.array([r.qd_joints for r in rs_all])
-        parts = [acc_all, gyro_all, q_all, qd_all, np.array([r.quat_imu_wxyz for r in rs_all])]
-        finite = np.isfinite(np.array([r.t for r in rs_all]))
+        if stacked is not None:
+            pick = (lambda a: a) if rows is None else (lambda a: a[rows])
+            acc_all, gyro_all = pick(stacked.acc_body), pick(stacked.gyro_body)
+            q_all, qd_all = pick(stacked.q_joints), pick(stacked.qd_joints)
+            parts = [acc_all, gyro_all, q_all, qd_all, pick(stacked.quat_imu_wxyz)]
+            finite = np.isfinite(pick(stacked.t))
+            if stacked.f_foot is not None:
+                parts.append(pick(stacked.f_foot))
+            stance_all = pick(stacked.point_contact)
+        else:
+            acc_all = np.array([r.acc_body for r in rs_all])
+            gyro_all = np.array([r.gyro_body for r in rs_all])
+            q_all = np.array([r.q_joints for r in rs_all])
+            qd_all = np.array([r.qd_joints for r in rs_all])
+            parts = [acc_all, gyro_all, q_all, qd_all, np.array([r.quat_imu_wxyz for r in rs_all])]
+            finite = np.isfinite(np.array([r.t for r in rs_all]))
+            stance_all = None
         for a in parts:
             finite &= np.isfinite(a).all(axis=1)
-        for j, r in enumerate(rs_all):
-            if r.f_foot is not None and finite[j]:
-                finite[j] = bool(np.isfinite(r.f_foot).all())
+        if stacked is None:
+            for j, r in enumerate(rs_all):
+                if r.f_foot is not None and finite[j]:
+                    finite[j] = bool(np.isfinite(r.f_foot).all())
         good: list[int] = []
-        rows: list[int] = []  # rows of the stacked arrays of the good readings
+        good_rows: list[int] = []  # rows of the stacked arrays of the good readings
         rejected: list[int] = []
         for j, i in enumerate(present):
             self.counters[i].readings += 1
             if finite[j] and self._last[i] is not None:
                 good.append(i)
-                rows.append(j)
+                good_rows.append(j)
             else:
                 self.counters[i].rejected_readings += 1
                 rejected.append(i)
@@ -294,11 +315,14 @@ class BatchedStateEstimator:
         R = np.empty((len(rs), 3, 3))
         for j, r in enumerate(rs):
             mujoco.mju_quat2Mat(R[j].reshape(-1), r.quat_imu_wxyz)
-        if len(rows) == len(present):
+        if len(good_rows) == len(present):
             acc, gyro, q, qd = acc_all, gyro_all, q_all, qd_all
+            stance = stance_all
         else:
-            acc, gyro, q, qd = acc_all[rows], gyro_all[rows], q_all[rows], qd_all[rows]
-        stance = np.array([r.point_contact for r in rs], dtype=bool)
+            acc, gyro, q, qd = acc_all[good_rows], gyro_all[good_rows], q_all[good_rows], qd_all[good_rows]
+            stance = None if stance_all is None else stance_all[good_rows]
+        if stance is None:
+            stance = np.array([r.point_contact for r in rs], dtype=bool)
         a_world = np.matmul(R, acc[:, :, None])[:, :, 0] + GRAVITY_WORLD
         self._a_world[ids] = a_world
         self._predict(ids, a_world, stance)

@@ -15,6 +15,7 @@ instead of the truth. It keeps the estimate-vs-truth error for the metrics
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -25,7 +26,7 @@ import pinocchio as pin
 from estimation.kalman import GRAVITY_WORLD, KalmanConfig, LinearKalmanFilter
 from robots.model import Robot
 from robots.plant import Plant, RobotState
-from robots.sensors import SensorModel, SensorReading, Sensors, sample_many, sample_period
+from robots.sensors import SensorModel, SensorReading, Sensors, sample_batch, sample_period
 
 __all__ = ["EstimatedStateSource", "EstimatorCounters", "StateEstimator"]
 
@@ -278,17 +279,24 @@ class EstimatedStateSource:
     @staticmethod
     def update_batch(sources: list[EstimatedStateSource], batch: BatchedStateEstimator) -> None:
         """Shared sources of ``batch`` with a sample due (:attr:`has_reading`): sample their sensors together
-        (:func:`robots.sensors.sample_many`), put the samples through each one's delay line and update
+        (:func:`robots.sensors.sample_batch`), put the samples through each one's delay line and update
         the batch with the readings released (each source's as its own :meth:`step` would)."""
         due = [s for s in sources if s._pending is not None]
         if not due:
             return
-        readings = sample_many([s.sensors for s in due], [s._pending.data for s in due])
+        sampled = sample_batch([s.sensors for s in due], [s._pending.data for s in due])
         released: list[SensorReading | None] = [None] * batch.n
-        for s, reading in zip(due, readings, strict=True):
+        undelayed = True  # every sample released at once (no sensor delay): the stacked rows are the readings
+        for s, reading in zip(due, sampled.readings, strict=True):
             s._pending = None
-            released[s._slot] = s.sensors.push(reading)
-        batch.update(released)
+            out = released[s._slot] = s.sensors.push(reading)
+            undelayed = undelayed and out is reading
+        if not undelayed:
+            batch.update(released)
+            return
+        slots = [s._slot for s in due]
+        order = None if all(a < b for a, b in itertools.pairwise(slots)) else np.argsort(slots)
+        batch.update(released, stacked=sampled, rows=order)
 
     def reset(self, plant: Plant) -> None:
         """New sensors on ``plant``'s model (its name maps, its perturbations' ``obs_noise`` on the raw
@@ -339,6 +347,11 @@ class EstimatedStateSource:
     def state(self, truth: RobotState) -> RobotState:
         """The estimated state at ``truth``'s time, with ``truth``'s command."""
         return self.estimator.state(truth.t, truth.command)
+
+    def state_at(self, t: float, command: np.ndarray) -> RobotState:
+        """The estimated state at time ``t`` [s] with ``command`` (3,): :meth:`state` of a true state with
+        that time and command, without the true state."""
+        return self.estimator.state(t, command)
 
     def metrics(self, skip_s: float = 0.5, min_distance_m: float = 0.2) -> dict[str, float | None]:
         """``estimator_vel_rmse`` [m/s] and ``estimator_drift_per_m`` [m/m] of the run so far."""

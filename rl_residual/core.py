@@ -522,6 +522,17 @@ class ResidualEnvCore:
             return state
         return add_observation_noise(state, self.params.perturbations.obs_noise, self.rng)
 
+    def _classical_input(self) -> RobotState:
+        """The state the classical controller reads now: ``_noisy(measured_state(observe()))``.
+
+        With a state estimator the true state is not built: the estimate takes only its time and
+        command (:meth:`EstimatedStateSource.state_at`), and the truth's contact forces cost about
+        as much as the estimate (one ``mj_contactForce`` per contact, five times per policy step)."""
+        source = self.state_source
+        if source is not None:
+            return source.state_at(float(self.plant.data.time), self.params.command)
+        return self._noisy(self.observe())
+
     def _classical_command(self) -> JointCommand:
         """The classical command now, from this environment's own controller."""
         return _drive(self._classical_command_iter(), self.compute_classical)
@@ -541,7 +552,7 @@ class ResidualEnvCore:
         (or the exception it raised): the caller may compute many environments' commands together
         (:class:`wbc.batched.BatchedClassicalController` in :mod:`rl_residual.vec_env`)."""
         t0 = time.perf_counter()
-        state = self._noisy(self.measured_state(self.observe()))
+        state = self._classical_input()
         if not state.is_finite():
             # As the harness: a controller never reads a non-finite state; the damped stand holds
             # instead, counted, and the episode ends as a time-out.

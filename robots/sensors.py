@@ -33,6 +33,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
+from typing import NamedTuple
 
 import mujoco
 import numpy as np
@@ -44,7 +45,17 @@ from robots.plant_model import PlantModel
 from robots.profiles import get_profile
 from robots.sim import OBS_NOISE_STD
 
-__all__ = ["PRESETS", "SensorModel", "SensorReading", "Sensors", "sample_many", "sample_period", "sensor_model"]
+__all__ = [
+    "PRESETS",
+    "SensorBatch",
+    "SensorModel",
+    "SensorReading",
+    "Sensors",
+    "sample_batch",
+    "sample_many",
+    "sample_period",
+    "sensor_model",
+]
 
 PRESETS = ("ideal", "realistic")
 
@@ -407,6 +418,37 @@ class Sensors:
         )
 
 
+class SensorBatch(NamedTuple):
+    """The readings of n robots sampled together (:func:`sample_batch`) and their fields stacked: row j
+    of every array is ``readings[j]``'s (the readings' arrays are views of these rows)."""
+
+    readings: list[SensorReading]
+    t: np.ndarray  # (n,) [s]
+    gyro_body: np.ndarray  # (n, 3) [rad/s]
+    acc_body: np.ndarray  # (n, 3) [m/s^2]
+    quat_imu_wxyz: np.ndarray  # (n, 4)
+    q_joints: np.ndarray  # (n, nj) [rad]
+    qd_joints: np.ndarray  # (n, nj) [rad/s]
+    point_contact: np.ndarray  # (n, nc) bool
+    f_foot: np.ndarray | None  # (n, n_feet) [N], or None without foot force sensors
+
+
+def _stacked(readings: list[SensorReading]) -> SensorBatch:
+    """A :class:`SensorBatch` of readings taken one by one (their arrays stacked; the readings as they are)."""
+    f_foot = None if readings[0].f_foot is None else np.array([r.f_foot for r in readings])
+    return SensorBatch(
+        readings,
+        np.array([r.t for r in readings]),
+        np.array([r.gyro_body for r in readings]),
+        np.array([r.acc_body for r in readings]),
+        np.array([r.quat_imu_wxyz for r in readings]),
+        np.array([r.q_joints for r in readings]),
+        np.array([r.qd_joints for r in readings]),
+        np.array([r.point_contact for r in readings], dtype=bool),
+        f_foot,
+    )
+
+
 def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> list[SensorReading]:
     """``[s.sample(d) for s, d in zip(sensors, datas)]``, bit for bit, with the arithmetic on arrays of
     all the robots (the MuJoCo reads, the noise draws from each one's own generator, the quaternion
@@ -415,6 +457,12 @@ def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> l
     Sensors of different robots, sensor models or noise layouts (a scenario noise level of zero for
     some, not for others) are sampled one by one.
     """
+    return sample_batch(sensors, datas).readings
+
+
+def sample_batch(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> SensorBatch:
+    """:func:`sample_many`'s readings and their fields as (n, ...) arrays, for a consumer of the whole
+    batch (:meth:`estimation.BatchedStateEstimator.update`: no re-stacking of the readings)."""
     n = len(sensors)
     s0 = sensors[0]
     scales0, where = s0._noise
@@ -422,7 +470,7 @@ def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> l
         s.robot is not s0.robot or s.config != s0.config or s._noise[1] != where or s._site != s0._site
         for s in sensors[1:]
     ):
-        return [s.sample(d) for s, d in zip(sensors, datas, strict=True)]
+        return _stacked([s.sample(d) for s, d in zip(sensors, datas, strict=True)])
     c, r = s0.config, s0.robot
     noise = np.array([s.rng.standard_normal(scales0.size) * s._noise[0] for s in sensors]) if scales0.size else None
     base, site, sd_idx = s0._base_body, s0._site, s0._sd_idx
@@ -489,15 +537,17 @@ def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> l
             f_foot, (np.repeat(np.arange(n), s0._n_points), np.tile(r.contact_foot_index, n)), f_point.reshape(-1)
         )
     out = []
+    quat_unit = np.empty((n, 4))
     for j, s in enumerate(sensors):
         s.gyro_bias, s.acc_bias = gyro_bias[j], acc_bias[j]
         qj = quat[j]
+        quat_unit[j] = qj / math.sqrt(float(qj.dot(qj)))  # np.linalg.norm's own formula, per reading
         out.append(
             SensorReading(
                 t=float(times[j]),
                 gyro_body=gyro[j],
                 acc_body=acc[j],
-                quat_imu_wxyz=qj / math.sqrt(float(qj.dot(qj))),
+                quat_imu_wxyz=quat_unit[j],
                 q_joints=q[j],
                 qd_joints=qd[j],
                 point_contact=point_contact[j],
@@ -505,7 +555,7 @@ def sample_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> l
                 f_foot=None if f_foot is None else f_foot[j],
             )
         )
-    return out
+    return SensorBatch(out, times, gyro, acc, quat_unit, q, qd, point_contact, f_foot)
 
 
 def _point_normal_forces_many(sensors: Sequence[Sensors], datas: Sequence[mujoco.MjData]) -> np.ndarray:
