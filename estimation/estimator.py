@@ -15,7 +15,6 @@ instead of the truth. It keeps the estimate-vs-truth error for the metrics
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -295,7 +294,7 @@ class EstimatedStateSource:
             batch.update(released)
             return
         slots = [s._slot for s in due]
-        order = None if all(a < b for a, b in itertools.pairwise(slots)) else np.argsort(slots)
+        order = None if slots == sorted(slots) else np.argsort(slots)
         batch.update(released, stacked=sampled, rows=order)
 
     def reset(self, plant: Plant) -> None:
