@@ -163,6 +163,9 @@ class BatchedStateEstimator:
         self._R_last = np.tile(np.eye(3), (self.n, 1, 1))
         self._a_world = np.zeros((self.n, 3))
         self._stance_last = np.zeros((self.n, nc), dtype=bool)
+        #: The last :func:`robots.sensors.sample_batch` of this batch's sources
+        #: (:meth:`EstimatedStateSource.update_batch`: the stacked rows of readings released a sample later).
+        self.previous_sample: SensorBatch | None = None
 
     # ------------------------------------------------------------------ per robot
     def _kinematics_into(self, r: SensorReading, p_body: np.ndarray, v_body: np.ndarray, w_body: np.ndarray) -> None:

@@ -285,17 +285,25 @@ class EstimatedStateSource:
             return
         sampled = sample_batch([s.sensors for s in due], [s._pending.data for s in due])
         released: list[SensorReading | None] = [None] * batch.n
-        undelayed = True  # every sample released at once (no sensor delay): the stacked rows are the readings
         for s, reading in zip(due, sampled.readings, strict=True):
             s._pending = None
-            out = released[s._slot] = s.sensors.push(reading)
-            undelayed = undelayed and out is reading
-        if not undelayed:
+            released[s._slot] = s.sensors.push(reading)
+        # The released readings are this sample's (no delay) or, behind a one-sample delay (the default
+        # sensor model), the previous call's: then the batch reads their stacked rows instead of
+        # stacking the readings again (identity-checked per robot; anything else is stacked anew).
+        stacked = None
+        for candidate in (sampled, batch.previous_sample):
+            if candidate is not None and len(candidate.readings) == len(due):
+                if all(released[s._slot] is r for s, r in zip(due, candidate.readings, strict=True)):
+                    stacked = candidate
+                    break
+        batch.previous_sample = sampled
+        if stacked is None:
             batch.update(released)
             return
         slots = [s._slot for s in due]
         order = None if slots == sorted(slots) else np.argsort(slots)
-        batch.update(released, stacked=sampled, rows=order)
+        batch.update(released, stacked=stacked, rows=order)
 
     def reset(self, plant: Plant) -> None:
         """New sensors on ``plant``'s model (its name maps, its perturbations' ``obs_noise`` on the raw

@@ -9,6 +9,8 @@ readings. The exact path must be bit for bit the per-robot filter, the fast (mas
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -17,7 +19,7 @@ from estimation import StateEstimator
 from estimation.batched import BatchedStateEstimator
 from rl_residual.config import EnvCfg
 from rl_residual.vec_env import ResidualVecEnv
-from robots.sensors import Sensors
+from robots.sensors import Sensors, sample_batch
 
 N_ENVS = 3
 
@@ -57,8 +59,8 @@ def _shadowed_rollout(robot: str, exact: bool, steps: int, reset_every: int) -> 
         worst["resets"] += 1
         compare(i)
 
-    def update(readings) -> None:
-        update0(readings)
+    def update(readings, *args, **kwargs) -> None:
+        update0(readings, *args, **kwargs)
         for i, r in enumerate(readings):
             if r is not None:
                 refs[i].update(r)
@@ -156,4 +158,38 @@ def test_lower_sensor_rate_option() -> None:
         env.step(torch.zeros(2, env.num_actions))
     assert all(c.readings == 20 for c in batch.counters), [c.readings for c in batch.counters]
     assert np.all(np.isfinite(batch.x)) and np.all(np.linalg.eigvalsh(batch.P) > 0)
+    env.close()
+
+
+@pytest.mark.parametrize("robot", ["go2", "g1"])
+def test_stacked_readings_update_is_bit_identical(robot: str) -> None:
+    """``sample_batch``'s stacked rows are its readings' fields, and the batch update that reads them
+    (what the vec env's shared estimator does behind the sensors' one-sample delay) is bit for bit the
+    update that stacks the readings itself, robots in any order."""
+    env = ResidualVecEnv(robot, 4, "pure_rl", num_workers=0, seed=5)
+    gen = torch.Generator().manual_seed(2)
+    for k in range(6):
+        env.step(_feedback_actions(env, k, gen))
+    cores = env._local.cores
+    batch: BatchedStateEstimator = env._local.estimator
+    twin = BatchedStateEstimator(batch.robot, batch.n, batch.sample_dt, batch.config, exact=False)
+    for name, value in vars(batch).items():  # the filter's state (arrays, counters, last readings)
+        if isinstance(value, np.ndarray | list):
+            setattr(twin, name, copy.deepcopy(value))
+    order = [2, 0, 3, 1]  # the due sources out of slot order
+    for _ in range(5):
+        for c in cores:
+            c.plant.step()
+        sampled = sample_batch([cores[i].state_source.sensors for i in order], [cores[i].plant.data for i in order])
+        for j, r in enumerate(sampled.readings):
+            for name in ("gyro_body", "acc_body", "quat_imu_wxyz", "q_joints", "qd_joints", "point_contact"):
+                assert np.array_equal(getattr(sampled, name)[j], getattr(r, name))
+            assert sampled.t[j] == r.t
+        readings = [None] * batch.n
+        for j, i in enumerate(order):
+            readings[i] = sampled.readings[j]
+        batch.update(readings, stacked=sampled, rows=np.argsort(order))
+        twin.update(readings)
+        assert np.array_equal(batch.x, twin.x) and np.array_equal(batch.P, twin.P)
+        assert [vars(c) for c in batch.counters] == [vars(c) for c in twin.counters]
     env.close()
