@@ -43,9 +43,9 @@ def record(robot_name: str, n_envs: int, env_steps: int) -> tuple[float, list[li
     readings: list[list[SensorReading | None]] = []
     update = batch.update
 
-    def recording(rs: list[SensorReading | None]) -> None:
+    def recording(rs: list[SensorReading | None], *args, **kwargs) -> None:
         readings.append(list(rs))
-        update(rs)
+        update(rs, *args, **kwargs)  # the stacked rows of the env's readings, when it passes them
 
     batch.update = recording
     actions = torch.zeros(n_envs, env.num_actions)
