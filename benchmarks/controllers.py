@@ -27,6 +27,7 @@ from robots import load_robot
 from robots.io import atomic_write_json
 from robots.sim import Simulator, constant_command
 from wbc import ClassicalController, WBCReference, WholeBodyController
+from wbc.search_space import classical_config
 
 
 class _Timed:
@@ -50,7 +51,8 @@ def _stats_ms(times: list[float]) -> tuple[float, float]:
 
 def closed_loop(robot_name: str, duration: float, vx: float) -> dict:
     robot = load_robot(robot_name)
-    controller = ClassicalController(robot)
+    # The ``classical`` controller's config (the shipped tuned parameters where they are the default).
+    controller = ClassicalController(robot, config=classical_config(robot))
     mpc_timer = _Timed(controller.mpc.solve)
     wbc_timer = _Timed(controller.wbc.solve)
     controller.mpc.solve = mpc_timer

@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 
 from hwbc.runner import CONTROLLERS, EpisodeSpec, run_episode
 from robots.plant import Push
 from robots.sim import Perturbations, constant_command
-from wbc import ClassicalController, default_classical_config
+from wbc import ClassicalController
 from wbc.classical import JointFrictionModel
 from wbc.friction import FrictionObserverConfig
+from wbc.search_space import classical_config
 
 OFF = FrictionObserverConfig(enabled=False)
 CANDIDATES = {
@@ -64,7 +66,8 @@ def main() -> None:
     overrides = CANDIDATES[candidate]
 
     def classical(robot, gait=None, **_):
-        return ClassicalController(robot, config=default_classical_config(robot, gait, **overrides))
+        # The ``classical`` controller's config (shipped tuned parameters where they are the default).
+        return ClassicalController(robot, config=replace(classical_config(robot, gait=gait), **overrides))
 
     # The hybrid policy builds its classical base through wbc.default_classical_config (imported at call
     # time): patch it for the candidate.

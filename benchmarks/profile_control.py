@@ -46,6 +46,7 @@ from robots import load_robot
 from robots.io import atomic_write_json
 from robots.sim import Simulator, constant_command
 from wbc import ClassicalController
+from wbc.search_space import classical_config
 
 #: Forward command of the closed loop per robot [m/s] (the README's acceptance walks); others: 0.3.
 DEFAULT_VX = {"go2": 0.5, "g1": 0.3}
@@ -161,7 +162,8 @@ def _stats(values_ns: list[int], n_steps: int) -> dict:
 def profile_once(robot_name: str, duration: float, vx: float) -> dict:
     """One closed loop; per-stage statistics [us] and the whole control step's."""
     robot = load_robot(robot_name)
-    controller = ClassicalController(robot)
+    # The ``classical`` controller's config (the shipped tuned parameters where they are the default).
+    controller = ClassicalController(robot, config=classical_config(robot))
     prof = _instrument(controller)
     sim = Simulator(robot, controller, command=constant_command(vx, 0.0, 0.0))
     sim.run(duration)

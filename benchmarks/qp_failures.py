@@ -3,7 +3,8 @@
     python benchmarks/qp_failures.py --robot g1|go2 [--steps 6000] [--episode-s 3] [--seed 0] [--json out.json]
 
 Seeded episodes of ``--episode-s`` seconds through ``robots.sim.Simulator`` + ``wbc.ClassicalController``
-(the robot's default config) until ``--steps`` control steps have run. Each episode draws
+(the ``classical`` controller's config, ``wbc.search_space.classical_config``) until ``--steps`` control
+steps have run. Each episode draws
 (``numpy.random.default_rng([seed, episode])``): one push of 0-150 N in a random horizontal direction
 for 0.1-0.3 s at 0.5 s to 1 s before the end, friction scale 0.2-1.2, actuator latency 0-30 ms,
 observation noise 0-2, payload 0-6 kg at the base origin, and a command (vx, vy, yaw rate) within the
@@ -51,7 +52,8 @@ import numpy as np
 
 from robots import load_robot
 from robots.sim import Perturbations, Push, Simulator, constant_command
-from wbc import ClassicalController, default_classical_config
+from wbc import ClassicalController
+from wbc.search_space import classical_config
 
 # Command ranges per robot: (vx, vy, yaw_rate) lower / upper [m/s, m/s, rad/s].
 COMMAND_RANGE = {
@@ -237,7 +239,8 @@ def summarise_failures(failures: list[dict], fall_tilt: float) -> dict:
 
 def soak(robot_name: str, steps: int, episode_s: float, seed: int, wbc_overrides: dict | None = None) -> dict:
     robot = load_robot(robot_name)
-    config = default_classical_config(robot)
+    # The ``classical`` controller's config: the shipped tuned parameters where they are the default.
+    config = classical_config(robot)
     if wbc_overrides:
         config = replace(config, wbc=replace(config.wbc, **wbc_overrides))
     total = Counter()

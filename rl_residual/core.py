@@ -138,8 +138,9 @@ def fast_training_rates(robot_name: str) -> tuple[float, int] | None:
 
 
 def full_rate_classical_factory(robot: Robot) -> Controller:
-    """``wbc.ClassicalController`` at its default rates (Go2: WBC 250 Hz, MPC 42 Hz): the ``classical``
-    row of the comparison, so that a residual trained on it is compared against its own base."""
+    """``wbc.ClassicalController`` at its default rates (Go2: WBC 250 Hz, MPC 42 Hz) on the profile's
+    untuned config (``classical_untuned``; the shipped Go2 residual was trained on it): a policy keeps the
+    base its metadata names, so a shipped tuned default (``wbc/tuned/<robot>.json``) does not move it."""
     from wbc import ClassicalController, default_classical_config
 
     return ClassicalController(robot, config=default_classical_config(robot))

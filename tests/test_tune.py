@@ -165,21 +165,47 @@ def test_legacy_study_fingerprint_continues(tmp_path):
 
 
 def test_classical_untuned_controller(go2):
-    """``classical_untuned`` runs the profile's config; ``classical`` is the same unless a shipped tuned file
-    says it is the default."""
+    """``classical_untuned`` runs the profile's config; ``classical_tuned`` the shipped tuned one."""
     u = make_controller("classical_untuned", go2)
     assert u.name == "classical_untuned" and u.config == default_classical_config(go2)
     tuned = load_tuned("go2")
-    if tuned is None or not tuned["default"]:
-        assert make_controller("classical", go2).config == u.config
-    if tuned is not None:
-        t = make_controller("classical_tuned", go2)
-        assert t.config == apply_params(go2, u.config, tuned["params"])
-        if tuned["default"]:
-            assert make_controller("classical", go2).config == t.config
+    assert tuned is not None
+    t = make_controller("classical_tuned", go2)
+    assert t.name == "classical_tuned" and t.config == apply_params(go2, u.config, tuned["params"])
+    assert t.config != u.config
+
+
+def test_shipped_default_switch():
+    """Session 9: the Go2's shipped tuned config (projected trial 39) is the default, so ``classical`` is
+    the tuned controller there and ``classical_untuned`` still differs from it; a robot without a shipped
+    tuned file (the G1 so far) keeps ``classical`` = its profile's config, and ``classical_tuned`` is
+    refused for it. The shipped residual keeps the base its metadata records (the untuned full-rate
+    config), so the hybrid row does not move with the default."""
+    go2 = load_robot("go2")
+    assert load_tuned("go2")["default"] is True
+    classical, untuned, tuned = (
+        make_controller(n, go2).config for n in ("classical", "classical_untuned", "classical_tuned")
+    )
+    assert classical == tuned == classical_config(go2) == classical_config(go2, "tuned")
+    assert classical != untuned == classical_config(go2, "untuned") == default_classical_config(go2)
+    assert make_controller("hybrid", go2).classical.config == untuned
+    assert load_tuned("g1") is None  # when a G1 file ships, test_classical_is_the_shipped_default checks it
+
+
+@pytest.mark.parametrize("name", available_profiles())
+def test_classical_is_the_shipped_default(name):
+    """Every robot: ``classical`` = the shipped tuned config where its file says ``"default": true``, else the
+    profile's (= ``classical_untuned``; without a file ``classical_tuned`` is refused in one line)."""
+    robot = load_robot(name)
+    shipped = load_tuned(name)
+    classical = make_controller("classical", robot).config
+    if shipped is not None and shipped["default"]:
+        assert classical == classical_config(robot, "tuned") != default_classical_config(robot)
     else:
-        with pytest.raises(ValueError, match="no tuned classical parameters shipped for go2"):
-            make_controller("classical_tuned", go2)
+        assert classical == make_controller("classical_untuned", robot).config == default_classical_config(robot)
+    if shipped is None:
+        with pytest.raises(ValueError, match=f"no tuned classical parameters shipped for {name}"):
+            make_controller("classical_tuned", robot)
 
 
 def test_load_tuned_file(tmp_path, go2):
