@@ -135,6 +135,8 @@ def main() -> int:
     table(r, ctrls)
     print()
     identity(r, a.old)
+    if not {"hybrid", "classical", "classical_untuned"} <= set(ctrls):
+        return 0
     print("\nhybrid (shipped residual, untuned base) against:")
     print("| scenario | tuned `classical` | `classical_untuned` | baseline's tuning? |")
     print("|---|---|---|---|")
