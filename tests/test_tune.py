@@ -175,19 +175,20 @@ def test_classical_untuned_controller(go2):
     assert t.config != u.config
 
 
-def test_shipped_default_switch():
-    """Session 9: the Go2's shipped tuned config (projected trial 39) is the default, so ``classical`` is
-    the tuned controller there and ``classical_untuned`` still differs from it; a robot without a shipped
-    tuned file (the G1 so far) keeps ``classical`` = its profile's config, and ``classical_tuned`` is
-    refused for it. The shipped residual keeps the base its metadata records (the untuned full-rate
-    config), so the hybrid row does not move with the default."""
+def test_shipped_tuned_config_and_the_hybrid_base():
+    """The Go2's shipped tuned config (projected trial 39) differs from the profile's; ``classical`` is the
+    tuned one exactly when its file says ``"default": true`` (session 9 measured the switch and kept it
+    off: it loses the 2.5 m/s flying trot, README "Tuning"); the shipped residual keeps the base its
+    metadata records (the untuned full-rate config) whatever the default, so the hybrid row does not move
+    with it. A robot without a shipped tuned file (the G1 so far) keeps ``classical`` = its profile's."""
     go2 = load_robot("go2")
-    assert load_tuned("go2")["default"] is True
+    shipped = load_tuned("go2")
     classical, untuned, tuned = (
         make_controller(n, go2).config for n in ("classical", "classical_untuned", "classical_tuned")
     )
-    assert classical == tuned == classical_config(go2) == classical_config(go2, "tuned")
-    assert classical != untuned == classical_config(go2, "untuned") == default_classical_config(go2)
+    assert tuned == classical_config(go2, "tuned") != untuned == classical_config(go2, "untuned")
+    assert untuned == default_classical_config(go2)
+    assert classical == (tuned if shipped["default"] else untuned) == classical_config(go2)
     assert make_controller("hybrid", go2).classical.config == untuned
     assert load_tuned("g1") is None  # when a G1 file ships, test_classical_is_the_shipped_default checks it
 
