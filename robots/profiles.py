@@ -294,13 +294,16 @@ G1_PROFILE = RobotProfile(
         "swing": {"lift_height": 0.06},
         "foothold": "capture_point",
         # Side-stepping (issue 15): while |vy| >= 0.05 m/s is commanded, the xy reference leads the base by
-        # at most 2 cm and the LIPM pivot moves to the new foot 0.3 into the double support (vy 0.3 m/s
+        # at most 1.5 cm and the LIPM pivot moves to the new foot 0.3 into the double support (vy 0.3 m/s
         # fell at 1.5 s without). Only then: at every command they cost the -y 150 N push, a payload seed
-        # and yaw tracking (README "The humanoid with the same controller").
+        # and yaw tracking (README "The humanoid with the same controller"). 1.5 cm, not 2: measured on the
+        # estimated state (benchmarks/g1_walk_acceptance.py --cases vy03), vy RMSE 0.083 / 0.116 / 0.085 ->
+        # 0.083 / 0.082 / 0.082, seeds 1-3, 10 s (seeds 4-7: 0.225 / 0.074 / 0.084 / fell at 8.6 s -> 0.135 /
+        # 0.047 / 0.072 / 0.103); truth, seed 1: 0.045 -> 0.044.
         "side_step": {
             "enabled": True,
             "min_lateral_speed": 0.05,
-            "max_position_error": 0.02,
+            "max_position_error": 0.015,
             "dcm_switch_fraction": 0.3,
         },
         # Turning (issue 15): while |yaw rate| >= 0.05 rad/s is commanded, the base yaw task's gains are

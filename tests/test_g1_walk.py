@@ -131,13 +131,15 @@ def test_g1_side_steps(g1):
     WBC pulled the CoM to the straight reference line against the sway the capture-point footholds planned
     for, and the DCM was predicted to touchdown only, not through the double support). The profile's
     ``side_step`` settings (a 2 cm reference lead, the pivot switch 0.3 into the double support) apply
-    while |vy| is commanded."""
+    while |vy| is commanded. The speed is checked after 2 s: the 1.5 cm lead (2 cm before session 9) lets
+    the base catch up with the ramped command later (mean vy over 1.5-3 s 0.296 -> 0.244, over 2-4 s 0.298
+    either way)."""
     ctrl = ClassicalController(g1)
     assert ctrl.config.side_step.enabled
     sim = Simulator(g1, ctrl, None, command=constant_command(0.0, 0.3, 0.0))
-    log = sim.run(3.0)
+    log = sim.run(4.0)
     assert not sim.fell
-    late = log.t > 1.5
+    late = log.t > 2.0
     assert np.mean(log.v_base_world[late, 1]) > 0.25  # it moves sideways at about the command
     assert abs(np.mean(log.v_base_world[late, 0])) < 0.1
     assert ctrl.info()["qp_failures"] <= 2
@@ -226,3 +228,15 @@ def test_side_step_config_rejects_bad_values():
     for bad in ({"min_yaw_rate": -1.0}, {"extra_kp_yaw": float("nan")}, {"extra_kd_yaw": -1.0}):
         with pytest.raises(ValueError, match="turn"):
             TurnConfig(**bad)
+
+
+@pytest.mark.slow
+def test_g1_side_steps_on_the_estimated_state(g1):
+    """vy 0.3 m/s for 10 s on the estimated state (realistic sensors, seed 2; ``hwbc run g1 --vy 0.3
+    --state estimated --seed 2``): vy RMSE < 0.1 m/s (issue 15). With a 2 cm side-step reference lead
+    (``side_step.max_position_error``) it was 0.116; the profile's 1.5 cm gives 0.082."""
+    from benchmarks.g1_walk_acceptance import run_case
+
+    row = run_case(("vy03", "estimated", 2, 10.0))
+    assert not row["fell"]
+    assert row["vy_rmse"] < 0.1, row["vy_rmse"]

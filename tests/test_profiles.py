@@ -71,7 +71,7 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
                 "side_step": {
                     "enabled": True,
                     "min_lateral_speed": 0.05,
-                    "max_position_error": 0.02,
+                    "max_position_error": 0.015,  # 0.02 until session 9 (vy RMSE on the estimated state)
                     "dcm_switch_fraction": 0.3,
                 },
                 "turn": {"enabled": True, "min_yaw_rate": 0.05, "extra_kp_yaw": 400.0, "extra_kd_yaw": 25.0},
