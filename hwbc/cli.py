@@ -540,6 +540,9 @@ def _read_json(path: Path) -> dict:
 
 #: ``hwbc train --base`` choices -> names in :data:`rl_residual.core.CLASSICAL_BASES`.
 TRAIN_BASES = {"classical": "full_rate_classical_factory", "classical_100hz": "rl_classical_factory"}
+#: ``hwbc train --algorithm`` choices: :data:`rl_residual.config.ALGORITHMS` (a copy, so that building the
+#: parser imports no RL code; a test keeps them equal).
+TRAIN_ALGORITHMS = ("ppo", "sac")
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -584,12 +587,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
         env_cfg = replace(env_cfg, domain_rand=replace(env_cfg.domain_rand, **fixed))
     train_cfg = None
     if args.train_cfg is not None:
-        from rl_residual import TrainCfg
+        from rl_residual.config import SacCfg, TrainCfg
 
+        cfg_cls = SacCfg if args.algorithm == "sac" else TrainCfg
         try:
-            train_cfg = TrainCfg.from_dict(_read_json(args.train_cfg), TrainCfg.for_robot(args.robot))
+            train_cfg = cfg_cls.from_dict(_read_json(args.train_cfg), cfg_cls.for_robot(args.robot))
         except (OSError, ValueError, TypeError, AttributeError) as e:
-            raise ValueError(f"cannot use --train-cfg {args.train_cfg}: {e}") from e
+            raise ValueError(f"cannot use --train-cfg {args.train_cfg} with --algorithm {args.algorithm}: {e}") from e
     result = train(
         args.robot,
         mode=args.mode,
@@ -605,6 +609,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         backend=args.backend,
         ray_address=args.ray_address,
+        algorithm=args.algorithm,
     )
     print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
     print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
@@ -906,12 +911,24 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "train",
         parents=[_plant_parser()],
-        help="train a residual (hybrid) or pure-RL policy with rsl_rl PPO",
+        help="train a residual (hybrid) or pure-RL policy with rsl_rl PPO or SAC",
         formatter_class=_HelpFormatter,
     )
     p.add_argument("robot", help="robot name ({robots})")
     p.add_argument("--mode", choices=("hybrid", "pure_rl"), default="hybrid", help="what the policy outputs")
-    p.add_argument("--iterations", type=_number(1, 10**7, integer=True), default=500, help="PPO iterations")
+    p.add_argument(
+        "--iterations",
+        type=_number(1, 10**7, integer=True),
+        default=500,
+        help="iterations (each: num_steps_per_env steps of every env, then the PPO or SAC updates)",
+    )
+    p.add_argument(
+        "--algorithm",
+        choices=TRAIN_ALGORITHMS,
+        default="ppo",
+        help="rsl_rl PPO (OnPolicyRunner, TrainCfg) or SAC (OffPolicyRunner, SacCfg); --algorithm sac "
+        "--resume <PPO checkpoint or exported policy.onnx> fine-tunes a PPO actor with SAC",
+    )
     p.add_argument("--num-envs", type=_number(1, 100_000, integer=True), default=32, help="parallel environments")
     p.add_argument("--workers", type=_number(0, 1024, integer=True), default=2, help="worker processes (0: in-process)")
     p.add_argument(
@@ -923,7 +940,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--overwrite", action="store_true", help="replace a non-empty --out (as a whole, once the run has finished)"
     )
-    p.add_argument("--resume", type=Path, default=None, help="checkpoint to continue from")
+    p.add_argument(
+        "--resume",
+        type=Path,
+        default=None,
+        help="checkpoint to continue from (model_<it>.pt; or an exported PPO policy.onnx: its actor, a fresh critic)",
+    )
     p.add_argument("--seed", type=_number(0, MAX_SEED, integer=True), default=0, help="random seed")
     p.add_argument(
         "--env-cfg",
@@ -937,8 +959,8 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         default=None,
         metavar="JSON",
-        help='PPO settings: TrainCfg field names, e.g. a run\'s ppo_cfg.json or {"entropy_coef": 0.0} '
-        "(missing keys = the robot's defaults)",
+        help='PPO settings (TrainCfg field names, e.g. a run\'s ppo_cfg.json or {"entropy_coef": 0.0}), or with '
+        "--algorithm sac SAC settings (SacCfg, e.g. a run's sac_cfg.json); missing keys = the robot's defaults",
     )
     p.add_argument(
         "--base",

@@ -26,6 +26,7 @@ from robots.dataclass_io import from_dict, to_dict
 from robots.profiles import get_profile
 
 __all__ = [
+    "ALGORITHMS",
     "CLASSICAL_OBS_SOURCES",
     "CRITIC_OBS_SOURCES",
     "MODES",
@@ -36,9 +37,11 @@ __all__ = [
     "EnvCfg",
     "ObsTermCfg",
     "RewardCfg",
+    "SacCfg",
     "TrainCfg",
     "obs_terms_from_dicts",
     "obs_terms_to_dicts",
+    "validate_algorithm",
     "validate_mode",
 ]
 
@@ -583,4 +586,196 @@ class TrainCfg:
                 },
             },
             "critic": dict(model),
+        }
+
+
+#: ``hwbc train --algorithm`` choices: rsl_rl's on-policy PPO and off-policy SAC.
+ALGORITHMS = ("ppo", "sac")
+
+
+def validate_algorithm(name: str) -> str:
+    """``name`` if it is one of :data:`ALGORITHMS`, else a ValueError naming the valid ones."""
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; available algorithms: {', '.join(ALGORITHMS)}")
+    return name
+
+
+@dataclass(frozen=True)
+class SacCfg:
+    """SAC (rsl_rl ``OffPolicyRunner`` + ``SAC``, rsl-rl-lib 6.1) settings, the off-policy twin of :class:`TrainCfg`.
+
+    An iteration is ``num_steps_per_env`` steps of every environment (as in PPO, so iteration counts and
+    sample budgets compare), then ``num_updates`` gradient steps on minibatches of ``batch_size``
+    transitions drawn from the replay buffer.
+
+    Attributes:
+        num_steps_per_env, save_interval, hidden_dims, activation, obs_normalization, mirror_loss_coeff,
+            zero_init_residual: as in :class:`TrainCfg` (``hidden_dims`` is the actor's: the same as PPO's
+            so that a PPO actor's weights carry over, :func:`rl_residual.training.ppo_actor_to_sac`).
+        critic_hidden_dims: MLP sizes of each of the ``num_critics`` Q networks (``QMLPModel``).
+        init_std: initial std of the Gaussian *before* the tanh squash, in action units; ``None`` = 0.2 in
+            hybrid, 1.0 in pure_rl (PPO's). The std is state dependent in SAC and follows the entropy target.
+        action_bound: the squashed action lies in ``[-action_bound, action_bound]``; ``None`` = 1.0 in
+            hybrid (the environment clips a residual to [-1, 1] anyway, :mod:`rl_residual.config`), 4.0 in
+            pure_rl (4 x ``action_scale`` about the nominal posture).
+        num_warmup_transitions: replay transitions collected before the first update. A hybrid residual
+            (and any loaded actor) explores with its own policy from the start, not rsl_rl's uniform
+            warm-up actions, which would be random +-1 residuals: training starts *at* the classical base.
+        replay_buffer_capacity: transitions kept (all environments; ~4 kB each for the Go2 observations).
+        The remaining fields are rsl_rl ``SAC``'s (its FlashSAC-style defaults, smaller batches for a CPU):
+        ``target_entropy_std`` sets the entropy target as that of a Gaussian of this std per action.
+    """
+
+    num_steps_per_env: int = 24
+    save_interval: int = 50
+    hidden_dims: tuple[int, ...] = (512, 256, 128)
+    critic_hidden_dims: tuple[int, ...] = (512, 256, 128)
+    activation: str = "elu"
+    init_std: float | None = None
+    action_bound: float | None = None
+    zero_init_residual: bool = True
+    obs_normalization: bool = True
+    mirror_loss_coeff: float = 0.0
+    num_critics: int = 2
+    num_updates: int = 8
+    batch_size: int = 1024
+    num_return_steps: int = 3
+    gamma: float = 0.99
+    tau: float = 0.01
+    actor_update_interval: int = 2
+    num_warmup_transitions: int = 5000
+    replay_buffer_capacity: int = 200_000
+    actor_learning_rate: float = 3e-4
+    critic_learning_rate: float = 3e-4
+    alpha_learning_rate: float = 3e-4
+    max_grad_norm: float | None = 1.0
+    init_alpha: float = 0.01
+    target_entropy_std: float = 0.15
+    critic_loss_type: str = "categorical"
+    num_bins: int = 101
+    value_range: tuple[float, float] = (-5.0, 5.0)
+    reward_normalization: bool = True
+    exploration_type: str = "held"
+    experiment_name: str = "residual"
+
+    def __post_init__(self) -> None:
+        ints = ("num_steps_per_env", "save_interval", "num_updates", "batch_size", "num_return_steps")
+        if min(getattr(self, k) for k in (*ints, "actor_update_interval")) < 1:
+            raise ValueError(f"{', '.join(ints)} and actor_update_interval must be >= 1")
+        if self.num_critics < 2:
+            raise ValueError(f"SAC needs num_critics >= 2 (the clipped double-Q target), got {self.num_critics}")
+        for name in ("hidden_dims", "critic_hidden_dims"):
+            dims = getattr(self, name)
+            if not dims or min(dims) < 1:
+                raise ValueError(f"{name} must be positive sizes, got {dims}")
+        for name in ("init_std", "action_bound"):
+            v = getattr(self, name)
+            if v is not None and not v > 0.0:
+                raise ValueError(f"{name} must be positive, got {v}")
+        positive = ("actor_learning_rate", "critic_learning_rate", "alpha_learning_rate", "init_alpha")
+        for name in (*positive, "target_entropy_std"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0.0 < self.gamma < 1.0 or not 0.0 < self.tau <= 1.0:
+            raise ValueError(f"gamma must be in (0, 1) and tau in (0, 1], got {self.gamma}, {self.tau}")
+        if not self.mirror_loss_coeff >= 0.0:
+            raise ValueError(f"mirror_loss_coeff must be >= 0, got {self.mirror_loss_coeff}")
+        if self.num_warmup_transitions < 0 or self.replay_buffer_capacity < 1:
+            raise ValueError("num_warmup_transitions must be >= 0 and replay_buffer_capacity >= 1")
+        if self.critic_loss_type not in ("categorical", "mse"):
+            raise ValueError(f"critic_loss_type must be 'categorical' or 'mse', got {self.critic_loss_type!r}")
+        if self.exploration_type not in ("held", "gaussian"):
+            raise ValueError(f"exploration_type must be 'held' or 'gaussian', got {self.exploration_type!r}")
+        _check_range("value_range", self.value_range)
+        if self.num_bins < 2:
+            raise ValueError(f"num_bins must be >= 2, got {self.num_bins}")
+
+    @classmethod
+    def for_robot(cls, name: str) -> SacCfg:
+        """The robot's SAC config: the keys of its profile's ``train`` part that SAC shares with PPO
+        (e.g. G1's ``init_std``) over the defaults; PPO-only keys do not apply."""
+        train = {k: v for k, v in get_profile(name).train.items() if k in cls.__dataclass_fields__}
+        return from_dict(cls, train, where=f"robot profile {name!r} train")
+
+    def to_dict(self) -> dict:
+        """Plain-JSON form (a SAC run's ``sac_cfg.json``); :meth:`from_dict` reads it back."""
+        return to_dict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict, base: SacCfg | None = None, where: str = "train_cfg") -> SacCfg:
+        """A config from field names, the other fields from ``base`` (default: the defaults).
+
+        Raises:
+            ValueError: unknown keys or invalid values; the message names ``where`` and the key.
+        """
+        return from_dict(cls, d, where=where, base=base)
+
+    def resolved_init_std(self, mode: str) -> float:
+        if self.init_std is not None:
+            return self.init_std
+        return 0.2 if validate_mode(mode) == "hybrid" else 1.0
+
+    def resolved_action_bound(self, mode: str) -> float:
+        if self.action_bound is not None:
+            return self.action_bound
+        return 1.0 if validate_mode(mode) == "hybrid" else 4.0
+
+    def to_rsl_rl(self, mode: str) -> dict:
+        """The ``train_cfg`` dict of rsl_rl's ``OffPolicyRunner`` (a fresh dict each call: rsl_rl mutates it)."""
+        bound = self.resolved_action_bound(mode)
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "save_interval": self.save_interval,
+            "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+            "run_name": f"{self.experiment_name}_{mode}_sac",
+            "check_for_nan": True,
+            "logger": "tensorboard",
+            "algorithm": {
+                "class_name": "SAC",
+                "num_critics": self.num_critics,
+                "num_updates": self.num_updates,
+                "batch_size": self.batch_size,
+                "num_return_steps": self.num_return_steps,
+                "gamma": self.gamma,
+                "tau": self.tau,
+                "actor_update_interval": self.actor_update_interval,
+                "num_warmup_transitions": self.num_warmup_transitions,
+                "replay_buffer_capacity": self.replay_buffer_capacity,
+                "actor_learning_rate": self.actor_learning_rate,
+                "critic_learning_rate": self.critic_learning_rate,
+                "alpha_learning_rate": self.alpha_learning_rate,
+                "max_grad_norm": self.max_grad_norm,
+                "init_alpha": self.init_alpha,
+                "target_entropy_std": self.target_entropy_std,
+                "critic_loss_type": self.critic_loss_type,
+                "num_bins": self.num_bins,
+                "value_range": list(self.value_range),
+                "reward_normalization": self.reward_normalization,
+                "exploration_type": self.exploration_type,
+                "symmetry_cfg": None
+                if self.mirror_loss_coeff == 0.0
+                else {
+                    "data_augmentation_func": "rl_residual.symmetry:mirror_augmentation",
+                    "use_data_augmentation": False,
+                    "use_mirror_loss": True,
+                    "mirror_loss_coeff": self.mirror_loss_coeff,
+                },
+            },
+            "actor": {
+                "class_name": "MLPModel",
+                "hidden_dims": list(self.hidden_dims),
+                "activation": self.activation,
+                "obs_normalization": self.obs_normalization,
+                "distribution_cfg": {
+                    "class_name": "SquashedGaussianDistribution",
+                    "init_std": self.resolved_init_std(mode),
+                    "action_range": [-bound, bound],
+                },
+            },
+            "critic": {
+                "class_name": "QMLPModel",
+                "hidden_dims": list(self.critic_hidden_dims),
+                "activation": self.activation,
+                "obs_normalization": self.obs_normalization,
+            },
         }

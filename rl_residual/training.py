@@ -1,6 +1,12 @@
-"""PPO training of residual (or pure-RL) policies with rsl_rl, and export to ONNX / TorchScript.
+"""PPO or SAC training of residual (or pure-RL) policies with rsl_rl, and export to ONNX / TorchScript.
 
 rsl_rl is the ``rsl-rl-lib`` package, 6.1 (the version used and tested; ``pyproject.toml`` bounds it).
+``algorithm="ppo"`` (default) runs its ``OnPolicyRunner`` with :class:`TrainCfg`; ``"sac"`` its
+``OffPolicyRunner`` (SAC, a replay buffer, two Q critics) with :class:`SacCfg`, on the same environment,
+observations and rewards. Both export the same deployable policy (``action = f(normalise(obs))``, for SAC
+``f`` ends in the squash ``bound * tanh``). The PPO-then-SAC practice (fine-tune a PPO policy off-policy)
+is ``--algorithm sac --resume <PPO checkpoint or exported policy.onnx>``: the actor's weights carry over
+(:func:`ppo_actor_to_sac`), its critics start fresh.
 
 Layout of ``out_dir`` after :func:`train`::
 
@@ -9,6 +15,8 @@ Layout of ``out_dir`` after :func:`train`::
       events.out.tfevents.*  TensorBoard logs (rsl_rl's Logger)
       env_cfg.json           the environment config
       train_cfg.json         the rsl_rl train_cfg dict
+      ppo_cfg.json           the TrainCfg (PPO runs) or
+      sac_cfg.json           the SacCfg (SAC runs)
       policy_meta.json       :class:`rl_residual.policy.PolicyMeta`
       exported/policy.onnx   actor (+ normaliser), metadata in the file
       exported/policy.pt     the same as TorchScript
@@ -27,10 +35,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from rsl_rl.runners import OnPolicyRunner
+from rsl_rl.runners import OffPolicyRunner, OnPolicyRunner
 from tensordict import TensorDict
 
-from rl_residual.config import EnvCfg, TrainCfg, validate_mode
+from rl_residual.config import EnvCfg, SacCfg, TrainCfg, validate_algorithm, validate_mode
 from rl_residual.core import ClassicalFactory
 from rl_residual.policy import (
     META_KEY,
@@ -48,6 +56,7 @@ from robots.io import atomic_write_json, check_output_dir, check_output_file, ig
 
 __all__ = [
     "TrainResult",
+    "checkpoint_algorithm",
     "export_checkpoint",
     "export_policy",
     "latest_checkpoint",
@@ -55,6 +64,8 @@ __all__ = [
     "load_checkpoint_dict",
     "load_into_runner",
     "make_runner",
+    "onnx_actor_checkpoint",
+    "ppo_actor_to_sac",
     "train",
 ]
 
@@ -96,10 +107,24 @@ def _zero_last_layer(actor: torch.nn.Module) -> None:
     torch.nn.init.zeros_(last.bias)
 
 
+def _zero_mean_head(actor: torch.nn.Module, num_actions: int) -> None:
+    """SAC's equivalent of :func:`_zero_last_layer`: zero the mean rows of the output layer.
+
+    The squashed Gaussian's MLP outputs (2, num_actions): mean, then raw log std. With the mean rows at
+    0 the deterministic action ``bound * tanh(0)`` is exactly 0 (a symmetric range); the std rows keep
+    rsl_rl's ``init_std`` initialisation.
+    """
+    last = [m for m in actor.mlp.modules() if isinstance(m, torch.nn.Linear)][-1]
+    with torch.no_grad():
+        last.weight[:num_actions].zero_()
+        last.bias[:num_actions].zero_()
+
+
 def make_runner(
-    env: ResidualVecEnv, train_cfg: TrainCfg, log_dir: str | Path | None, device: str = "cpu"
+    env: ResidualVecEnv, train_cfg: TrainCfg | SacCfg, log_dir: str | Path | None, device: str = "cpu"
 ) -> OnPolicyRunner:
-    """An rsl_rl ``OnPolicyRunner`` on ``env`` (hybrid: zero-mean residual at start).
+    """An rsl_rl ``OnPolicyRunner`` (PPO, ``train_cfg`` a :class:`TrainCfg`) or ``OffPolicyRunner`` (SAC,
+    a :class:`SacCfg`) on ``env`` (hybrid: zero-mean residual at start).
 
     Raises:
         ValueError: a mirror loss is asked for, but the robot is not left-right symmetric or the
@@ -111,12 +136,133 @@ def make_runner(
             raise ValueError(
                 f"mirror loss: the actor observes terms with no left-right mirror: {', '.join(actor_mirror.unmirrored)}"
             )
-    runner = OnPolicyRunner(
+    runner_cls = OffPolicyRunner if isinstance(train_cfg, SacCfg) else OnPolicyRunner
+    runner = runner_cls(
         env, train_cfg.to_rsl_rl(env.mode), log_dir=None if log_dir is None else str(log_dir), device=device
     )
     if env.mode == "hybrid" and train_cfg.zero_init_residual:
-        _zero_last_layer(runner.alg.get_policy())
+        actor = runner.alg.get_policy()
+        if isinstance(train_cfg, SacCfg):
+            _zero_mean_head(actor, env.num_actions)
+            # rsl_rl's SAC explores with uniform random actions until its warm-up is collected, unless an
+            # actor was loaded: +-1 random residuals would start a residual far from the classical base.
+            # Loading the (zero-mean) actor itself marks it loaded, through rsl_rl's public load.
+            runner.alg.load({"actor_state_dict": actor.state_dict()}, {"actor": True}, strict=True)
+        else:
+            _zero_last_layer(actor)
     return runner
+
+
+def checkpoint_algorithm(ckpt: dict) -> str:
+    """``"sac"`` or ``"ppo"``: the algorithm whose ``save()`` wrote ``ckpt`` (SAC's holds its entropy
+    temperature ``log_alpha``; an actor-only dict from :func:`onnx_actor_checkpoint` counts as PPO's)."""
+    return "sac" if "log_alpha" in ckpt else "ppo"
+
+
+def ppo_actor_to_sac(ppo_actor_sd: dict, sac_actor: torch.nn.Module, num_actions: int) -> dict:
+    """A state dict for the SAC actor ``sac_actor`` carrying a PPO actor's weights (PPO-then-SAC).
+
+    Kept exactly: the observation normaliser and every hidden layer. The output layer's mean rows are
+    PPO's divided by the action bound ``b`` (rows of ``W``, ``b_out``: ``m = (W h + b_out) / b``), so the
+    SAC mean action ``b * tanh(m)`` equals PPO's ``W h + b_out`` to first order: within ``|u|^3 / (3 b^2)``
+    for a PPO action ``u`` (2 % of ``u`` at ``|u| = b / 4``). rsl_rl's squashed Gaussian has no linear
+    output head, so this is as close as the carry can be; the std rows keep the fresh SAC init
+    (``init_std``), PPO's state-independent std does not carry.
+
+    Raises:
+        PolicyLoadError: the networks differ (hidden sizes, observation size, action count).
+    """
+    sac_sd = sac_actor.state_dict()
+    linear = sorted(
+        {k.rsplit(".", 1)[0] for k in sac_sd if k.startswith("mlp.") and k.endswith(".weight")},
+        key=lambda k: int(k.split(".")[1]),
+    )
+    out = {k: v.clone() for k, v in sac_sd.items()}
+    for k in [k for k in sac_sd if k.startswith("obs_normalizer.")] + [
+        f"{n}.{p}" for n in linear for p in ("weight", "bias")
+    ]:
+        if k not in ppo_actor_sd:
+            raise PolicyLoadError(f"the PPO actor has no {k} (another network layout?)")
+    bound = sac_actor.distribution.range_scale
+    for name in linear:
+        for p in ("weight", "bias"):
+            src, dst = ppo_actor_sd[f"{name}.{p}"], sac_sd[f"{name}.{p}"]
+            if name == linear[-1]:
+                if src.shape[0] != num_actions or src.shape[1:] != dst.shape[1:]:
+                    raise PolicyLoadError(
+                        f"the PPO actor's output layer {tuple(src.shape)} does not fit {num_actions} actions of "
+                        f"this SAC actor {tuple(dst.shape)}"
+                    )
+                scale = bound.reshape(-1, *([1] * (src.ndim - 1)))
+                out[f"{name}.{p}"][:num_actions] = src / scale
+            elif src.shape != dst.shape:
+                raise PolicyLoadError(
+                    f"the PPO actor's layer {name}.{p} is {tuple(src.shape)}, this SAC actor's {tuple(dst.shape)} "
+                    "(hidden_dims must be the same)"
+                )
+            else:
+                out[f"{name}.{p}"] = src.clone()
+    for k in sac_sd:
+        if k.startswith("obs_normalizer."):
+            if ppo_actor_sd[k].shape != sac_sd[k].shape:
+                raise PolicyLoadError(
+                    f"the PPO actor observes {tuple(ppo_actor_sd[k].shape)}, this one {tuple(sac_sd[k].shape)}"
+                )
+            out[k] = ppo_actor_sd[k].clone()
+    return out
+
+
+def onnx_actor_checkpoint(path: str | Path) -> dict:
+    """An actor-only checkpoint dict (``{"actor_state_dict", "iter": None}``) from a PPO ``policy.onnx``
+    exported by :func:`export_policy`: the shipped policies keep no rsl_rl checkpoint, and this is how one
+    is fine-tuned (``--resume policy.onnx``; its critic starts fresh).
+
+    The weights are read as data (``onnx.numpy_helper``): nothing in the file is executed. The normaliser's
+    ``std + eps`` (the graph's divisor) is turned back into ``std`` with rsl_rl's ``eps``; its sample
+    ``count`` is set large (1e6), so the continued running mean and std move slowly, as they would have.
+
+    Raises:
+        FileNotFoundError: no such file.
+        PolicyLoadError: not an ONNX file, or not the graph of a PPO MLP actor
+            (``Sub, Div, (Gemm, activation)*, Gemm``; a SAC export ends in a squash).
+    """
+    import onnx
+    from onnx import numpy_helper
+    from rsl_rl.modules import EmpiricalNormalization
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"policy not found: {path}")
+    try:
+        model = onnx.load(str(path))
+    except Exception as e:
+        raise PolicyLoadError(f"cannot load {path}: not a valid ONNX model ({type(e).__name__})") from None
+    ops = [n.op_type for n in model.graph.node]
+    weights = {t.name: torch.from_numpy(numpy_helper.to_array(t).copy()) for t in model.graph.initializer}
+    if ops[:2] != ["Sub", "Div"] or ops[-1] != "Gemm" or "obs_normalizer._mean" not in weights:
+        raise PolicyLoadError(
+            f"{path} is not a PPO actor exported by hwbc train (graph {' '.join(ops[:4])} ... "
+            f"{ops[-1] if ops else ''}; "
+            "a SAC export ends in a tanh squash: fine-tune that one from its checkpoint)"
+        )
+    divisor_name = next(n.input[1] for n in model.graph.node if n.op_type == "Div")
+    if divisor_name not in weights:
+        raise PolicyLoadError(f"{path}: the normaliser's divisor {divisor_name!r} is not a stored tensor")
+    eps = EmpiricalNormalization(1).eps
+    std = (weights.pop(divisor_name) - eps).clamp_min(0.0)
+    actor = {k: v for k, v in weights.items() if k.startswith("mlp.") or k == "obs_normalizer._mean"}
+    actor.update({"obs_normalizer._std": std, "obs_normalizer._var": std.square()})
+    actor["obs_normalizer.count"] = torch.tensor(1_000_000, dtype=torch.long)
+    return {"actor_state_dict": actor, "iter": None}
+
+
+def load_resume(path: str | Path, map_location: str = "cpu") -> dict:
+    """A checkpoint to resume from: an rsl_rl ``model_<it>.pt`` (:func:`load_checkpoint_dict`) or an
+    exported PPO ``policy.onnx`` (:func:`onnx_actor_checkpoint`, actor only)."""
+    path = Path(path)
+    if path.suffix == ".onnx":
+        return onnx_actor_checkpoint(path)
+    return load_checkpoint_dict(path, map_location=map_location)
 
 
 def _checkpoint_obs_dim(ckpt: dict) -> int | None:
@@ -171,11 +317,37 @@ def load_into_runner(runner: OnPolicyRunner, ckpt: dict, source: str = "the chec
     rsl_rl's ``OnPolicyRunner.load(path)`` calls ``torch.load(path, weights_only=False)``; this does the
     rest of what it does (models, optimiser, iteration) without unpickling anything.
 
+    Across algorithms: a PPO checkpoint into a SAC runner carries the actor (:func:`ppo_actor_to_sac`;
+    critics, temperature and optimisers start fresh) and continues the iteration count; an actor-only
+    dict (:func:`onnx_actor_checkpoint`) loads the actor alone (PPO: its std from ``init_std``). A SAC
+    checkpoint into a PPO runner is refused: a tanh-squashed actor with a state-dependent std has no
+    PPO (linear-output Gaussian) equivalent.
+
     Raises:
-        PolicyLoadError: the state dicts do not fit the runner's networks (``source`` names the file).
+        PolicyLoadError: the state dicts do not fit the runner's networks (``source`` names the file), or
+            a SAC checkpoint for a PPO runner.
     """
+    is_sac = isinstance(runner, OffPolicyRunner)
+    kind = checkpoint_algorithm(ckpt)
+    if kind == "sac" and not is_sac:
+        raise PolicyLoadError(
+            f"{source} is a SAC checkpoint: resume it with --algorithm sac "
+            "(a squashed SAC actor does not carry into PPO)"
+        )
+    load_cfg = None
+    if (is_sac and kind == "ppo") or "critic_state_dict" not in ckpt:
+        load_cfg = {"actor": True}
+        actor = runner.alg.get_policy()
+        try:
+            if is_sac:
+                state = ppo_actor_to_sac(ckpt["actor_state_dict"], actor, runner.env.num_actions)
+            else:  # actor only: the keys it lacks (PPO's std) keep the fresh runner's values
+                state = {**actor.state_dict(), **ckpt["actor_state_dict"]}
+        except PolicyLoadError as e:
+            raise PolicyLoadError(f"{source}: {e}") from None
+        ckpt = {"actor_state_dict": state, "iter": ckpt.get("iter")}
     try:
-        loaded_iteration = runner.alg.load(ckpt, None, True)
+        loaded_iteration = runner.alg.load(ckpt, load_cfg, True)
     except (RuntimeError, KeyError) as e:  # load_state_dict: other layer sizes or names
         lines = [line.strip() for line in str(e).splitlines() if line.strip()][:2]
         raise PolicyLoadError(
@@ -183,6 +355,8 @@ def load_into_runner(runner: OnPolicyRunner, ckpt: dict, source: str = "the chec
         ) from None
     if loaded_iteration:
         runner.current_learning_iteration = int(ckpt["iter"])
+    elif load_cfg is not None and ckpt.get("iter") is not None:
+        runner.current_learning_iteration = int(ckpt["iter"])  # PPO-then-SAC: the count goes on
 
 
 def export_policy(runner: OnPolicyRunner, directory: str | Path, meta: PolicyMeta) -> tuple[Path, Path]:
@@ -271,17 +445,20 @@ def train(
     overwrite: bool = False,
     backend: str = "local",
     ray_address: str | None = None,
+    algorithm: str = "ppo",
 ) -> TrainResult:
-    """Train a policy with rsl_rl PPO; write checkpoints, TensorBoard logs and the exported actor.
+    """Train a policy with rsl_rl PPO or SAC; write checkpoints, TensorBoard logs and the exported actor.
 
     Args:
         robot: robot or registered name. mode: ``hybrid`` or ``pure_rl``.
-        iterations: PPO iterations (each ``train_cfg.num_steps_per_env`` steps of every env).
+        iterations: iterations (each ``train_cfg.num_steps_per_env`` steps of every env, then the updates).
         num_envs, num_workers: environments and worker processes (0 = in-process).
-        out_dir: run folder (see module docstring). resume: checkpoint to continue from.
+        out_dir: run folder (see module docstring). resume: checkpoint to continue from (``model_<it>.pt``
+            of either algorithm, see :func:`load_into_runner`, or an exported PPO ``policy.onnx``).
         seed: seeds the environments and (inside a forked torch RNG state) the network init.
-        env_cfg, train_cfg, classical_factory, device: see :class:`EnvCfg`, :class:`TrainCfg`,
-            :class:`ResidualVecEnv`.
+        env_cfg, train_cfg, classical_factory, device: see :class:`EnvCfg`, :class:`TrainCfg` (PPO) or
+            :class:`SacCfg` (SAC), :class:`ResidualVecEnv`.
+        algorithm: ``ppo`` (``OnPolicyRunner``) or ``sac`` (``OffPolicyRunner``).
         torch_threads: torch intra-op threads during training (restored afterwards); ``None`` keeps
             torch's setting. 1 by default: the networks are small and the worker processes need the
             cores; more threads oversubscribe the CPU and slow PPO updates down (docs/results/notes.md).
@@ -298,11 +475,15 @@ def train(
 
     Raises:
         OutputError: ``out_dir`` is not empty and ``overwrite`` is False, or cannot be written.
-        ValueError: bad mode / iterations / backend, or Ray not installed.
+        ValueError: bad mode / iterations / backend / algorithm (or a ``train_cfg`` of the other one), or
+            Ray not installed.
         FileNotFoundError, PolicyLoadError: bad ``resume``.
         ObservationSizeError: ``resume`` has another observation size than this environment.
     """
-    args = (robot, mode, iterations, num_envs, num_workers, out_dir, resume, seed, env_cfg, train_cfg)
+    validate_algorithm(algorithm)
+    if train_cfg is not None and isinstance(train_cfg, SacCfg) != (algorithm == "sac"):
+        raise ValueError(f"algorithm {algorithm!r} takes a {'SacCfg' if algorithm == 'sac' else 'TrainCfg'} train_cfg")
+    args = (robot, mode, iterations, num_envs, num_workers, out_dir, resume, seed, env_cfg, train_cfg, algorithm)
     kwargs = {"classical_factory": classical_factory, "device": device, "torch_threads": torch_threads}
     if backend == "local":
         return _train(*args, **kwargs, overwrite=overwrite, env_cls=ResidualVecEnv)
@@ -327,7 +508,8 @@ def _train(
     resume: str | Path | None,
     seed: int,
     env_cfg: EnvCfg | None,
-    train_cfg: TrainCfg | None,
+    train_cfg: TrainCfg | SacCfg | None,
+    algorithm: str,
     *,
     classical_factory: ClassicalFactory | None,
     device: str,
@@ -342,9 +524,15 @@ def _train(
         raise ValueError(f"iterations must be >= 1, got {iterations}")
     robot = load_robot(robot) if isinstance(robot, str) else robot
     env_cfg = env_cfg or EnvCfg.for_robot(robot.config.name)
-    train_cfg = train_cfg or TrainCfg.for_robot(robot.config.name)
+    cfg_cls = SacCfg if algorithm == "sac" else TrainCfg
+    train_cfg = train_cfg or cfg_cls.for_robot(robot.config.name)
     out_dir = Path(out_dir)
-    ckpt = load_checkpoint_dict(Path(resume), map_location=device) if resume is not None else None
+    ckpt = load_resume(Path(resume), map_location=device) if resume is not None else None
+    if ckpt is not None and checkpoint_algorithm(ckpt) == "sac" and algorithm != "sac":
+        raise PolicyLoadError(
+            f"checkpoint {resume} is a SAC checkpoint: resume it with --algorithm sac (a squashed SAC actor does "
+            "not carry into PPO)"
+        )
     check_output_dir(out_dir, "training run folder", overwrite=overwrite, markers=RUN_MARKERS)
     # Worker processes inherit an ignored SIGINT: a Ctrl-C then reaches the trainer alone (one clean
     # stop, not a traceback per worker).
@@ -365,7 +553,7 @@ def _train(
             with staged_dir(out_dir, overwrite=overwrite, keep_on_interrupt=True, markers=RUN_MARKERS) as stage:
                 atomic_write_json(stage / "env_cfg.json", env_cfg.to_dict())
                 atomic_write_json(stage / "train_cfg.json", train_cfg.to_rsl_rl(mode))
-                atomic_write_json(stage / "ppo_cfg.json", train_cfg.to_dict())
+                atomic_write_json(stage / f"{algorithm}_cfg.json", train_cfg.to_dict())
                 write_meta_file(meta, stage)
                 # rsl_rl initialises its networks from torch's global generator: fork it, so that training
                 # is reproducible from `seed` without changing the caller's random state.
@@ -395,7 +583,7 @@ def _train(
         torch.set_num_threads(threads)
 
 
-def _close_writer(runner: OnPolicyRunner) -> None:
+def _close_writer(runner: OnPolicyRunner) -> None:  # OffPolicyRunner is an OnPolicyRunner
     """Close rsl_rl's TensorBoard writer (its files are complete before the run folder is moved)."""
     writer = getattr(getattr(runner, "logger", None), "writer", None)
     if writer is not None and hasattr(writer, "close"):
@@ -426,7 +614,7 @@ def _keep_interrupted_run(e: KeyboardInterrupt, out_dir: Path) -> None:
 def export_checkpoint(
     checkpoint: str | Path,
     out_dir: str | Path | None = None,
-    train_cfg: TrainCfg | None = None,
+    train_cfg: TrainCfg | SacCfg | None = None,
     env_cfg: EnvCfg | None = None,
     overwrite: bool = False,
 ) -> tuple[Path, Path]:
@@ -434,9 +622,9 @@ def export_checkpoint(
     ``policy.onnx`` + ``policy.pt``, as :func:`train` does at its end.
 
     Needs ``policy_meta.json`` (robot, mode) next to the checkpoint; ``env_cfg`` / ``train_cfg`` must be
-    the ones of the run (default: the run's ``env_cfg.json`` / ``ppo_cfg.json`` written by :func:`train`,
-    else the robot's defaults); ``out_dir`` defaults to ``<run>/exported``; policy files already there are
-    replaced only with ``overwrite``.
+    the ones of the run (default: the run's ``env_cfg.json`` / ``ppo_cfg.json`` or ``sac_cfg.json`` (after
+    the checkpoint's algorithm) written by :func:`train`, else the robot's defaults); ``out_dir`` defaults
+    to ``<run>/exported``; policy files already there are replaced only with ``overwrite``.
 
     Raises:
         FileNotFoundError, PolicyLoadError: see :func:`load_checkpoint_dict`.
@@ -454,9 +642,13 @@ def export_checkpoint(
     if env_cfg is None:
         saved = run / "env_cfg.json"
         env_cfg = EnvCfg.from_dict(json.loads(saved.read_text())) if saved.is_file() else EnvCfg.for_robot(meta.robot)
+    algorithm = checkpoint_algorithm(ckpt)
+    cfg_cls = SacCfg if algorithm == "sac" else TrainCfg
     if train_cfg is None:
-        saved, base = run / "ppo_cfg.json", TrainCfg.for_robot(meta.robot)
-        train_cfg = TrainCfg.from_dict(json.loads(saved.read_text()), base) if saved.is_file() else base
+        saved, base = run / f"{algorithm}_cfg.json", cfg_cls.for_robot(meta.robot)
+        train_cfg = cfg_cls.from_dict(json.loads(saved.read_text()), base) if saved.is_file() else base
+    elif not isinstance(train_cfg, cfg_cls):
+        raise PolicyLoadError(f"checkpoint {checkpoint} is a {algorithm.upper()} checkpoint; pass a {cfg_cls.__name__}")
     env = ResidualVecEnv(load_robot(meta.robot), 1, meta.mode, env_cfg, num_workers=0)
     try:
         check_obs_size(meta.obs_dim, env.obs_dims["policy"], str(checkpoint), f"robot {meta.robot}, mode {meta.mode}")
@@ -467,6 +659,8 @@ def export_checkpoint(
         env.close()
 
 
-def default_train_cfg_dict(mode: str) -> dict:
-    """The rsl_rl train_cfg dict of the default :class:`TrainCfg` (for inspection / YAML)."""
-    return copy.deepcopy(TrainCfg().to_rsl_rl(mode))
+def default_train_cfg_dict(mode: str, algorithm: str = "ppo") -> dict:
+    """The rsl_rl train_cfg dict of the default :class:`TrainCfg` (``ppo``) or :class:`SacCfg` (``sac``),
+    for inspection / YAML."""
+    cfg = SacCfg() if validate_algorithm(algorithm) == "sac" else TrainCfg()
+    return copy.deepcopy(cfg.to_rsl_rl(mode))

@@ -85,7 +85,9 @@ class _SharedArrays:
     before the workers start; with ``fork`` they are inherited, with ``spawn`` passed at start).
 
     Fields: ``actions`` (num_envs, nj) float64 (main -> workers); ``policy`` (num_envs, P) and
-    ``critic`` (num_envs, C) float32, ``reward`` float32, ``terminated``/``truncated`` bool, ``terms``
+    ``critic`` (num_envs, C) float32, ``final_policy`` / ``final_critic`` (the same, before an auto-reset:
+    an ended episode's last observation, which off-policy learning bootstraps from), ``reward`` float32,
+    ``terminated``/``truncated`` bool, ``terms``
     (num_envs, n_terms) float64, ``episode_step`` int64 (workers -> main).
     """
 
@@ -94,6 +96,8 @@ class _SharedArrays:
             "actions": (np.float64, (num_envs, nj)),
             "policy": (np.float32, (num_envs, p)),
             "critic": (np.float32, (num_envs, c)),
+            "final_policy": (np.float32, (num_envs, p)),
+            "final_critic": (np.float32, (num_envs, c)),
             "reward": (np.float32, (num_envs,)),
             "terminated": (np.bool_, (num_envs,)),
             "truncated": (np.bool_, (num_envs,)),
@@ -167,6 +171,7 @@ class _EnvBatch:
         ended episodes)."""
         io = self.io
         actions, policy, critic, terms = io["actions"], io["policy"], io["critic"], io["terms"]
+        final_policy, final_critic = io["final_policy"], io["final_critic"]
         reward, terminated, truncated, episode_step = (
             io["reward"],
             io["terminated"],
@@ -188,6 +193,8 @@ class _EnvBatch:
             t = res.terms
             terms[i] = [t[k] for k in names]
             if res.terminated or res.truncated:
+                # The ended episode's last observation, before the reset overwrites it (SAC's next state).
+                final_policy[i], final_critic[i] = res.obs_policy, res.obs_critic
                 episodes.append(res.info["episode"])
                 qp_failures += res.info.get("qp_failures", 0)
                 obs_p, obs_c = core.reset()
@@ -543,9 +550,9 @@ class ResidualVecEnv(VecEnv):
         cat = {
             k: io[k].copy() for k in ("policy", "critic", "reward", "terminated", "truncated", "terms", "episode_step")
         }
+        dones = torch.from_numpy(cat["terminated"] | cat["truncated"]).to(self.device)
         self._obs = self._to_obs(cat["policy"], cat["critic"])
         self._episode_length_buf = torch.from_numpy(cat["episode_step"]).to(self.device)
-        terminated = torch.from_numpy(cat["terminated"]).to(self.device)
         truncated = torch.from_numpy(cat["truncated"]).to(self.device)
         log = {f"/reward/{name}": float(v) for name, v in zip(self.reward_terms, cat["terms"].mean(axis=0))}
         episodes = [e for o in outs for e in o["episodes"]]
@@ -556,9 +563,16 @@ class ResidualVecEnv(VecEnv):
             log["/classical/qp_failures_per_episode"] = float(sum(o["qp_failures"] for o in outs)) / len(episodes)
         log["/classical/errors_total"] = float(sum(o["controller_errors"] for o in outs))
         extras = {"time_outs": truncated, "log": log, "reward_terms": torch.from_numpy(cat["terms"]).to(self.device)}
+        if bool(dones.any()):
+            # rsl_rl's contract: the last observation of each ended episode (rows of the other environments:
+            # their current observation). SAC needs it; PPO ignores it.
+            ended = dones.cpu().numpy()[:, None]
+            extras["final_obs"] = self._to_obs(
+                np.where(ended, io["final_policy"], cat["policy"]).astype(np.float32),
+                np.where(ended, io["final_critic"], cat["critic"]).astype(np.float32),
+            )
         rewards = torch.from_numpy(cat["reward"]).to(self.device)
-        dones = (terminated | truncated).long()
-        return self._obs, rewards, dones, extras
+        return self._obs, rewards, dones.long(), extras
 
     @cached_property
     def mirror(self) -> ObservationMirror:
