@@ -16,6 +16,7 @@ from rl_residual.config import ALGORITHMS, SacCfg
 from rl_residual.training import (
     checkpoint_algorithm,
     default_train_cfg_dict,
+    export_checkpoint,
     load_checkpoint_dict,
     load_into_runner,
     load_resume,
@@ -220,3 +221,11 @@ def test_ended_episodes_report_their_final_observation(go2):
         assert torch.isfinite(final["policy"]).all() and torch.isfinite(final["critic"]).all()
     finally:
         env.close()
+
+
+def test_export_of_a_sac_checkpoint_matches_the_end_of_training_export(sac_run, tmp_path):
+    """``hwbc export`` of a SAC checkpoint reads the run's sac_cfg.json: the same actor as train()'s export."""
+    onnx_path, _ = export_checkpoint(sac_run.checkpoint, tmp_path / "again")
+    obs = _obs(8, 207).numpy()
+    a, b = load_policy(sac_run.onnx), load_policy(onnx_path)
+    np.testing.assert_allclose(np.stack([b(o) for o in obs]), np.stack([a(o) for o in obs]), atol=1e-6, rtol=0)
