@@ -180,7 +180,7 @@ def test_shipped_tuned_config_and_the_hybrid_base():
     tuned one exactly when its file says ``"default": true`` (session 9 measured the switch and kept it
     off: it loses the 2.5 m/s flying trot, README "Tuning"); the shipped residual keeps the base its
     metadata records (the untuned full-rate config) whatever the default, so the hybrid row does not move
-    with it. A robot without a shipped tuned file (the G1 so far) keeps ``classical`` = its profile's."""
+    with it. The G1's shipped file is not its default: ``classical`` = its profile's config."""
     go2 = load_robot("go2")
     shipped = load_tuned("go2")
     classical, untuned, tuned = (
@@ -190,7 +190,10 @@ def test_shipped_tuned_config_and_the_hybrid_base():
     assert untuned == default_classical_config(go2)
     assert classical == (tuned if shipped["default"] else untuned) == classical_config(go2)
     assert make_controller("hybrid", go2).classical.config == untuned
-    assert load_tuned("g1") is None  # when a G1 file ships, test_classical_is_the_shipped_default checks it
+    # The G1's shipped tuned file (session 9, trial 18 of a 20-trial search) is data, not the default yet.
+    g1 = load_robot("g1")
+    assert load_tuned("g1")["default"] is False
+    assert make_controller("classical", g1).config == default_classical_config(g1) != classical_config(g1, "tuned")
 
 
 @pytest.mark.parametrize("name", available_profiles())
