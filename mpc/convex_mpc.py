@@ -325,6 +325,18 @@ def srb_state_from_com(q: np.ndarray, v: np.ndarray, data: pin.Data, gravity: fl
     return x
 
 
+def base_twist_com_velocity(q: np.ndarray, v: np.ndarray, p_com_world: np.ndarray) -> np.ndarray:
+    """(3,) world velocity [m/s] of the point ``p_com_world`` (3,) [m, world] rigidly attached to the base:
+    ``v_base + w x (p_com - p_base)``, from a Pinocchio free-flyer configuration q (nq,) and LOCAL
+    velocity v (nv,) (``v[0:3]``, ``v[3:6]``: the base's linear and angular velocity in the base frame).
+
+    The CoM velocity without the joints' share ``J_com v - (that)``: it equals ``data.vcom`` when
+    the joints do not move relative to the base, and carries none of the joint-velocity noise."""
+    R = R_world_base_of(q)
+    w_world = R @ v[3:6]
+    return R @ v[0:3] + np.cross(w_world, p_com_world - q[0:3])
+
+
 # --------------------------------------------------------------------------- QP
 
 

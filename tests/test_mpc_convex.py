@@ -10,6 +10,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pinocchio as pin
 import pytest
 import qpsolvers
 
@@ -20,6 +21,7 @@ from mpc import (
     MPCConfig,
     SRBModel,
     StateIndex,
+    base_twist_com_velocity,
     build_mpc_qp,
     contact_offsets_foot,
     continuous_dynamics,
@@ -138,6 +140,30 @@ def test_srb_state_at_nominal(robot):
     x = srb_state(robot.model, robot.model.createData(), robot.q_nominal, np.zeros(robot.model.nv))
     np.testing.assert_allclose(x[StateIndex.RPY], 0.0, atol=1e-12)
     assert x[5] > 0.2 and x[StateIndex.GRAVITY] == G
+
+
+def test_base_twist_com_velocity_is_the_rigid_part_of_the_com_velocity(robot):
+    """``v_base + w x (p_com - p_base)`` is exactly Pinocchio's CoM velocity ``J_com v`` less the joints'
+    share ``J_com[:, 6:] v_joints`` (the identity behind ``ClassicalConfig.com_velocity_from_base_twist``):
+    equal to ``data.vcom`` when the joints stand still, and free of joint-velocity noise otherwise."""
+    model, data = robot.model, robot.model.createData()
+    rng = np.random.default_rng(3)
+    q = pin.randomConfiguration(model, robot.q_nominal - 0.2 * (robot.q_nominal != 0), robot.q_nominal + 0.3)
+    q[:3] = [0.3, -0.2, 0.7]
+    q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(0.1, -0.15, 0.8)).coeffs()
+    v = rng.normal(0.0, 1.0, model.nv)
+    v_rigid = v.copy()
+    v_rigid[6:] = 0.0
+    pin.centerOfMass(model, data, q, v_rigid)
+    p_com = data.com[0].copy()
+    v_twist = base_twist_com_velocity(q, v, p_com)
+    np.testing.assert_allclose(v_twist, data.vcom[0], atol=1e-12)  # joints at rest: the exact CoM velocity
+    pin.centerOfMass(model, data, q, v)
+    J_com = pin.jacobianCenterOfMass(model, data, q)
+    np.testing.assert_allclose(data.vcom[0] - v_twist, J_com[:, 6:] @ v[6:], atol=1e-12)
+    # Joint-velocity noise does not reach it.
+    v_noisy = v + np.concatenate([np.zeros(6), rng.normal(0.0, 1.5, model.nv - 6)])
+    np.testing.assert_array_equal(base_twist_com_velocity(q, v_noisy, p_com), v_twist)
 
 
 # ------------------------------------------------------------------------------------ standing

@@ -24,6 +24,7 @@ from mpc import (
     SRBModel,
     SwingConfig,
     SwingTrajectory,
+    base_twist_com_velocity,
     contact_offsets_foot,
     dcm_step_offset,
     foot_offsets_base,
@@ -245,6 +246,13 @@ class ClassicalConfig:
             previous period before they correct them with the measurement (a steady-state Kalman
             filter on ``v_dot = a``): the estimate follows the commanded motion without the lag of a
             plain low-pass, so the cutoff can be much lower.
+        com_velocity_from_base_twist: the CoM velocity that the MPC's initial state and the footholds
+            (Raibert and capture point) read is the base twist's rigid-body velocity at the CoM,
+            ``v_base + w x (p_com - p_base)`` [m/s, world], instead of Pinocchio's full CoM velocity
+            ``J_com v``, which adds the joints' contribution and with it the joint-velocity noise (on
+            a 29-DoF humanoid that noise topples the walk through the footholds). The price: the CoM
+            moving relative to the pelvis (arm and leg swing, ~1-3 cm/s on the G1 walk) is not seen.
+            The WBC's own CoM task (if any) keeps the full velocity.
         wbc_feedforward: the WBC's base acceleration references are the single-rigid-body accelerations
             that the MPC's forces give (``sum f / m - g``, ``I^-1 sum r x f``) instead of zero. Without them
             the WBC's base tasks ask for no acceleration, which a gait whose stance feet do not stand on
@@ -310,6 +318,7 @@ class ClassicalConfig:
     velocity_filter_hz: float | None = None
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
+    com_velocity_from_base_twist: bool = False
     wbc_feedforward: bool = False
     stance_width_scale: float = 1.0
     lead_in_gait: str | None = None
@@ -740,6 +749,8 @@ class ClassicalController:
         self.wbc.update_state(q, v)
         data = self.wbc.state.data
         x0 = srb_state_from_com(q, v, data)
+        if self.config.com_velocity_from_base_twist:
+            x0[9:12] = base_twist_com_velocity(q, v, x0[3:6])  # (see the config's docstring)
         oMf = data.oMf
         p_frames = np.array([oMf[f].translation for f in self._state_frame_ids])
         return state, q, v, x0, p_frames[self._contact_rows], p_frames[self._swing_rows]
