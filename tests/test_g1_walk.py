@@ -240,3 +240,31 @@ def test_g1_side_steps_on_the_estimated_state(g1):
     row = run_case(("vy03", "estimated", 2, 10.0))
     assert not row["fell"]
     assert row["vy_rmse"] < 0.1, row["vy_rmse"]
+
+
+def test_com_velocity_from_the_base_twist_ignores_joint_velocity_noise(g1):
+    """``com_joint_velocity_filter_hz``: the MPC state's CoM velocity (the footholds read the same) is the
+    base twist's rigid-body velocity at the CoM plus the low-passed joints' share. With the joints at rest
+    it is Pinocchio's exact ``J_com v``; with 0 Hz the joint-velocity noise of the state (0.5 rad/s white,
+    well over unitree_rl_gym's level 1) does not reach it at all, while the exact CoM velocity moves by
+    tenths of m/s. (Mid-step the joints' share is large: 0.25 m/s here, hence the low-pass rather than 0.)"""
+    sim = Simulator(g1, ClassicalController(g1), None, command=constant_command(0.3, 0.0, 0.0))
+    sim.run(1.0)
+    walking = sim.observe()
+    still = replace(walking, qd_joints=np.zeros(g1.nj))
+    noisy = replace(still, qd_joints=np.random.default_rng(5).normal(0.0, 0.5, g1.nj))
+    base = replace(default_classical_config(g1), velocity_filter_hz=None, base_velocity_filter_hz=None)
+    v_com = {}
+    for hz in (None, 0.0, 2.0):
+        for name, s in (("walking", walking), ("still", still), ("noisy", noisy)):
+            ctrl = ClassicalController(g1, config=replace(base, com_joint_velocity_filter_hz=hz))
+            ctrl.reset(s)
+            v_com[hz, name] = ctrl._stage_state(s)[3][9:12].copy()
+    np.testing.assert_allclose(v_com[0.0, "still"], v_com[None, "still"], atol=1e-12)
+    np.testing.assert_array_equal(v_com[0.0, "noisy"], v_com[0.0, "still"])
+    assert np.linalg.norm(v_com[None, "noisy"] - v_com[None, "still"]) > 0.05  # the path the option closes
+    assert np.linalg.norm(v_com[0.0, "walking"] - v_com[None, "walking"]) > 0.1  # the joints' share
+    # A low-pass starts from the first measured share: the exact CoM velocity.
+    np.testing.assert_allclose(v_com[2.0, "walking"], v_com[None, "walking"], atol=1e-12)
+    with pytest.raises(ValueError, match="com_joint_velocity_filter_hz"):
+        replace(base, com_joint_velocity_filter_hz=-1.0)

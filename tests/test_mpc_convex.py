@@ -144,7 +144,7 @@ def test_srb_state_at_nominal(robot):
 
 def test_base_twist_com_velocity_is_the_rigid_part_of_the_com_velocity(robot):
     """``v_base + w x (p_com - p_base)`` is exactly Pinocchio's CoM velocity ``J_com v`` less the joints'
-    share ``J_com[:, 6:] v_joints`` (the identity behind ``ClassicalConfig.com_velocity_from_base_twist``):
+    share ``J_com[:, 6:] v_joints`` (the identity behind ``ClassicalConfig.com_joint_velocity_filter_hz``):
     equal to ``data.vcom`` when the joints stand still, and free of joint-velocity noise otherwise."""
     model, data = robot.model, robot.model.createData()
     rng = np.random.default_rng(3)

@@ -246,13 +246,19 @@ class ClassicalConfig:
             previous period before they correct them with the measurement (a steady-state Kalman
             filter on ``v_dot = a``): the estimate follows the commanded motion without the lag of a
             plain low-pass, so the cutoff can be much lower.
-        com_velocity_from_base_twist: the CoM velocity that the MPC's initial state and the footholds
+        com_joint_velocity_filter_hz: the CoM velocity that the MPC's initial state and the footholds
             (Raibert and capture point) read is the base twist's rigid-body velocity at the CoM,
-            ``v_base + w x (p_com - p_base)`` [m/s, world], instead of Pinocchio's full CoM velocity
-            ``J_com v``, which adds the joints' contribution and with it the joint-velocity noise (on
-            a 29-DoF humanoid that noise topples the walk through the footholds). The price: the CoM
-            moving relative to the pelvis (arm and leg swing, ~1-3 cm/s on the G1 walk) is not seen.
-            The WBC's own CoM task (if any) keeps the full velocity.
+            ``v_base + w x (p_com - p_base)`` [m/s, world], plus the joints' share of Pinocchio's CoM
+            velocity ``J_com v`` low-passed (first order) at this cutoff [Hz]; 0 drops the joints' share,
+            ``None`` = ``J_com v`` as it is. The joints' share carries the joint-velocity noise (on a
+            29-DoF humanoid it topples the walk through the footholds), but also the CoM's motion
+            relative to the pelvis (the lateral sway the capture-point footholds plan for). The WBC's
+            own CoM task (if any) keeps the full velocity.
+        orientation_filter_hz: the controller reads the base orientation from a complementary filter:
+            propagated with the measured body angular velocity (gyro) every period, then pulled
+            toward the measured orientation with this first-order cutoff [Hz] (on SO(3): ``R <- R
+            exp(alpha log(R^T R_meas))``); ``None`` = the measured orientation as it comes. White
+            IMU tilt noise otherwise enters the base orientation task's feedback and the MPC state.
         wbc_feedforward: the WBC's base acceleration references are the single-rigid-body accelerations
             that the MPC's forces give (``sum f / m - g``, ``I^-1 sum r x f``) instead of zero. Without them
             the WBC's base tasks ask for no acceleration, which a gait whose stance feet do not stand on
@@ -318,7 +324,8 @@ class ClassicalConfig:
     velocity_filter_hz: float | None = None
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
-    com_velocity_from_base_twist: bool = False
+    com_joint_velocity_filter_hz: float | None = None
+    orientation_filter_hz: float | None = None
     wbc_feedforward: bool = False
     stance_width_scale: float = 1.0
     lead_in_gait: str | None = None
@@ -355,10 +362,13 @@ class ClassicalConfig:
             raise ValueError(f"stance_width_scale must be in (0, 2], got {self.stance_width_scale}")
         if self.gait_period_s is not None and not self.gait_period_s > 0.0:
             raise ValueError(f"gait_period_s must be positive (or None), got {self.gait_period_s}")
-        for name in ("velocity_filter_hz", "base_velocity_filter_hz"):
+        for name in ("velocity_filter_hz", "base_velocity_filter_hz", "orientation_filter_hz"):
             hz = getattr(self, name)
             if hz is not None and not hz > 0.0:
                 raise ValueError(f"{name} must be positive (or None), got {hz}")
+        hz = self.com_joint_velocity_filter_hz
+        if hz is not None and not (math.isfinite(hz) and hz >= 0.0):
+            raise ValueError(f"com_joint_velocity_filter_hz must be >= 0 (or None), got {hz}")
 
 
 def default_classical_config(robot: Robot, gait: str | None = None, **overrides: object) -> ClassicalConfig:
@@ -486,6 +496,13 @@ class ClassicalController:
         for sl, hz in ((slice(0, 6), cfg.base_velocity_filter_hz), (slice(6, None), cfg.velocity_filter_hz)):
             if hz is not None:
                 self._v_alpha[sl] = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
+        self._com_alpha = 0.0  # the CoM velocity's joint-share low-pass gain per period (0: dropped)
+        if cfg.com_joint_velocity_filter_hz:
+            hz = cfg.com_joint_velocity_filter_hz
+            self._com_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
+        self._R_alpha = 1.0  # the orientation filter's correction gain per period (1: unfiltered)
+        if cfg.orientation_filter_hz is not None:
+            self._R_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * cfg.orientation_filter_hz))
         self._gain_cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
         self._filtered = cfg.velocity_filter_hz is not None or cfg.base_velocity_filter_hz is not None
         # Frames whose positions the state stage reads (contact points and swing frames, each once).
@@ -535,6 +552,8 @@ class ClassicalController:
         self._late = np.zeros(n_feet, dtype=bool)
         self._cmd_filtered = np.zeros(3)
         self._v_filtered: np.ndarray | None = None  # (nv,) filtered base twist (body) and joint velocities
+        self._R_filtered: np.ndarray | None = None  # (3, 3) filtered base orientation (world <- base)
+        self._v_com_joints: np.ndarray | None = None  # (3,) low-passed joints' share of the CoM velocity [m/s]
         self._a_wbc = np.zeros(self.robot.model.nv)  # (nv,) WBC accelerations of the last period
         self._f_mpc = None
         self._a_ff, self._dw_ff = _ZERO3, _ZERO3  # the WBC's base acceleration references (wbc_feedforward)
@@ -658,6 +677,29 @@ class ClassicalController:
             self._schedule_next += 1
 
     # ------------------------------------------------------------------ control
+    def _filter_orientation(self, state: RobotState) -> RobotState:
+        """A copy of ``state`` with the base orientation of ``config.orientation_filter_hz``'s complementary
+        filter; the world-frame linear velocity and the body-frame angular velocity (gyro) are kept as
+        measured, their other-frame copies and the projected gravity follow the filtered orientation."""
+        R_meas = state.R_world_base
+        if self._R_filtered is None:
+            self._R_filtered = R_meas.copy()
+        else:
+            R_pred = self._R_filtered @ pin.exp3(state.w_base_body * self.control_dt)
+            R = R_pred @ pin.exp3(self._R_alpha * pin.log3(R_pred.T @ R_meas))
+            # Re-orthonormalise (a quaternion round trip): rounding would otherwise accumulate.
+            self._R_filtered = pin.Quaternion(R).normalized().toRotationMatrix()
+        R = self._R_filtered
+        quat = pin.Quaternion(R).coeffs()  # (x, y, z, w)
+        return replace(
+            state,
+            quat_base_wxyz=np.array([quat[3], quat[0], quat[1], quat[2]]),
+            R_world_base=R.copy(),
+            v_base_body=R.T @ state.v_base_world,
+            w_base_world=R @ state.w_base_body,
+            gravity_body=-R[2, :].copy(),
+        )
+
     def _filter_velocities(self, state: RobotState) -> RobotState:
         """A copy of ``state`` with low-passed joint velocities and/or base twist (predicted with the WBC's
         accelerations first when ``config.velocity_filter_predict``)."""
@@ -743,14 +785,22 @@ class ClassicalController:
         The control step's one Pinocchio pass: the WBC's ``computeAllTerms`` at (q, v)
         (:meth:`WholeBodyController.update_state`), whose CoM and frame placements the MPC state,
         footholds and swing references read here and the WBC reuses (``solve(state_ready=True)``)."""
+        if self.config.orientation_filter_hz is not None:
+            state = self._filter_orientation(state)
         if self._filtered:
             state = self._filter_velocities(state)
         q, v = state.q_pin(), state.v_pin()
         self.wbc.update_state(q, v)
         data = self.wbc.state.data
         x0 = srb_state_from_com(q, v, data)
-        if self.config.com_velocity_from_base_twist:
-            x0[9:12] = base_twist_com_velocity(q, v, x0[3:6])  # (see the config's docstring)
+        if self.config.com_joint_velocity_filter_hz is not None:
+            v_rigid = base_twist_com_velocity(q, v, x0[3:6])
+            share = x0[9:12] - v_rigid  # the joints' share J_com[:, 6:] qd
+            if self._v_com_joints is None:
+                self._v_com_joints = share if self._com_alpha > 0.0 else np.zeros(3)
+            else:
+                self._v_com_joints = self._v_com_joints + self._com_alpha * (share - self._v_com_joints)
+            x0[9:12] = v_rigid + self._v_com_joints
         oMf = data.oMf
         p_frames = np.array([oMf[f].translation for f in self._state_frame_ids])
         return state, q, v, x0, p_frames[self._contact_rows], p_frames[self._swing_rows]
