@@ -90,3 +90,34 @@ def test_velocity_filter_is_a_first_order_low_pass(go2):
     np.testing.assert_array_equal(filtered.v_base_body, state.v_base_body)  # base velocities untouched
     with pytest.raises(ValueError, match="velocity_filter_hz"):
         default_classical_config(go2, velocity_filter_hz=0.0)
+
+
+def test_orientation_filter_follows_a_gyro_rotation_and_averages_tilt_noise(go2):
+    """``orientation_filter_hz``: propagated with the body angular velocity, the filter reproduces a
+    rotation at constant body rate exactly (R_k = R_0 exp(w k dt)); on white orientation noise (0.02 rad
+    per axis) its error is a fraction of the measurement's. Its state stays a rotation and the frames
+    that follow the orientation (projected gravity, world angular velocity) are consistent with it."""
+    import pinocchio as pin
+
+    cfg = replace(default_classical_config(go2), orientation_filter_hz=2.0)
+    state0 = Simulator(go2, ClassicalController(go2)).observe()
+    w_body = np.array([0.3, -0.2, 0.5])
+    rng = np.random.default_rng(2)
+    for noise in (0.0, 0.02):
+        ctrl = ClassicalController(go2, config=cfg)
+        ctrl.reset(state0)
+        err_raw, err_filt = [], []
+        for k in range(500):
+            R_true = state0.R_world_base @ pin.exp3(w_body * k * ctrl.control_dt)
+            R_meas = R_true @ pin.exp3(rng.normal(0.0, noise, 3))
+            s = replace(state0, R_world_base=R_meas, w_base_body=w_body)
+            out = ctrl._filter_orientation(s)
+            np.testing.assert_allclose(out.R_world_base.T @ out.R_world_base, np.eye(3), atol=1e-12)
+            np.testing.assert_allclose(out.gravity_body, -out.R_world_base[2], atol=1e-15)
+            np.testing.assert_allclose(out.w_base_world, out.R_world_base @ w_body, atol=1e-15)
+            err_raw.append(np.linalg.norm(pin.log3(R_true.T @ R_meas)))
+            err_filt.append(np.linalg.norm(pin.log3(R_true.T @ out.R_world_base)))
+        if noise == 0.0:
+            assert max(err_filt) < 1e-9
+        else:
+            assert np.sqrt(np.mean(np.square(err_filt[100:]))) < 0.35 * np.sqrt(np.mean(np.square(err_raw[100:])))
