@@ -799,7 +799,13 @@ class ClassicalController:
             if self._v_com_joints is None:
                 self._v_com_joints = share if self._com_alpha > 0.0 else np.zeros(3)
             else:
-                self._v_com_joints = self._v_com_joints + self._com_alpha * (share - self._v_com_joints)
+                pred = self._v_com_joints
+                if self.config.velocity_filter_predict:
+                    # Predicted with the WBC's joint accelerations (J_com's joint columns; the Jdot qd term
+                    # left out), as the velocity filters: the commanded sway passes without lag.
+                    J_joints = self.wbc.state.com()[2][:, 6:]
+                    pred = pred + (J_joints @ self._a_wbc[6:]) * self.control_dt
+                self._v_com_joints = pred + self._com_alpha * (share - pred)
             x0[9:12] = v_rigid + self._v_com_joints
         oMf = data.oMf
         p_frames = np.array([oMf[f].translation for f in self._state_frame_ids])
