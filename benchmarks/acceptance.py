@@ -1,6 +1,6 @@
 """The classical controller's acceptance runs, as a markdown table (the same runs as ``hwbc run``).
 
-    python benchmarks/acceptance.py [--robot go2|g1] [--controller classical] [--json out.json]
+    python benchmarks/acceptance.py [--robot go2|g1] [--controller classical] [--json out.json] [--classical JSON]
 
 Each row is one ``hwbc run`` command (shown in the table); metrics skip the first 2 s.
 """
@@ -8,14 +8,18 @@ Each row is one ``hwbc run`` command (shown in the table); metrics skip the firs
 from __future__ import annotations
 
 import argparse
+import json
 import os
+from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: no threaded BLAS/OpenMP
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from hwbc.runner import EpisodeSpec, run_episode
+from robots import load_robot, profiles
 from robots.io import atomic_write_json
 from robots.sim import Perturbations, Push, constant_command
+from wbc import default_classical_config
 
 # (label, vx, vy, yaw_rate, duration, lateral push [N] at 5 s for 0.2 s)
 CASES = {
@@ -51,7 +55,23 @@ def main() -> None:
     parser.add_argument("--robot", default="go2", choices=sorted(CASES))
     parser.add_argument("--controller", default="classical")
     parser.add_argument("--json", help="write the result objects to this file")
+    parser.add_argument(
+        "--classical",
+        default="{}",
+        help="JSON: a partial ClassicalConfig over the robot profile's, to measure an option that is off by default",
+    )
     args = parser.parse_args()
+    try:
+        overrides = json.loads(args.classical)
+        if not isinstance(overrides, dict):
+            raise ValueError("not a JSON object")
+        if overrides:
+            prof = profiles.get_profile(args.robot)
+            merged = profiles.merge_dicts(prof.classical, overrides)
+            profiles.PROFILES[args.robot] = replace(prof, classical=merged)
+            default_classical_config(load_robot(args.robot))  # a bad key or value fails here, named
+    except ValueError as e:
+        parser.error(f"--classical: {e}")
     rows, results = [], []
     for label, vx, vy, wz, dur, push in CASES[args.robot]:
         pushes = (Push(5.0, 0.2, (0.0, push, 0.0)),) if push else ()

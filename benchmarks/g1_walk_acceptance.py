@@ -1,7 +1,7 @@
 """Issue 15's G1 classical-walk acceptance runs, as a markdown table (the same runs as ``hwbc run``).
 
     python benchmarks/g1_walk_acceptance.py [--state truth|estimated|both] [--seeds 1 2 3]
-        [--cases vx08 vy03 ...] [--duration 10] [--workers 2] [--json out.json]
+        [--cases vx08 vy03 ...] [--duration 10] [--workers 2] [--json out.json] [--classical JSON]
 
 Each case is one ``hwbc run g1 --controller classical ...`` command (printed in the table), run for every
 seed in worker processes. Tracking metrics skip the first 2 s (as ``hwbc run``'s); ``vy_rmse`` is computed
@@ -13,20 +13,23 @@ Acceptance (issue 15): no fall anywhere; vx RMSE < 0.1 at vx 0.8, vy RMSE < 0.1 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # small matrices: threaded BLAS only costs here
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from hwbc.runner import EpisodeSpec, run_episode
+from robots import load_robot, profiles
 from robots.io import atomic_write_json
 from robots.metrics import heading_velocity, moving_average
 from robots.sim import Perturbations, Push, constant_command
+from wbc import default_classical_config
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,14 @@ CASES = {
         Case("push_-y", vx=0.3, push_n=(0.0, -150.0)),
     )
 }
+
+
+def set_classical_overrides(overrides: dict) -> None:
+    """Merge ``overrides`` (a partial ``ClassicalConfig`` dict) into the G1 profile's ``classical`` part, in
+    this process (also the workers' initializer: every run then builds its controller with them)."""
+    if overrides:
+        prof = profiles.get_profile("g1")
+        profiles.PROFILES["g1"] = replace(prof, classical=profiles.merge_dicts(prof.classical, overrides))
 
 
 def run_case(args: tuple[str, str, int, float]) -> dict:
@@ -147,11 +158,25 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=10.0)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", help="write the rows to this file")
+    parser.add_argument(
+        "--classical",
+        default="{}",
+        help="JSON: a partial ClassicalConfig over the G1 profile's (e.g. "
+        "'{\"com_joint_velocity_filter_hz\": 1.0}'), to measure an option that is off by default",
+    )
     args = parser.parse_args()
+    try:
+        overrides = json.loads(args.classical)
+        if not isinstance(overrides, dict):
+            raise ValueError("not a JSON object")
+        set_classical_overrides(overrides)
+        default_classical_config(load_robot("g1"))  # a bad key or value fails here, named
+    except ValueError as e:
+        parser.error(f"--classical: {e}")
     states = ("truth", "estimated") if args.state == "both" else (args.state,)
     jobs = [(c, s, seed, args.duration) for s in states for c in args.cases for seed in args.seeds]
     if args.workers > 1:
-        with ProcessPoolExecutor(args.workers) as pool:
+        with ProcessPoolExecutor(args.workers, initializer=set_classical_overrides, initargs=(overrides,)) as pool:
             rows = list(pool.map(run_case, jobs))
     else:
         rows = [run_case(j) for j in jobs]

@@ -796,7 +796,7 @@ class ClassicalController:
         if self.config.com_joint_velocity_filter_hz is not None:
             v_rigid = base_twist_com_velocity(q, v, x0[3:6])
             share = x0[9:12] - v_rigid  # the joints' share J_com[:, 6:] qd
-            if self._v_com_joints is None:
+            if self._v_com_joints is None or self._com_alpha == 0.0:
                 self._v_com_joints = share if self._com_alpha > 0.0 else np.zeros(3)
             else:
                 pred = self._v_com_joints
