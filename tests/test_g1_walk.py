@@ -259,7 +259,10 @@ def test_com_velocity_from_the_base_twist_ignores_joint_velocity_noise(g1):
         for name, s in (("walking", walking), ("still", still), ("noisy", noisy)):
             ctrl = ClassicalController(g1, config=replace(base, com_joint_velocity_filter_hz=hz))
             ctrl.reset(s)
-            v_com[hz, name] = ctrl._stage_state(s)[3][9:12].copy()
+            ctrl._a_wbc[:] = 1.0  # a second period after a WBC acceleration: 0 Hz stays 0 under prediction
+            calls = 2 if hz == 0.0 else 1
+            for _ in range(calls):
+                v_com[hz, name] = ctrl._stage_state(s)[3][9:12].copy()
     np.testing.assert_allclose(v_com[0.0, "still"], v_com[None, "still"], atol=1e-12)
     np.testing.assert_array_equal(v_com[0.0, "noisy"], v_com[0.0, "still"])
     assert np.linalg.norm(v_com[None, "noisy"] - v_com[None, "still"]) > 0.05  # the path the option closes
