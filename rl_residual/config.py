@@ -65,6 +65,19 @@ def validate_mode(mode: str) -> str:
     return mode
 
 
+def _symmetry_cfg(mirror_loss_coeff: float) -> dict | None:
+    """rsl_rl's ``symmetry_cfg`` for a left-right mirror loss of this weight (None: no symmetry term); one
+    place for PPO and SAC."""
+    if mirror_loss_coeff == 0.0:
+        return None
+    return {
+        "data_augmentation_func": "rl_residual.symmetry:mirror_augmentation",
+        "use_data_augmentation": False,
+        "use_mirror_loss": True,
+        "mirror_loss_coeff": mirror_loss_coeff,
+    }
+
+
 def _check_range(name: str, r: tuple[float, float], lo: float = -math.inf, hi: float = math.inf) -> None:
     if len(r) != 2 or not r[0] <= r[1]:
         raise ValueError(f"{name} must be a (low, high) pair with low <= high, got {r}")
@@ -568,14 +581,7 @@ class TrainCfg:
                 "desired_kl": self.desired_kl,
                 "max_grad_norm": self.max_grad_norm,
                 "schedule": self.schedule,
-                "symmetry_cfg": None
-                if self.mirror_loss_coeff == 0.0
-                else {
-                    "data_augmentation_func": "rl_residual.symmetry:mirror_augmentation",
-                    "use_data_augmentation": False,
-                    "use_mirror_loss": True,
-                    "mirror_loss_coeff": self.mirror_loss_coeff,
-                },
+                "symmetry_cfg": _symmetry_cfg(self.mirror_loss_coeff),
             },
             "actor": {
                 **model,
@@ -752,14 +758,7 @@ class SacCfg:
                 "value_range": list(self.value_range),
                 "reward_normalization": self.reward_normalization,
                 "exploration_type": self.exploration_type,
-                "symmetry_cfg": None
-                if self.mirror_loss_coeff == 0.0
-                else {
-                    "data_augmentation_func": "rl_residual.symmetry:mirror_augmentation",
-                    "use_data_augmentation": False,
-                    "use_mirror_loss": True,
-                    "mirror_loss_coeff": self.mirror_loss_coeff,
-                },
+                "symmetry_cfg": _symmetry_cfg(self.mirror_loss_coeff),
             },
             "actor": {
                 "class_name": "MLPModel",
