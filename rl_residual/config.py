@@ -65,6 +65,14 @@ def validate_mode(mode: str) -> str:
     return mode
 
 
+def _resolved_init_std(init_std: float | None, mode: str) -> float:
+    """The policy's initial action std: ``init_std``, else 0.2 for a residual (it starts near the
+    classical base) and 1.0 for pure RL; one place for PPO and SAC."""
+    if init_std is not None:
+        return init_std
+    return 0.2 if validate_mode(mode) == "hybrid" else 1.0
+
+
 def _symmetry_cfg(mirror_loss_coeff: float) -> dict | None:
     """rsl_rl's ``symmetry_cfg`` for a left-right mirror loss of this weight (None: no symmetry term); one
     place for PPO and SAC."""
@@ -547,9 +555,7 @@ class TrainCfg:
         return from_dict(cls, d, where=where, base=base)
 
     def resolved_init_std(self, mode: str) -> float:
-        if self.init_std is not None:
-            return self.init_std
-        return 0.2 if validate_mode(mode) == "hybrid" else 1.0
+        return _resolved_init_std(self.init_std, mode)
 
     def to_rsl_rl(self, mode: str) -> dict:
         """The ``train_cfg`` dict of rsl_rl's ``OnPolicyRunner`` (a fresh dict each call: rsl_rl mutates it)."""
@@ -717,9 +723,7 @@ class SacCfg:
         return from_dict(cls, d, where=where, base=base)
 
     def resolved_init_std(self, mode: str) -> float:
-        if self.init_std is not None:
-            return self.init_std
-        return 0.2 if validate_mode(mode) == "hybrid" else 1.0
+        return _resolved_init_std(self.init_std, mode)
 
     def resolved_action_bound(self, mode: str) -> float:
         if self.action_bound is not None:
