@@ -594,7 +594,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
             train_cfg = cfg_cls.from_dict(_read_json(args.train_cfg), cfg_cls.for_robot(args.robot))
         except (OSError, ValueError, TypeError, AttributeError) as e:
             raise ValueError(f"cannot use --train-cfg {args.train_cfg} with --algorithm {args.algorithm}: {e}") from e
-    result = train(
+    from robots.io import sigterm_as_interrupt
+
+    with sigterm_as_interrupt():  # `kill PID` stops a background run as Ctrl-C does (checkpoints kept)
+        result = _train_from_args(train, classical_base, args, env_cfg, train_cfg)
+    print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
+    print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
+    return 0
+
+
+def _train_from_args(train, classical_base, args: argparse.Namespace, env_cfg, train_cfg):
+    """``rl_residual.train`` with the parsed ``hwbc train`` options."""
+    return train(
         args.robot,
         mode=args.mode,
         iterations=args.iterations,
@@ -611,9 +622,6 @@ def _cmd_train(args: argparse.Namespace) -> int:
         ray_address=args.ray_address,
         algorithm=args.algorithm,
     )
-    print(f"checkpoint: {result.checkpoint}\nONNX: {result.onnx}\nTorchScript: {result.torchscript}")
-    print(f"run it: hwbc run {args.robot} --controller {args.mode} --policy {result.onnx}")
-    return 0
 
 
 def _pure_rl_row(robot: str, controllers: list[str], args: argparse.Namespace) -> list[str]:
@@ -966,8 +974,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--base",
         choices=tuple(TRAIN_BASES),
         default="classical",
-        help="hybrid: the classical controller under the residual (classical = the comparison's full-rate "
-        "row; classical_100hz = Go2 WBC at 100 Hz, faster to train)",
+        help="hybrid: the classical controller under the residual (classical = the profile's untuned config "
+        "at full rate, the shipped residuals' base, i.e. `classical_untuned`; classical_100hz = Go2 WBC at "
+        "100 Hz, faster to train)",
     )
     _add_backend_options(p, "environment workers (--workers of them)")
     _add_plant_mjcf(p)

@@ -26,6 +26,7 @@ __all__ = [
     "check_output_file",
     "finite_json",
     "ignore_sigint",
+    "sigterm_as_interrupt",
     "staged_dir",
 ]
 
@@ -219,3 +220,25 @@ def ignore_sigint() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Inside the block, SIGTERM (``kill PID``, a job scheduler's stop) stops the main thread as a Ctrl-C
+    does: a KeyboardInterrupt, so the same clean-up runs (a training run keeps its complete checkpoints).
+    Why: a job started in the background (``nohup ... &``) inherits an ignored SIGINT, so Ctrl-C cannot
+    reach it and SIGTERM is how it is stopped. Main thread only; elsewhere a no-op.
+    """
+    try:
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)

@@ -309,3 +309,26 @@ def test_staged_dir_and_atomic_writes(tmp_path):
         atomic_write_json(stage / "results.json", {"second": True})
     assert sorted(p.name for p in out.iterdir()) == ["results.json"]  # replaced as a whole
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_train_stops_on_sigterm_as_on_ctrl_c(tmp_path, capsys, monkeypatch):
+    """A background run (``nohup hwbc train ... &``) inherits an ignored SIGINT; ``kill PID`` (SIGTERM) must
+    stop it as Ctrl-C does: exit 130, one line, nothing written, the previous SIGTERM handler back."""
+    import os
+    import signal
+    import time
+
+    import rl_residual
+
+    def terminated(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5.0)  # the handler interrupts this
+        raise AssertionError("SIGTERM did not interrupt training")
+
+    monkeypatch.setattr(rl_residual, "train", terminated)
+    before = signal.getsignal(signal.SIGTERM)
+    out = tmp_path / "run"
+    assert main(["train", "go2", "--iterations", "1", "--num-envs", "1", "--out", str(out)]) == 130
+    assert capsys.readouterr().err == "hwbc: interrupted\n"
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert list(tmp_path.iterdir()) == []
