@@ -391,6 +391,12 @@ class EnvCfg:
             state [Hz], over the preset's (``None``: the preset's, 500 Hz realistic; the physics rate
             ideal). A lower rate costs proportionally less (the filter runs once per sample) and
             estimates worse (see ``docs/results/estimation.md``); off by default.
+        estimator: with an estimated state, whether the state estimator (the Kalman filter of the base
+            position and linear velocity) runs. ``False`` (``pure_rl`` only, no ``lin_vel_estimated``
+            policy term): the policy reads the sensors directly (IMU angular velocity and orientation,
+            joint encoders, contact flags), one reading per policy step with the statistics of the
+            sensor-rate reading the estimated path gives it (:mod:`rl_residual.sensor_state`); about half
+            the ``pure_rl`` env's CPU. The observation layout is the same either way.
     """
 
     policy_dt: float = 0.02
@@ -412,6 +418,7 @@ class EnvCfg:
     state: str = "estimated"
     sensors: str = "realistic"
     sensor_rate_hz: float | None = None
+    estimator: bool = True
 
     def __post_init__(self) -> None:
         if self.plant_mjcf is not None and not isinstance(self.plant_mjcf, str):
@@ -452,6 +459,13 @@ class EnvCfg:
         if self.state == "truth" and any(t.source == "lin_vel_estimated" for t in self.policy_terms):
             # On the true state it would be the true velocity, which no sensor of the robot measures.
             raise ValueError("the policy term lin_vel_estimated needs state 'estimated' (on 'truth' it is the truth)")
+        if not isinstance(self.estimator, bool):
+            raise ValueError(f"estimator must be true or false, got {self.estimator!r}")
+        if not self.estimator:
+            if self.state != "estimated":
+                raise ValueError("estimator false is for state 'estimated' (the true state runs no estimator)")
+            if any(t.source == "lin_vel_estimated" for t in self.policy_terms):
+                raise ValueError("the policy term lin_vel_estimated needs the state estimator (estimator true)")
 
     def terms_for(self, group: str, mode: str) -> tuple[ObsTermCfg, ...]:
         """The terms of ``group`` ("policy" or "critic") in ``mode`` (classical sources dropped in pure_rl)."""

@@ -343,7 +343,8 @@ class ResidualEnvCore:
         if rc.collision_bodies is not None and dict(rc.weights).get("collision", 0.0) != 0.0:
             self._collision_geoms = collision_geom_bodies(self.model, rc.collision_bodies)
         #: The sensors and the estimator the policy and the classical base read (``cfg.state``
-        #: ``estimated``); None: they read the true state.
+        #: ``estimated``; without the estimator, ``cfg.estimator`` false: the sensors alone,
+        #: :class:`rl_residual.sensor_state.SensorStateSource`); None: they read the true state.
         self.state_source = None
         if cfg.state == "estimated":
             from estimation import EstimatedStateSource
@@ -352,7 +353,17 @@ class ResidualEnvCore:
             model = sensor_model(robot.config.name, cfg.sensors, robot.dt)
             if cfg.sensor_rate_hz is not None:
                 model = replace(model, rate_hz=cfg.sensor_rate_hz)
-            self.state_source = EstimatedStateSource(robot, model, rng, log_errors=False)
+            if cfg.estimator:
+                self.state_source = EstimatedStateSource(robot, model, rng, log_errors=False)
+            else:
+                if mode != "pure_rl":
+                    raise ValueError(
+                        f"estimator false is for mode pure_rl: the classical base of mode {mode!r} reads the "
+                        "estimated base position and velocity"
+                    )
+                from rl_residual.sensor_state import SensorStateSource
+
+                self.state_source = SensorStateSource(robot, model, rng, self.decimation)
 
     # ------------------------------------------------------------------ randomisation
     def sample_params(self) -> EpisodeParams:

@@ -150,7 +150,7 @@ class _EnvBatch:
         #: The block's state estimators as one batch (when the environments read an estimated state).
         self.estimator = None
         sources = [core.state_source for core in self.cores]
-        if spec.batch_estimator and len(sources) > 1 and all(s is not None for s in sources):
+        if spec.batch_estimator and len(sources) > 1 and all(isinstance(s, EstimatedStateSource) for s in sources):
             from estimation.batched import BatchedStateEstimator
             from robots.sensors import sample_period
 
