@@ -151,7 +151,23 @@ def test_the_observation_layout_and_an_existing_policys_metadata_are_unchanged(g
     assert meta.env_cfg().estimator
 
 
-def test_stage1b_config_runs_without_the_estimator(go2):
+def test_stage1b_is_stage1_with_the_documented_changes():
+    # docs/results/go2_pure_rl_training.md, "Stage 1b": exactly these keys differ from stage 1.
+    s1, s1b = json.loads(STAGE1.read_text()), json.loads(STAGE1B.read_text())
+    w1, w1b = dict(s1["rewards"].pop("weights")), dict(s1b["rewards"].pop("weights"))
+    changed_weights = {k: (w1[k], w1b[k]) for k in w1 if w1[k] != w1b[k]}
+    assert set(w1) == set(w1b)
+    assert changed_weights == {"track_lin_vel": (1.0, 1.5), "track_ang_vel": (0.5, 0.75), "base_height": (0.0, -10.0)}
+    r1, r1b = s1.pop("rewards"), s1b.pop("rewards")
+    assert {k: r1b[k] for k in r1b if r1.get(k) != r1b[k]} == {"feet_air_time_target": 0.2, "base_height_target": 0.3}
+    assert {k: s1b[k] for k in s1b if s1.get(k) != s1b[k]} == {
+        "pure_rl_kp": 40.0,
+        "pure_rl_kd": 1.0,
+        "estimator": False,
+    }
+    ppo = json.loads((ROOT / "examples" / "train" / "go2_pure_rl_ppo.json").read_text())
+    ppo_b = json.loads((ROOT / "examples" / "train" / "go2_pure_rl_ppo_stage1b.json").read_text())
+    assert {k: ppo_b[k] for k in ppo_b if ppo.get(k) != ppo_b[k]} == {"num_steps_per_env": 48}
     cfg = EnvCfg.from_dict(json.loads(STAGE1B.read_text()))
     assert cfg.state == "estimated" and not cfg.estimator
     assert not any(t.source == "lin_vel_estimated" for t in cfg.terms_for("policy", "pure_rl"))
