@@ -20,6 +20,8 @@ import math
 import re
 from dataclasses import dataclass, field, replace
 
+import numpy as np
+
 from rl_residual.observations import OBS_TERMS
 from rl_residual.rewards import REWARD_TERMS
 from robots.dataclass_io import from_dict, to_dict
@@ -175,17 +177,21 @@ DEFAULT_CRITIC_TERMS: tuple[ObsTermCfg, ...] = (
 
 @dataclass(frozen=True)
 class CommandCfg:
-    """Velocity command ranges, sampled once per episode (heading frame).
+    """Velocity command ranges, sampled once per episode (heading frame), or again every few seconds.
 
     Attributes:
         lin_vel_x, lin_vel_y: [m/s]. yaw_rate: [rad/s].
         standing_prob: probability of a zero command (the robot must also learn to stand).
+        resample_interval_s: ``None`` (default): one command per episode. A ``(low, high)`` range [s]: a new
+            command from the same distribution after each interval drawn from it (legged_gym: every
+            10 s; mjlab: 3-8 s), from a stream spawned per episode (the episode draws stay as without it).
     """
 
     lin_vel_x: tuple[float, float] = (-0.5, 1.0)
     lin_vel_y: tuple[float, float] = (-0.3, 0.3)
     yaw_rate: tuple[float, float] = (-1.0, 1.0)
     standing_prob: float = 0.1
+    resample_interval_s: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         _check_range("lin_vel_x", self.lin_vel_x)
@@ -193,6 +199,17 @@ class CommandCfg:
         _check_range("yaw_rate", self.yaw_rate)
         if not 0.0 <= self.standing_prob <= 1.0:
             raise ValueError(f"standing_prob must be in [0, 1], got {self.standing_prob}")
+        if self.resample_interval_s is not None:
+            _check_range("resample_interval_s", self.resample_interval_s, lo=1e-3)
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        """(3,) one command (vx [m/s], vy [m/s], yaw rate [rad/s]): uniform in the ranges, zero with
+        ``standing_prob`` (four draws from ``rng``, in this order)."""
+        u = rng.uniform
+        command = np.array([u(*self.lin_vel_x), u(*self.lin_vel_y), u(*self.yaw_rate)])
+        if rng.uniform() < self.standing_prob:
+            command[:] = 0.0
+        return command
 
     @classmethod
     def fixed(cls, vx: float = 0.0, vy: float = 0.0, yaw_rate: float = 0.0) -> CommandCfg:

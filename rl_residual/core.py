@@ -370,9 +370,7 @@ class ResidualEnvCore:
         """Draw one episode's command and randomisation from ``self.rng``."""
         rng, dr, cc = self.rng, self.cfg.domain_rand, self.cfg.commands
         u = rng.uniform
-        command = np.array([u(*cc.lin_vel_x), u(*cc.lin_vel_y), u(*cc.yaw_rate)])
-        if rng.uniform() < cc.standing_prob:
-            command[:] = 0.0
+        command = cc.sample(rng)
         friction = self.robot.config.friction if dr.friction is None else u(*dr.friction)
         payload = u(*dr.payload_kg)
         com = self._ipos0 + u(-1.0, 1.0, 3) * np.asarray(dr.payload_com_m)
@@ -463,6 +461,13 @@ class ResidualEnvCore:
             # reset(seed=...), spawns the same streams again).
             self.state_source.rng = rng.spawn(1)[0]
             self.state_source.reset(self.plant)
+        #: Resampled commands (``commands.resample_interval_s``): their stream and the next time [s].
+        self._command_rng: np.random.Generator | None = None
+        self._command_due_s = np.inf
+        interval = self.cfg.commands.resample_interval_s
+        if interval is not None:
+            self._command_rng = rng.spawn(1)[0]
+            self._command_due_s = float(self.plant.data.time) + self._command_rng.uniform(*interval)
         self.episode_step = 0
         self.episode_return = 0.0
         self.action = np.zeros(self.nj)
@@ -674,6 +679,12 @@ class ResidualEnvCore:
                 break
         t0 = time.perf_counter()
         self.episode_step += 1
+        if self._command_rng is not None and plant.data.time >= self._command_due_s - 1e-9:
+            # A new command from now on (before this instant's classical command and observation); a new
+            # EpisodeParams, so that a caller's (reset(params)) is never changed.
+            cc = self.cfg.commands
+            self.params = replace(self.params, command=cc.sample(self._command_rng))
+            self._command_due_s += self._command_rng.uniform(*cc.resample_interval_s)
         info: dict = {}
         if self.controller is not None:
             info["qp_failures"] = int(self.controller.info().get("qp_failures", 0) or 0) - self._qp_failures0
