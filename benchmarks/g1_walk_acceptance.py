@@ -2,6 +2,7 @@
 
     python benchmarks/g1_walk_acceptance.py [--state truth|estimated|both] [--seeds 1 2 3]
         [--cases vx08 vy03 ...] [--duration 10] [--workers 2] [--json out.json] [--classical JSON]
+        [--controller classical|classical_tuned|classical_untuned]
 
 Each case is one ``hwbc run g1 --controller classical ...`` command (printed in the table), run for every
 seed in worker processes. Tracking metrics skip the first 2 s (as ``hwbc run``'s); ``vy_rmse`` is computed
@@ -85,15 +86,17 @@ def set_classical_overrides(overrides: dict) -> None:
         profiles.PROFILES["g1"] = replace(prof, classical=profiles.merge_dicts(prof.classical, overrides))
 
 
-def run_case(args: tuple[str, str, int, float]) -> dict:
-    """One episode: (case name, state, seed, duration [s]) -> a row dict."""
-    name, state, seed, duration = args
+def run_case(args: tuple) -> dict:
+    """One episode: (case name, state, seed, duration [s][, controller]) -> a row dict (controller:
+    ``classical`` unless given, e.g. ``classical_tuned`` to measure the shipped tuned file before the switch)."""
+    name, state, seed, duration = args[:4]
+    controller = args[4] if len(args) > 4 else "classical"
     c = CASES[name]
     fx, fy = c.push_n
     pushes = (Push(5.0, 0.2, (fx, fy, 0.0)),) if (fx or fy) else ()
     spec = EpisodeSpec(
         robot="g1",
-        controller="classical",
+        controller=controller,
         duration_s=duration,
         command=constant_command(c.vx, c.vy, c.yaw_rate),
         perturbations=Perturbations(pushes=pushes, friction_scale=c.friction, obs_noise=c.obs_noise),
@@ -118,7 +121,7 @@ def run_case(args: tuple[str, str, int, float]) -> dict:
         "lin_vel_rmse": m["lin_vel_rmse"],
         "yaw_rate_rmse": m["yaw_rate_rmse"],
         "qp_failures": m["qp_failures"],
-        "command": f"hwbc run g1 --controller classical --duration {duration:g} --seed {seed}{c.flags()}"
+        "command": f"hwbc run g1 --controller {controller} --duration {duration:g} --seed {seed}{c.flags()}"
         + ("" if state == "truth" else f" --state {state}"),
     }
 
@@ -159,6 +162,12 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--json", help="write the rows to this file")
     parser.add_argument(
+        "--controller",
+        default="classical",
+        choices=("classical", "classical_tuned", "classical_untuned"),
+        help="the classical controller to run (classical_tuned: wbc/tuned/g1.json whatever its default flag)",
+    )
+    parser.add_argument(
         "--classical",
         default="{}",
         help="JSON: a partial ClassicalConfig over the G1 profile's (e.g. "
@@ -174,7 +183,7 @@ def main() -> None:
     except ValueError as e:
         parser.error(f"--classical: {e}")
     states = ("truth", "estimated") if args.state == "both" else (args.state,)
-    jobs = [(c, s, seed, args.duration) for s in states for c in args.cases for seed in args.seeds]
+    jobs = [(c, s, seed, args.duration, args.controller) for s in states for c in args.cases for seed in args.seeds]
     if args.workers > 1:
         with ProcessPoolExecutor(args.workers, initializer=set_classical_overrides, initargs=(overrides,)) as pool:
             rows = list(pool.map(run_case, jobs))

@@ -1053,7 +1053,14 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("robot", help="robot name ({robots})")
     p.add_argument("--controller", default="classical", help="the controller to tune (classical)")
-    p.add_argument("--scenario-file", type=Path, required=True, metavar="YAML", help="scenarios to tune on (held out)")
+    p.add_argument(
+        "--scenario-file",
+        type=Path,
+        required=True,
+        action="append",
+        metavar="YAML",
+        help="scenarios to tune on (held out); repeat it to tune on several files' scenarios (names distinct)",
+    )
     p.add_argument(
         "--trials",
         type=_number(1, 100_000, integer=True),

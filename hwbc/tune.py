@@ -184,7 +184,7 @@ def _episodes(
 
 def _study_description(
     robot: str,
-    scenario_file: Path,
+    scenario_file: Path | Sequence[Path],
     scs: dict[str, Scenario],
     seeds: list[int],
     dt: float,
@@ -193,7 +193,8 @@ def _study_description(
     return {
         "robot": robot,
         "controller": "classical",
-        "scenario_file": str(scenario_file),
+        # One file: its path (the form of every study before several files were allowed); several: a list.
+        "scenario_file": str(scenario_file) if isinstance(scenario_file, Path) else [str(f) for f in scenario_file],
         "scenarios": {k: s.to_dict() for k, s in scs.items()},
         "seeds": seeds,
         "dt": dt,
@@ -240,9 +241,29 @@ def _prepare_dir(out: Path, fingerprint: str | Sequence[str], resume: bool, over
     return False
 
 
+def _load_scenario_files(files: Sequence[Path], robot_name: str, duration_s: float | None, flag: str) -> dict:
+    """The scenarios of ``files`` (in order), scaled for ``robot_name`` (and cut to ``duration_s``).
+
+    Raises:
+        FileNotFoundError: a file is missing. ValueError: unreadable scenarios, or a name in two files
+            (``flag`` names the option in the message).
+    """
+    scs: dict[str, Scenario] = {}
+    for f in files:
+        if not f.is_file():
+            raise FileNotFoundError(f"scenario file not found: {f}")
+        loaded = {k: s.scaled(robot_name) for k, s in load_scenarios(f).items()}
+        if clash := sorted(set(loaded) & set(scs)):
+            raise ValueError(f"{flag}: scenario(s) {', '.join(clash)} are in two of the files ({f})")
+        scs.update(loaded)
+    if duration_s is not None:
+        scs = {k: s.with_duration(duration_s) for k, s in scs.items()}
+    return scs
+
+
 def tune(
     robot: str,
-    scenario_file: str | os.PathLike,
+    scenario_file: str | os.PathLike | Sequence[str | os.PathLike],
     trials: int = 60,
     seeds: int = 1,
     out_dir: str | os.PathLike = "out/tune",
@@ -261,7 +282,10 @@ def tune(
     document written to ``out_dir/best_config.json``.
 
     Args:
-        robot: registered robot. scenario_file: scenarios (:func:`hwbc.scenarios.load_scenarios` YAML).
+        robot: registered robot. scenario_file: scenarios (:func:`hwbc.scenarios.load_scenarios` YAML), or
+            several such files: the study runs all their scenarios (names distinct across the files), so
+            a file kept for another purpose (the residual's checkpoint choice) need not change to add
+            scenarios to a search. One file in a list is the same study as that file alone.
         trials: complete trials the study should hold at the end (the untuned trial 0 counts); a rerun
             of a finished study with a larger number continues it.
         seeds: seeds 0 .. seeds-1 per scenario.
@@ -279,7 +303,8 @@ def tune(
             distinct from the study's); None: the study's scenarios only.
 
     Raises:
-        ValueError: unknown robot, unreadable scenarios, trials/seeds < 1, rerank < 0, rerank_seeds <= seeds,
+        ValueError: unknown robot, unreadable scenarios, a scenario name in two files, trials/seeds < 1,
+            rerank < 0, rerank_seeds <= seeds,
             rerank_extra without rerank or with a scenario name of the study's;
             :class:`robots.io.OutputError` for the folder (see :func:`_prepare_dir`).
     """
@@ -294,30 +319,25 @@ def tune(
         raise ValueError(f"--rerank-seeds must exceed --seeds ({seeds}) to rank on more draws, got {rerank_seeds}")
     rob = load_robot(robot, dt=dt)
     name = rob.config.name
-    scenario_file = Path(scenario_file)
-    if not scenario_file.is_file():
-        raise FileNotFoundError(f"scenario file not found: {scenario_file}")
-    scs = {k: s.scaled(name) for k, s in load_scenarios(scenario_file).items()}
-    if duration_s is not None:
-        scs = {k: s.with_duration(duration_s) for k, s in scs.items()}
+    files = [Path(scenario_file)] if isinstance(scenario_file, str | os.PathLike) else [Path(f) for f in scenario_file]
+    if not files:
+        raise ValueError("--scenario-file: at least one scenario file is needed")
+    scs = _load_scenario_files(files, name, duration_s, "--scenario-file")
+    # The study's description keeps one file as a path (older studies' form), several as a list.
+    study_files: Path | list[Path] = files[0] if len(files) == 1 else files
     extra: dict[str, Scenario] = {}
     if rerank_extra is not None:
         if int(rerank) == 0:
             raise ValueError("--rerank-extra-scenarios needs --rerank K (it adds scenarios to the re-ranking)")
-        extra_file = Path(rerank_extra)
-        if not extra_file.is_file():
-            raise FileNotFoundError(f"scenario file not found: {extra_file}")
-        extra = {k: s.scaled(name) for k, s in load_scenarios(extra_file).items()}
-        if duration_s is not None:
-            extra = {k: s.with_duration(duration_s) for k, s in extra.items()}
+        extra = _load_scenario_files([Path(rerank_extra)], name, duration_s, "--rerank-extra-scenarios")
         if clash := sorted(set(extra) & set(scs)):
             raise ValueError(f"--rerank-extra-scenarios: scenario(s) {', '.join(clash)} are in the study's file too")
     seed_list = list(range(int(seeds)))
-    desc = _study_description(name, scenario_file, scs, seed_list, dt)
+    desc = _study_description(name, study_files, scs, seed_list, dt)
     fp = _fingerprint(desc)
     # A study that searched the legacy space (contact_mu included) is the same study: it continues, and its
     # trials are used projected (wbc.search_space.project_params); new trials sample SEARCH_SPACE.
-    legacy_fp = _fingerprint(_study_description(name, scenario_file, scs, seed_list, dt, LEGACY_SPACE))
+    legacy_fp = _fingerprint(_study_description(name, study_files, scs, seed_list, dt, LEGACY_SPACE))
     out = Path(out_dir)
     continuing = _prepare_dir(out, (fp, legacy_fp), resume, overwrite)
     if continuing and json.loads((out / "study.json").read_text()).get("fingerprint") == legacy_fp:
@@ -613,6 +633,11 @@ def _untuned(rob):
     return classical_config(rob, "untuned")
 
 
+def _scenario_file_flags(files: str | list[str]) -> str:
+    """``--scenario-file A [--scenario-file B ...]`` for a study description's ``scenario_file``."""
+    return " ".join(f"--scenario-file {f}" for f in ([files] if isinstance(files, str) else files))
+
+
 def write_summary(study, out: Path, desc: dict, nominal: list[str]) -> dict:
     """Write ``best_config.json`` and ``history.png`` for ``study`` into ``out``; returns the document."""
     import optuna
@@ -639,7 +664,7 @@ def write_summary(study, out: Path, desc: dict, nominal: list[str]) -> dict:
             "seeds": desc["seeds"],
             "nominal_bound": desc["nominal_bound"],
             "command": (
-                f"hwbc tune {desc['robot']} --controller classical --scenario-file {desc['scenario_file']} "
+                f"hwbc tune {desc['robot']} --controller classical {_scenario_file_flags(desc['scenario_file'])} "
                 f"--trials {len(complete)} --seeds {len(desc['seeds'])}"
             ),
         },

@@ -362,6 +362,37 @@ def _check_rerank_extra(out, sc_file, cache: dict) -> None:
         tune("go2", sc_file, **kw, rerank_extra=sc_file)
 
 
+def test_tune_on_several_scenario_files(tmp_path):
+    """Two ``--scenario-file``s are one study of both files' scenarios (in order; the reference runs all of
+    them, the command names both files), the same study as one file holding both (the fingerprint is what
+    runs, not where it is written), and one file in a list is the study of that file alone."""
+    first, second = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    nominal, low_friction = TINY.split("- name: tiny_low_friction")
+    first.write_text(nominal)
+    second.write_text("- name: tiny_low_friction" + low_friction)
+    out = tmp_path / "two"
+    argv = ["tune", "go2", "--scenario-file", str(first), "--scenario-file", str(second), "--trials", "1"]
+    assert main([*argv, "--out", str(out), "--workers", "1", "--no-progress"]) == 0
+    desc = json.loads((out / "study.json").read_text())
+    assert list(desc["scenarios"]) == ["tiny_nominal", "tiny_low_friction"]
+    assert desc["scenario_file"] == [str(first), str(second)]
+    ref = json.loads((out / "reference.json").read_text())
+    assert set(ref["aggregates"]) == {"tiny_nominal", "tiny_low_friction"} and ref["nominal"] == ["tiny_nominal"]
+    doc = json.loads((out / "best_config.json").read_text())
+    assert f"--scenario-file {first} --scenario-file {second} --trials 1" in doc["study"]["command"]
+    # The same scenarios from one file: the same study (it continues; nothing runs, the reference stays).
+    both = tmp_path / "both.yaml"
+    both.write_text(TINY)
+    (out / "reference.json").write_text(json.dumps({**ref, "marker": 1}))
+    tune("go2", both, trials=1, seeds=1, out_dir=out, workers=1, progress=False, resume=True)
+    assert json.loads((out / "reference.json").read_text())["marker"] == 1
+    # One file in a list: that file's study, described as before (a path, not a list).
+    one = tmp_path / "one"
+    tune("go2", [both], trials=1, seeds=1, out_dir=one, workers=1, progress=False)
+    assert json.loads((one / "study.json").read_text())["scenario_file"] == str(both)
+    assert json.loads((one / "study.json").read_text())["fingerprint"] == desc["fingerprint"]
+
+
 def test_is_nominal():
     from hwbc.scenarios import Scenario
 
@@ -387,6 +418,8 @@ def test_is_nominal():
         (["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-extra-scenarios", VAL], "study's file"),
         (["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-extra-scenarios", "x.yaml"], "not found"),
         (["tune", "go2"], "--scenario-file"),
+        (["tune", "go2", "--scenario-file", VAL, "--scenario-file", VAL], "in two of the files"),
+        (["tune", "go2", "--scenario-file", VAL, "--scenario-file", "nope.yaml"], "scenario file not found"),
     ],
 )
 def test_tune_cli_bad_input(argv, contains, capsys, tmp_path):

@@ -12,7 +12,12 @@ import pytest
 from hwbc.scenarios import SCENARIOS, Scenario, available_scenarios, load_scenarios
 
 EXAMPLES = Path(__file__).parents[1] / "examples"
-FILES = ("validation_scenarios.yaml", "validation_turn_push.yaml", "g1_validation_scenarios.yaml")
+FILES = (
+    "validation_scenarios.yaml",
+    "validation_turn_push.yaml",
+    "g1_validation_scenarios.yaml",
+    "g1_command_range_scenarios.yaml",
+)
 TURN_PUSH = EXAMPLES / "validation_turn_push.yaml"
 
 
