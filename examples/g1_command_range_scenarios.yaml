@@ -12,7 +12,11 @@
 # that sways more, or falls at 0.8 m/s, ranks below every sample that does not.
 # Schedule rows: [t_start_s, vx, vy, yaw_rate] for a Go2-sized robot, scaled by the G1's scenario_scaling
 # (x0.8, hwbc/scenarios.py): 1.0 -> 0.8 m/s, 0.375 -> 0.3 m/s. Commanded from t = 0 as `hwbc run` does
-# (the controller rate-limits it). The runs read the estimated state (the tuner's, as `hwbc compare`).
+# (the controller rate-limits it). The fast walk and the side-step read the estimated state (the tuner's,
+# as `hwbc compare`; the 0.8 m/s walk fell there, not on the true state, with session 9's tuned config);
+# the walk forward reads the true state (`state: truth`), as the acceptance run does: session 9's tuned
+# config doubled its linear RMSE there (a lateral sway) but not on the estimated state (seed 0: 0.060
+# against the untuned 0.068), so an estimated-state copy would not have seen it.
 - name: val_fast_walk
   duration_s: 12.0
   schedule: [[0, 1.0, 0, 0]]
@@ -24,4 +28,5 @@
 - name: val_walk_forward
   duration_s: 20.0
   schedule: [[0, 0.375, 0, 0]]
-  description: 0.3 m/s forward for 20 s (the acceptance's walk forward)
+  state: truth
+  description: 0.3 m/s forward for 20 s on the true state (benchmarks/acceptance.py's walk forward)

@@ -170,7 +170,8 @@ def run_job(job: EpisodeJob) -> dict:
         controller_options=dict(job.controller_options),
         dt=job.dt,
         plant_mjcf=job.plant_mjcf,
-        state=job.state,
+        # A scenario that fixes its state (a tuning file's acceptance run on the true state) overrides the run's.
+        state=sc.state or job.state,
         sensors=job.sensors,
     )
     result = run_episode(spec, video=job.video, return_log=True)

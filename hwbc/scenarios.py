@@ -182,6 +182,11 @@ class Scenario:
         contact_timeconst_s: contact time constant [s] (softer contacts: larger); ``None``: the model's.
         description: one line for the report.
         scaled_for: the robot this scenario was scaled for by :func:`scenarios_for` ("" if unscaled).
+        state: what the controller reads in this scenario, ``"truth"`` or ``"estimated"``, whatever the
+            run's ``--state``; ``""`` (default): the run's. For a held-out tuning file that must see a run
+            on the state another check uses (the acceptance runs read the true state, ``hwbc tune`` and
+            ``hwbc compare`` the estimated one). Left out of :meth:`to_dict` when ``""``, so the form of
+            every other scenario (and the fingerprints of studies and caches built on it) is unchanged.
     """
 
     name: str
@@ -204,9 +209,12 @@ class Scenario:
     contact_timeconst_s: float | None = None
     description: str = ""
     scaled_for: str = ""
+    state: str = ""
 
     def __post_init__(self) -> None:
         check_scenario_name(self.name)
+        if self.state not in ("", "truth", "estimated"):
+            raise ValueError(f"scenario {self.name!r}: state must be 'truth' or 'estimated', got {self.state!r}")
         for name in ("joint_damping", "joint_friction"):
             try:
                 object.__setattr__(self, name, joint_table(getattr(self, name), name))
@@ -314,8 +322,11 @@ class Scenario:
         return dataclasses.replace(self, duration_s=float(duration_s))
 
     def to_dict(self) -> dict:
-        """JSON/YAML form (round-trips through :func:`load_scenarios`)."""
-        return to_dict(self)
+        """JSON/YAML form (round-trips through :func:`load_scenarios`); ``state`` only when set."""
+        out = to_dict(self)
+        if not self.state:
+            del out["state"]
+        return out
 
 
 # ---------------------------------------------------------------------------------------------- the suite

@@ -79,7 +79,9 @@ _RMSE_FLOOR = 1e-4  # [m/s, rad/s] below this an RMSE is a standing robot's: rat
 
 def is_nominal(sc: Scenario) -> bool:
     """True when the scenario perturbs nothing (only commands): its tracking is held within the bound."""
-    plain = Scenario(sc.name, sc.duration_s, sc.schedule, description=sc.description, scaled_for=sc.scaled_for)
+    plain = Scenario(
+        sc.name, sc.duration_s, sc.schedule, description=sc.description, scaled_for=sc.scaled_for, state=sc.state
+    )
     return replace(sc, push_time_jitter_s=0.0, push_direction_jitter_deg=0.0) == plain
 
 

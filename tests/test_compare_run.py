@@ -1,6 +1,7 @@
 """Scenarios as data, and compare(): every scenario runs, result schema, determinism, parallel == serial."""
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -198,3 +199,27 @@ def test_cli_compare_runs_a_scenario_file(tmp_path, capsys):
         for name in loaded:
             SCENARIOS.pop(name, None)
     capsys.readouterr()
+
+
+def test_a_scenario_fixes_its_state(tmp_path):
+    """``Scenario.state`` (a tuning file's acceptance run on the true state): the episode reads that state
+    whatever the job's, bit for bit the episode of a truth job; unset, the job's state is used; the field
+    is in the scenario's dict only when set (so other scenarios' forms and study fingerprints stay as they
+    were) and round-trips through a YAML file; a bad value is refused."""
+    from hwbc.compare import EpisodeJob, run_job
+    from hwbc.scenarios import Scenario, load_scenarios
+
+    plain = Scenario("st_walk", 0.4, ((0.0, 0.2, 0.0, 0.0),)).scaled("go2")
+    fixed = replace(plain, state="truth")
+    assert "state" not in plain.to_dict() and fixed.to_dict()["state"] == "truth"
+    f = tmp_path / "st.yaml"
+    f.write_text("- name: st_walk\n  duration_s: 0.4\n  schedule: [[0, 0.2, 0, 0]]\n  state: truth\n")
+    assert load_scenarios(f)["st_walk"].scaled("go2") == fixed
+    with pytest.raises(ValueError, match="state must be"):
+        Scenario("st_bad", 0.4, state="ideal")
+    est = run_job(EpisodeJob(0, "go2", "classical", fixed, 0, state="estimated"))
+    truth = run_job(EpisodeJob(0, "go2", "classical", plain, 0, state="truth"))
+    default = run_job(EpisodeJob(0, "go2", "classical", plain, 0, state="estimated"))
+    assert est["state"] == "truth" and "sensors" not in est and default["state"] == "estimated"
+    assert est["metrics"]["lin_vel_rmse"] == truth["metrics"]["lin_vel_rmse"]
+    assert est["metrics"]["yaw_rate_rmse"] == truth["metrics"]["yaw_rate_rmse"]

@@ -397,6 +397,7 @@ def test_is_nominal():
     from hwbc.scenarios import Scenario
 
     assert is_nominal(Scenario("n", 1.0, ((0.0, 0.3, 0.0, 0.0),), description="d"))
+    assert is_nominal(Scenario("t", 1.0, ((0.0, 0.3, 0.0, 0.0),), state="truth"))  # the state perturbs nothing
     assert not is_nominal(Scenario("f", 1.0, friction_scale=0.5))
     assert not is_nominal(replace(Scenario("l", 1.0), latency_s=0.01))
 
