@@ -124,7 +124,7 @@ class BatchedClassicalController:
         """Start robot ``i``'s episode at ``state`` (:meth:`ClassicalController.reset`)."""
         self.controllers[i].reset(state)
 
-    def _group(self, key: tuple[bytes, float], B: int, wbc: WholeBodyController, contacts: ContactSet) -> _Group:
+    def _group(self, key: tuple[bytes, tuple], B: int, wbc: WholeBodyController, contacts: ContactSet) -> _Group:
         g = self._groups.get((key, B))
         if g is None:
             nq, nv, n_frames, n_slots, nj, nc = self._dims
@@ -178,11 +178,11 @@ class BatchedClassicalController:
             pending.append((k, c, tk, begun, ref, c.wbc.contact_set(ref.stance), t0))
         t_wbc = clock()
         # Robots grouped by stance mask, each group assembled in one batch.
-        # The key holds the base position weight too: a robot's WBC may change it with the command
-        # (ClassicalConfig.fast_walk), and a layout carries the weights.
-        groups: dict[tuple[bytes, float], list[int]] = {}
+        # The key holds the WBC's gains and weights too: a robot's WBC may change them with the command
+        # (ClassicalConfig.fast_walk, ClassicalConfig.speed_schedule), and a layout carries them.
+        groups: dict[tuple[bytes, tuple], list[int]] = {}
         for j, p in enumerate(pending):
-            groups.setdefault((p[4].stance.tobytes(), p[1].wbc.position_task.weight), []).append(j)
+            groups.setdefault((p[4].stance.tobytes(), p[1].wbc.layout_key), []).append(j)
         problems: list[QPProblem | WBCSolution | None] = [None] * len(pending)
         for key, members in groups.items():
             g = self._group(key, len(members), pending[members[0]][1].wbc, pending[members[0]][5])

@@ -295,6 +295,14 @@ class ClassicalConfig:
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
             place of ``friction_compensation`` (which becomes its prior); off by default.
         mpc, wbc, footstep, swing: component configs.
+        speed_schedule: ``((speed [m/s], config), ...)``, speeds increasing (gain scheduling): while the
+            rate-limited commanded speed ``|(vx, vy)|`` is at or above a speed, and the gait is this
+            config's, the controller runs that config's scheduled settings (:data:`SCHEDULED_FIELDS`:
+            the MPC's weights, the WBC's gains, weights and pyramid, the joint PD, the swing height, the
+            Raibert gain, the gait period); below the first speed, this config's own. The other settings
+            must equal this config's. Empty: no schedule. Why: a config tuned on commands up to some
+            speed is only validated there (``wbc/tuned/<robot>.json``'s ``speed_schedule_mps``,
+            :func:`wbc.search_space.classical_config`).
     """
 
     gait: str = "trot"
@@ -342,8 +350,10 @@ class ClassicalConfig:
     wbc: WBCConfig = field(default_factory=WBCConfig)
     footstep: FootstepConfig = field(default_factory=FootstepConfig)
     swing: SwingConfig = field(default_factory=SwingConfig)
+    speed_schedule: tuple[tuple[float, ClassicalConfig], ...] = ()
 
     def __post_init__(self) -> None:
+        self._check_speed_schedule()
         if not self.control_dt > 0.0:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
@@ -369,6 +379,49 @@ class ClassicalConfig:
         hz = self.com_joint_velocity_filter_hz
         if hz is not None and not (math.isfinite(hz) and hz >= 0.0):
             raise ValueError(f"com_joint_velocity_filter_hz must be >= 0 (or None), got {hz}")
+
+    def _check_speed_schedule(self) -> None:
+        table = self.speed_schedule
+        if not table:
+            return
+        speeds = [v for v, _ in table]
+        if any(not (math.isfinite(v) and v > 0.0) for v in speeds) or any(
+            b <= a for a, b in itertools.pairwise(speeds)
+        ):
+            raise ValueError(f"speed_schedule speeds must be finite, > 0 and increasing [m/s], got {speeds}")
+        for v, cfg in table:
+            if not isinstance(cfg, ClassicalConfig) or cfg.speed_schedule:
+                raise ValueError(f"speed_schedule at {v:g} m/s: expected a ClassicalConfig without its own schedule")
+            # Everything but the scheduled settings must be this config's (the controller swaps only those).
+            same = replace(
+                cfg,
+                **{f: getattr(self, f) for f in SCHEDULED_FIELDS if "." not in f and f != "wbc"},
+                mpc=replace(cfg.mpc, state_weights=self.mpc.state_weights, alpha=self.mpc.alpha),
+                wbc=replace(cfg.wbc, **{f: getattr(self.wbc, f) for f in WholeBodyController.RETUNABLE_FIELDS}),
+                swing=replace(cfg.swing, lift_height=self.swing.lift_height),
+                footstep=replace(cfg.footstep, k_velocity=self.footstep.k_velocity),
+            )
+            if same != replace(self, speed_schedule=()):
+                raise ValueError(
+                    f"speed_schedule at {v:g} m/s changes settings outside SCHEDULED_FIELDS "
+                    f"({', '.join(SCHEDULED_FIELDS)})"
+                )
+
+
+#: The settings :attr:`ClassicalConfig.speed_schedule` may change (``wbc``: the fields
+#: :meth:`wbc.WholeBodyController.retune` takes).
+SCHEDULED_FIELDS = (
+    "mpc.state_weights",
+    "mpc.alpha",
+    "wbc",
+    "kp_stance",
+    "kd_stance",
+    "kp_swing",
+    "kd_swing",
+    "swing.lift_height",
+    "footstep.k_velocity",
+    "gait_period_s",
+)
 
 
 def default_classical_config(robot: Robot, gait: str | None = None, **overrides: object) -> ClassicalConfig:
@@ -477,6 +530,10 @@ class ClassicalController:
         p_swing_nominal = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
         self._swing_offset = p_swing_nominal - (self._p_foot_base + robot.q_nominal[:3])
         self._p_foot_nominal = self._p_foot_base.copy()
+        # config.speed_schedule's levels: 0 = the config itself, k = the k-th entry's config.
+        self._level_configs = (cfg, *(c for _, c in cfg.speed_schedule))
+        self._level_speeds = np.array([v for v, _ in cfg.speed_schedule])
+        self._level = 0
         self._use_gait(cfg.gait)
         pin.centerOfMass(robot.model, self._data, robot.q_nominal)
         self._com_offset_z = float(self._data.com[0][2] - robot.q_nominal[2])
@@ -537,6 +594,7 @@ class ClassicalController:
         for mode in self._modes.values():
             mode.mpc.reset()
         self.wbc.reset()
+        self._use_speed_level(0)  # before the WBC's weights are reset: the level sets them
         self.wbc.set_base_position_weight(self.wbc.config.w_base)  # config.fast_walk's may be set
         self._fast_now = False
         self._t0 = state.t
@@ -633,7 +691,9 @@ class ClassicalController:
         self.config, self.gait, self.scheduler, self.mpc = mode.config, mode.gait, mode.scheduler, mode.mpc
         self._p_foot_base = mode.p_foot_base
         self._gain_cache = {}
-        self._base_period = self.gait.period_s  # gait_period_scale_by_speed scales it
+        # gait_period_scale_by_speed scales it; the speed schedule's level sets it for the initial gait.
+        scheduled = name == self._initial_gait and len(self._level_configs) > 1
+        self._base_period = self._level_period() if scheduled else self.gait.period_s
         self._base_duty = self.gait.duty_factor  # gait_duty_by_speed replaces it
 
     def _begin_gait(self, name: str, t: float, lead_in: bool = True) -> None:
@@ -648,6 +708,31 @@ class ClassicalController:
             lead = replace(lead, period_s=float(cfg.gait_period_s))
         self.gait, self.scheduler = lead, GaitScheduler(lead)
         self._pending_gait, self._pending_after = name, t + cfg.lead_in_s
+
+    def _level_period(self) -> float:
+        """The gait period [s] of the current speed level's config, before ``gait_period_scale_by_speed``."""
+        c = self._level_configs[self._level]
+        return float(c.gait_period_s or get_gait(c.gait, len(self.robot.config.feet)).period_s)
+
+    def _use_speed_level(self, level: int) -> None:
+        """Run level ``level`` of ``config.speed_schedule`` (0: the config itself) from this step on: its MPC
+        weights, WBC gains, weights and pyramid (:meth:`WholeBodyController.retune`), joint PD, swing
+        height, Raibert gain and gait period (adopted by :meth:`_adapt_timing`, the cycle phase kept).
+        Only the initial gait's settings are scheduled (another gait keeps its own)."""
+        if level == self._level:
+            return
+        new = self._level_configs[level]
+        mode = self._modes[self._initial_gait]
+        cfg = replace(new, speed_schedule=self._level_configs[0].speed_schedule)
+        self._modes[self._initial_gait] = mode._replace(config=cfg)
+        mode.mpc.config = new.mpc  # read at each solve (equal but for the weights, checked by the config)
+        self.wbc.retune(new.wbc)
+        if self.gait.name == self._initial_gait:
+            self.config = cfg
+            self._gain_cache = {}
+        self._level = level
+        if self.gait.name == self._initial_gait:
+            self._base_period = self._level_period()
 
     def _adapt_timing(self, speed: float, t: float) -> None:
         """The period of ``config.gait_period_scale_by_speed`` and the duty factor of
@@ -759,6 +844,8 @@ class ClassicalController:
         measured = state  # the friction observer differentiates the unfiltered velocities
         state, q, v, x0, p_contact_now, p_swing_now = self._stage_state(state)
         cmd = self._stage_command(state)
+        if self._level_configs[1:] and self.gait.name == self._initial_gait:
+            self._use_speed_level(int(np.searchsorted(self._level_speeds, np.hypot(cmd[0], cmd[1]), side="right")))
         self._fast_now = self._fast_walking(cmd)
         if self.config.fast_walk.enabled:
             fast = self.config.fast_walk
@@ -831,7 +918,7 @@ class ClassicalController:
         idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
         if self.gait_schedule:
             self._switch_gait_if_due(t)
-        if cfg.gait_period_scale_by_speed or cfg.gait_duty_by_speed:
+        if cfg.gait_period_scale_by_speed or cfg.gait_duty_by_speed or cfg.speed_schedule:
             self._adapt_timing(float(np.hypot(cmd[0], cmd[1])), t)
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Literal
@@ -43,6 +43,7 @@ __all__ = [
     "load_tuned",
     "param_names",
     "project_params",
+    "scheduled_config",
     "untuned_values",
 ]
 
@@ -242,6 +243,14 @@ def load_tuned(robot_name: str, path: str | Path | None = None) -> dict | None:
     if not isinstance(data, dict) or not isinstance(data.get("params"), dict):
         raise ValueError(f"{f}: expected an object with a 'params' mapping")
     data["params"] = check_params(data["params"], where=str(f))
+    sched = data.get("speed_schedule_mps")
+    if sched is not None and not (
+        isinstance(sched, list)
+        and len(sched) == 2
+        and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in sched)
+        and 0.0 < sched[0] < sched[1]
+    ):
+        raise ValueError(f"{f}: speed_schedule_mps must be [v_tuned, v_untuned] with 0 < v_tuned < v_untuned [m/s]")
     data["default"] = bool(data.get("default", False))
     return data
 
@@ -272,5 +281,46 @@ def classical_config(
             raise ValueError(f"no tuned classical parameters shipped for {robot.config.name} ({TUNED_DIR})")
         return base
     if variant == "tuned" or tuned["default"]:
-        return apply_params(robot, base, tuned["params"])
+        return scheduled_config(robot, base, tuned["params"], tuned.get("speed_schedule_mps"))
     return base
+
+
+#: Levels of a tuned file's speed schedule (:func:`scheduled_config`): the blend from the tuned to the
+#: untuned parameters is quantised so that the controller swaps settings a few times per speed ramp
+#: (each swap rebuilds the WBC's QP layouts) rather than at every step.
+SCHEDULE_LEVELS = 6
+
+
+def scheduled_config(
+    robot: Robot, base: object, params: Mapping[str, object], speed_schedule_mps: Sequence[float] | None = None
+) -> object:
+    """``params`` applied over ``base`` (:func:`apply_params`), and with ``speed_schedule_mps = (v_tuned,
+    v_untuned)`` [m/s] a gain schedule by the commanded speed (``ClassicalConfig.speed_schedule``): the
+    tuned parameters up to ``v_tuned`` (the speeds the search validated), ``base``'s from ``v_untuned`` on,
+    and between, :data:`SCHEDULE_LEVELS` steps of a blend linear in the speed (scale factors
+    geometrically, ``f ** (1 - w)``; ``wbc_mu_ratio`` linearly), each step at the midpoint of its speed
+    band. Why: a config tuned on commands up to ``v_tuned`` is not validated above it (the Go2 search's
+    narrower WBC cone and lower Raibert gain fall in the 2.5 m/s flying trot), while ``base`` is validated
+    over the whole command range (README "Go2 gaits").
+
+    Raises:
+        ValueError: bad parameters (:func:`check_params`) or speeds not ``0 < v_tuned < v_untuned``.
+    """
+    tuned = apply_params(robot, base, params)
+    if speed_schedule_mps is None:
+        return tuned
+    v0, v1 = (float(v) for v in speed_schedule_mps)
+    if not (math.isfinite(v0) and math.isfinite(v1) and 0.0 < v0 < v1):
+        raise ValueError(f"speed_schedule_mps needs 0 < v_tuned < v_untuned [m/s], got {list(speed_schedule_mps)}")
+    p = check_params(params)
+    ref = untuned_values(base)
+    levels = []
+    for k in range(1, SCHEDULE_LEVELS + 1):
+        w = k / SCHEDULE_LEVELS  # 1: the untuned parameters
+        blend = {
+            name: ref[name] + (x - ref[name]) * (1.0 - w) if _by_name()[name].kind == "value" else x ** (1.0 - w)
+            for name, x in p.items()
+        }
+        speed = v0 + (k - 0.5) / SCHEDULE_LEVELS * (v1 - v0)
+        levels.append((speed, base if k == SCHEDULE_LEVELS else apply_params(robot, base, blend)))
+    return replace(tuned, speed_schedule=tuple(levels))

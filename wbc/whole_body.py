@@ -22,6 +22,7 @@ fallbacks.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -351,30 +352,7 @@ class WholeBodyController:
         counts = np.bincount(robot.contact_foot_index, minlength=len(robot.foot_frame_ids))
         self._swing_is_surface = counts > 1
 
-        if cfg.position_task == "com":
-            self.position_task: Task = ComTask(cfg.kp_base, cfg.kd_base, cfg.w_base)
-        else:
-            self.position_task = FrameTask(self.base_frame_id, "position", cfg.kp_base, cfg.kd_base, cfg.w_base)
-        self.orientation_task = FrameTask(
-            self.base_frame_id, "orientation", cfg.kp_base_rot, cfg.kd_base_rot, cfg.w_base_rot
-        )
-        self.swing_tasks = [
-            FrameTask(fid, "pose" if surf else "position", cfg.kp_swing, cfg.kd_swing, cfg.w_swing)
-            for fid, surf in zip(self.swing_frame_ids, self._swing_is_surface, strict=True)
-        ]
-        jw = None if cfg.posture_joint_weights is None else np.asarray(cfg.posture_joint_weights)
-        self.posture_task = PostureTask(self.nv, cfg.kp_posture, cfg.kd_posture, cfg.w_posture, jw)
-        self.force_task = ContactForceTask(cfg.w_force, self.nc)
-        self.regularization = [
-            RegularizationTask(cfg.w_acc_reg, "a", self.nv),
-            RegularizationTask(cfg.w_force_reg, "f", self.nv),
-        ]
-        self.constraints: list[Constraint] = [
-            FloatingBaseDynamics(),
-            ContactAcceleration(cfg.contact_kd),
-            FrictionPyramid(cfg.mu, cfg.f_min, cfg.f_max),
-            TorqueLimits(self.tau_max),
-        ]
+        self._build_tasks(cfg)
         nfeet = len(self.swing_frame_ids)
         # (field, shape, may be None), stance first.
         self._reference_fields: tuple[tuple[str, tuple[int, ...], bool], ...] = (
@@ -470,6 +448,44 @@ class WholeBodyController:
         tasks += [self.posture_task, self.force_task, *self.regularization]
         return build_qp(tasks, self.constraints, state, contacts), contacts
 
+    #: WBCConfig fields :meth:`retune` may change: gains, weights and the friction pyramid. The others
+    #: shape the problem or its solver (task kinds, solver, limits, fallbacks) and stay as built.
+    RETUNABLE_FIELDS = (
+        "kp_base", "kd_base", "w_base", "kp_base_rot", "kd_base_rot", "w_base_rot", "kp_swing", "kd_swing",
+        "w_swing", "w_force", "kp_posture", "kd_posture", "w_posture", "posture_joint_weights", "w_acc_reg",
+        "w_force_reg", "contact_kd", "mu", "f_min", "f_max",
+    )  # fmt: skip
+
+    def retune(self, config: WBCConfig) -> None:
+        """Use ``config``'s gains, weights and friction pyramid from the next solve on (the settings a
+        controller schedules by the command, :attr:`wbc.classical.ClassicalConfig.speed_schedule`),
+        keeping the solver, its warm starts and the previous solution (the fallback's). The QP of every
+        later solve is the one a controller built with ``config`` would assemble.
+
+        Raises:
+            ValueError: ``config`` differs from the current one in a field outside :data:`RETUNABLE_FIELDS`.
+        """
+        if config == self.config:
+            return
+        fixed = [
+            f.name
+            for f in dataclasses.fields(WBCConfig)
+            if f.name not in self.RETUNABLE_FIELDS and getattr(config, f.name) != getattr(self.config, f.name)
+        ]
+        if fixed:
+            raise ValueError(f"WBC retune changes {', '.join(fixed)}: only gains, weights and mu may change")
+        self.config = config
+        self._build_tasks(config)
+        self._grid = self._task_grid()
+        self._layouts.clear()
+
+    @property
+    def layout_key(self) -> tuple:
+        """What a cached QP layout depends on besides the stance: the current gains, weights and pyramid
+        (the batched controller groups robots by it; equal keys = interchangeable layouts)."""
+        cfg = self.config
+        return (self.position_task.weight, *(getattr(cfg, f) for f in self.RETUNABLE_FIELDS))
+
     def set_base_position_weight(self, weight: float) -> None:
         """Set the weight of the base (or CoM) position task (``config.w_base`` at construction), a setting
         the caller changes with the command (:class:`wbc.classical.FastWalkConfig`). The cached QP layouts
@@ -521,6 +537,33 @@ class WholeBodyController:
             ids.append(-1)
         self._slot_frame_ids = tuple(ids)
         self._slot_of_frame = {f: i for i, f in enumerate(ids) if f >= 0}
+
+    def _build_tasks(self, cfg: WBCConfig) -> None:
+        """The tasks and constraints of ``cfg`` (its gains, weights and friction coefficient)."""
+        if cfg.position_task == "com":
+            self.position_task: Task = ComTask(cfg.kp_base, cfg.kd_base, cfg.w_base)
+        else:
+            self.position_task = FrameTask(self.base_frame_id, "position", cfg.kp_base, cfg.kd_base, cfg.w_base)
+        self.orientation_task = FrameTask(
+            self.base_frame_id, "orientation", cfg.kp_base_rot, cfg.kd_base_rot, cfg.w_base_rot
+        )
+        self.swing_tasks = [
+            FrameTask(fid, "pose" if surf else "position", cfg.kp_swing, cfg.kd_swing, cfg.w_swing)
+            for fid, surf in zip(self.swing_frame_ids, self._swing_is_surface, strict=True)
+        ]
+        jw = None if cfg.posture_joint_weights is None else np.asarray(cfg.posture_joint_weights)
+        self.posture_task = PostureTask(self.nv, cfg.kp_posture, cfg.kd_posture, cfg.w_posture, jw)
+        self.force_task = ContactForceTask(cfg.w_force, self.nc)
+        self.regularization = [
+            RegularizationTask(cfg.w_acc_reg, "a", self.nv),
+            RegularizationTask(cfg.w_force_reg, "f", self.nv),
+        ]
+        self.constraints: list[Constraint] = [
+            FloatingBaseDynamics(),
+            ContactAcceleration(cfg.contact_kd),
+            FrictionPyramid(cfg.mu, cfg.f_min, cfg.f_max),
+            TorqueLimits(self.tau_max),
+        ]
 
     def _task_grid(self) -> TaskGrid:
         """The (target slot, component) grid of the motion tasks (:class:`wbc.assembly.TaskGrid`)."""
