@@ -14,13 +14,13 @@ from rl_residual.config import DomainRandCfg
 from rl_residual.core import full_rate_classical_factory
 from rl_residual.vec_env import ResidualVecEnv
 from robots.plant import Perturbations, Plant, Push
-from wbc import ClassicalController
+from wbc import ClassicalController, default_classical_config
 from wbc.batched import BatchedClassicalController
 
 FIELDS = ("q_des", "qd_des", "tau_ff", "kp", "kd")
 
 
-def _closed_loop(robot, qp: str, duration_s: float, seed: int, friction: bool = False):
+def _closed_loop(robot, qp: str, duration_s: float, seed: int, friction: bool = False, config=None):
     """N = 4 robots driven by the batched controller (different commands, pushes, one reset mid-way);
     independent controllers read the same states. ``friction``: robots 0 and 1 on plants with joint
     friction (their friction observers' gates open). Returns (max |command difference|, stance masks seen
@@ -33,8 +33,8 @@ def _closed_loop(robot, qp: str, duration_s: float, seed: int, friction: bool = 
         f = rng.uniform(-40.0, 40.0, 2)
         joint = {"joint_damping": 2.0, "joint_friction": 0.3} if friction and i < 2 else {}
         plants.append(Plant(robot, Perturbations(pushes=(Push(0.1 + 0.1 * i, 0.1, (f[0], f[1], 0.0)),), **joint)))
-    batched = BatchedClassicalController(robot, n, qp=qp)
-    independent = [ClassicalController(robot) for _ in range(n)]
+    batched = BatchedClassicalController(robot, n, qp=qp, config=config)
+    independent = [ClassicalController(robot, config=config) for _ in range(n)]
     for i in range(n):
         s = plants[i].observe(cmds[i])
         batched.reset(i, s)
@@ -81,6 +81,21 @@ def test_batched_friction_observers_equal_independent_ones(go2):
     diff, _, batched = _closed_loop(go2, "sequential", duration_s=0.8, seed=2, friction=True)
     opened = [c.info()["friction_gate_opened_at_s"] for c in batched.controllers]
     assert opened[0] is not None and opened[1] is not None and opened[3] is None
+    assert diff <= 1e-8
+
+
+def test_batched_speed_scheduled_controllers_equal_independent_ones(go2):
+    # A speed schedule at low speeds: the robots' commands (0 to 0.45 m/s) ramp through different levels,
+    # so robots in one stance group run different WBC gains, weights and pyramids in the same step.
+    from wbc.search_space import scheduled_config
+
+    base = default_classical_config(go2)
+    params = {"wbc_mu_ratio": 0.8, "raibert_gain": 0.4, "wbc_w_swing": 2.0, "kp_stance": 1.3, "mpc_alpha": 2.0}
+    diff, _, batched = _closed_loop(
+        go2, "sequential", 0.8, seed=3, config=scheduled_config(go2, base, params, (0.05, 0.4))
+    )
+    levels = {c._level for c in batched.controllers}
+    assert len(levels) >= 2, levels
     assert diff <= 1e-8
 
 

@@ -30,6 +30,7 @@ from wbc.search_space import (
     load_tuned,
     param_names,
     project_params,
+    scheduled_config,
     untuned_values,
 )
 
@@ -171,16 +172,20 @@ def test_classical_untuned_controller(go2):
     tuned = load_tuned("go2")
     assert tuned is not None
     t = make_controller("classical_tuned", go2)
-    assert t.name == "classical_tuned" and t.config == apply_params(go2, u.config, tuned["params"])
+    expected = scheduled_config(go2, u.config, tuned["params"], tuned.get("speed_schedule_mps"))
+    assert t.name == "classical_tuned" and t.config == expected
+    assert replace(t.config, speed_schedule=()) == apply_params(go2, u.config, tuned["params"])
     assert t.config != u.config
 
 
 def test_shipped_tuned_config_and_the_hybrid_base():
-    """The Go2's shipped tuned config (projected trial 39) differs from the profile's; ``classical`` is the
-    tuned one exactly when its file says ``"default": true`` (session 9 measured the switch and kept it
-    off: it loses the 2.5 m/s flying trot, README "Tuning"); the shipped residual keeps the base its
-    metadata records (the untuned full-rate config) whatever the default, so the hybrid row does not move
-    with it. The G1's shipped file is not its default: ``classical`` = its profile's config."""
+    """The Go2's shipped tuned config (projected trial 39, scheduled back to the untuned settings from 0.6
+    to 1.2 m/s) differs from the profile's; ``classical`` is the tuned one exactly when its file says
+    ``"default": true`` (since session 10; session 9 measured the unscheduled switch and kept it off: it
+    lost the 2.5 m/s flying trot, README "Tuning"); the shipped residual keeps the base its metadata
+    records (the untuned full-rate config) whatever the default, so the hybrid row does not move with it.
+    The G1's shipped file is not its default: ``classical`` = its profile's config."""
+    assert load_tuned("go2")["default"] is True
     go2 = load_robot("go2")
     shipped = load_tuned("go2")
     classical, untuned, tuned = (
@@ -408,7 +413,7 @@ def test_default_true_makes_classical_the_tuned_config(tmp_path, monkeypatch, go
     shipped = json.loads((TUNED_DIR / "go2.json").read_text())
     monkeypatch.setattr(ss, "TUNED_DIR", tmp_path)
     untuned = default_classical_config(go2)
-    tuned = apply_params(go2, untuned, shipped["params"])
+    tuned = scheduled_config(go2, untuned, shipped["params"], shipped.get("speed_schedule_mps"))
     assert tuned != untuned
     for default in (True, False):
         (tmp_path / "go2.json").write_text(json.dumps({**shipped, "default": default}))
