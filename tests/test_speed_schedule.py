@@ -152,3 +152,25 @@ def test_tuned_file_with_a_bad_speed_schedule_is_refused(tmp_path, bad) -> None:
     f.write_text(json.dumps({"params": {"raibert_gain": 0.5}, "speed_schedule_mps": bad}))
     with pytest.raises(ValueError, match="speed_schedule_mps must be"):
         load_tuned("go2", f)
+
+
+def test_gait_switch_at_a_scheduled_level_keeps_the_wbc_in_use(go2) -> None:
+    """``trot>bound>trot`` at 1.0 m/s with the scheduled tuned config (the benchmark's case): the switch to
+    the bound happens at a level above 0, whose WBC gains are not the bound config's; it keeps the gains
+    in use (the bound is not scheduled), and the schedule resumes on the trot."""
+    from hwbc.runner import make_controller
+
+    ctrl = make_controller("classical_tuned", go2, gait_schedule=((0.0, "trot"), (2.0, "bound"), (4.0, "trot")))
+    plant = Plant(go2)
+    cmd = np.array([1.0, 0.0, 0.0])
+    ctrl.reset(plant.observe(cmd))
+    dec = int(round(ctrl.control_dt / go2.dt))
+    levels = set()
+    for k in range(int(round(5.0 / go2.dt))):
+        if k % dec == 0:
+            s = plant.observe(cmd)
+            plant.set_command(ctrl.compute(s, s.t))
+            levels.add((ctrl.gait.name, ctrl._level))
+        plant.step()
+    assert not plant.fallen() and ctrl.info()["gait_switches"] >= 1
+    assert ("bound", 4) in levels and ("trot", 4) in levels, levels  # 1.0 m/s: level 4 of 6

@@ -675,8 +675,12 @@ class ClassicalController:
             cfg = self._gait_configs.get(name)
             if cfg is None:
                 cfg = replace(default_classical_config(self.robot, name), wbc=self.config.wbc)
-            if cfg.wbc != self.wbc.config or cfg.control_dt != self.control_dt:
+            if self.wbc.fixed_fields_changed(cfg.wbc) or cfg.control_dt != self.control_dt:
                 raise ValueError(f"gait {name!r}: a gait switch keeps the WBC and its rate (wbc, control_dt)")
+            # The WBC's gains may differ by the schedule's level only (the initial gait's
+            # config.speed_schedule): the switch keeps the ones in use; another gait is not scheduled.
+            if name != self._initial_gait:
+                cfg = replace(cfg, wbc=self.wbc.config, speed_schedule=())
             gait = get_gait(cfg.gait, len(self.robot.config.feet))
             if cfg.gait_period_s is not None:
                 gait = replace(gait, period_s=float(cfg.gait_period_s))

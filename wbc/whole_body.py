@@ -467,17 +467,21 @@ class WholeBodyController:
         """
         if config == self.config:
             return
-        fixed = [
-            f.name
-            for f in dataclasses.fields(WBCConfig)
-            if f.name not in self.RETUNABLE_FIELDS and getattr(config, f.name) != getattr(self.config, f.name)
-        ]
+        fixed = self.fixed_fields_changed(config)
         if fixed:
             raise ValueError(f"WBC retune changes {', '.join(fixed)}: only gains, weights and mu may change")
         self.config = config
         self._build_tasks(config)
         self._grid = self._task_grid()
         self._layouts.clear()
+
+    def fixed_fields_changed(self, config: WBCConfig) -> list[str]:
+        """The fields outside :data:`RETUNABLE_FIELDS` in which ``config`` differs from the current one."""
+        return [
+            f.name
+            for f in dataclasses.fields(WBCConfig)
+            if f.name not in self.RETUNABLE_FIELDS and getattr(config, f.name) != getattr(self.config, f.name)
+        ]
 
     @property
     def layout_key(self) -> tuple:
