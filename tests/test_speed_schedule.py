@@ -59,12 +59,18 @@ def test_retuned_wbc_builds_the_qp_of_its_new_config(robot_name: str) -> None:
         wbc.retune(replace(a, position_task="com"))
 
 
-def test_schedule_entries_may_change_only_the_scheduled_settings(go2) -> None:
+def test_schedule_entries_give_only_the_scheduled_settings(go2) -> None:
     base = default_classical_config(go2)
     faster = replace(base, footstep=replace(base.footstep, k_velocity=0.01), kp_swing=20.0)
     assert replace(base, speed_schedule=((0.5, faster),)).speed_schedule[0][1] is faster
-    with pytest.raises(ValueError, match="outside SCHEDULED_FIELDS"):
-        replace(base, speed_schedule=((0.5, replace(base, mpc_every=base.mpc_every + 1)),))
+    # An entry's other settings are not used: the config's own stand at every level, also after a change
+    # made once the schedule was built (hwbc run --no-friction-observer / --friction-model do that).
+    cfg = replace(base, speed_schedule=((0.5, replace(faster, mpc_every=base.mpc_every + 1)),))
+    observer = replace(cfg.friction_observer, enabled=not cfg.friction_observer.enabled)
+    ctrl = ClassicalController(go2, config=replace(cfg, friction_observer=observer))
+    level = ctrl._level_configs[1]
+    assert level.mpc_every == base.mpc_every and level.friction_observer == observer
+    assert level.footstep.k_velocity == 0.01 and level.kp_swing == 20.0
     with pytest.raises(ValueError, match="increasing"):
         replace(base, speed_schedule=((0.5, faster), (0.5, base)))
     with pytest.raises(ValueError, match="without its own schedule"):

@@ -299,8 +299,9 @@ class ClassicalConfig:
             rate-limited commanded speed ``|(vx, vy)|`` is at or above a speed, and the gait is this
             config's, the controller runs that config's scheduled settings (:data:`SCHEDULED_FIELDS`:
             the MPC's weights, the WBC's gains, weights and pyramid, the joint PD, the swing height, the
-            Raibert gain, the gait period); below the first speed, this config's own. The other settings
-            must equal this config's. Empty: no schedule. Why: a config tuned on commands up to some
+            Raibert gain, the gait period); below the first speed, this config's own. An entry's other
+            settings are not used (this config's stand, :meth:`with_scheduled_settings`). Empty: no
+            schedule. Why: a config tuned on commands up to some
             speed is only validated there (``wbc/tuned/<robot>.json``'s ``speed_schedule_mps``,
             :func:`wbc.search_space.classical_config`).
     """
@@ -380,6 +381,20 @@ class ClassicalConfig:
         if hz is not None and not (math.isfinite(hz) and hz >= 0.0):
             raise ValueError(f"com_joint_velocity_filter_hz must be >= 0 (or None), got {hz}")
 
+    def with_scheduled_settings(self, other: ClassicalConfig) -> ClassicalConfig:
+        """This config with ``other``'s :data:`SCHEDULED_FIELDS` (a level of :attr:`speed_schedule`: only
+        those settings of an entry are used, so a config changed after the schedule was built, e.g. its
+        friction observer, keeps that change at every level). Without a schedule."""
+        return replace(
+            self,
+            speed_schedule=(),
+            **{f: getattr(other, f) for f in SCHEDULED_FIELDS if "." not in f and f != "wbc"},
+            mpc=replace(self.mpc, state_weights=other.mpc.state_weights, alpha=other.mpc.alpha),
+            wbc=replace(self.wbc, **{f: getattr(other.wbc, f) for f in WholeBodyController.RETUNABLE_FIELDS}),
+            swing=replace(self.swing, lift_height=other.swing.lift_height),
+            footstep=replace(self.footstep, k_velocity=other.footstep.k_velocity),
+        )
+
     def _check_speed_schedule(self) -> None:
         table = self.speed_schedule
         if not table:
@@ -392,20 +407,6 @@ class ClassicalConfig:
         for v, cfg in table:
             if not isinstance(cfg, ClassicalConfig) or cfg.speed_schedule:
                 raise ValueError(f"speed_schedule at {v:g} m/s: expected a ClassicalConfig without its own schedule")
-            # Everything but the scheduled settings must be this config's (the controller swaps only those).
-            same = replace(
-                cfg,
-                **{f: getattr(self, f) for f in SCHEDULED_FIELDS if "." not in f and f != "wbc"},
-                mpc=replace(cfg.mpc, state_weights=self.mpc.state_weights, alpha=self.mpc.alpha),
-                wbc=replace(cfg.wbc, **{f: getattr(self.wbc, f) for f in WholeBodyController.RETUNABLE_FIELDS}),
-                swing=replace(cfg.swing, lift_height=self.swing.lift_height),
-                footstep=replace(cfg.footstep, k_velocity=self.footstep.k_velocity),
-            )
-            if same != replace(self, speed_schedule=()):
-                raise ValueError(
-                    f"speed_schedule at {v:g} m/s changes settings outside SCHEDULED_FIELDS "
-                    f"({', '.join(SCHEDULED_FIELDS)})"
-                )
 
 
 #: The settings :attr:`ClassicalConfig.speed_schedule` may change (``wbc``: the fields
@@ -531,7 +532,7 @@ class ClassicalController:
         self._swing_offset = p_swing_nominal - (self._p_foot_base + robot.q_nominal[:3])
         self._p_foot_nominal = self._p_foot_base.copy()
         # config.speed_schedule's levels: 0 = the config itself, k = the k-th entry's config.
-        self._level_configs = (cfg, *(c for _, c in cfg.speed_schedule))
+        self._level_configs = (cfg, *(cfg.with_scheduled_settings(c) for _, c in cfg.speed_schedule))
         self._level_speeds = np.array([v for v, _ in cfg.speed_schedule])
         self._level = 0
         self._use_gait(cfg.gait)
