@@ -17,6 +17,7 @@ FILES = (
     "validation_turn_push.yaml",
     "g1_validation_scenarios.yaml",
     "g1_command_range_scenarios.yaml",
+    "go2_command_range_scenarios.yaml",
 )
 TURN_PUSH = EXAMPLES / "validation_turn_push.yaml"
 
