@@ -205,40 +205,37 @@ def staged_dir(
 
 
 @contextlib.contextmanager
-def ignore_sigint() -> Iterator[None]:
-    """Ignore SIGINT (Ctrl-C) inside the block (main thread only; elsewhere a no-op).
-
-    Processes started inside the block inherit the ignored signal (through fork and exec alike), so
-    worker processes leave Ctrl-C to the parent instead of each printing a traceback.
-    """
+def _signal_handled(signum: int, handler: object) -> Iterator[None]:
+    """``handler`` for ``signum`` inside the block, the previous one restored after (main thread only:
+    elsewhere Python refuses to set handlers, and the block runs unchanged)."""
     try:
-        previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+        previous = signal.signal(signum, handler)
     except ValueError:  # not the main thread
         yield
         return
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        signal.signal(signum, previous)
+
+
+def ignore_sigint() -> contextlib.AbstractContextManager[None]:
+    """Ignore SIGINT (Ctrl-C) inside the block (main thread only; elsewhere a no-op).
+
+    Processes started inside the block inherit the ignored signal (through fork and exec alike), so
+    worker processes leave Ctrl-C to the parent instead of each printing a traceback.
+    """
+    return _signal_handled(signal.SIGINT, signal.SIG_IGN)
 
 
 def _raise_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
-@contextlib.contextmanager
-def sigterm_as_interrupt() -> Iterator[None]:
+def sigterm_as_interrupt() -> contextlib.AbstractContextManager[None]:
     """Inside the block, SIGTERM (``kill PID``, a job scheduler's stop) stops the main thread as a Ctrl-C
     does: a KeyboardInterrupt, so the same clean-up runs (a training run keeps its complete checkpoints).
     Why: a job started in the background (``nohup ... &``) inherits an ignored SIGINT, so Ctrl-C cannot
     reach it and SIGTERM is how it is stopped. Main thread only; elsewhere a no-op.
     """
-    try:
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    return _signal_handled(signal.SIGTERM, _raise_interrupt)
