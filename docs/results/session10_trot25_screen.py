@@ -38,12 +38,27 @@ def run(ts: tuple[int, int]) -> dict:
     from robots.sim import constant_command
 
     params = trials[tid] if tid >= 0 else {}
-    spec = EpisodeSpec(robot="go2", controller="classical", duration_s=10.0, command=constant_command(VX),
-                       seed=seed, controller_options={"gait": "trot", "params": params}, state=STATE)
+    spec = EpisodeSpec(
+        robot="go2",
+        controller="classical",
+        duration_s=10.0,
+        command=constant_command(VX),
+        seed=seed,
+        controller_options={"gait": "trot", "params": params},
+        state=STATE,
+    )
     r = run_episode(spec)
     m = r["metrics"]
-    return {"trial": tid, "seed": seed, "vx": VX, "state": STATE, "fell": r["fell"], "fall_s": r["fall_time_s"],
-            "vx_rmse": round(m["vx_rmse"], 4), "lin": round(m["lin_vel_rmse"], 4)}
+    return {
+        "trial": tid,
+        "seed": seed,
+        "vx": VX,
+        "state": STATE,
+        "fell": r["fell"],
+        "fall_s": r["fall_time_s"],
+        "vx_rmse": round(m["vx_rmse"], 4),
+        "lin": round(m["lin_vel_rmse"], 4),
+    }
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """Session 10 evidence (not a selection step): trial 51 of the Go2 command-range study (the re-ranking's
 pick, unscheduled) on the acceptance runs and the gaits, beside the shipped scheduled default.
 
-    PYTHONPATH=$PWD OPENBLAS_NUM_THREADS=1 python docs/results/tune_go2_s10/trial51_checks.py > docs/results/tune_go2_s10/trial51_checks.jsonl
+    PYTHONPATH=$PWD OPENBLAS_NUM_THREADS=1 python docs/results/tune_go2_s10/trial51_checks.py \
+        > docs/results/tune_go2_s10/trial51_checks.jsonl
 
 Each case is ``hwbc run go2 --controller classical ...`` (10 s, or the acceptance's 20 s) with trial 51's
 parameters over the untuned config, as ``hwbc tune`` runs a trial (``EpisodeSpec.controller_options
@@ -43,8 +44,9 @@ def run(job):
                        seed=seed, state=state, perturbations=pert, controller_options=opts)  # fmt: skip
     r = run_episode(spec)
     m = r["metrics"]
+    rmse = {k: round(m[k], 4) for k in ("vx_rmse", "lin_vel_rmse", "yaw_rate_rmse")}
     return {"config": which, "case": label, "state": state, "fell": r["fell"], "fall_s": r["fall_time_s"],
-            **{k: round(m[k], 4) for k in ("vx_rmse", "lin_vel_rmse", "yaw_rate_rmse")}, "qp_failures": m["qp_failures"]}  # fmt: skip
+            **rmse, "qp_failures": m["qp_failures"]}  # fmt: skip
 
 
 if __name__ == "__main__":
