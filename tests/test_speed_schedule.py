@@ -180,3 +180,19 @@ def test_gait_switch_at_a_scheduled_level_keeps_the_wbc_in_use(go2) -> None:
         plant.step()
     assert not plant.fallen() and ctrl.info()["gait_switches"] >= 1
     assert ("bound", 4) in levels and ("trot", 4) in levels, levels  # 1.0 m/s: level 4 of 6
+
+
+def test_reset_restores_level_0_in_a_gait_with_a_lead_in(go2) -> None:
+    """The Go2's pace starts behind a trot lead-in (profile data), where the schedule does not run: after
+    an episode at a higher level, ``reset`` must still give the pace its level-0 config and period."""
+    base = default_classical_config(go2, "pace")
+    params = {"raibert_gain": 0.5, "gait_period": 1.2, "kp_swing": 1.5}
+    cfg = scheduled_config(go2, base, params, (0.1, 0.3))
+    assert cfg.lead_in_gait == "trot"
+    _, ctrls = _closed_loop(go2, cfg, cfg, np.array([0.5, 0.0, 0.0]), 1.5)
+    c = ctrls[0]
+    assert c._level == SCHEDULE_LEVELS and c.gait.name == "pace"
+    c.reset(Plant(go2).observe(np.zeros(3)))
+    assert c.gait.name == "trot"  # the lead-in
+    assert c._level == 0 and c.config.footstep == cfg.footstep and c.config.kp_swing == cfg.kp_swing
+    assert c._base_period == pytest.approx(cfg.gait_period_s) and c.wbc.config == cfg.wbc

@@ -531,8 +531,16 @@ class ClassicalController:
         p_swing_nominal = np.array([self._data.oMf[f].translation for f in self.wbc.swing_frame_ids])
         self._swing_offset = p_swing_nominal - (self._p_foot_base + robot.q_nominal[:3])
         self._p_foot_nominal = self._p_foot_base.copy()
-        # config.speed_schedule's levels: 0 = the config itself, k = the k-th entry's config.
-        self._level_configs = (cfg, *(cfg.with_scheduled_settings(c) for _, c in cfg.speed_schedule))
+        # config.speed_schedule's levels: 0 = the config itself, k = it with the k-th entry's scheduled
+        # settings (built once: a level swap allocates no config). Each keeps the schedule, which
+        # _stage_contacts reads to adapt the gait period.
+        self._level_configs = (
+            cfg,
+            *(
+                replace(cfg.with_scheduled_settings(c), speed_schedule=cfg.speed_schedule)
+                for _, c in cfg.speed_schedule
+            ),
+        )
         self._level_speeds = np.array([v for v, _ in cfg.speed_schedule])
         self._level = 0
         self._use_gait(cfg.gait)
@@ -590,12 +598,14 @@ class ClassicalController:
         self._all_down_at = np.inf
         self._schedule_next = 0
         self.gait_switches = 0
+        # Level 0 before the gait begins: _use_gait then reads its config and period, also when the
+        # episode starts in a lead-in gait (where the schedule does not run).
+        self._use_speed_level(0)
         self._begin_gait(self._initial_gait, state.t)
         self.reset_counters()
         for mode in self._modes.values():
             mode.mpc.reset()
         self.wbc.reset()
-        self._use_speed_level(0)  # before the WBC's weights are reset: the level sets them
         self.wbc.set_base_position_weight(self.wbc.config.w_base)  # config.fast_walk's may be set
         self._fast_now = False
         self._t0 = state.t
@@ -726,17 +736,15 @@ class ClassicalController:
         Only the initial gait's settings are scheduled (another gait keeps its own)."""
         if level == self._level:
             return
-        new = self._level_configs[level]
+        cfg = self._level_configs[level]
         mode = self._modes[self._initial_gait]
-        cfg = replace(new, speed_schedule=self._level_configs[0].speed_schedule)
         self._modes[self._initial_gait] = mode._replace(config=cfg)
-        mode.mpc.config = new.mpc  # read at each solve (equal but for the weights, checked by the config)
-        self.wbc.retune(new.wbc)
+        mode.mpc.config = cfg.mpc  # read at each solve (it differs from level 0's in the weights only)
+        self.wbc.retune(cfg.wbc)
+        self._level = level
         if self.gait.name == self._initial_gait:
             self.config = cfg
             self._gain_cache = {}
-        self._level = level
-        if self.gait.name == self._initial_gait:
             self._base_period = self._level_period()
 
     def _adapt_timing(self, speed: float, t: float) -> None:

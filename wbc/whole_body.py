@@ -487,8 +487,7 @@ class WholeBodyController:
     def layout_key(self) -> tuple:
         """What a cached QP layout depends on besides the stance: the current gains, weights and pyramid
         (the batched controller groups robots by it; equal keys = interchangeable layouts)."""
-        cfg = self.config
-        return (self.position_task.weight, *(getattr(cfg, f) for f in self.RETUNABLE_FIELDS))
+        return (self.position_task.weight, self._gains_key)
 
     def set_base_position_weight(self, weight: float) -> None:
         """Set the weight of the base (or CoM) position task (``config.w_base`` at construction), a setting
@@ -544,6 +543,8 @@ class WholeBodyController:
 
     def _build_tasks(self, cfg: WBCConfig) -> None:
         """The tasks and constraints of ``cfg`` (its gains, weights and friction coefficient)."""
+        # Read by layout_key at every batched step: built here, once per config.
+        self._gains_key = tuple(getattr(cfg, f) for f in self.RETUNABLE_FIELDS)
         if cfg.position_task == "com":
             self.position_task: Task = ComTask(cfg.kp_base, cfg.kd_base, cfg.w_base)
         else:
