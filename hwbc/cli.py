@@ -99,6 +99,20 @@ def _number(
     return parse
 
 
+def _name_value(text: str) -> tuple[str, float]:
+    """An argparse ``type``: ``NAME=VALUE`` with a finite number as VALUE (names are checked by the command)."""
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"NAME=VALUE expected, got {text!r}")
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a number expected after '=', got {text!r}") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return name.strip(), x
+
+
 def _symmetric(limit: float, unit: str):
     return _number(-limit, limit, unit=unit)
 
@@ -728,6 +742,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         rerank=args.rerank,
         rerank_seeds=args.rerank_seeds,
         rerank_extra=args.rerank_extra_scenarios,
+        fixed=dict(args.fix or []),
+        local=args.local,
     )
     score, study = doc["score"], doc["study"]
     if "rerank" in doc:
@@ -1102,6 +1118,20 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="YAML",
         help="scenarios the --rerank step runs besides --scenario-file's (held out from the search too; "
         "names distinct from the study's)",
+    )
+    p.add_argument(
+        "--fix",
+        type=_name_value,
+        action="append",
+        metavar="NAME=VALUE",
+        help="hold a search parameter at VALUE instead of sampling it (repeatable; names: wbc.search_space)",
+    )
+    p.add_argument(
+        "--local",
+        type=_number(1.0, 100.0, lo_open=True),
+        default=None,
+        metavar="F",
+        help="local search: every range narrowed to [u/F, u*F] around the untuned value u (F > 1)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_tune)

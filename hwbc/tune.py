@@ -38,6 +38,12 @@ and ``best_config.json["rerank"]``.
 ``rerank_extra`` adds a second file's scenarios to the re-ranking only (held out from the search as well:
 a failure mode the study's file under-samples, e.g. pushes during a turn, without changing what the study
 is); cached episodes of a scenario whose definition changed are dropped (``rerank/scenarios.json``).
+
+Restricted searches: ``fixed`` holds parameters at a value (not sampled; e.g. ``wbc_mu_ratio`` 1, whose
+narrowed WBC cone both robots' studies found behind their falls), ``local`` narrows every range to a
+trust region around the untuned point (:func:`wbc.search_space.restrict_space`). Both are part of what the
+study is (its fingerprint) and of ``best_config.json``'s command; the fixed values are in every trial's
+parameters (``user_attrs["fixed"]``).
 """
 
 from __future__ import annotations
@@ -56,7 +62,15 @@ from hwbc.compare import TIMING_METRICS, EpisodeJob, _run_all, aggregate
 from hwbc.scenarios import Scenario, load_scenarios
 from robots import load_robot
 from robots.io import OutputError, atomic_write_json, atomic_write_text, check_output_dir
-from wbc.search_space import LEGACY_SPACE, SEARCH_SPACE, Param, project_params, untuned_values
+from wbc.search_space import (
+    LEGACY_SPACE,
+    SEARCH_SPACE,
+    Param,
+    check_params,
+    project_params,
+    restrict_space,
+    untuned_values,
+)
 
 __all__ = [
     "NOMINAL_BOUND",
@@ -161,10 +175,16 @@ def eligible(score: dict) -> bool:
     )
 
 
-def _distributions() -> dict:
+def _distributions(space: Sequence[Param] = SEARCH_SPACE) -> dict:
     import optuna
 
-    return {p.name: optuna.distributions.FloatDistribution(p.low, p.high, log=p.log) for p in SEARCH_SPACE}
+    return {p.name: optuna.distributions.FloatDistribution(p.low, p.high, log=p.log) for p in space}
+
+
+def _trial_params(t) -> dict:
+    """A trial's full parameter point: its samples (projected, :func:`project_params`) and the parameters
+    its study held fixed (``user_attrs["fixed"]``; trial 0: their untuned values)."""
+    return {**t.user_attrs.get("fixed", {}), **project_params(t.params)}
 
 
 def _suggest(trial, p: Param) -> float:
@@ -191,7 +211,12 @@ def _study_description(
     seeds: list[int],
     dt: float,
     space: Sequence[Param] = SEARCH_SPACE,
+    fixed: dict[str, float] | None = None,
+    local: float | None = None,
 ) -> dict:
+    # A restricted search's fixed values and trust-region factor are part of what it is; an unrestricted
+    # one's description has neither key, so the studies from before these options keep their fingerprints.
+    restriction = {**({"fixed": dict(fixed)} if fixed else {}), **({"local": float(local)} if local else {})}
     return {
         "robot": robot,
         "controller": "classical",
@@ -202,6 +227,7 @@ def _study_description(
         "dt": dt,
         "search_space": [asdict(p) for p in space],
         "nominal_bound": NOMINAL_BOUND,
+        **restriction,
     }
 
 
@@ -279,6 +305,8 @@ def tune(
     rerank: int = 0,
     rerank_seeds: int = 3,
     rerank_extra: str | os.PathLike | None = None,
+    fixed: dict[str, float] | None = None,
+    local: float | None = None,
 ) -> dict:
     """Run (or continue) a search until the study holds ``trials`` complete trials; returns the best config
     document written to ``out_dir/best_config.json``.
@@ -303,10 +331,14 @@ def tune(
         rerank_seeds: seeds 0 .. rerank_seeds-1 of the re-ranking; more than ``seeds``.
         rerank_extra: a scenario file whose scenarios the re-ranking runs besides the study's (names
             distinct from the study's); None: the study's scenarios only.
+        fixed: ``{name: value}`` held constant, not sampled (e.g. ``wbc_mu_ratio`` 1: the WBC's cone
+            never narrowed); trial 0 stays the untuned config.
+        local: a local search: every range narrowed to ``[u / local, u * local]`` around the untuned
+            value ``u`` (:func:`wbc.search_space.restrict_space`); None: the declared ranges.
 
     Raises:
         ValueError: unknown robot, unreadable scenarios, a scenario name in two files, trials/seeds < 1,
-            rerank < 0, rerank_seeds <= seeds,
+            rerank < 0, rerank_seeds <= seeds, a bad ``fixed`` or ``local`` (restrict_space),
             rerank_extra without rerank or with a scenario name of the study's;
             :class:`robots.io.OutputError` for the folder (see :func:`_prepare_dir`).
     """
@@ -335,11 +367,18 @@ def tune(
         if clash := sorted(set(extra) & set(scs)):
             raise ValueError(f"--rerank-extra-scenarios: scenario(s) {', '.join(clash)} are in the study's file too")
     seed_list = list(range(int(seeds)))
-    desc = _study_description(name, study_files, scs, seed_list, dt)
+    base = untuned_values(_untuned(rob))
+    fixed_p = check_params(fixed or {}, "--fix")
+    space = restrict_space(base, fixed_p, local)
+    desc = _study_description(name, study_files, scs, seed_list, dt, space, fixed_p, local)
     fp = _fingerprint(desc)
     # A study that searched the legacy space (contact_mu included) is the same study: it continues, and its
     # trials are used projected (wbc.search_space.project_params); new trials sample SEARCH_SPACE.
-    legacy_fp = _fingerprint(_study_description(name, study_files, scs, seed_list, dt, LEGACY_SPACE))
+    legacy_fp = (
+        _fingerprint(_study_description(name, study_files, scs, seed_list, dt, LEGACY_SPACE))
+        if not fixed_p and local is None
+        else fp
+    )
     out = Path(out_dir)
     continuing = _prepare_dir(out, (fp, legacy_fp), resume, overwrite)
     if continuing and json.loads((out / "study.json").read_text()).get("fingerprint") == legacy_fp:
@@ -364,12 +403,15 @@ def tune(
     study_name = f"{name}-classical-{fp}"
     study = optuna.create_study(study_name=study_name, storage=storage, direction="maximize", load_if_exists=True)
     if not study.trials:
-        # Trial 0 = the untuned config: its score against itself is known without running it.
-        base = untuned_values(_untuned(rob))
+        # Trial 0 = the untuned config: its score against itself is known without running it. Its fixed
+        # parameters keep their untuned values (a fixed value other than the untuned one is a sample's).
         ref_score = score_against_reference(reference, reference, nominal)
         study.add_trial(
             optuna.trial.create_trial(
-                params=base, distributions=_distributions(), value=ref_score["value"], user_attrs={"score": ref_score}
+                params={p.name: base[p.name] for p in space},
+                distributions=_distributions(space),
+                value=ref_score["value"],
+                user_attrs={"score": ref_score, "fixed": {k: base[k] for k in fixed_p}},
             )
         )
     study.sampler = optuna.samplers.TPESampler(
@@ -377,7 +419,8 @@ def tune(
     )
 
     def objective(trial) -> float:
-        params = {p.name: _suggest(trial, p) for p in SEARCH_SPACE}
+        params = {**fixed_p, **{p.name: _suggest(trial, p) for p in space}}
+        trial.set_user_attr("fixed", fixed_p)
         score = score_against_reference(_episodes(name, scs, seed_list, params, dt, n_workers), reference, nominal)
         trial.set_user_attr("score", score)
         return score["value"]
@@ -476,7 +519,7 @@ def rerank_trials(
     # A legacy study's trials searched contact_mu: they run projected (the profile's value).
     configs: list[tuple[int | None, dict | None]] = [
         (None, None),
-        *((t.number, project_params(t.params)) for t in ranked),
+        *((t.number, _trial_params(t)) for t in ranked),
     ]
     pairs = [(sc, seed) for sc in scs for seed in seeds]
     total = len(configs) * len(pairs)
@@ -509,7 +552,7 @@ def rerank_trials(
         {
             "trial": t.number,
             "study_value": float(t.value),
-            "params": project_params(t.params),
+            "params": _trial_params(t),
             "score": score_against_reference(aggregates[t.number], reference, nominal),
         }
         for t in ranked
@@ -519,7 +562,7 @@ def rerank_trials(
             {
                 "trial": 0,
                 "study_value": float(untuned.value),
-                "params": project_params(untuned.params),
+                "params": _trial_params(untuned),
                 "score": ref_row,
             }
         )
@@ -648,7 +691,7 @@ def write_summary(study, out: Path, desc: dict, nominal: list[str]) -> dict:
     best = study.best_trial
     doc = {
         "robot": desc["robot"],
-        "params": project_params(best.params),
+        "params": _trial_params(best),
         # The tuned config becomes the ``classical`` controller's only by editing this to true after a
         # comparison on every scenario (wbc/search_space.py).
         "default": False,
@@ -668,6 +711,8 @@ def write_summary(study, out: Path, desc: dict, nominal: list[str]) -> dict:
             "command": (
                 f"hwbc tune {desc['robot']} --controller classical {_scenario_file_flags(desc['scenario_file'])} "
                 f"--trials {len(complete)} --seeds {len(desc['seeds'])}"
+                + "".join(f" --fix {k}={v:g}" for k, v in desc.get("fixed", {}).items())
+                + (f" --local {desc['local']:g}" if "local" in desc else "")
             ),
         },
     }

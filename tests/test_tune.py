@@ -30,6 +30,7 @@ from wbc.search_space import (
     load_tuned,
     param_names,
     project_params,
+    restrict_space,
     scheduled_config,
     untuned_values,
 )
@@ -398,6 +399,61 @@ def test_tune_on_several_scenario_files(tmp_path):
     assert json.loads((one / "study.json").read_text())["fingerprint"] == desc["fingerprint"]
 
 
+def test_restrict_space(go2):
+    """A restricted space drops the fixed parameters and narrows each range around the centre by the
+    factor, never past the declared range; bad restrictions are refused."""
+    center = untuned_values(default_classical_config(go2))
+    full = {p.name: p for p in SEARCH_SPACE}
+    space = restrict_space(center, {"wbc_mu_ratio": 1.0, "gait_period": 0.9}, 1.5)
+    names = [p.name for p in space]
+    assert names == [n for n in full if n not in ("wbc_mu_ratio", "gait_period")]
+    for p in space:
+        c, q = center[p.name], full[p.name]
+        assert p.low == pytest.approx(max(q.low, c / 1.5)) and p.high == pytest.approx(min(q.high, c * 1.5))
+        assert q.low <= p.low < c < p.high <= q.high and p.log == q.log and p.kind == q.kind
+    assert restrict_space(center) == SEARCH_SPACE
+    narrow = {p.name: p for p in restrict_space(center, local=1.5)}
+    assert narrow["wbc_mu_ratio"].high == 1.0 and narrow["wbc_mu_ratio"].low == pytest.approx(0.7)  # 1/1.5 < 0.7
+    for bad, match in (
+        ({"fixed": {"nope": 1.0}}, "unknown parameter"),
+        ({"fixed": {"kp_stance": 9.0}}, "outside its range"),
+        ({"local": 1.0}, "> 1"),
+        ({"local": float("nan")}, "> 1"),
+        ({"fixed": dict.fromkeys(full, 1.0) | {"wbc_mu_ratio": 1.0}}, "nothing to search"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            restrict_space(center, **bad)
+
+
+def test_restricted_tune(tmp_path, go2):
+    """A search with a fixed parameter and a local factor: a study of its own (another fingerprint than the
+    unrestricted one), trial 0 the untuned point, every sample inside the narrowed ranges with the fixed
+    value in its parameters, and the command written with both options."""
+    sc_file = tmp_path / "tiny.yaml"
+    sc_file.write_text(TINY.replace("0.6", "0.3"))
+    out = tmp_path / "restricted"
+    argv = ["tune", "go2", "--scenario-file", str(sc_file), "--trials", "3", "--workers", "1", "--no-progress"]
+    assert main([*argv, "--fix", "kd_swing=1.25", "--local", "1.2", "--out", str(out)]) == 0
+    desc = json.loads((out / "study.json").read_text())
+    assert desc["fixed"] == {"kd_swing": 1.25} and desc["local"] == 1.2
+    assert "kd_swing" not in [p["name"] for p in desc["search_space"]]
+    import optuna
+
+    study = optuna.load_study(study_name=None, storage=f"sqlite:///{(out / 'study.db').resolve()}")
+    center = untuned_values(default_classical_config(go2))
+    assert study.trials[0].params == {k: v for k, v in center.items() if k != "kd_swing"}
+    assert study.trials[0].user_attrs["fixed"] == {"kd_swing": 1.0}  # the untuned config, not the fixed value
+    for t in study.trials[1:]:
+        assert t.user_attrs["fixed"] == {"kd_swing": 1.25}
+        for name, x in t.params.items():
+            assert center[name] / 1.2 - 1e-9 <= x <= center[name] * 1.2 + 1e-9, name
+    doc = json.loads((out / "best_config.json").read_text())
+    assert doc["params"]["kd_swing"] == (1.0 if doc["study"]["best_trial"] == 0 else 1.25)
+    assert doc["study"]["command"].endswith("--fix kd_swing=1.25 --local 1.2")
+    # The unrestricted search of the same scenarios is another study: refused in this folder.
+    assert main([*argv, "--out", str(out)]) == 2
+
+
 def test_is_nominal():
     from hwbc.scenarios import Scenario
 
@@ -424,6 +480,11 @@ def test_is_nominal():
         (["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-extra-scenarios", VAL], "study's file"),
         (["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-extra-scenarios", "x.yaml"], "not found"),
         (["tune", "go2"], "--scenario-file"),
+        (["tune", "go2", "--scenario-file", VAL, "--fix", "nope=1"], "unknown parameter 'nope'"),
+        (["tune", "go2", "--scenario-file", VAL, "--fix", "wbc_mu_ratio"], "NAME=VALUE"),
+        (["tune", "go2", "--scenario-file", VAL, "--fix", "wbc_mu_ratio=2"], "outside its range"),
+        (["tune", "go2", "--scenario-file", VAL, "--fix", "contact_mu=0.3"], "not tunable"),
+        (["tune", "go2", "--scenario-file", VAL, "--local", "1"], "must be > 1"),
         (["tune", "go2", "--scenario-file", VAL, "--scenario-file", VAL], "in two of the files"),
         (["tune", "go2", "--scenario-file", VAL, "--scenario-file", "nope.yaml"], "scenario file not found"),
     ],

@@ -43,6 +43,7 @@ __all__ = [
     "load_tuned",
     "param_names",
     "project_params",
+    "restrict_space",
     "scheduled_config",
     "untuned_values",
 ]
@@ -166,6 +167,46 @@ def check_params(params: Mapping[str, object], where: str = "tuned parameters") 
             raise ValueError(f"{where}: {k} = {x:g} is outside its range [{p.low:g}, {p.high:g}]")
         out[k] = x
     return out
+
+
+def restrict_space(
+    center: Mapping[str, float],
+    fixed: Mapping[str, object] | None = None,
+    local: float | None = None,
+    space: Sequence[Param] = SEARCH_SPACE,
+) -> tuple[Param, ...]:
+    """The parameters a restricted search samples: ``space`` without the ``fixed`` ones (held at their
+    values) and, with ``local``, each range narrowed to ``[c / local, c * local]`` around its ``center``
+    value ``c`` (a trust region around the untuned point, :func:`untuned_values`), within the declared
+    range. Why: with many scenarios held to the nominal bound, samples from the full ranges rarely stay
+    within it (the G1 study of session 10: 0 of 27); a local search refines the untuned config instead.
+
+    Args:
+        center: ``{name: value}`` for every parameter of ``space`` (the untuned point).
+        fixed: ``{name: value}`` held constant (checked like a tuned file: names and ranges).
+        local: the trust-region factor, > 1; None: the declared ranges.
+
+    Raises:
+        ValueError: an unknown or out-of-range fixed parameter, ``local`` <= 1 or not finite, a centre
+            value missing or outside its range, or nothing left to sample.
+    """
+    fixed_p = check_params(fixed or {}, "fixed parameters")
+    if local is not None and not (math.isfinite(float(local)) and float(local) > 1.0):
+        raise ValueError(f"the local search factor must be a finite number > 1, got {local}")
+    out: list[Param] = []
+    for p in space:
+        if p.name in fixed_p:
+            continue
+        if local is not None:
+            c = center.get(p.name)
+            if c is None or not p.contains(float(c)):
+                raise ValueError(f"restrict_space: centre value of {p.name!r} missing or outside its range: {c}")
+            lo, hi = max(p.low, float(c) / float(local)), min(p.high, float(c) * float(local))
+            p = replace(p, low=lo, high=hi)
+        out.append(p)
+    if not out:
+        raise ValueError("every search parameter is fixed: nothing to search")
+    return tuple(out)
 
 
 def untuned_values(base: object) -> dict[str, float]:
