@@ -744,18 +744,22 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         rerank_extra=args.rerank_extra_scenarios,
         fixed=dict(args.fix or []),
         local=args.local,
+        rerank_include=args.rerank_include or (),
     )
     score, study = doc["score"], doc["study"]
     if "rerank" in doc:
         rr = doc["rerank"]
+        chosen = f"trial {rr['best_trial']}" if rr["best_trial"] is not None else rr["best_file"]
+        included = f" and {len(rr['include'])} included file(s)" if rr.get("include") else ""
         print(
-            f"re-ranked the top {rr['k']} trials on seeds {rr['seeds']}: trial {rr['best_trial']} "
+            f"re-ranked the top {rr['k']} trials{included} on seeds {rr['seeds']}: {chosen} "
             f"(the study's best: trial {rr['study_best_trial']})"
         )
         print((Path(args.out) / "rerank.md").read_text().split("\n\n")[-1].rstrip())
     best = doc["rerank"]["best_trial"] if "rerank" in doc else study["best_trial"]
+    best = f"trial {best} of {study['complete']}" if best is not None else doc["rerank"]["best_file"]
     print(
-        f"best trial {best} of {study['complete']}: score {score['value']:.3f} (untuned 0), wins "
+        f"best {best}: score {score['value']:.3f} (untuned 0), wins "
         f"{score['wins']}, survival losses {score['losses']}, survival {score['survived']:g} vs "
         f"{score['reference_survived']:g}, tracking sum {score['tracking_sum']:.4f} vs "
         f"{score['reference_tracking_sum']:.4f}, nominal ratio {score['nominal_ratio']:.3f}"
@@ -1118,6 +1122,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="YAML",
         help="scenarios the --rerank step runs besides --scenario-file's (held out from the search too; "
         "names distinct from the study's)",
+    )
+    p.add_argument(
+        "--rerank-include",
+        type=Path,
+        action="append",
+        metavar="JSON",
+        help="a tuned-parameter file (wbc/tuned/<robot>.json or best_config.json form, its speed_schedule_mps "
+        "included) that the --rerank step scores as one more candidate row, by the same rule on the same "
+        "episodes; it may be chosen as best_config.json (repeatable; the study is unchanged)",
     )
     p.add_argument(
         "--fix",

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import time
 import zlib
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -47,6 +47,7 @@ def _classical(
     friction_observer: object | None = None,
     variant: str = "default",
     params: dict | None = None,
+    speed_schedule_mps: Sequence[float] | None = None,
     gait_schedule: tuple[tuple[float, str], ...] | None = None,
     **_: object,
 ):
@@ -55,14 +56,15 @@ def _classical(
     turn the profile's observer on / off, a ``FrictionObserverConfig`` replaces it, None keeps the
     profile's; ``variant``: ``wbc.search_space.classical_config``'s (the shipped tuned parameters or not);
     ``params``: a sample of ``wbc.search_space.SEARCH_SPACE`` over the untuned config (``hwbc tune``'s
-    trials); ``gait_schedule``: ``((t_s, gait), ...)``, gait switches on the fly
+    trials), scheduled by speed with ``speed_schedule_mps`` (a tuned file's ``[v_tuned, v_untuned]`` [m/s];
+    ``hwbc tune --rerank-include``); ``gait_schedule``: ``((t_s, gait), ...)``, gait switches on the fly
     (``ClassicalController.request_gait``)."""
     from wbc import ClassicalController
     from wbc.friction import FrictionObserverConfig
     from wbc.search_space import classical_config
 
     def config_of(gait_name: str | None):
-        config = classical_config(robot, variant, gait=gait_name, params=params)
+        config = classical_config(robot, variant, gait=gait_name, params=params, speed_schedule_mps=speed_schedule_mps)
         if friction_model is not None:
             config = replace(config, friction_compensation=friction_model)
         if isinstance(friction_observer, FrictionObserverConfig):

@@ -38,6 +38,12 @@ and ``best_config.json["rerank"]``.
 ``rerank_extra`` adds a second file's scenarios to the re-ranking only (held out from the search as well:
 a failure mode the study's file under-samples, e.g. pushes during a turn, without changing what the study
 is); cached episodes of a scenario whose definition changed are dropped (``rerank/scenarios.json``).
+``rerank_include`` adds tuned-parameter files (``wbc/tuned/<robot>.json`` / ``best_config.json``'s form,
+read with :func:`wbc.search_space.load_tuned`: data) to the re-ranking as candidate rows, each run with its
+``speed_schedule_mps`` when it has one and scored by the same rule on the same episodes, labelled by its
+file; one may be chosen, and ``best_config.json`` then carries its schedule. Why: a config built outside
+the study (a study trial scheduled by speed, the shipped default) is scored by one command, not by hand.
+Like ``rerank_extra`` it changes the re-ranking only, not the study (its fingerprint).
 
 Restricted searches: ``fixed`` holds parameters at a value (not sampled; e.g. ``wbc_mu_ratio`` 1, whose
 narrowed WBC cone both robots' studies found behind their falls), ``local`` narrows every range to a
@@ -79,6 +85,7 @@ __all__ = [
     "is_nominal",
     "rerank_table",
     "rerank_trials",
+    "row_label",
     "score_against_reference",
     "tune",
 ]
@@ -307,6 +314,7 @@ def tune(
     rerank_extra: str | os.PathLike | None = None,
     fixed: dict[str, float] | None = None,
     local: float | None = None,
+    rerank_include: Sequence[str | os.PathLike] = (),
 ) -> dict:
     """Run (or continue) a search until the study holds ``trials`` complete trials; returns the best config
     document written to ``out_dir/best_config.json``.
@@ -331,6 +339,8 @@ def tune(
         rerank_seeds: seeds 0 .. rerank_seeds-1 of the re-ranking; more than ``seeds``.
         rerank_extra: a scenario file whose scenarios the re-ranking runs besides the study's (names
             distinct from the study's); None: the study's scenarios only.
+        rerank_include: tuned-parameter files (:func:`wbc.search_space.load_tuned`; ``speed_schedule_mps``
+            included) the re-ranking scores besides the study's trials, each a row labelled by its path.
         fixed: ``{name: value}`` held constant, not sampled (e.g. ``wbc_mu_ratio`` 1: the WBC's cone
             never narrowed); trial 0 stays the untuned config.
         local: a local search: every range narrowed to ``[u / local, u * local]`` around the untuned
@@ -339,8 +349,10 @@ def tune(
     Raises:
         ValueError: unknown robot, unreadable scenarios, a scenario name in two files, trials/seeds < 1,
             rerank < 0, rerank_seeds <= seeds, a bad ``fixed`` or ``local`` (restrict_space),
-            rerank_extra without rerank or with a scenario name of the study's;
-            :class:`robots.io.OutputError` for the folder (see :func:`_prepare_dir`).
+            rerank_extra without rerank or with a scenario name of the study's, rerank_include without
+            rerank, twice the same file, or a file that is not a valid tuned file of this robot
+            (FileNotFoundError: missing); :class:`robots.io.OutputError` for the folder (see
+            :func:`_prepare_dir`).
     """
     import optuna
     from tqdm import tqdm
@@ -366,6 +378,7 @@ def tune(
         extra = _load_scenario_files([Path(rerank_extra)], name, duration_s, "--rerank-extra-scenarios")
         if clash := sorted(set(extra) & set(scs)):
             raise ValueError(f"--rerank-extra-scenarios: scenario(s) {', '.join(clash)} are in the study's file too")
+    included = _load_included(rob, rerank_include, int(rerank))
     seed_list = list(range(int(seeds)))
     base = untuned_values(_untuned(rob))
     fixed_p = check_params(fixed or {}, "--fix")
@@ -451,17 +464,63 @@ def tune(
         rr_scs = {**scs, **extra}
         rr_nominal = [k for k, s in rr_scs.items() if is_nominal(s)]
         ranking = rerank_trials(
-            study, name, rr_scs, list(range(int(rerank_seeds))), int(rerank), out, dt, n_workers, rr_nominal, progress
+            study,
+            name,
+            rr_scs,
+            list(range(int(rerank_seeds))),
+            int(rerank),
+            out,
+            dt,
+            n_workers,
+            rr_nominal,
+            progress,
+            include=included,
         )
         doc = _apply_rerank(doc, ranking, out, None if rerank_extra is None else str(rerank_extra))
     return doc
 
 
+def _load_included(rob, files: Sequence[str | os.PathLike], rerank: int) -> list[dict]:
+    """The ``--rerank-include`` files as candidate rows' configs: ``{"file": path as given, "params",
+    "speed_schedule_mps"}`` (the schedule None when the file has none), each checked to build this robot's
+    controller config, so that bad input fails before anything runs or is written.
+
+    Raises:
+        ValueError: files without ``rerank``, a file twice, not a tuned file of this robot (other robot,
+            bad params or schedule; :func:`wbc.search_space.load_tuned`). FileNotFoundError: missing.
+    """
+    from wbc.search_space import classical_config, load_tuned
+
+    files = [str(f) for f in files]
+    if files and rerank == 0:
+        raise ValueError("--rerank-include needs --rerank K (it adds a config to the re-ranking)")
+    if twice := sorted({f for f in files if files.count(f) > 1}):
+        raise ValueError(f"--rerank-include: {', '.join(twice)} given twice")
+    out = []
+    for f in files:
+        try:
+            data = load_tuned(rob.config.name, f)
+            sched = data.get("speed_schedule_mps")
+            classical_config(rob, params=data["params"], speed_schedule_mps=sched)
+        except (ValueError, FileNotFoundError) as e:
+            raise type(e)(f"--rerank-include: {e}") from None
+        out.append({"file": f, "params": dict(data["params"]), "speed_schedule_mps": sched})
+    return out
+
+
 # ---------------------------------------------------------------------------------------------- re-ranking
-def _episode_key(params: dict | None, scenario: str, seed: int) -> str:
-    """Cache key of one re-ranking episode: the parameters (None: untuned), scenario and seed."""
+def _episode_key(
+    params: dict | None, scenario: str, seed: int, speed_schedule_mps: Sequence[float] | None = None
+) -> str:
+    """Cache key of one re-ranking episode: the parameters (None: untuned), scenario, seed and speed
+    schedule (``[v_tuned, v_untuned]`` [m/s] of an included tuned file; None: not scheduled). An unscheduled
+    config's key is the one from before schedules (its cached episodes stay valid); a scheduled one's
+    differs from the same parameters unscheduled (other episodes)."""
     p = None if params is None else {k: float(params[k]) for k in sorted(params)}
-    return hashlib.sha256(json.dumps([p, scenario, int(seed)]).encode()).hexdigest()[:16]
+    key: list = [p, scenario, int(seed)]
+    if speed_schedule_mps is not None:
+        key.append([float(v) for v in speed_schedule_mps])
+    return hashlib.sha256(json.dumps(key).encode()).hexdigest()[:16]
 
 
 def _slim(ep: dict) -> dict:
@@ -492,12 +551,18 @@ def rerank_trials(
     workers: int,
     nominal: list[str],
     progress: bool = True,
+    include: Sequence[dict] = (),
 ) -> list[dict]:
-    """Score the study's top ``k`` complete trials (trial 0 excepted) on ``seeds`` against the untuned
-    config (trial 0) on the same episodes; returns the ``k + 1`` rows (trial 0 included: score 0), best
-    first (eligible rows, :func:`eligible`, before the others), ties by the study score (see
-    :func:`rerank_table`): ``trial``, ``study_value``, ``params`` and
-    ``score`` (:func:`score_against_reference`'s dict).
+    """Score the study's top ``k`` complete trials (trial 0 excepted) and the ``include``d configs on
+    ``seeds`` against the untuned config (trial 0) on the same episodes; returns the rows (trial 0
+    included: score 0), best first (eligible rows, :func:`eligible`, before the others), ties by the study
+    score, trials before included files (see :func:`rerank_table`): ``trial`` (None for an included
+    file), ``study_value`` (None for an included file), ``params``, ``score``
+    (:func:`score_against_reference`'s dict) and, for an included file, ``file`` and, when it has one,
+    ``speed_schedule_mps``.
+
+    ``include``: ``{"file": label, "params", "speed_schedule_mps": [v_tuned, v_untuned] or None}`` each
+    (:func:`_load_included`), run as ``hwbc compare``'s classical controller with these options.
 
     Episodes are cached in ``out/rerank/episodes.json`` one trial at a time (interrupted: what ran is kept).
     """
@@ -516,31 +581,35 @@ def rerank_trials(
     changed = {sc for sc in scs if sc in defs and defs[sc] != scs[sc].to_dict()}
     cache = {key: ep for key, ep in cache.items() if ep["scenario"] not in changed}
     atomic_write_json(defs_file, {**defs, **{sc: s.to_dict() for sc, s in scs.items()}})
+    # (id, params, schedule): id = the trial number (None: the untuned) or an included file's label.
     # A legacy study's trials searched contact_mu: they run projected (the profile's value).
-    configs: list[tuple[int | None, dict | None]] = [
-        (None, None),
-        *((t.number, _trial_params(t)) for t in ranked),
+    configs: list[tuple[int | str | None, dict | None, list | None]] = [
+        (None, None, None),
+        *((t.number, _trial_params(t), None) for t in ranked),
+        *((inc["file"], dict(inc["params"]), inc["speed_schedule_mps"]) for inc in include),
     ]
     pairs = [(sc, seed) for sc in scs for seed in seeds]
     total = len(configs) * len(pairs)
-    cached = sum(_episode_key(p, sc, seed) in cache for _, p in configs for sc, seed in pairs)
+    cached = sum(_episode_key(p, sc, seed, v) in cache for _, p, v in configs for sc, seed in pairs)
     bar = tqdm(total=total, initial=cached, desc="re-rank episodes", unit="ep", disable=not progress)
-    aggregates: dict[int | None, dict] = {}
+    aggregates: dict[int | str | None, dict] = {}
     try:
-        for number, params in configs:
-            todo = [(sc, seed) for sc, seed in pairs if _episode_key(params, sc, seed) not in cache]
+        for ident, params, sched in configs:
+            todo = [(sc, seed) for sc, seed in pairs if _episode_key(params, sc, seed, sched) not in cache]
             if todo:
-                opts = {"variant": "untuned"} if params is None else {"params": dict(params)}
+                opts: dict = {"variant": "untuned"} if params is None else {"params": dict(params)}
+                if sched is not None:
+                    opts["speed_schedule_mps"] = list(sched)
                 jobs = [EpisodeJob(i, robot, "classical", scs[sc], seed, opts, dt) for i, (sc, seed) in enumerate(todo)]
                 for (sc, seed), ep in zip(
                     todo, _run_all(jobs, max(1, min(workers, len(jobs))), progress=False), strict=True
                 ):
-                    cache[_episode_key(params, sc, seed)] = _slim(ep)
-                # One trial's episodes at a time: an interrupted re-ranking keeps the trials that finished.
+                    cache[_episode_key(params, sc, seed, sched)] = _slim(ep)
+                # One config's episodes at a time: an interrupted re-ranking keeps the configs that finished.
                 atomic_write_json(cache_file, cache)
                 bar.update(len(todo))
-            episodes = [cache[_episode_key(params, sc, seed)] for sc, seed in pairs]
-            aggregates[number] = {sc: by_ctrl["classical"] for sc, by_ctrl in aggregate(episodes).items()}
+            episodes = [cache[_episode_key(params, sc, seed, sched)] for sc, seed in pairs]
+            aggregates[ident] = {sc: by_ctrl["classical"] for sc, by_ctrl in aggregate(episodes).items()}
     finally:
         bar.close()
     reference = aggregates[None]
@@ -566,17 +635,52 @@ def rerank_trials(
                 "score": ref_row,
             }
         )
+    for inc in include:
+        sched = inc["speed_schedule_mps"]
+        rows.append(
+            {
+                "trial": None,
+                "file": inc["file"],
+                "study_value": None,
+                "params": dict(inc["params"]),
+                **({} if sched is None else {"speed_schedule_mps": list(sched)}),
+                "score": score_against_reference(aggregates[inc["file"]], reference, nominal),
+            }
+        )
+
+    def order(r: dict) -> tuple:
+        # An included file has no study score: at an equal re-ranked score it ranks after the trials.
+        study_value = -math.inf if r["study_value"] is None else r["study_value"]
+        trial = math.inf if r["trial"] is None else r["trial"]
+        return (not eligible(r["score"]), -r["score"]["value"], -study_value, trial, r.get("file", ""))
+
     # Eligible rows first (the untuned is one), then by score: an ineligible trial is never chosen.
-    rows.sort(key=lambda r: (not eligible(r["score"]), -r["score"]["value"], -r["study_value"], r["trial"]))
+    rows.sort(key=order)
     atomic_write_json(
         out / "rerank" / "ranking.json",
-        {"seeds": seeds, "k": k, "scenarios": list(scs), "reference": ref_row, "rows": rows},
+        {
+            "seeds": seeds,
+            "k": k,
+            "scenarios": list(scs),
+            **({"include": [inc["file"] for inc in include]} if include else {}),
+            "reference": ref_row,
+            "rows": rows,
+        },
     )
     return rows
 
 
+def row_label(row: dict) -> str:
+    """A re-ranking row's name: its trial number (``0 (untuned)``) or its included file (and schedule)."""
+    if row.get("trial") is None:
+        sched = row.get("speed_schedule_mps")
+        return row["file"] + ("" if sched is None else f" (speed schedule {sched[0]:g}-{sched[1]:g} m/s)")
+    return "0 (untuned)" if row["trial"] == 0 else str(row["trial"])
+
+
 def rerank_table(rows: list[dict]) -> str:
-    """Markdown table of a re-ranking (rows as :func:`rerank_trials` returns them, best first): study score,
+    """Markdown table of a re-ranking (rows as :func:`rerank_trials` returns them, best first; a row is
+    named by :func:`row_label`): study score (an included file: none),
     re-ranked score, wins / survival losses, survival (summed over scenarios), tracking sum, nominal ratio,
     and per scenario survival rate / linear / yaw-rate RMSE."""
     if not rows:
@@ -615,21 +719,28 @@ def rerank_table(rows: list[dict]) -> str:
         ]
 
     for r in rows:
-        label = "0 (untuned)" if r["trial"] == 0 else str(r["trial"])
-        lines.append("| " + " | ".join(cells(label, f"{r['study_value']:.3f}", r["score"])) + " |")
+        study_value = "–" if r["study_value"] is None else f"{r['study_value']:.3f}"
+        lines.append("| " + " | ".join(cells(row_label(r), study_value, r["score"])) + " |")
     return "\n".join(lines) + "\n"
 
 
 def _apply_rerank(doc: dict, rows: list[dict], out: Path, extra_file: str | None = None) -> dict:
     """``doc`` (:func:`write_summary`'s) with the re-ranking's best config, its score and the table;
     rewrites ``best_config.json`` and writes ``rerank.md``. ``extra_file``: the re-ranking's extra
-    scenario file (``--rerank-extra-scenarios``), if any."""
+    scenario file (``--rerank-extra-scenarios``), if any. A chosen included file's ``speed_schedule_mps``
+    goes into ``best_config.json`` beside its parameters (copied to ``wbc/tuned/`` it runs as scored)."""
     ranking = json.loads((out / "rerank" / "ranking.json").read_text())
     best = rows[0]
     seeds = ranking["seeds"]
+    include = ranking.get("include", [])
+    sched = best.get("speed_schedule_mps")
+    head = {"robot": doc["robot"], "params": dict(best["params"])}
+    if sched is not None:
+        head["speed_schedule_mps"] = list(sched)
+    rest = {k: v for k, v in doc.items() if k not in ("robot", "params", "speed_schedule_mps")}
     doc = {
-        **doc,
-        "params": dict(best["params"]),
+        **head,
+        **rest,
         "score": best["score"],
         "study_score": doc["score"],
         "rerank": {
@@ -637,11 +748,13 @@ def _apply_rerank(doc: dict, rows: list[dict], out: Path, extra_file: str | None
             "seeds": seeds,
             "scenarios": ranking.get("scenarios", doc["study"]["scenarios"]),
             "extra_scenario_file": extra_file,
+            **({"include": include, "best_file": best.get("file")} if include else {}),
             "best_trial": best["trial"],
             "study_best_trial": doc["study"]["best_trial"],
             "rows": [
                 {
                     "trial": r["trial"],
+                    **{k: r[k] for k in ("file", "speed_schedule_mps") if k in r},
                     "study_value": r["study_value"],
                     **{
                         k: r["score"][k]
@@ -657,15 +770,18 @@ def _apply_rerank(doc: dict, rows: list[dict], out: Path, extra_file: str | None
     doc["study"] = {
         **doc["study"],
         "command": f"{doc['study']['command']} --rerank {ranking['k']} --rerank-seeds {len(seeds)}"
-        + (f" --rerank-extra-scenarios {extra_file}" if extra_file else ""),
+        + (f" --rerank-extra-scenarios {extra_file}" if extra_file else "")
+        + "".join(f" --rerank-include {f}" for f in include),
     }
     table = rerank_table(rows)
+    who = f", the untuned and {len(include)} included file(s)" if include else " and the untuned"
     atomic_write_text(
         out / "rerank.md",
-        f"# Re-ranking of {doc['study']['name']}: top {ranking['k']} trials and the untuned on seeds {seeds}\n\n"
-        f"`{doc['study']['command']}`\n\nBest first; per scenario: survival rate / lin. vel. RMSE [m/s] / "
+        f"# Re-ranking of {doc['study']['name']}: top {ranking['k']} trials{who} on seeds "
+        f"{seeds}\n\n`{doc['study']['command']}`\n\nBest first; per scenario: survival rate / lin. vel. RMSE [m/s] / "
         f"yaw-rate RMSE [rad/s] (means over the seeds). Eligible: no survival loss, tracking sum <= the "
-        f"untuned's, nominal within the bound. Chosen (the best eligible): trial {best['trial']} "
+        f"untuned's, nominal within the bound. Chosen (the best eligible): "
+        f"{'trial ' if best['trial'] is not None else ''}{row_label(best)} "
         f"(the 1-seed study's best: trial {doc['study']['best_trial']}).\n\n{table}",
     )
     atomic_write_json(out / "best_config.json", doc)

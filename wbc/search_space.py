@@ -270,7 +270,9 @@ def load_tuned(robot_name: str, path: str | Path | None = None) -> dict | None:
     when no file is shipped for it.
 
     Raises:
-        ValueError: not JSON, not the expected form, or parameters outside :data:`SEARCH_SPACE`.
+        FileNotFoundError: ``path`` is not a file.
+        ValueError: not JSON, not the expected form, a ``"robot"`` other than ``robot_name``, parameters
+            outside :data:`SEARCH_SPACE`, or a bad ``speed_schedule_mps``.
     """
     f = Path(path) if path is not None else TUNED_DIR / f"{robot_name}.json"
     if not f.is_file():
@@ -283,6 +285,9 @@ def load_tuned(robot_name: str, path: str | Path | None = None) -> dict | None:
         raise ValueError(f"{f}: not valid JSON ({e.msg} at line {e.lineno})") from None
     if not isinstance(data, dict) or not isinstance(data.get("params"), dict):
         raise ValueError(f"{f}: expected an object with a 'params' mapping")
+    if "robot" in data and data["robot"] != robot_name:
+        # Scale parameters are factors on a robot's own untuned values: another robot's mean nothing here.
+        raise ValueError(f"{f}: tuned parameters for {data['robot']!r}, not {robot_name!r}")
     data["params"] = check_params(data["params"], where=str(f))
     sched = data.get("speed_schedule_mps")
     if sched is not None and not (
@@ -301,17 +306,26 @@ def classical_config(
     variant: Literal["default", "tuned", "untuned"] = "default",
     gait: str | None = None,
     params: Mapping[str, object] | None = None,
+    speed_schedule_mps: Sequence[float] | None = None,
 ) -> object:
     """The classical config of ``robot``: ``"untuned"`` = the profile's (``wbc.default_classical_config``),
     ``"tuned"`` = that with the shipped tuned parameters (a ValueError when none are shipped),
     ``"default"`` = tuned when the shipped file says ``"default": true``, else untuned. ``params`` (a
-    search sample, e.g. a trial of ``hwbc tune``) are applied over the untuned config instead of any file.
+    search sample, e.g. a trial of ``hwbc tune``, or a tuned file's) are applied over the untuned config
+    instead of any file, scheduled by speed with ``speed_schedule_mps`` (a tuned file's
+    ``[v_tuned, v_untuned]`` [m/s], :func:`scheduled_config`; None: not scheduled).
+
+    Raises:
+        ValueError: bad ``params`` or schedule, or ``speed_schedule_mps`` without ``params`` (a shipped
+            file's schedule comes with its parameters).
     """
     from wbc.classical import default_classical_config
 
     base = default_classical_config(robot, gait)
     if params is not None:
-        return apply_params(robot, base, params)
+        return scheduled_config(robot, base, params, speed_schedule_mps)
+    if speed_schedule_mps is not None:
+        raise ValueError("speed_schedule_mps schedules tuned parameters: it needs params")
     if variant == "untuned":
         return base
     if variant not in ("default", "tuned"):
