@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 
 from hwbc.cli import main
+from hwbc.compare import EpisodeJob, run_job
 from hwbc.runner import make_controller
-from hwbc.tune import _episode_key, eligible, is_nominal, score_against_reference, tune
+from hwbc.scenarios import load_scenarios
+from hwbc.tune import _episode_key, _slim, eligible, is_nominal, score_against_reference, tune
 from mpc.convex_mpc import _friction_block
 from robots import load_robot
 from robots.io import OutputError
@@ -487,6 +489,16 @@ def test_is_nominal():
         (["tune", "go2", "--scenario-file", VAL, "--local", "1"], "must be > 1"),
         (["tune", "go2", "--scenario-file", VAL, "--scenario-file", VAL], "in two of the files"),
         (["tune", "go2", "--scenario-file", VAL, "--scenario-file", "nope.yaml"], "scenario file not found"),
+        (["tune", "go2", "--scenario-file", VAL, "--rerank-include", "wbc/tuned/go2.json"], "needs --rerank"),
+        (["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-include", "x.json"], "file not found"),
+        (
+            ["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-include", "wbc/tuned/g1.json"],
+            "tuned parameters for 'g1', not 'go2'",
+        ),
+        (
+            ["tune", "go2", "--scenario-file", VAL, "--rerank", "2"] + ["--rerank-include", "wbc/tuned/go2.json"] * 2,
+            "given twice",
+        ),
     ],
 )
 def test_tune_cli_bad_input(argv, contains, capsys, tmp_path):
@@ -533,3 +545,165 @@ def test_shipped_tuned_file_matches_search_space():
         if "rerank" in raw:
             assert raw["rerank"]["best_trial"] == raw["rerank"]["rows"][0]["trial"]
             assert len(raw["rerank"]["seeds"]) > len(raw["study"]["seeds"])
+
+
+# Trial 39 of the session-8 Go2 study (wbc/tuned/go2.json's parameters, rounded): written out, so that this
+# test does not move when the shipped file does.
+TRIAL39 = {
+    "wbc_mu_ratio": 0.8900,
+    "mpc_w_orientation": 0.3537,
+    "mpc_w_position": 2.7877,
+    "mpc_w_angular_velocity": 0.3797,
+    "mpc_w_linear_velocity": 0.6662,
+    "mpc_alpha": 2.6909,
+    "wbc_kp_base": 0.6503,
+    "wbc_kp_base_rot": 0.7833,
+    "wbc_kp_swing": 0.8254,
+    "wbc_w_swing": 0.2771,
+    "wbc_w_force": 2.7476,
+    "wbc_w_posture": 0.5367,
+    "kp_stance": 0.5961,
+    "kd_stance": 0.9055,
+    "kp_swing": 0.6736,
+    "kd_swing": 0.8436,
+    "swing_height": 1.2229,
+    "raibert_gain": 0.3774,
+    "gait_period": 1.0153,
+}
+SCHEDULE = [0.6, 1.2]  # [m/s] tuned up to 0.6, untuned from 1.2 (the shipped Go2 file's)
+# One scenario below the schedule's first level (0.4 m/s: the tuned parameters run unblended) and one
+# above it (0.8 m/s: a blend towards the untuned settings), both perturbed (no nominal bound).
+TINY_INCLUDE = """\
+- name: tiny_latency
+  duration_s: 0.6
+  schedule: [[0, 0.4, 0, 0]]
+  latency_s: 0.015
+- name: tiny_fast_low_friction
+  duration_s: 0.6
+  schedule: [[0, 0.8, 0, 0.2]]
+  friction_scale: 0.37
+"""
+
+
+def test_rerank_include(tmp_path, monkeypatch):
+    """``rerank_include``: a scheduled and an unscheduled tuned file (the same parameters) are two more
+    rows of the re-ranking, scored by the same rule on the same scenarios and seeds. The study is the same
+    (fingerprint, trials) and only the new rows run (the cached episodes stay); the scheduled row's
+    episodes are, bit for bit, what ``hwbc compare``'s runner gives for ``classical_tuned`` with that file
+    shipped; the two rows share no episode and differ exactly where the command exceeds the schedule's
+    first level; the scheduled row wins both scenarios and is chosen, and ``best_config.json`` carries its
+    schedule (a file ``load_tuned`` reads back to the same controller config); without the option the
+    choice is a study row again, with no schedule."""
+    import wbc.search_space as ss
+
+    sc_file = tmp_path / "tiny.yaml"
+    sc_file.write_text(TINY_INCLUDE)
+    scheduled, plain = tmp_path / "scheduled.json", tmp_path / "plain.json"
+    scheduled.write_text(json.dumps({"robot": "go2", "params": TRIAL39, "speed_schedule_mps": SCHEDULE}))
+    plain.write_text(json.dumps({"robot": "go2", "params": TRIAL39}))
+    out = tmp_path / "study"
+    kw = {"trials": 2, "seeds": 1, "out_dir": out, "workers": 1, "progress": False, "rerank": 1, "rerank_seeds": 2}
+    before = tune("go2", sc_file, **kw)
+    assert "speed_schedule_mps" not in before and "include" not in before["rerank"]
+    fingerprint = json.loads((out / "study.json").read_text())["fingerprint"]
+    cache_file = out / "rerank" / "episodes.json"
+    cache = json.loads(cache_file.read_text())
+    assert len(cache) == 2 * 2 * 2  # (untuned + trial 1) x 2 scenarios x 2 seeds
+    ranking_before = json.loads((out / "rerank" / "ranking.json").read_text())
+
+    argv = ["tune", "go2", "--scenario-file", str(sc_file), "--trials", "2", "--out", str(out), "--workers", "1"]
+    argv += ["--rerank", "1", "--rerank-seeds", "2", "--no-progress"]
+    assert main([*argv, "--rerank-include", str(scheduled), "--rerank-include", str(plain)]) == 0
+    doc = json.loads((out / "best_config.json").read_text())
+    assert json.loads((out / "study.json").read_text())["fingerprint"] == fingerprint
+    assert doc["study"]["complete"] == 2 and doc["study_score"] == before["study_score"]
+    grown = json.loads(cache_file.read_text())
+    assert len(grown) == len(cache) + 2 * 2 * 2 and all(grown[k] == v for k, v in cache.items())
+
+    scs = {k: s.scaled("go2") for k, s in load_scenarios(sc_file).items()}
+    tuned_dir = tmp_path / "tuned"
+    tuned_dir.mkdir()
+    (tuned_dir / "go2.json").write_text(scheduled.read_text())
+    monkeypatch.setattr(ss, "TUNED_DIR", tuned_dir)
+    for name, sc in scs.items():
+        for seed in (0, 1):
+            ep = grown[_episode_key(TRIAL39, name, seed, SCHEDULE)]
+            ref = _slim(run_job(EpisodeJob(0, "go2", "classical_tuned", sc, seed, {}, 0.002)))
+            assert ep == {**ref, "controller": "classical"}, (name, seed)
+            unscheduled = grown[_episode_key(TRIAL39, name, seed)]
+            # Below the first level (0.65 m/s) the scheduled config is the tuned one; above, a blend.
+            same = ep["metrics"] == unscheduled["metrics"]
+            assert same == (name == "tiny_latency"), (name, seed)
+
+    ranking = json.loads((out / "rerank" / "ranking.json").read_text())
+    assert ranking["include"] == [str(scheduled), str(plain)]
+    rows = ranking["rows"]
+    assert [r["trial"] for r in rows].count(None) == 2 and sorted(
+        r["trial"] for r in rows if r["trial"] is not None
+    ) == [0, 1]
+    keys = [(not eligible(r["score"]), -r["score"]["value"]) for r in rows]
+    assert keys == sorted(keys)
+    best = rows[0]
+    assert best["file"] == str(scheduled) and best["speed_schedule_mps"] == SCHEDULE
+    assert best["score"]["wins"] == ["tiny_latency", "tiny_fast_low_friction"] and eligible(best["score"])
+    row_plain = next(r for r in rows if r.get("file") == str(plain))
+    assert "speed_schedule_mps" not in row_plain and row_plain["score"]["wins"] == ["tiny_latency"]
+    # The untuned row is the same episodes as before the option: the reference did not move.
+    assert ranking["reference"] == ranking_before["reference"]
+    assert [r for r in rows if r["trial"] is not None] == ranking_before["rows"]  # the study's rows, unmoved
+    assert doc["params"] == TRIAL39 and doc["speed_schedule_mps"] == SCHEDULE and doc["score"] == best["score"]
+    assert doc["rerank"]["best_trial"] is None and doc["rerank"]["best_file"] == str(scheduled)
+    assert doc["study"]["command"].endswith(f"--rerank-include {scheduled} --rerank-include {plain}")
+    md = (out / "rerank.md").read_text()
+    assert f"Chosen (the best eligible): {scheduled} (speed schedule 0.6-1.2 m/s)" in md
+    assert md.count("\n| ") == 1 + 4 and f"| {plain} | – |" in md
+    # best_config.json is a tuned file as is: read back, it builds the scored controller's config.
+    go2 = load_robot("go2")
+    back = load_tuned("go2", out / "best_config.json")
+    expected = scheduled_config(go2, default_classical_config(go2), TRIAL39, SCHEDULE)
+    assert classical_config(go2, params=back["params"], speed_schedule_mps=back["speed_schedule_mps"]) == expected
+
+    # Without the option again (all cached): a study row is chosen, and best_config.json has no schedule.
+    mtime = cache_file.stat().st_mtime_ns
+    again = tune("go2", sc_file, **kw)
+    assert cache_file.stat().st_mtime_ns == mtime
+    assert "speed_schedule_mps" not in again and again["rerank"]["best_trial"] == before["rerank"]["best_trial"]
+    assert again["params"] == before["params"]
+
+
+def test_episode_key_of_unscheduled_configs_is_unchanged():
+    """The re-ranking cache's key of a config without a schedule is the one from before schedules (the
+    committed studies' rerank/episodes.json stay valid); a schedule makes another key."""
+    p = {"wbc_mu_ratio": 0.9, "mpc_alpha": 2.0}
+    assert _episode_key(None, "val_nominal", 0) == "776f341c3700b06f"
+    assert _episode_key(p, "val_push", 2) == "4bd0bd5db3c81e6b"
+    assert _episode_key(p, "val_push", 2, None) == "4bd0bd5db3c81e6b"
+    assert _episode_key(p, "val_push", 2, [0.6, 1.2]) not in (
+        "4bd0bd5db3c81e6b",
+        _episode_key(p, "val_push", 2, [0.6, 1.3]),
+    )
+
+
+@pytest.mark.parametrize(
+    ("content", "contains"),
+    [
+        ({"robot": "go2", "params": {"wbc_mu_ratio": 3.0}}, "outside its range"),
+        ({"robot": "go2", "params": {"bogus": 1.0}}, "unknown parameter 'bogus'"),
+        ({"params": {"contact_mu": 0.4}}, "not tunable"),
+        ({"robot": "go2", "params": {"wbc_mu_ratio": 0.9}, "speed_schedule_mps": [1.2, 0.6]}, "speed_schedule_mps"),
+        ({"robot": "go2"}, "'params' mapping"),
+        ("{", "not valid JSON"),
+    ],
+)
+def test_rerank_include_bad_file(content, contains, capsys, tmp_path):
+    """A bad ``--rerank-include`` file: one line naming the option and the file's fault, exit 2, nothing
+    written (checked before the study folder is touched)."""
+    f = tmp_path / "bad.json"
+    f.write_text(content if isinstance(content, str) else json.dumps(content))
+    argv = ["tune", "go2", "--scenario-file", VAL, "--rerank", "2", "--rerank-include", str(f)]
+    code = main([*argv, "--out", str(tmp_path / "o")])
+    _, err = capsys.readouterr()
+    assert code == 2
+    lines = [ln for ln in err.strip().splitlines() if ln]
+    assert "--rerank-include" in lines[-1] and contains in lines[-1]
+    assert not (tmp_path / "o").exists()
