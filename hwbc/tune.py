@@ -314,7 +314,7 @@ def tune(
     rerank_extra: str | os.PathLike | None = None,
     fixed: dict[str, float] | None = None,
     local: float | None = None,
-    rerank_include: Sequence[str | os.PathLike] = (),
+    rerank_include: Sequence[str | os.PathLike] | None = (),
 ) -> dict:
     """Run (or continue) a search until the study holds ``trials`` complete trials; returns the best config
     document written to ``out_dir/best_config.json``.
@@ -480,7 +480,7 @@ def tune(
     return doc
 
 
-def _load_included(rob, files: Sequence[str | os.PathLike], rerank: int) -> list[dict]:
+def _load_included(rob, files: Sequence[str | os.PathLike] | None, rerank: int) -> list[dict]:
     """The ``--rerank-include`` files as candidate rows' configs: ``{"file": path as given, "params",
     "speed_schedule_mps"}`` (the schedule None when the file has none), each checked to build this robot's
     controller config, so that bad input fails before anything runs or is written.
@@ -491,7 +491,7 @@ def _load_included(rob, files: Sequence[str | os.PathLike], rerank: int) -> list
     """
     from wbc.search_space import classical_config, load_tuned
 
-    files = [str(f) for f in files]
+    files = [str(f) for f in files or ()]
     if files and rerank == 0:
         raise ValueError("--rerank-include needs --rerank K (it adds a config to the re-ranking)")
     if twice := sorted({f for f in files if files.count(f) > 1}):
