@@ -43,12 +43,14 @@ from mpc.convex_mpc import (
 from mpc.footstep import (
     FootstepConfig,
     contact_offsets_foot,
+    dcm_step_adjustment,
     dcm_step_offset,
     foot_offsets_base,
     foothold_height,
     footholds_to_contacts,
     hip_positions_world,
     lever_arm_positions,
+    periodic_step,
     raibert_footholds,
 )
 from mpc.gait import GAITS, Gait, GaitScheduler, available_gaits, get_gait
@@ -76,6 +78,7 @@ __all__ = [
     "build_mpc_qp",
     "contact_offsets_foot",
     "continuous_dynamics",
+    "dcm_step_adjustment",
     "dcm_step_offset",
     "discretize",
     "foot_offsets_base",
@@ -84,6 +87,7 @@ __all__ = [
     "get_gait",
     "hip_positions_world",
     "lever_arm_positions",
+    "periodic_step",
     "quintic_coefficients",
     "raibert_footholds",
     "reference_trajectory",

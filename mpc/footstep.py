@@ -21,12 +21,14 @@ if TYPE_CHECKING:
 __all__ = [
     "FootstepConfig",
     "contact_offsets_foot",
+    "dcm_step_adjustment",
     "dcm_step_offset",
     "foot_offsets_base",
     "foothold_height",
     "footholds_to_contacts",
     "hip_positions_world",
     "lever_arm_positions",
+    "periodic_step",
     "raibert_footholds",
 ]
 
@@ -171,6 +173,85 @@ def dcm_step_offset(
     # r_next = -side w_other, r_after = side w_this.
     b_y = side * (w_this - w_other * eT) / (eT * eT - 1.0)
     return np.array([vx * step_time / (eT - 1.0), b_y])
+
+
+def periodic_step(
+    v_cmd_heading: np.ndarray,
+    side: float,
+    half_width: float,
+    step_time: float,
+    min_trailing_width: float | None = None,
+) -> np.ndarray:
+    """(2,) step ``r = u - u_stance`` [m, heading frame] of the foot being placed in the periodic gait of
+    :func:`dcm_step_offset` (the same step length ``v_x T`` and per-side widths): ``(v_x T, side W_this)``.
+
+    Args: as :func:`dcm_step_offset`'s (``side``: +1 when the foot lands on the left of the stance foot).
+    """
+    vx, vy = float(v_cmd_heading[0]), float(v_cmd_heading[1])
+    w_trail = max(2.0 * half_width - abs(vy) * step_time, min_trailing_width or 0.0)
+    w_this = w_trail + 2.0 * abs(vy) * step_time if side * vy > 0.0 else w_trail
+    return np.array([vx * step_time, side * w_this])
+
+
+def dcm_step_adjustment(
+    xi_rel: np.ndarray,
+    b: np.ndarray,
+    r_nominal: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    omega: float,
+    t_nominal: float,
+    t_min: float,
+    gain: float = 1.0,
+) -> tuple[np.ndarray, float]:
+    """Step location and time from the DCM error (Englsberger et al. 2015; timing as Khadiv et al. 2016).
+
+    On the LIPM pivoting on the stance foot the DCM relative to it grows as ``xi_rel e^(w t)``; landing the
+    foot at ``xi_rel e^(w t) - b`` (``b``: the periodic gait's DCM offset, :func:`dcm_step_offset`) is
+    deadbeat: the gait is periodic again from that touchdown on. The step taken is the nominal one plus
+    ``gain`` times the DCM error ``e(t) = xi_rel e^(w t) - b - r_nominal``: ``r = r_nominal + gain e(t)``
+    (``gain`` 1: deadbeat; below 1 the error left after the step, ``(1 - gain) e``, grows by ``e^(w T)``
+    over the next step, so the error contracts by ``(1 - gain) e^(w T)`` per step). The touchdown time is
+    the latest ``t`` in ``[t_min, t_nominal]`` whose step lies within ``[lower, upper]`` (the nominal one
+    when it fits; a push makes the DCM diverge, and landing earlier lets the next step start before it
+    has run past the step bounds); when none fits, the time of the smallest bound violation (summed
+    over both axes), the later one on a tie. The step is then clipped to the bounds.
+
+    Args:
+        xi_rel: (2,) DCM relative to the stance foot now [m], heading frame.
+        b: (2,) DCM offset of the periodic gait at touchdown [m]. r_nominal: (2,) nominal step [m].
+        lower, upper: (2,) bounds of the step relative to the stance foot [m], ``lower <= upper``.
+        omega: LIPM natural frequency [1/s] > 0.
+        t_nominal: the scheduled time to touchdown [s] >= 0. t_min: the earliest [s], ``<= t_nominal``.
+        gain: fraction of the DCM error the step corrects, in (0, 1].
+
+    Returns:
+        ``(r, t)``: the (2,) step [m] within the bounds and the time to touchdown [s].
+    """
+    xi_rel, b, r_nom = (np.asarray(a, dtype=float) for a in (xi_rel, b, r_nominal))
+    lower, upper = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    t_min = min(t_min, t_nominal)
+    tau_lo, tau_hi = float(np.exp(omega * t_min)), float(np.exp(omega * t_nominal))
+    # r(tau) = r_nom + gain (xi_rel tau - b - r_nom) = c0 + c1 tau, affine per axis in tau = e^(w t).
+    c1 = gain * xi_rel
+    c0 = r_nom - gain * (b + r_nom)
+
+    def violation(tau: float) -> float:
+        r = c0 + c1 * tau
+        return float(np.sum(np.maximum(lower - r, 0.0) + np.maximum(r - upper, 0.0)))
+
+    # The violation is convex and piecewise linear in tau: its minimum over [tau_lo, tau_hi] lies at an end
+    # or where an axis meets a bound; among the minima the latest touchdown (largest tau).
+    candidates = [tau_hi, tau_lo]
+    for k in range(2):
+        if c1[k] != 0.0:
+            for bound in (lower[k], upper[k]):
+                tau = (bound - c0[k]) / c1[k]
+                if tau_lo < tau < tau_hi:
+                    candidates.append(float(tau))
+    best = min(candidates, key=lambda tau: (round(violation(tau), 9), -tau))  # 1 nm: round-off at a bound
+    r = np.clip(c0 + c1 * best, lower, upper)
+    return r, float(np.log(best) / omega)
 
 
 def hip_positions_world(p_base_world: np.ndarray, yaw: float, p_hip_base: np.ndarray) -> np.ndarray:

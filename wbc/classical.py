@@ -26,6 +26,7 @@ from mpc import (
     SwingTrajectory,
     base_twist_com_velocity,
     contact_offsets_foot,
+    dcm_step_adjustment,
     dcm_step_offset,
     foot_offsets_base,
     foothold_height,
@@ -33,6 +34,7 @@ from mpc import (
     get_gait,
     hip_positions_world,
     lever_arm_positions,
+    periodic_step,
     raibert_footholds,
     reference_trajectory,
     srb_state_from_com,
@@ -202,6 +204,60 @@ class FastWalkConfig:
 
 
 @dataclass(frozen=True)
+class PushRecoveryConfig:
+    """A stepping strategy for large pushes (bipeds, capture-point footholds), switched on by a DCM error.
+
+    The switch: the DCM's distance from the one of the commanded motion, ``|v_com - v_cmd| / w`` (w =
+    sqrt(g / h)), is at least ``min_dcm_error`` [m]; it stays on ``hold_s`` [s] after that was last the
+    case. Below it nothing changes, bit for bit (every run without a large DCM error). While on:
+
+    - the step location and time from the DCM error, :func:`mpc.dcm_step_adjustment` (``step_gain`` of
+      the error corrected, within the bounds below), the swing foot landing up to ``min_swing_time_left``
+      [s] from now when the nominal touchdown's step would lie outside the bounds: the gait clock runs
+      faster, at most ``max_clock_rate`` times real time (1: no timing change);
+    - the WBC's base position weight ``w_base`` (None: kept): the swing foot's reach after a push otherwise
+      lifts the pelvis until the stance knee straightens and the body vaults over it (README "Walk
+      robustness, issue 15"), as in :class:`FastWalkConfig`;
+    - ``dcm_switch_fraction`` and the step bounds ``max_step_length``, ``max_step_width``, ``min_step_width``
+      replace ``ClassicalConfig``'s (None: kept).
+    """
+
+    enabled: bool = False
+    min_dcm_error: float = 0.13
+    hold_s: float = 1.5
+    step_gain: float = 1.0
+    max_clock_rate: float = 1.0
+    min_swing_time_left: float = 0.08
+    w_base: float | None = None
+    dcm_switch_fraction: float | None = None
+    max_step_length: float | None = None
+    max_step_width: float | None = None
+    min_step_width: float | None = None
+
+    def __post_init__(self) -> None:
+        for name, low in (("min_dcm_error", 0.0), ("hold_s", 0.0), ("min_swing_time_left", 0.0)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > low):
+                raise ValueError(f"push_recovery.{name} must be a finite number > {low:g}, got {value}")
+        if not 0.0 < self.step_gain <= 1.0:
+            raise ValueError(f"push_recovery.step_gain must be in (0, 1], got {self.step_gain}")
+        if not (math.isfinite(self.max_clock_rate) and self.max_clock_rate >= 1.0):
+            raise ValueError(f"push_recovery.max_clock_rate must be a finite number >= 1, got {self.max_clock_rate}")
+        if self.w_base is not None and not (math.isfinite(self.w_base) and self.w_base >= 0.0):
+            raise ValueError(f"push_recovery.w_base must be a finite number >= 0 or None, got {self.w_base}")
+        if self.dcm_switch_fraction is not None and not 0.0 <= self.dcm_switch_fraction <= 1.0:
+            raise ValueError(
+                f"push_recovery.dcm_switch_fraction must be in [0, 1] or None, got {self.dcm_switch_fraction}"
+            )
+        for name in ("max_step_length", "max_step_width"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"push_recovery.{name} must be a finite number > 0 or None, got {value}")
+        if self.min_step_width is not None and not math.isfinite(self.min_step_width):
+            raise ValueError(f"push_recovery.min_step_width must be finite or None, got {self.min_step_width}")
+
+
+@dataclass(frozen=True)
 class ClassicalConfig:
     """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
 
@@ -290,6 +346,8 @@ class ClassicalConfig:
             commanded (off by default).
         fast_walk: :class:`FastWalkConfig`, the WBC's base position weight and the pivot switch while a fast
             forward walk is commanded (off by default).
+        push_recovery: :class:`PushRecoveryConfig`, step location and timing from the DCM error after a large
+            push (capture-point footholds; off by default).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -345,6 +403,7 @@ class ClassicalConfig:
     side_step: SideStepConfig = field(default_factory=SideStepConfig)
     turn: TurnConfig = field(default_factory=TurnConfig)
     fast_walk: FastWalkConfig = field(default_factory=FastWalkConfig)
+    push_recovery: PushRecoveryConfig = field(default_factory=PushRecoveryConfig)
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -581,6 +640,8 @@ class ClassicalController:
         self._observer = None
         if cfg.friction_observer.enabled:
             self._observer = JointFrictionObserver(robot, cfg.friction_observer, *fc.per_joint(robot))
+        self._recovery_ticks, self._recovering, self._clock_rate = 0, False, 1.0  # config.push_recovery (reset)
+        self.push_recoveries, self.dcm_error_max = 0, 0.0
         self.reset_counters()
 
     # ------------------------------------------------------------------ protocol
@@ -608,6 +669,11 @@ class ClassicalController:
         self.wbc.reset()
         self.wbc.set_base_position_weight(self.wbc.config.w_base)  # config.fast_walk's may be set
         self._fast_now = False
+        self._recovery_ticks = 0  # control periods config.push_recovery stays on (0: off)
+        self._recovering = False
+        self._clock_rate = 1.0  # the gait clock's rate (config.push_recovery's step timing; 1: real time)
+        self.push_recoveries = 0  # times config.push_recovery switched on
+        self.dcm_error_max = 0.0  # [m] largest DCM error seen (config.push_recovery enabled)
         self._t0 = state.t
         self._gait_t0 = state.t
         self._p_ref_xy = state.p_base_world[:2].copy()
@@ -860,9 +926,16 @@ class ClassicalController:
         if self._level_configs[1:] and self.gait.name == self._initial_gait:
             self._use_speed_level(int(np.searchsorted(self._level_speeds, np.hypot(cmd[0], cmd[1]), side="right")))
         self._fast_now = self._fast_walking(cmd)
-        if self.config.fast_walk.enabled:
-            fast = self.config.fast_walk
-            self.wbc.set_base_position_weight(fast.w_base if self._fast_now else self.wbc.config.w_base)
+        self._recovering = self._recovery_ticks > 0
+        self._recovery_ticks = max(self._recovery_ticks - 1, 0)
+        if not self._recovering:
+            self._clock_rate = 1.0
+        if self.config.fast_walk.enabled or self.config.push_recovery.enabled:
+            fast, rec = self.config.fast_walk, self.config.push_recovery
+            w_base = fast.w_base if self._fast_now else self.wbc.config.w_base
+            if self._recovering and rec.w_base is not None:
+                w_base = rec.w_base
+            self.wbc.set_base_position_weight(w_base)
         tg, contact, late = self._stage_contacts(state, t, cmd)
         v_cmd_world = self._stage_reference(state, cmd)
         footholds = self._stage_footholds(state, x0, cmd, v_cmd_world, tg, contact, p_contact_now)
@@ -933,6 +1006,9 @@ class ClassicalController:
             self._switch_gait_if_due(t)
         if cfg.gait_period_scale_by_speed or cfg.gait_duty_by_speed or cfg.speed_schedule:
             self._adapt_timing(float(np.hypot(cmd[0], cmd[1])), t)
+        if self._clock_rate != 1.0:
+            # config.push_recovery's step timing: the gait clock runs faster (an earlier touchdown).
+            self._gait_t0 -= (self._clock_rate - 1.0) * self.control_dt
         tg = t - self._gait_t0
         contact = self.scheduler.contact_state(tg)
         if self._pending_gait is not None and t >= self._pending_after:
@@ -1029,11 +1105,15 @@ class ClassicalController:
             p_hip, p_com, v_com, v_cmd_world, cmd[2], self.gait.stance_duration, t_td, self._z_foothold, cfg.footstep
         )
         if cfg.foothold == "capture_point":
+            if cfg.push_recovery.enabled:
+                self._update_recovery_gate(p_com, v_com, v_cmd_world)
             fraction = cfg.dcm_switch_fraction
             if self._side_stepping(cmd):
                 fraction = cfg.side_step.dcm_switch_fraction
             elif self._fast_now and cfg.fast_walk.dcm_switch_fraction is not None:
                 fraction = cfg.fast_walk.dcm_switch_fraction
+            if self._recovering and cfg.push_recovery.dcm_switch_fraction is not None:
+                fraction = cfg.push_recovery.dcm_switch_fraction
             footholds = self._capture_point_footholds(
                 footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td, contact, p_contact_now, fraction
             )
@@ -1165,7 +1245,9 @@ class ClassicalController:
         x_ref = reference_trajectory(x0, cmd[:2], float(cmd[2]), self.base_height + self._com_offset_z, N, dt)
         # The reference path starts at the integrated reference position, not at the measured one.
         x_ref[:, 3:5] += xy_error
-        plan_feet = self.scheduler.contact_plan(tg, dt, N) | self._holding[None, :]
+        # The plan in gait time: a faster gait clock (config.push_recovery) covers more of it per MPC step.
+        dt_gait = dt if self._clock_rate == 1.0 else dt * self._clock_rate
+        plan_feet = self.scheduler.contact_plan(tg, dt_gait, N) | self._holding[None, :]
         plan_feet[0] = self._contact_eff
         plan = plan_feet[:, self._idx]  # (N, nc)
         # Lever arms: a point in stance now stays where it is until it lifts off; afterwards (and for
@@ -1196,6 +1278,8 @@ class ClassicalController:
         ``switch_fraction``: the pivot's switch into the double support (None: ``config.dcm_switch_fraction``).
         """
         cfg = self.config
+        if self._recovering:
+            self._clock_rate = 1.0  # real time unless a swing foot's step time asks for less (below)
         n_feet = len(contact)
         if n_feet != 2 or contact.all():
             return footholds
@@ -1223,10 +1307,61 @@ class ClassicalController:
             R = np.array([[c, -s], [s, c]])
             b = dcm_step_offset(v_cmd_h, side, d, T, w, cfg.min_trailing_step_width)  # widths per side
             rel = R.T @ (xi_td - u_st) - b  # step from the stance foot, heading frame
+            if self._recovering:
+                r_nom = periodic_step(v_cmd_h, side, d, T, cfg.min_trailing_step_width)
+                out[i, :2] = u_st + R @ self._recovery_step(xi - u_st, R, b, r_nom, side, w, t_i, t_switch)
+                continue
             rel[0] = np.clip(rel[0], -cfg.max_step_length, cfg.max_step_length)
             rel[1] = side * np.clip(side * rel[1], cfg.min_step_width, cfg.max_step_width)
             out[i, :2] = u_st + R @ rel
         return out
+
+    def _update_recovery_gate(self, p_com: np.ndarray, v_com: np.ndarray, v_cmd_world: np.ndarray) -> None:
+        """Switch ``config.push_recovery`` on (for ``hold_s`` from now) while the DCM error is large.
+
+        The DCM error is the DCM's distance from the one the commanded motion has at the same CoM position,
+        ``|v_com - v_cmd| / w`` [m] (horizontal, w = sqrt(g / h)): unlike the capture-point step's distance
+        from the nominal step, it stays small through a walk's own sway and start-up (G1, 10 s, every
+        acceptance case but the pushes: ``|v_com - v_cmd|`` <= 0.37 m/s; a 150 N x 0.2 s push: 0.5 m/s
+        within 0.12-0.17 s of its start)."""
+        rec = self.config.push_recovery
+        h = max(float(p_com[2]) - self._z_foothold, 0.1)
+        error = math.hypot(float(v_com[0] - v_cmd_world[0]), float(v_com[1] - v_cmd_world[1])) / math.sqrt(
+            self.srb.gravity / h
+        )
+        self.dcm_error_max = max(self.dcm_error_max, error)
+        if error >= rec.min_dcm_error:
+            if not (self._recovering or self._recovery_ticks):
+                self.push_recoveries += 1
+            self._recovery_ticks = max(1, round(rec.hold_s / self.control_dt))
+
+    def _recovery_step(self, xi_rel_world, R, b, r_nom, side, w, t_td, t_switch) -> np.ndarray:
+        """(2,) step [m, heading frame ``R``] from the stance foot while ``config.push_recovery`` is on: location
+        and time from the DCM error (:func:`mpc.dcm_step_adjustment`) within the recovery's step bounds;
+        the gait clock's rate follows the chosen touchdown time (``t_td`` [s], the nominal time to the
+        pivot switch: touchdown plus ``t_switch``)."""
+        cfg, rec = self.config, self.config.push_recovery
+        length = cfg.max_step_length if rec.max_step_length is None else rec.max_step_length
+        w_max = cfg.max_step_width if rec.max_step_width is None else rec.max_step_width
+        w_min = cfg.min_step_width if rec.min_step_width is None else rec.min_step_width
+        lower_y, upper_y = (w_min, w_max) if side > 0 else (-w_max, -w_min)
+        t_left = t_td - t_switch  # to the scheduled touchdown
+        t_min = min(t_left, rec.min_swing_time_left) if rec.max_clock_rate > 1.0 else t_left
+        rel, t = dcm_step_adjustment(
+            R.T @ xi_rel_world,
+            b,
+            r_nom,
+            np.array([-length, lower_y]),
+            np.array([length, upper_y]),
+            w,
+            t_td,
+            t_min + t_switch,
+            rec.step_gain,
+        )
+        t_new = t - t_switch
+        if rec.max_clock_rate > 1.0 and t_left > 1e-6:
+            self._clock_rate = min(max(t_left / max(t_new, 1e-6), 1.0), rec.max_clock_rate)
+        return rel
 
     def _gains(self, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Joint PD gains (nj,) each for the contact flags (nfeet,): cached per contact state (a few
