@@ -212,9 +212,9 @@ class PushRecoveryConfig:
     case. Below it nothing changes, bit for bit (every run without a large DCM error). While on:
 
     - the step location and time from the DCM error, :func:`mpc.dcm_step_adjustment` (``step_gain`` of
-      the error corrected, within the bounds below), the swing foot landing up to ``min_swing_time_left``
-      [s] from now when the nominal touchdown's step would lie outside the bounds: the gait clock runs
-      faster, at most ``max_clock_rate`` times real time (1: no timing change);
+      the error corrected, within the bounds below): when the nominal touchdown's step would lie outside
+      the bounds the swing foot lands earlier, as early as ``min_swing_time_left`` [s] from now, the gait
+      clock running faster for it, at most ``max_clock_rate`` times real time (1: no timing change);
     - the WBC's base position weight ``w_base`` (None: kept): the swing foot's reach after a push otherwise
       lifts the pelvis until the stance knee straightens and the body vaults over it (README "Walk
       robustness, issue 15"), as in :class:`FastWalkConfig`;
@@ -1346,7 +1346,8 @@ class ClassicalController:
         w_min = cfg.min_step_width if rec.min_step_width is None else rec.min_step_width
         lower_y, upper_y = (w_min, w_max) if side > 0 else (-w_max, -w_min)
         t_left = t_td - t_switch  # to the scheduled touchdown
-        t_min = min(t_left, rec.min_swing_time_left) if rec.max_clock_rate > 1.0 else t_left
+        # The earliest touchdown the clock can reach: min_swing_time_left from now, at most max_clock_rate x.
+        t_min = max(min(t_left, rec.min_swing_time_left), t_left / rec.max_clock_rate)
         rel, t = dcm_step_adjustment(
             R.T @ xi_rel_world,
             b,
@@ -1359,8 +1360,8 @@ class ClassicalController:
             rec.step_gain,
         )
         t_new = t - t_switch
-        if rec.max_clock_rate > 1.0 and t_left > 1e-6:
-            self._clock_rate = min(max(t_left / max(t_new, 1e-6), 1.0), rec.max_clock_rate)
+        if t_left > 1e-6 and t_new < t_left:
+            self._clock_rate = min(t_left / max(t_new, 1e-6), rec.max_clock_rate)
         return rel
 
     def _gains(self, contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
