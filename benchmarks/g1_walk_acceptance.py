@@ -121,6 +121,7 @@ def run_case(args: tuple) -> dict:
         "lin_vel_rmse": m["lin_vel_rmse"],
         "yaw_rate_rmse": m["yaw_rate_rmse"],
         "qp_failures": m["qp_failures"],
+        "push_recoveries": res["controller_info"].get("push_recoveries"),  # ClassicalConfig.push_recovery's gate
         "command": f"hwbc run g1 --controller {controller} --duration {duration:g} --seed {seed}{c.flags()}"
         + ("" if state == "truth" else f" --state {state}"),
     }

@@ -111,6 +111,7 @@ def test_push_recovery_config_rejects_bad_values():
         {"max_clock_rate": 0.5},
         {"min_swing_time_left": -0.1},
         {"w_base": -1.0},
+        {"max_position_error": 0.0},
         {"dcm_switch_fraction": 2.0},
         {"max_step_length": 0.0},
         {"min_step_width": float("inf")},
@@ -150,7 +151,7 @@ def test_g1_survives_150_n_pushes_with_dcm_step_adjustment(g1, force):
 
     def recorded(state, t):
         cmd = compute(state, t)
-        tau_ff.append(cmd.tau.copy())
+        tau_ff.append(cmd.tau_ff.copy())
         return cmd
 
     ctrl.compute = recorded

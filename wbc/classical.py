@@ -218,8 +218,8 @@ class PushRecoveryConfig:
     - the WBC's base position weight ``w_base`` (None: kept): the swing foot's reach after a push otherwise
       lifts the pelvis until the stance knee straightens and the body vaults over it (README "Walk
       robustness, issue 15"), as in :class:`FastWalkConfig`;
-    - ``dcm_switch_fraction`` and the step bounds ``max_step_length``, ``max_step_width``, ``min_step_width``
-      replace ``ClassicalConfig``'s (None: kept).
+    - ``max_position_error``, ``dcm_switch_fraction`` and the step bounds ``max_step_length``,
+      ``max_step_width``, ``min_step_width`` replace ``ClassicalConfig``'s (None: kept).
     """
 
     enabled: bool = False
@@ -229,6 +229,7 @@ class PushRecoveryConfig:
     max_clock_rate: float = 1.0
     min_swing_time_left: float = 0.08
     w_base: float | None = None
+    max_position_error: float | None = None
     dcm_switch_fraction: float | None = None
     max_step_length: float | None = None
     max_step_width: float | None = None
@@ -249,7 +250,7 @@ class PushRecoveryConfig:
             raise ValueError(
                 f"push_recovery.dcm_switch_fraction must be in [0, 1] or None, got {self.dcm_switch_fraction}"
             )
-        for name in ("max_step_length", "max_step_width"):
+        for name in ("max_position_error", "max_step_length", "max_step_width"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"push_recovery.{name} must be a finite number > 0 or None, got {value}")
@@ -706,7 +707,8 @@ class ClassicalController:
         ``wbc_relaxed``: WBC QP failures answered by the relaxed QP instead (not in ``qp_failures``).
         ``nonfinite_inputs``: calls whose state, command or time held NaN/inf (damped stand; also
         counted in ``wbc_failures``). ``gait``, ``gait_period_s``: the gait in use now and its period [s];
-        ``gait_switches``: gait switches done (``request_gait``, the gait schedule). With the friction
+        ``gait_switches``: gait switches done (``request_gait``, the gait schedule). ``push_recoveries``:
+        times ``config.push_recovery`` switched on (a large DCM error). With the friction
         observer: ``friction_damping_est_mean``,
         ``friction_coulomb_est_mean``, its current (D, F) averaged over the joints [N m s/rad, N m],
         and its gate's ``friction_gate_*`` (:meth:`wbc.friction.JointFrictionObserver.info`).
@@ -722,6 +724,7 @@ class ClassicalController:
             "gait": self.gait.name,
             "gait_period_s": self.gait.period_s,
             "gait_switches": self.gait_switches,
+            "push_recoveries": self.push_recoveries,
             **({} if self._observer is None else self._observer.info()),
         }
 
@@ -1065,6 +1068,8 @@ class ClassicalController:
         err = self._p_ref_xy - state.p_base_world[:2]
         n = np.linalg.norm(err)
         max_err = cfg.side_step.max_position_error if self._side_stepping(cmd) else cfg.max_position_error
+        if self._recovering and cfg.push_recovery.max_position_error is not None:
+            max_err = cfg.push_recovery.max_position_error
         if n > max_err:
             self._p_ref_xy = state.p_base_world[:2] + err * (max_err / n)
         self._yaw_ref += cmd[2] * self.control_dt
