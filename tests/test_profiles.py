@@ -82,6 +82,16 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
                 "gait_period_scale_by_speed": ((0.5, 1.0), (0.8, 0.9)),
                 "gait_duty_by_speed": ((0.5, 0.6), (0.8, 0.55)),
                 "fast_walk": {"enabled": True, "min_forward_speed": 0.55, "w_base": 10.0, "dcm_switch_fraction": 0.3},
+                # Also on purpose (issue 15, session 11): the G1's push recovery, switched on by a DCM error
+                # |v_com - v_cmd| / w >= 0.13 m only; below it the walk is unchanged bit for bit
+                # (tests/test_push_recovery.py), and so is every acceptance run without a push.
+                "push_recovery": {
+                    "enabled": True,
+                    "min_dcm_error": 0.13,
+                    "hold_s": 1.5,
+                    "w_base": 10.0,
+                    "max_clock_rate": 3.0,
+                },
             }
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
