@@ -317,12 +317,21 @@ G1_PROFILE = RobotProfile(
         "gait_period_scale_by_speed": ((0.5, 1.0), (0.8, 0.9)),
         "gait_duty_by_speed": ((0.5, 0.6), (0.8, 0.55)),
         "fast_walk": {"enabled": True, "min_forward_speed": 0.55, "w_base": 10.0, "dcm_switch_fraction": 0.3},
-        # Push recovery (issue 15, 150 N x 0.2 s pushes at vx 0.3 fell at 5.71 s (x) and 6.17 s (+y)): while the
-        # DCM error |v_com - v_cmd| / w is 0.13 m or more (0.5 m/s; no other acceptance run comes near: <= 0.37
-        # m/s) and 1.5 s after, the base position weight 10 (the pelvis rose over the reaching swing foot until
-        # the stance knee straightened and the body vaulted) and step location and time from the DCM error
-        # (the gait clock up to 3x faster when the nominal touchdown's step is out of bounds). Off below it.
-        "push_recovery": {"enabled": True, "min_dcm_error": 0.13, "hold_s": 1.5, "w_base": 10.0, "max_clock_rate": 3.0},
+        # Push recovery (issue 15, 150 N x 0.2 s pushes at vx 0.3 fell at 5.71 s (x) and 6.17 s (+y), truth): while
+        # the DCM error |v_com - v_cmd| / w is 0.13 m or more (0.5 m/s; no other acceptance run comes near: <= 0.37
+        # m/s, truth) and 1.5 s after, the base position weight 10 (the pelvis rose over the reaching swing foot
+        # until the stance knee straightened and the body vaulted), step location and time from the DCM error
+        # (the gait clock up to 3x faster when the nominal touchdown's step is out of bounds) and the double
+        # supports 3x faster (the +y push on the estimated state: 0/3 -> 3/3 seeds, -y 3/3 -> 1/3; 2x: 2/3, 2/3).
+        # Off below it, bit for bit.
+        "push_recovery": {
+            "enabled": True,
+            "min_dcm_error": 0.13,
+            "hold_s": 1.5,
+            "w_base": 10.0,
+            "max_clock_rate": 3.0,
+            "double_support_clock_rate": 3.0,
+        },
         "contact_detection": True,
         "max_command_accel": (0.5, 0.5, 1.0),
         # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the

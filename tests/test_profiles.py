@@ -91,6 +91,7 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
                     "hold_s": 1.5,
                     "w_base": 10.0,
                     "max_clock_rate": 3.0,
+                    "double_support_clock_rate": 3.0,
                 },
             }
     where = "tests/data/robot_defaults_main.json"

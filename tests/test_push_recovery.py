@@ -109,6 +109,7 @@ def test_push_recovery_config_rejects_bad_values():
         {"step_gain": 0.0},
         {"step_gain": 1.5},
         {"max_clock_rate": 0.5},
+        {"double_support_clock_rate": float("inf")},
         {"min_swing_time_left": -0.1},
         {"w_base": -1.0},
         {"max_position_error": 0.0},

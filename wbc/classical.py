@@ -214,7 +214,8 @@ class PushRecoveryConfig:
     - the step location and time from the DCM error, :func:`mpc.dcm_step_adjustment` (``step_gain`` of
       the error corrected, within the bounds below): when the nominal touchdown's step would lie outside
       the bounds the swing foot lands earlier, as early as ``min_swing_time_left`` [s] from now, the gait
-      clock running faster for it, at most ``max_clock_rate`` times real time (1: no timing change);
+      clock running faster for it, at most ``max_clock_rate`` times real time (1: no timing change), and
+      at ``double_support_clock_rate`` through the double supports (the next step sooner);
     - the WBC's base position weight ``w_base`` (None: kept): the swing foot's reach after a push otherwise
       lifts the pelvis until the stance knee straightens and the body vaults over it (README "Walk
       robustness, issue 15"), as in :class:`FastWalkConfig`;
@@ -227,6 +228,7 @@ class PushRecoveryConfig:
     hold_s: float = 1.5
     step_gain: float = 1.0
     max_clock_rate: float = 1.0
+    double_support_clock_rate: float = 1.0
     min_swing_time_left: float = 0.08
     w_base: float | None = None
     max_position_error: float | None = None
@@ -242,8 +244,10 @@ class PushRecoveryConfig:
                 raise ValueError(f"push_recovery.{name} must be a finite number > {low:g}, got {value}")
         if not 0.0 < self.step_gain <= 1.0:
             raise ValueError(f"push_recovery.step_gain must be in (0, 1], got {self.step_gain}")
-        if not (math.isfinite(self.max_clock_rate) and self.max_clock_rate >= 1.0):
-            raise ValueError(f"push_recovery.max_clock_rate must be a finite number >= 1, got {self.max_clock_rate}")
+        for name in ("max_clock_rate", "double_support_clock_rate"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 1.0):
+                raise ValueError(f"push_recovery.{name} must be a finite number >= 1, got {value}")
         if self.w_base is not None and not (math.isfinite(self.w_base) and self.w_base >= 0.0):
             raise ValueError(f"push_recovery.w_base must be a finite number >= 0 or None, got {self.w_base}")
         if self.dcm_switch_fraction is not None and not 0.0 <= self.dcm_switch_fraction <= 1.0:
@@ -1286,11 +1290,15 @@ class ClassicalController:
         if self._recovering:
             self._clock_rate = 1.0  # real time unless a swing foot's step time asks for less (below)
         n_feet = len(contact)
-        if n_feet != 2 or contact.all():
+        if n_feet != 2:
             return footholds
-        out = footholds.copy()
         h = max(float(p_com[2]) - self._z_foothold, 0.1)
         w = np.sqrt(self.srb.gravity / h)
+        if contact.all():
+            if self._recovering:  # the next step sooner
+                self._clock_rate = cfg.push_recovery.double_support_clock_rate
+            return footholds
+        out = footholds.copy()
         T = 0.5 * self.gait.period_s
         # When the pivot switches: the same time after every touchdown, so the step-to-step time stays T.
         fraction = cfg.dcm_switch_fraction if switch_fraction is None else switch_fraction
@@ -1326,9 +1334,10 @@ class ClassicalController:
 
         The DCM error is the DCM's distance from the one the commanded motion has at the same CoM position,
         ``|v_com - v_cmd| / w`` [m] (horizontal, w = sqrt(g / h)): unlike the capture-point step's distance
-        from the nominal step, it stays small through a walk's own sway and start-up (G1, 10 s, every
-        acceptance case but the pushes: ``|v_com - v_cmd|`` <= 0.37 m/s; a 150 N x 0.2 s push: 0.5 m/s
-        within 0.12-0.17 s of its start)."""
+        from the nominal step (0.12-0.37 m in the G1's steady walks, 0.35-0.42 m after a 150 N push), it stays
+        small through a walk's own sway and start-up (G1, 10 s, true state, seed 1, the issue-15 acceptance
+        cases without a push or sensor noise: ``|v_com - v_cmd|`` <= 0.37 m/s; 150 N x 0.2 s pushes: 0.5 m/s
+        within 0.12-0.17 s of their start)."""
         rec = self.config.push_recovery
         h = max(float(p_com[2]) - self._z_foothold, 0.1)
         error = math.hypot(float(v_com[0] - v_cmd_world[0]), float(v_com[1] - v_cmd_world[1])) / math.sqrt(
