@@ -187,7 +187,7 @@ def test_shipped_tuned_config_and_the_hybrid_base():
     ``"default": true`` (since session 10; session 9 measured the unscheduled switch and kept it off: it
     lost the 2.5 m/s flying trot, README "Tuning"); the shipped residual keeps the base its metadata
     records (the untuned full-rate config) whatever the default, so the hybrid row does not move with it.
-    The G1's shipped file is not its default: ``classical`` = its profile's config."""
+    The G1's shipped file is its default too since session 11 (trial 17 of the restricted search)."""
     assert load_tuned("go2")["default"] is True
     go2 = load_robot("go2")
     shipped = load_tuned("go2")
@@ -198,10 +198,12 @@ def test_shipped_tuned_config_and_the_hybrid_base():
     assert untuned == default_classical_config(go2)
     assert classical == (tuned if shipped["default"] else untuned) == classical_config(go2)
     assert make_controller("hybrid", go2).classical.config == untuned
-    # The G1's shipped tuned file (session 9, trial 18 of a 20-trial search) is data, not the default yet.
+    # The G1's shipped tuned file (session 11, trial 17 of the restricted search, re-ranked on 3 seeds) is
+    # its default; the G1 residual keeps its untuned base.
     g1 = load_robot("g1")
-    assert load_tuned("g1")["default"] is False
-    assert make_controller("classical", g1).config == default_classical_config(g1) != classical_config(g1, "tuned")
+    assert load_tuned("g1")["default"] is True
+    assert make_controller("classical", g1).config == classical_config(g1, "tuned") != default_classical_config(g1)
+    assert make_controller("hybrid", g1).classical.config == make_controller("classical_untuned", g1).config
 
 
 @pytest.mark.parametrize("name", available_profiles())
