@@ -190,3 +190,13 @@ def test_stage2_config_adds_the_plant_realism_randomisation():
     dr = s2.domain_rand
     assert dr.friction == EnvCfg.for_robot("go2").domain_rand.friction and dr.payload_kg == (-1.0, 3.0)
     assert dr.joint_damping[1] >= 2.0 and dr.joint_friction[1] >= 0.3 and dr.link_mass_scale is not None
+
+
+def test_stage2c_config_is_stage1c_with_the_stage2_randomisation():
+    """Stage 2c continues the walking stage-1c policy (docs/results/go2_pure_rl_training.md): its task, rewards,
+    gains and observation unchanged, only the randomisation widened to stage 2's."""
+    s1c = EnvCfg.from_dict(json.loads((STAGE1.parent / "go2_pure_rl_stage1c.json").read_text()))
+    s2 = EnvCfg.from_dict(json.loads((STAGE1.parent / "go2_pure_rl_stage2.json").read_text()))
+    s2c = EnvCfg.from_dict(json.loads((STAGE1.parent / "go2_pure_rl_stage2c.json").read_text()))
+    assert s2c.domain_rand == s2.domain_rand and s2c.domain_rand != s1c.domain_rand
+    assert replace(s2c, domain_rand=s1c.domain_rand) == s1c
