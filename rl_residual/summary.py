@@ -27,6 +27,17 @@ _CURVES = (
     ("/reward/track_lin_vel", "linear-velocity tracking term"),
 )
 
+#: rsl-rl-lib 6 renamed rsl_rl's logger tags (``Train/`` -> ``Training/``, ``Perf/`` -> ``Performance/``,
+#: ``total_fps`` -> ``steps_per_second``). Runs of either version are read under the older names, the ones
+#: the summaries shipped with the policies use.
+_TAG_ALIASES = {
+    "Training/mean_reward": "Train/mean_reward",
+    "Training/mean_episode_length": "Train/mean_episode_length",
+    "Performance/collection_time": "Perf/collection_time",
+    "Performance/learning_time": "Perf/learning_time",
+    "Performance/steps_per_second": "Perf/total_fps",
+}
+
 
 def _scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
@@ -38,8 +49,9 @@ def _scalars(run_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     for f in files:
         acc = EventAccumulator(str(f), size_guidance={"scalars": 0})
         acc.Reload()
-        for tag in acc.Tags()["scalars"]:
-            ev = acc.Scalars(tag)
+        for raw_tag in acc.Tags()["scalars"]:
+            ev = acc.Scalars(raw_tag)
+            tag = _TAG_ALIASES.get(raw_tag, raw_tag)
             steps, values = np.array([e.step for e in ev]), np.array([e.value for e in ev])
             if tag in out:
                 steps, values = np.concatenate([out[tag][0], steps]), np.concatenate([out[tag][1], values])
@@ -76,13 +88,20 @@ def _stage_scalars(stages: list[tuple[Path, int | None]]) -> tuple[dict[str, tup
     return out, bounds
 
 
-def summarize_run(run_dir: str | Path | list, out_dir: str | Path | None = None, window: int = 20) -> dict:
+def summarize_run(
+    run_dir: str | Path | list,
+    out_dir: str | Path | None = None,
+    window: int = 20,
+    marks: list[int] | None = None,
+) -> dict:
     """Write ``training_curve.png`` and ``training_summary.json`` for a run; return the summary.
 
     ``run_dir`` is one run folder, or a list of stages (``"DIR:N"`` strings or ``(dir, N)`` pairs, the
     last bound optional; see the module docstring). The summary holds, for each curve, the mean over
     the first and last ``window`` iterations, and the iteration count and wall time (from rsl_rl's
-    per-iteration collection and learning times).
+    per-iteration collection and learning times). The plot draws each curve and its ``window``-iteration
+    running mean, with dashed lines at ``marks`` (iterations; default: every stage bound): a run made of
+    resumable chunks of one stage marks only where its configs changed.
     """
     import matplotlib
 
@@ -96,6 +115,8 @@ def summarize_run(run_dir: str | Path | list, out_dir: str | Path | None = None,
     summary: dict = {"run": [f"{d}:{n}" if n is not None else str(d) for d, n in stages]}
     if len(stages) == 1:
         summary["run"] = summary["run"][0]
+    if marks is not None:
+        summary["marks"] = [int(m) for m in marks]
     fig, axes = plt.subplots(1, len(_CURVES), figsize=(4 * len(_CURVES), 3.2))
     for ax, (tag, label) in zip(axes, _CURVES, strict=True):
         if tag not in s:
@@ -104,8 +125,11 @@ def summarize_run(run_dir: str | Path | list, out_dir: str | Path | None = None,
         steps, values = s[tag]
         order = np.argsort(steps)
         steps, values = steps[order], values[order]
-        ax.plot(steps, values, lw=1.0)
-        for b in bounds[: len(stages) - 1]:
+        ax.plot(steps, values, lw=0.6, alpha=0.35 if len(values) > window else 1.0)
+        if len(values) > window:
+            # The running mean: a per-iteration fall rate over a handful of finished episodes is 0 or 1.
+            ax.plot(steps[window - 1 :], np.convolve(values, np.ones(window) / window, mode="valid"), lw=1.2, color="C0")
+        for b in bounds[: len(stages) - 1] if marks is None else marks:
             ax.axvline(b, color="k", lw=0.6, ls="--", alpha=0.5)
         ax.set_title(label, fontsize=9)
         ax.set_xlabel("iteration")
@@ -127,8 +151,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run_dir", nargs="+", help="run folder, or the stages DIR:N ... of one policy")
     parser.add_argument("--out", default=None, help="output folder (default: the (last) run folder)")
+    parser.add_argument(
+        "--marks",
+        type=_iterations,
+        default=None,
+        help="comma-separated iterations to mark with dashed lines (default: every stage bound)",
+    )
     args = parser.parse_args()
-    print(json.dumps(finite_json(summarize_run(args.run_dir, args.out)), indent=2, allow_nan=False))
+    try:
+        summary = summarize_run(args.run_dir, args.out, marks=args.marks)
+    except (FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"error: {e}") from None
+    print(json.dumps(finite_json(summary), indent=2, allow_nan=False))
+
+
+def _iterations(text: str) -> list[int]:
+    try:
+        marks = [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated iterations, got {text!r}") from None
+    if any(m < 0 for m in marks):
+        raise argparse.ArgumentTypeError(f"iterations must be >= 0, got {text!r}")
+    return marks
 
 
 if __name__ == "__main__":

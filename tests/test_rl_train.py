@@ -195,3 +195,23 @@ def test_training_summary_joins_resumed_stages(tmp_path):
     assert (tmp_path / "sum" / "training_curve.png").stat().st_size > 0
     with pytest.raises(ValueError, match="needs its bound"):
         summarize_run([str(tmp_path / "s1"), str(tmp_path / "s2")], tmp_path / "sum")
+
+
+def test_training_summary_reads_rsl_rl_6_tags_and_marks(tmp_path):
+    """rsl-rl-lib 6 logs ``Training/`` and ``Performance/`` tags; the summary reads them under the older names."""
+    from torch.utils.tensorboard import SummaryWriter
+
+    from rl_residual.summary import summarize_run
+
+    for name, steps, value in (("c0", range(0, 10), 1.0), ("c1", range(10, 20), 3.0)):
+        w = SummaryWriter(str(tmp_path / name))
+        for i in steps:
+            w.add_scalar("Training/mean_reward", value, i)
+            w.add_scalar("Performance/collection_time", 2.0, i)
+            w.add_scalar("Performance/learning_time", 1.0, i)
+            w.add_scalar("Performance/steps_per_second", 100.0 * value, i)
+        w.close()
+    out = summarize_run([f"{tmp_path / 'c0'}:9", str(tmp_path / "c1")], tmp_path / "sum", window=5, marks=[9])
+    assert out["Train/mean_reward"] == {"first": 1.0, "last": 3.0} and out["marks"] == [9]
+    assert out["iterations"] == 20 and out["wall_time_s"] == pytest.approx(60.0)
+    assert out["env_steps_per_s_median"] == pytest.approx(200.0)
