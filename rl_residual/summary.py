@@ -128,7 +128,8 @@ def summarize_run(
         ax.plot(steps, values, lw=0.6, alpha=0.35 if len(values) > window else 1.0)
         if len(values) > window:
             # The running mean: a per-iteration fall rate over a handful of finished episodes is 0 or 1.
-            ax.plot(steps[window - 1 :], np.convolve(values, np.ones(window) / window, mode="valid"), lw=1.2, color="C0")
+            mean = np.convolve(values, np.ones(window) / window, mode="valid")
+            ax.plot(steps[window - 1 :], mean, lw=1.2, color="C0")
         for b in bounds[: len(stages) - 1] if marks is None else marks:
             ax.axvline(b, color="k", lw=0.6, ls="--", alpha=0.5)
         ax.set_title(label, fontsize=9)
