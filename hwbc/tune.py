@@ -687,7 +687,8 @@ def rerank_table(rows: list[dict]) -> str:
         return ""
     scenarios = list(rows[0]["score"]["scenarios"])
     head = [
-        "trial",
+        # A row is a trial, the untuned config or an included file (--rerank-include).
+        "trial or file" if any(r.get("trial") is None for r in rows) else "trial",
         "study score (1 seed)",
         "re-ranked score",
         "wins",

@@ -658,6 +658,7 @@ def test_rerank_include(tmp_path, monkeypatch):
     assert doc["study"]["command"].endswith(f"--rerank-include {scheduled} --rerank-include {plain}")
     md = (out / "rerank.md").read_text()
     assert f"Chosen (the best eligible): {scheduled} (speed schedule 0.6-1.2 m/s)" in md
+    assert "\n| trial or file | study score" in md  # the first column names files too
     assert md.count("\n| ") == 1 + 4 and f"| {plain} | – |" in md
     # best_config.json is a tuned file as is: read back, it builds the scored controller's config.
     go2 = load_robot("go2")
