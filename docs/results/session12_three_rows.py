@@ -1,0 +1,55 @@
+"""Session 12: the Go2 comparison's three rows, classical, hybrid and pure RL (no simulation).
+
+    python docs/results/session12_three_rows.py [MERGED.json] [PURE_RL.json]
+
+MERGED.json (default ``docs/results/compare_go2_estimated_session9_merged.json``): the classical and
+hybrid rows (session 9; the code they run has not changed since for the comparison's scenarios, README
+"Results: classical vs hybrid on Go2"). PURE_RL.json (default
+``docs/results/compare_go2_estimated_pure_rl_session12/results.json``): ``hwbc compare go2 --controllers
+pure_rl --scenarios all --seeds 3`` with the shipped ``hwbc/policies/go2_pure_rl``. Both on the same
+scenarios, seeds and state. Prints the table of ``session9_tables.table`` with the four rows, and the
+pure-RL policy's standing per scenario against the classical default and the hybrid (``standing``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from session9_tables import standing, table
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def merge(merged: dict, pure: dict) -> dict:
+    """One results dict with the pure-RL row added; refuses files of different scenarios, seeds or state."""
+    for key in ("seeds", "state", "robot"):
+        if merged["meta"].get(key) != pure["meta"].get(key):
+            raise SystemExit(f"error: the files differ in {key}: {merged['meta'].get(key)} vs {pure['meta'].get(key)}")
+    if set(merged["aggregates"]) != set(pure["aggregates"]):
+        raise SystemExit("error: the files have different scenarios")
+    out = {"meta": dict(merged["meta"]), "episodes": merged["episodes"] + pure["episodes"], "aggregates": {}}
+    out["meta"]["controllers"] = [*merged["meta"]["controllers"], "pure_rl"]
+    for sc, by in merged["aggregates"].items():
+        out["aggregates"][sc] = {**by, "pure_rl": pure["aggregates"][sc]["pure_rl"]}
+    return out
+
+
+def main() -> int:
+    args = sys.argv[1:] + [None, None]
+    merged_path = Path(args[0] or ROOT / "docs/results/compare_go2_estimated_session9_merged.json")
+    pure_path = Path(args[1] or ROOT / "docs/results/compare_go2_estimated_pure_rl_session12/results.json")
+    r = merge(json.loads(merged_path.read_text()), json.loads(pure_path.read_text()))
+    ctrls = ["classical_untuned", "classical", "hybrid", "pure_rl"]
+    print(f"state: {r['meta'].get('state')}, seeds {r['meta']['seeds']}\n")
+    table(r, ctrls)
+    print("\npure_rl against classical (the tuned default) / against hybrid:")
+    for sc, by in r["aggregates"].items():
+        print(f"- {sc}: {standing(by['pure_rl'], by['classical'])} / {standing(by['pure_rl'], by['hybrid'])}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
