@@ -176,19 +176,25 @@ def test_export_of_a_checkpoint_matches_the_end_of_training_export(run, tmp_path
         np.testing.assert_allclose(np.concatenate([policy(o) for o in obs]), expected, atol=1e-5, rtol=0)
 
 
-def test_training_summary_joins_resumed_stages(tmp_path):
+def _write_events(folder, steps, scalars: dict[str, float]) -> None:
+    """TensorBoard events as rsl_rl writes them: each tag once per iteration in ``steps``."""
     from torch.utils.tensorboard import SummaryWriter
 
+    w = SummaryWriter(str(folder))
+    for i in steps:
+        for tag, value in scalars.items():
+            w.add_scalar(tag, value, i)
+    w.close()
+
+
+def test_training_summary_joins_resumed_stages(tmp_path):
     from rl_residual.summary import summarize_run
 
     # Stage 1 ran to iteration 9 but stage 2 resumed from checkpoint 5 and ran 6..14.
     for name, steps, value in (("s1", range(0, 10), 1.0), ("s2", range(6, 15), 2.0)):
-        w = SummaryWriter(str(tmp_path / name))
-        for i in steps:
-            w.add_scalar("Train/mean_reward", value, i)
-            w.add_scalar("Perf/collection_time", 1.0, i)
-            w.add_scalar("Perf/learning_time", 0.5, i)
-        w.close()
+        _write_events(
+            tmp_path / name, steps, {"Train/mean_reward": value, "Perf/collection_time": 1.0, "Perf/learning_time": 0.5}
+        )
     out = summarize_run([f"{tmp_path / 's1'}:5", str(tmp_path / "s2")], tmp_path / "sum", window=3)
     assert out["iterations"] == 6 + 9 and out["wall_time_s"] == pytest.approx(1.5 * 15)
     assert out["Train/mean_reward"] == {"first": 1.0, "last": 2.0}
@@ -199,18 +205,11 @@ def test_training_summary_joins_resumed_stages(tmp_path):
 
 def test_training_summary_reads_rsl_rl_6_tags_and_marks(tmp_path):
     """rsl-rl-lib 6 logs ``Training/`` and ``Performance/`` tags; the summary reads them under the older names."""
-    from torch.utils.tensorboard import SummaryWriter
-
     from rl_residual.summary import summarize_run
 
     for name, steps, value in (("c0", range(0, 10), 1.0), ("c1", range(10, 20), 3.0)):
-        w = SummaryWriter(str(tmp_path / name))
-        for i in steps:
-            w.add_scalar("Training/mean_reward", value, i)
-            w.add_scalar("Performance/collection_time", 2.0, i)
-            w.add_scalar("Performance/learning_time", 1.0, i)
-            w.add_scalar("Performance/steps_per_second", 100.0 * value, i)
-        w.close()
+        tags = {"Training/mean_reward": value, "Performance/collection_time": 2.0, "Performance/learning_time": 1.0}
+        _write_events(tmp_path / name, steps, {**tags, "Performance/steps_per_second": 100.0 * value})
     out = summarize_run([f"{tmp_path / 'c0'}:9", str(tmp_path / "c1")], tmp_path / "sum", window=5, marks=[9])
     assert out["Train/mean_reward"] == {"first": 1.0, "last": 3.0} and out["marks"] == [9]
     assert out["iterations"] == 20 and out["wall_time_s"] == pytest.approx(60.0)
