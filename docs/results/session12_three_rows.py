@@ -1,6 +1,7 @@
 """Session 12: the Go2 comparison's three rows, classical, hybrid and pure RL (no simulation).
 
     python docs/results/session12_three_rows.py [MERGED.json] [PURE_RL.json]
+    python docs/results/session12_three_rows.py --one RESULTS.json   # one run with the three rows (5 seeds)
 
 MERGED.json (default ``docs/results/compare_go2_estimated_session9_merged.json``): the classical and
 hybrid rows (session 9; the code they run has not changed since for the comparison's scenarios, README
@@ -38,16 +39,25 @@ def merge(merged: dict, pure: dict) -> dict:
 
 
 def main() -> int:
-    args = sys.argv[1:] + [None, None]
-    merged_path = Path(args[0] or ROOT / "docs/results/compare_go2_estimated_session9_merged.json")
-    pure_path = Path(args[1] or ROOT / "docs/results/compare_go2_estimated_pure_rl_session12/results.json")
-    r = merge(json.loads(merged_path.read_text()), json.loads(pure_path.read_text()))
-    ctrls = ["classical_untuned", "classical", "hybrid", "pure_rl"]
+    if sys.argv[1:2] == ["--one"]:
+        if len(sys.argv) != 3:
+            raise SystemExit("usage: session12_three_rows.py --one RESULTS.json")
+        r = json.loads(Path(sys.argv[2]).read_text())
+        ctrls = [c for c in ("classical_untuned", "classical", "hybrid", "pure_rl") if c in r["meta"]["controllers"]]
+        if not {"classical", "hybrid", "pure_rl"} <= set(ctrls):
+            raise SystemExit(f"error: {sys.argv[2]} lacks one of the rows classical, hybrid, pure_rl")
+    else:
+        args = sys.argv[1:] + [None, None]
+        merged_path = Path(args[0] or ROOT / "docs/results/compare_go2_estimated_session9_merged.json")
+        pure_path = Path(args[1] or ROOT / "docs/results/compare_go2_estimated_pure_rl_session12/results.json")
+        r = merge(json.loads(merged_path.read_text()), json.loads(pure_path.read_text()))
+        ctrls = ["classical_untuned", "classical", "hybrid", "pure_rl"]
     print(f"state: {r['meta'].get('state')}, seeds {r['meta']['seeds']}\n")
     table(r, ctrls)
-    print("\npure_rl against classical (the tuned default) / against hybrid:")
+    print("\nagainst classical (the tuned default): hybrid / pure_rl; pure_rl against hybrid:")
     for sc, by in r["aggregates"].items():
-        print(f"- {sc}: {standing(by['pure_rl'], by['classical'])} / {standing(by['pure_rl'], by['hybrid'])}")
+        vs = [standing(by[c], by["classical"]) for c in ("hybrid", "pure_rl")]
+        print(f"- {sc}: {vs[0]} / {vs[1]}; {standing(by['pure_rl'], by['hybrid'])}")
     return 0
 
 
