@@ -24,6 +24,7 @@ lift-off, then ``retarget(t_swing, p_foothold)`` and ``evaluate(t_swing)`` with
 import qp  # noqa: F401  (isort: keep first)
 from mpc.convex_mpc import (
     BIPED_STATE_WEIGHTS,
+    FRICTION_PYRAMIDS,
     MIT_STATE_WEIGHTS,
     MPCQP,
     STATE_DIM,
@@ -36,6 +37,7 @@ from mpc.convex_mpc import (
     build_mpc_qp,
     continuous_dynamics,
     discretize,
+    friction_pyramid_faces,
     reference_trajectory,
     srb_state,
     srb_state_from_com,
@@ -62,6 +64,7 @@ __all__ = [
     "MIT_STATE_WEIGHTS",
     "MPCQP",
     "STATE_DIM",
+    "FRICTION_PYRAMIDS",
     "ConvexMPC",
     "FootstepConfig",
     "Gait",
@@ -84,6 +87,7 @@ __all__ = [
     "foot_offsets_base",
     "foothold_height",
     "footholds_to_contacts",
+    "friction_pyramid_faces",
     "get_gait",
     "hip_positions_world",
     "lever_arm_positions",

@@ -172,6 +172,7 @@ class MPCConfig:
         horizon: number of steps N (>= 1; >= 10 recommended).
         dt: step duration [s] (MIT: 0.026).
         mu: friction coefficient of the pyramid.
+        pyramid: its shape, ``"box"`` or ``"diamond"`` (:func:`friction_pyramid_faces`).
         f_min, f_max: bounds on the normal force of each *contact point* in stance [N].
         state_weights: 12 diagonal weights on (roll, pitch, yaw, x, y, z, wx, wy, wz, vx, vy, vz)
             errors (MIT's defaults); the gravity state is not weighted.
@@ -193,6 +194,7 @@ class MPCConfig:
     horizon: int = 10
     dt: float = 0.025
     mu: float = 0.4
+    pyramid: str = "box"
     f_min: float = 0.0
     f_max: float = 150.0
     state_weights: tuple[float, ...] = MIT_STATE_WEIGHTS
@@ -211,6 +213,8 @@ class MPCConfig:
             raise ValueError(f"dt must be positive, got {self.dt}")
         if not self.mu > 0.0:
             raise ValueError(f"mu must be positive, got {self.mu}")
+        if self.pyramid not in FRICTION_PYRAMIDS:
+            raise ValueError(f"pyramid must be one of {', '.join(FRICTION_PYRAMIDS)}, got {self.pyramid!r}")
         if not 0.0 <= self.f_min <= self.f_max or not self.f_max > 0.0:
             raise ValueError(f"need 0 <= f_min <= f_max and f_max > 0, got f_min={self.f_min}, f_max={self.f_max}")
         if len(self.state_weights) != 12 or any(w < 0.0 for w in self.state_weights):
@@ -438,10 +442,31 @@ def _zeros_ro(m: int) -> np.ndarray:
     return a
 
 
+#: The friction pyramids a controller may assume (:func:`friction_pyramid_faces`).
+FRICTION_PYRAMIDS = ("box", "diamond")
+
+
+def friction_pyramid_faces(mu: float, pyramid: str = "box") -> np.ndarray:
+    """(4, 3) faces ``F`` of a friction pyramid on flat ground (world-z normal): ``F f <= 0`` for a contact
+    force ``f`` (3,) [N, world].
+
+    ``"box"``: ``|f_x|, |f_y| <= mu f_z``, circumscribing the Coulomb cone of ``mu`` (along the diagonals it
+    allows ``sqrt(2) mu f_z``). ``"diamond"``: ``|f_x| + |f_y| <= mu f_z``, inscribed in it (``mu f_z / sqrt(2)``
+    along the diagonals); it is MuJoCo's pyramidal cone (condim 3: ``f_n = sum a_k``, ``f_t1 = mu (a_1 - a_2)``,
+    ``f_t2 = mu (a_3 - a_4)``, ``a_k >= 0``), so a controller that assumes it asks no more of the floor than
+    it gives. Per sole corner the difference matters: the corner forces that make a yaw moment about the
+    sole's centre lie along the diagonals.
+    """
+    if pyramid == "box":
+        return np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu]])
+    if pyramid == "diamond":
+        return np.array([[1.0, 1.0, -mu], [1.0, -1.0, -mu], [-1.0, 1.0, -mu], [-1.0, -1.0, -mu]])
+    raise ValueError(f"unknown friction pyramid {pyramid!r}; available: {', '.join(FRICTION_PYRAMIDS)}")
+
+
 @lru_cache(maxsize=64)
-def _friction_block(n_pairs: int, mu: float) -> np.ndarray:
-    F = np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu]])
-    G = np.kron(np.eye(n_pairs), F)
+def _friction_block(n_pairs: int, mu: float, pyramid: str = "box") -> np.ndarray:
+    G = np.kron(np.eye(n_pairs), friction_pyramid_faces(mu, pyramid))
     G.setflags(write=False)
     return G
 
@@ -637,7 +662,7 @@ def build_mpc_qp(
     lb[:, 2] = lo
     ub[:, 2] = hi
     lb, ub = lb.ravel(), ub.ravel()
-    G = _friction_block(n_pairs, float(config.mu))
+    G = _friction_block(n_pairs, float(config.mu), config.pyramid)
     return MPCQP(
         H=H,
         g=g,

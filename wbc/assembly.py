@@ -38,6 +38,8 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from mpc import friction_pyramid_faces
+
 __all__ = ["FrameTerms", "TaskGrid", "TaskTargets", "WBCLayout", "assemble", "gather_frame_terms", "log3_batch"]
 
 _LWA = pin.LOCAL_WORLD_ALIGNED
@@ -147,6 +149,7 @@ class WBCLayout:
         posture_w: (nj,) posture row weights ``w_posture * joint_weight``; kp_posture, kd_posture: gains.
         w_force, w_force_reg: force-task and force-regularisation weights; contact_kd: Baumgarte gain [1/s].
         mu, f_min, f_max: friction pyramid [-, N, N]; tau_max: (nj,) torque limits [N m].
+        pyramid: the pyramid's shape (:func:`mpc.friction_pyramid_faces`).
     """
 
     def __init__(
@@ -174,6 +177,7 @@ class WBCLayout:
         f_min: float,
         f_max: float,
         tau_max: np.ndarray,
+        pyramid: str = "box",
     ) -> None:
         self.batch, self.nv, self.nc = batch, nv, nc
         self.nj = nv - 6
@@ -211,7 +215,7 @@ class WBCLayout:
         if nf:
             # Force block of H: the force task and its regularisation, both identities.
             self.H[:, nv:, nv:] = (self.w_force + float(w_force_reg)) * np.eye(nf)
-            face = np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu], [0.0, 0.0, 1.0]])
+            face = np.vstack([friction_pyramid_faces(mu, pyramid), [0.0, 0.0, 1.0]])
             self.C[:, : 5 * ns, nv:] = np.kron(np.eye(ns), face)
             self.l[:, : 5 * ns] = np.tile([-np.inf, -np.inf, -np.inf, -np.inf, f_min], ns)
             self.u[:, : 5 * ns] = np.tile([0.0, 0.0, 0.0, 0.0, f_max], ns)

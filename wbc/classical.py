@@ -263,6 +263,35 @@ class PushRecoveryConfig:
 
 
 @dataclass(frozen=True)
+class StartShiftConfig:
+    """A weight shift over the first stance foot before a biped's first step.
+
+    A gait that starts from a stand with the CoM between the feet lifts its first swing foot with the CoM
+    a half stance width from the stance foot (the G1's walk: 0.07 s after the start): the body falls
+    toward the lifted foot, and the lateral forces and swing-leg reaction that catch it spin the stance
+    foot about the floor normal on a slippery floor (friction x0.5: -5 rad/s at 0.12 s, README "Walk
+    robustness, issue 15"). With it on, a gait that starts from a stand (reset, or the end of an idle
+    stand) holds every foot down for ``duration_s`` [s] while the base reference moves ``shift_fraction``
+    of the way from the feet's midpoint toward the first stance foot (the foot whose lift-off comes last;
+    a cosine ramp), then the gait starts its cycle; the offset then returns to zero, linearly over
+    ``release_s`` [s]. Off (the default), nothing changes, bit for bit.
+    """
+
+    enabled: bool = False
+    duration_s: float = 0.4
+    shift_fraction: float = 0.5
+    release_s: float = 0.35
+
+    def __post_init__(self) -> None:
+        for name in ("duration_s", "release_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"start_shift.{name} must be a finite number > 0 [s], got {value}")
+        if not 0.0 <= self.shift_fraction <= 1.5:
+            raise ValueError(f"start_shift.shift_fraction must be in [0, 1.5], got {self.shift_fraction}")
+
+
+@dataclass(frozen=True)
 class ClassicalConfig:
     """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
 
@@ -353,6 +382,8 @@ class ClassicalConfig:
             forward walk is commanded (off by default).
         push_recovery: :class:`PushRecoveryConfig`, step location and timing from the DCM error after a large
             push (capture-point footholds; off by default).
+        start_shift: :class:`StartShiftConfig`, a weight shift over the first stance foot before the first
+            step of a gait started from a stand (off by default).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -409,6 +440,7 @@ class ClassicalConfig:
     turn: TurnConfig = field(default_factory=TurnConfig)
     fast_walk: FastWalkConfig = field(default_factory=FastWalkConfig)
     push_recovery: PushRecoveryConfig = field(default_factory=PushRecoveryConfig)
+    start_shift: StartShiftConfig = field(default_factory=StartShiftConfig)
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -499,7 +531,8 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     :meth:`mpc.MPCConfig.for_robot`, the base the other ``mpc`` fields override),
     ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins),
     ``contact_mu`` (the friction coefficient both the MPC's and the WBC's pyramids assume, unless
-    ``mpc.mu`` / ``wbc.mu`` set one of them apart), ``gaits`` (``{gait name: partial config}``, merged
+    ``mpc.mu`` / ``wbc.mu`` set one of them apart), ``contact_pyramid`` (both pyramids' shape, ``"box"`` or
+    ``"diamond"``, :func:`mpc.friction_pyramid_faces`; ``mpc.pyramid`` / ``wbc.pyramid`` apart), ``gaits`` (``{gait name: partial config}``, merged
     over the rest for that gait: per-gait period, MPC weights, swing height, footholds). The WBC runs at
     ``control_dt``.
 
@@ -525,6 +558,10 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     if contact_mu is not None:
         mpc.setdefault("mu", float(contact_mu))
         wbc.setdefault("mu", float(contact_mu))
+    contact_pyramid = data.pop("contact_pyramid", None)
+    if contact_pyramid is not None:  # the shape of both pyramids, like contact_mu
+        mpc.setdefault("pyramid", str(contact_pyramid))
+        wbc.setdefault("pyramid", str(contact_pyramid))
     if "f_max_per_weight" in mpc:
         mpc["f_max"] = float(mpc.pop("f_max_per_weight")) * robot.mass * 9.81
     mpc_base = MPCConfig.for_robot(robot, foot_load_ratio=mpc.pop("foot_load_ratio", None))
@@ -698,6 +735,12 @@ class ClassicalController:
         self._f_mpc = None
         self._a_ff, self._dw_ff = _ZERO3, _ZERO3  # the WBC's base acceleration references (wbc_feedforward)
         self._dw_turn: np.ndarray | None = None  # (3,) the turn's extra yaw acceleration reference (config.turn)
+        # config.start_shift: armed until a gait starts from a stand; the ramp's start and end times [s], its
+        # target offset of the base reference (2,) [m, world] and the offset now (None: no shift running).
+        self._shift_armed = self.config.start_shift.enabled
+        self._shift_t0 = self._shift_end = -np.inf
+        self._shift_target = np.zeros(2)
+        self._shift_offset: np.ndarray | None = None
         self._last_cmd: JointCommand | None = None
         self._k = 0
         if self._observer is not None:
@@ -943,14 +986,14 @@ class ClassicalController:
             if self._recovering and rec.w_base is not None:
                 w_base = rec.w_base
             self.wbc.set_base_position_weight(w_base)
-        tg, contact, late = self._stage_contacts(state, t, cmd)
+        tg, contact, late = self._stage_contacts(state, t, cmd, p_contact_now)
         v_cmd_world = self._stage_reference(state, cmd)
+        if self._shift_offset is not None:
+            self._shift_offset = self._start_shift_offset(t)
         footholds = self._stage_footholds(state, x0, cmd, v_cmd_world, tg, contact, p_contact_now)
         # MPC at its own rate.
         if self._k % self.config.mpc_every == 0 or self._f_mpc is None:
-            self._solve_mpc(
-                x0, cmd, state.yaw, tg, contact, footholds, p_contact_now, self._p_ref_xy - state.p_base_world[:2]
-            )
+            self._solve_mpc(x0, cmd, state.yaw, tg, contact, footholds, p_contact_now, self._p_ref_now() - state.p_base_world[:2])
         self._k += 1
         if self.config.wbc_feedforward:
             self._a_ff, self._dw_ff = self._srb_accelerations(x0, state.yaw, contact, p_contact_now)
@@ -1003,12 +1046,17 @@ class ClassicalController:
                 cmd = self._cmd_filtered
             else:
                 self._cmd_filtered = cmd.copy()
+        if state.t < self._shift_end:  # config.start_shift: the robot stands while its weight shifts
+            self._cmd_filtered = np.zeros(3)
+            return np.zeros(3)
         return cmd
 
-    def _stage_contacts(self, state: RobotState, t: float, cmd: np.ndarray):
-        """Gait time tg [s], effective contact flags (nfeet,) and late-touchdown flags (nfeet,)."""
+    def _stage_contacts(self, state: RobotState, t: float, cmd: np.ndarray, p_contact_now: np.ndarray | None = None):
+        """Gait time tg [s], effective contact flags (nfeet,) and late-touchdown flags (nfeet,) (``p_contact_now``
+        (nc, 3) [m, world]: where ``config.start_shift``'s weight shift goes; needed only with it on)."""
         cfg = self.config
-        idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps
+        # config.start_shift's stand is not an idle one (its command is held at zero).
+        idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps and t >= self._shift_end
         if self.gait_schedule:
             self._switch_gait_if_due(t)
         if cfg.gait_period_scale_by_speed or cfg.gait_duty_by_speed or cfg.speed_schedule:
@@ -1041,10 +1089,15 @@ class ClassicalController:
             # Feet that are down stay down; a foot in swing finishes its swing first.
             self._holding |= contact
         elif self._holding.any() and (self._pending_gait is None or t < self._pending_after):
+            self._shift_armed |= cfg.start_shift.enabled and bool(self._holding.all())  # a start from a stand
             self._holding[:] = False
             self._gait_t0 = t  # restart the gait cycle from its start
             tg = 0.0
             contact = self.scheduler.contact_state(tg)
+        if self._shift_armed and not idle:
+            tg, contact = self._begin_start_shift(t, p_contact_now)
+        if t < self._shift_end:  # config.start_shift: every foot down while the weight shifts
+            contact = np.ones_like(contact)
         contact = contact | self._holding
         late = np.zeros_like(contact)
         if cfg.contact_detection and not idle:
@@ -1060,6 +1113,44 @@ class ClassicalController:
             contact = (contact | self._early) & ~late
         self._contact_eff = contact
         return tg, contact, late
+
+    def _begin_start_shift(self, t: float, p_contact_now: np.ndarray) -> tuple[float, np.ndarray]:
+        """Start ``config.start_shift``'s weight shift at ``t`` [s]: the gait clock starts ``duration_s`` later,
+        and the base reference's offset ramps toward the support that the gait's first lift-off leaves (the
+        feet whose lift-off comes later than the first one's), ``shift_fraction`` of the way from the
+        midpoint of the contact points ``p_contact_now`` (nc, 3) [m, world]. Returns the gait time [s] and
+        the contact flags (nfeet,) now (every foot down)."""
+        sh = self.config.start_shift
+        self._shift_armed = False
+        self._shift_t0, self._shift_end = t, t + sh.duration_s
+        self._gait_t0 = self._shift_end
+        phase = self.scheduler.phase(0.0)
+        duty = self.gait.duty_factor
+        t_lift = np.where(phase < duty, duty - phase, 1.0 + duty - phase) * self.gait.period_s  # (nfeet,) first lift-offs
+        support = t_lift > t_lift.min() + 1e-9  # the feet that still stand after the first lift-off
+        if not support.any() or support.all():
+            self._shift_target = np.zeros(2)
+        else:
+            p_support = p_contact_now[support[self._idx]].mean(axis=0)[:2]
+            self._shift_target = sh.shift_fraction * (p_support - p_contact_now.mean(axis=0)[:2])
+        self._shift_offset = np.zeros(2)
+        return t - self._gait_t0, np.ones(len(t_lift), dtype=bool)
+
+    def _start_shift_offset(self, t: float) -> np.ndarray | None:
+        """(2,) ``config.start_shift``'s offset of the base reference [m, world] at ``t`` [s] (a cosine ramp up
+        to the target through the stand, then linearly back to zero over ``release_s``); None once over."""
+        sh = self.config.start_shift
+        if t < self._shift_end:
+            s = 0.5 * (1.0 - math.cos(math.pi * (t - self._shift_t0) / sh.duration_s))
+        elif t < self._shift_end + sh.release_s:
+            s = 1.0 - (t - self._shift_end) / sh.release_s
+        else:
+            return None
+        return s * self._shift_target
+
+    def _p_ref_now(self) -> np.ndarray:
+        """(2,) the base's xy reference [m, world]: the integrated one plus ``config.start_shift``'s offset."""
+        return self._p_ref_xy if self._shift_offset is None else self._p_ref_xy + self._shift_offset
 
     def _stage_reference(self, state: RobotState, cmd: np.ndarray) -> np.ndarray:
         """Integrate the reference pose from the command; returns the commanded velocity (3,) [m/s, world]."""
@@ -1174,7 +1265,7 @@ class ClassicalController:
         R_ref = pin.rpy.rpyToMatrix(0.0, 0.0, self._yaw_ref)
         return WBCReference(
             stance=stance_pts,
-            p_base_world=np.array([self._p_ref_xy[0], self._p_ref_xy[1], self.base_height]),
+            p_base_world=np.array([*self._p_ref_now(), self.base_height]),
             v_base_world=v_cmd_world,
             R_base_world=R_ref,
             w_base_world=np.array([0.0, 0.0, cmd[2]]),
@@ -1257,6 +1348,8 @@ class ClassicalController:
         # The plan in gait time: a faster gait clock (config.push_recovery) covers more of it per MPC step.
         dt_gait = dt if self._clock_rate == 1.0 else dt * self._clock_rate
         plan_feet = self.scheduler.contact_plan(tg, dt_gait, N) | self._holding[None, :]
+        if tg < 0.0:  # config.start_shift: every foot down until the gait clock starts
+            plan_feet[tg + dt_gait * np.arange(N) < 0.0] = True
         plan_feet[0] = self._contact_eff
         plan = plan_feet[:, self._idx]  # (N, nc)
         # Lever arms: a point in stance now stays where it is until it lifts off; afterwards (and for

@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from mpc import friction_pyramid_faces
 from wbc.tasks import WBCState
 
 __all__ = [
@@ -145,17 +146,18 @@ class ContactAcceleration(Constraint):
 
 
 class FrictionPyramid(Constraint):
-    """Per stance point, flat ground with world-z normal: ``|f_x|, |f_y| <= mu f_z`` and
+    """Per stance point, flat ground with world-z normal: ``|f_x|, |f_y| <= mu f_z`` (``pyramid="box"``; or
+    ``|f_x| + |f_y| <= mu f_z``, ``"diamond"``: :func:`mpc.friction_pyramid_faces`) and
     ``f_min <= f_z <= f_max`` [N]. Five rows per point (four pyramid faces, one normal bound)."""
 
-    def __init__(self, mu: float, f_min: float = 0.0, f_max: float = np.inf) -> None:
+    def __init__(self, mu: float, f_min: float = 0.0, f_max: float = np.inf, pyramid: str = "box") -> None:
         if not mu > 0.0:
             raise ValueError(f"friction coefficient mu must be > 0, got {mu}")
         if not 0.0 <= f_min <= f_max:
             raise ValueError(f"need 0 <= f_min <= f_max, got f_min={f_min}, f_max={f_max}")
         self.mu, self.f_min, self.f_max = float(mu), float(f_min), float(f_max)
         mu = self.mu
-        self._face = np.array([[1.0, 0.0, -mu], [-1.0, 0.0, -mu], [0.0, 1.0, -mu], [0.0, -1.0, -mu], [0.0, 0.0, 1.0]])
+        self._face = np.vstack([friction_pyramid_faces(mu, pyramid), [0.0, 0.0, 1.0]])
         self._l = np.array([-np.inf, -np.inf, -np.inf, -np.inf, self.f_min])
         self._u = np.array([0.0, 0.0, 0.0, 0.0, self.f_max])
         self._cache: dict[tuple[int, int], InequalityTerm] = {}

@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 import pinocchio as pin
 
+from mpc import FRICTION_PYRAMIDS
 from robots.rotations import R_world_base_of, rot_z, yaw_of
 from wbc.assembly import FrameTerms, TaskGrid, TaskTargets, WBCLayout, assemble, gather_frame_terms
 from wbc.constraints import (
@@ -75,6 +76,7 @@ class WBCConfig:
         kp_posture, kd_posture, w_posture: posture task; posture_joint_weights (nj,) or None (all 1).
         w_acc_reg, w_force_reg: regularisation of a and f (keeps the QP strictly convex).
         mu: friction coefficient of the pyramid; f_min, f_max: normal force bounds per point [N].
+        pyramid: the pyramid's shape, ``"box"`` or ``"diamond"`` (:func:`mpc.friction_pyramid_faces`).
         contact_kd: velocity Baumgarte gain of the held contacts [1/s] (0: pure ``J a + Jdot v = 0``);
             without it a contact that slides keeps sliding, and the posture drifts until the robot falls.
         tau_limit_scale: fraction of the URDF torque limits the QP may use.
@@ -137,6 +139,7 @@ class WBCConfig:
     w_acc_reg: float = 1e-6
     w_force_reg: float = 1e-8
     mu: float = 0.5
+    pyramid: str = "box"
     f_min: float = 1.0
     f_max: float = np.inf
     contact_kd: float = 10.0
@@ -184,6 +187,8 @@ class WBCConfig:
             raise ValueError("w_acc_reg and w_force_reg must be > 0 (strict convexity)")
         if not self.mu > 0.0:
             raise ValueError(f"mu must be > 0, got {self.mu}")
+        if self.pyramid not in FRICTION_PYRAMIDS:
+            raise ValueError(f"pyramid must be one of {', '.join(FRICTION_PYRAMIDS)}, got {self.pyramid!r}")
         if self.w_torque_slack is not None and not self.w_torque_slack > 0.0:
             raise ValueError(f"w_torque_slack must be > 0 or None, got {self.w_torque_slack}")
         if self.max_iter < 1 or self.max_iter_in < 1:
@@ -566,7 +571,7 @@ class WholeBodyController:
         self.constraints: list[Constraint] = [
             FloatingBaseDynamics(),
             ContactAcceleration(cfg.contact_kd),
-            FrictionPyramid(cfg.mu, cfg.f_min, cfg.f_max),
+            FrictionPyramid(cfg.mu, cfg.f_min, cfg.f_max, cfg.pyramid),
             TorqueLimits(self.tau_max),
         ]
 
@@ -637,6 +642,7 @@ class WholeBodyController:
             f_min=cfg.f_min,
             f_max=cfg.f_max,
             tau_max=self.tau_max,
+            pyramid=cfg.pyramid,
         )
 
     def write_targets(
