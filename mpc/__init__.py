@@ -60,11 +60,11 @@ from mpc.swing import SwingConfig, SwingState, SwingTrajectory, quintic_coeffici
 
 __all__ = [
     "BIPED_STATE_WEIGHTS",
+    "FRICTION_PYRAMIDS",
     "GAITS",
     "MIT_STATE_WEIGHTS",
     "MPCQP",
     "STATE_DIM",
-    "FRICTION_PYRAMIDS",
     "ConvexMPC",
     "FootstepConfig",
     "Gait",

@@ -532,7 +532,8 @@ def default_classical_config(robot: Robot, gait: str | None = None, **overrides:
     ``wbc.posture_joint_weights`` as a ``((joint regex, weight), ...)`` table (first match wins),
     ``contact_mu`` (the friction coefficient both the MPC's and the WBC's pyramids assume, unless
     ``mpc.mu`` / ``wbc.mu`` set one of them apart), ``contact_pyramid`` (both pyramids' shape, ``"box"`` or
-    ``"diamond"``, :func:`mpc.friction_pyramid_faces`; ``mpc.pyramid`` / ``wbc.pyramid`` apart), ``gaits`` (``{gait name: partial config}``, merged
+    ``"diamond"``, :func:`mpc.friction_pyramid_faces`; ``mpc.pyramid`` / ``wbc.pyramid`` apart), ``gaits``
+    (``{gait name: partial config}``, merged
     over the rest for that gait: per-gait period, MPC weights, swing height, footholds). The WBC runs at
     ``control_dt``.
 
@@ -993,7 +994,8 @@ class ClassicalController:
         footholds = self._stage_footholds(state, x0, cmd, v_cmd_world, tg, contact, p_contact_now)
         # MPC at its own rate.
         if self._k % self.config.mpc_every == 0 or self._f_mpc is None:
-            self._solve_mpc(x0, cmd, state.yaw, tg, contact, footholds, p_contact_now, self._p_ref_now() - state.p_base_world[:2])
+            xy_error = self._p_ref_now() - state.p_base_world[:2]
+            self._solve_mpc(x0, cmd, state.yaw, tg, contact, footholds, p_contact_now, xy_error)
         self._k += 1
         if self.config.wbc_feedforward:
             self._a_ff, self._dw_ff = self._srb_accelerations(x0, state.yaw, contact, p_contact_now)
@@ -1126,7 +1128,8 @@ class ClassicalController:
         self._gait_t0 = self._shift_end
         phase = self.scheduler.phase(0.0)
         duty = self.gait.duty_factor
-        t_lift = np.where(phase < duty, duty - phase, 1.0 + duty - phase) * self.gait.period_s  # (nfeet,) first lift-offs
+        # (nfeet,) each foot's first lift-off [s of gait time]
+        t_lift = np.where(phase < duty, duty - phase, 1.0 + duty - phase) * self.gait.period_s
         support = t_lift > t_lift.min() + 1e-9  # the feet that still stand after the first lift-off
         if not support.any() or support.all():
             self._shift_target = np.zeros(2)
