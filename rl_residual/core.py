@@ -26,6 +26,7 @@ import time
 import warnings
 from collections.abc import Callable, Generator
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import mujoco
 import numpy as np
@@ -46,6 +47,9 @@ from robots.plant import Perturbations, Plant, Push, random_direction
 from robots.plant_model import PlantModel
 from robots.profiles import get_profile
 from robots.sim import Controller, RobotState, add_observation_noise, fallback_command, observe_state
+
+if TYPE_CHECKING:
+    from wbc import ClassicalConfig
 
 __all__ = [
     "CLASSICAL_BASES",
@@ -100,7 +104,7 @@ def rl_classical_factory(robot: Robot) -> Controller:
 
     from wbc import ClassicalController, default_classical_config
 
-    base = default_classical_config(robot)
+    base = _residual_base_config(default_classical_config(robot))
     rates = fast_training_rates(robot.config.name)
     if rates is None:
         return ClassicalController(robot, config=base)
@@ -143,7 +147,22 @@ def full_rate_classical_factory(robot: Robot) -> Controller:
     base its metadata names, so a shipped tuned default (``wbc/tuned/<robot>.json``) does not move it."""
     from wbc import ClassicalController, default_classical_config
 
-    return ClassicalController(robot, config=default_classical_config(robot))
+    return ClassicalController(robot, config=_residual_base_config(default_classical_config(robot)))
+
+
+def _residual_base_config(config: ClassicalConfig) -> ClassicalConfig:
+    """``config`` as the shipped residuals were trained on it: without the start-up weight shift
+    (``ClassicalConfig.start_shift``) and with the box friction pyramids (``mpc.friction_pyramid_faces``), both
+    of the G1's profile since session 12. A residual learns its base's dynamics (a base changed under a
+    trained policy is another environment), and an episode of the residual environment starts moving (a
+    random initial velocity) and rewards tracking from its first step, where the shift stands with the
+    command held at zero. Bit for bit the profile's config for a robot without them (the Go2)."""
+    return replace(
+        config,
+        start_shift=replace(config.start_shift, enabled=False),
+        mpc=replace(config.mpc, pyramid="box"),
+        wbc=replace(config.wbc, pyramid="box"),
+    )
 
 
 #: Base controllers a residual can be trained on, by the name stored in the policy metadata.

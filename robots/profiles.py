@@ -275,6 +275,13 @@ G1_PROFILE = RobotProfile(
         # upright body (roll/pitch 50), weak lateral position/velocity (the CoM must sway over the stance
         # foot; the capture-point footholds regulate it), forward velocity tracked.
         "contact_mu": 0.4,
+        # The diamond pyramid |f_x| + |f_y| <= mu f_z (mpc.friction_pyramid_faces; MuJoCo's pyramidal cone) on
+        # both QPs, not the box |f_x|, |f_y| <= mu f_z: the WBC put the sole corners' forces on the box's
+        # corners (sqrt(2) mu f_z), and on friction x0.5 (the floor's mu is this 0.4) the first stance foot
+        # spun at 5 rad/s and the estimated state fell at 0.93-1.03 s (issue 15; with the start shift below
+        # it walks, seeds 1-9 8/9; the cost: --obs-noise 1 on the true state, seeds 1-3, 2/3 -> 0/3; README
+        # rows of session 12 in docs/results/g1_walk_acceptance_start_shift_session12.json).
+        "contact_pyramid": "diamond",
         "mpc": {
             "f_max_per_weight": 1.0,
             # 20 outer ProxQP iterations: a successful G1 MPC solve needs at most 9, and one outer
@@ -332,6 +339,13 @@ G1_PROFILE = RobotProfile(
             "max_clock_rate": 3.0,
             "double_support_clock_rate": 3.0,
         },
+        # A weight shift before the first step (issue 15, session 12): both feet stand one gait period (0.7 s,
+        # so the gait's phase at any later time is the one without it) while the base reference moves 0.3 of
+        # the way to the first stance foot; the command starts after it. Without it the right foot lifted
+        # 0.07 s after the start with the CoM centred (--obs-noise 1, truth, seeds 1-6: falls at 1.3-1.5 s on
+        # 3/6 -> 1/6 at 9.3 s). Fractions 0.2 / 0.45 fell more on friction x0.5 (estimated, seeds 1-9, 0.4 s
+        # stand: 1 / 3 falls against 0 at 0.3).
+        "start_shift": {"enabled": True, "duration_s": 0.7, "shift_fraction": 0.3, "release_s": 0.35},
         "contact_detection": True,
         "max_command_accel": (0.5, 0.5, 1.0),
         # Leg PD around the WBC set-points far softer than the robot's defaults (hips/knees 150/4): the

@@ -195,11 +195,16 @@ class _PerJointReference:
 
 def _record_observer_inputs(robot_name: str, pert: Perturbations, duration_s: float) -> list[tuple]:
     """The friction observer's calls (update / command / skip, with copies of their arguments) over the
-    default classical walk."""
+    default classical walk, stepping from the start (the G1's start-up weight shift off: it stands 0.7 s, and
+    a standing robot's joints do not move enough for the gate)."""
+    from dataclasses import replace
+
     from wbc import ClassicalController
 
     robot = load_robot(robot_name)
-    controller = ClassicalController(robot)
+    config = default_classical_config(robot)
+    config = replace(config, start_shift=replace(config.start_shift, enabled=False))
+    controller = ClassicalController(robot, config=config)
     obs, calls = controller._observer, []
     upd, cmd, skip = obs.update, obs.command, obs.skip
 
