@@ -104,7 +104,7 @@ def rl_classical_factory(robot: Robot) -> Controller:
 
     from wbc import ClassicalController, default_classical_config
 
-    base = _residual_base_config(default_classical_config(robot))
+    base = residual_base_config(default_classical_config(robot))
     rates = fast_training_rates(robot.config.name)
     if rates is None:
         return ClassicalController(robot, config=base)
@@ -147,10 +147,10 @@ def full_rate_classical_factory(robot: Robot) -> Controller:
     base its metadata names, so a shipped tuned default (``wbc/tuned/<robot>.json``) does not move it."""
     from wbc import ClassicalController, default_classical_config
 
-    return ClassicalController(robot, config=_residual_base_config(default_classical_config(robot)))
+    return ClassicalController(robot, config=residual_base_config(default_classical_config(robot)))
 
 
-def _residual_base_config(config: ClassicalConfig) -> ClassicalConfig:
+def residual_base_config(config: ClassicalConfig) -> ClassicalConfig:
     """``config`` as the shipped residuals were trained on it: without the start-up weight shift
     (``ClassicalConfig.start_shift``) and with the box friction pyramids (``mpc.friction_pyramid_faces``), both
     of the G1's profile since session 12. A residual learns its base's dynamics (a base changed under a

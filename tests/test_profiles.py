@@ -94,6 +94,18 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
                     "double_support_clock_rate": 3.0,
                 },
             }
+            # Also on purpose (issue 15, session 12): the G1's diamond friction pyramids and its start-up
+            # weight shift; they change every G1 walk (README's G1 rows re-measured:
+            # docs/results/g1_walk_acceptance_start_shift_session12.json). The residual bases keep the box
+            # and no shift (rl_residual.core.residual_base_config: the shipped residuals' base, bit for bit).
+            shift = {"enabled": key == "classical", "duration_s": 0.7, "shift_fraction": 0.3, "release_s": 0.35}
+            pyramid = "diamond" if key == "classical" else "box"
+            ref[key] = {
+                **ref[key],
+                "start_shift": shift,
+                "mpc": {**ref[key]["mpc"], "pyramid": pyramid},
+                "wbc": {**ref[key]["wbc"], "pyramid": pyramid},
+            }
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
     assert rl_classical_factory(robot).config == from_dict(ClassicalConfig, ref["rl_base"], where=where)

@@ -15,6 +15,7 @@ from hwbc.runner import make_controller
 from hwbc.scenarios import load_scenarios
 from hwbc.tune import _episode_key, _slim, eligible, is_nominal, score_against_reference, tune
 from mpc.convex_mpc import _friction_block
+from rl_residual.core import residual_base_config
 from robots import load_robot
 from robots.io import OutputError
 from robots.profiles import available_profiles
@@ -199,11 +200,13 @@ def test_shipped_tuned_config_and_the_hybrid_base():
     assert classical == (tuned if shipped["default"] else untuned) == classical_config(go2)
     assert make_controller("hybrid", go2).classical.config == untuned
     # The G1's shipped tuned file (session 11, trial 17 of the restricted search, re-ranked on 3 seeds) is
-    # its default; the G1 residual keeps its untuned base.
+    # its default; the G1 residual keeps its untuned base, as it was trained on it (session 12: without the
+    # profile's start-up weight shift and diamond pyramids, rl_residual.core.residual_base_config).
     g1 = load_robot("g1")
     assert load_tuned("g1")["default"] is True
     assert make_controller("classical", g1).config == classical_config(g1, "tuned") != default_classical_config(g1)
-    assert make_controller("hybrid", g1).classical.config == make_controller("classical_untuned", g1).config
+    untuned_g1 = make_controller("classical_untuned", g1).config
+    assert make_controller("hybrid", g1).classical.config == residual_base_config(untuned_g1) != untuned_g1
 
 
 @pytest.mark.parametrize("name", available_profiles())

@@ -987,7 +987,7 @@ class ClassicalController:
             if self._recovering and rec.w_base is not None:
                 w_base = rec.w_base
             self.wbc.set_base_position_weight(w_base)
-        tg, contact, late = self._stage_contacts(state, t, cmd, p_contact_now)
+        tg, contact, late = self._stage_contacts(state, t, cmd)
         v_cmd_world = self._stage_reference(state, cmd)
         if self._shift_offset is not None:
             self._shift_offset = self._start_shift_offset(t)
@@ -1053,9 +1053,8 @@ class ClassicalController:
             return np.zeros(3)
         return cmd
 
-    def _stage_contacts(self, state: RobotState, t: float, cmd: np.ndarray, p_contact_now: np.ndarray | None = None):
-        """Gait time tg [s], effective contact flags (nfeet,) and late-touchdown flags (nfeet,) (``p_contact_now``
-        (nc, 3) [m, world]: where ``config.start_shift``'s weight shift goes; needed only with it on)."""
+    def _stage_contacts(self, state: RobotState, t: float, cmd: np.ndarray):
+        """Gait time tg [s], effective contact flags (nfeet,) and late-touchdown flags (nfeet,)."""
         cfg = self.config
         # config.start_shift's stand is not an idle one (its command is held at zero).
         idle = cfg.stand_when_idle and float(np.abs(cmd).max()) < cfg.idle_command_eps and t >= self._shift_end
@@ -1097,7 +1096,7 @@ class ClassicalController:
             tg = 0.0
             contact = self.scheduler.contact_state(tg)
         if self._shift_armed and not idle:
-            tg, contact = self._begin_start_shift(t, p_contact_now)
+            tg, contact = self._begin_start_shift(t)
         if t < self._shift_end:  # config.start_shift: every foot down while the weight shifts
             contact = np.ones_like(contact)
         contact = contact | self._holding
@@ -1116,13 +1115,15 @@ class ClassicalController:
         self._contact_eff = contact
         return tg, contact, late
 
-    def _begin_start_shift(self, t: float, p_contact_now: np.ndarray) -> tuple[float, np.ndarray]:
+    def _begin_start_shift(self, t: float) -> tuple[float, np.ndarray]:
         """Start ``config.start_shift``'s weight shift at ``t`` [s]: the gait clock starts ``duration_s`` later,
         and the base reference's offset ramps toward the support that the gait's first lift-off leaves (the
         feet whose lift-off comes later than the first one's), ``shift_fraction`` of the way from the
-        midpoint of the contact points ``p_contact_now`` (nc, 3) [m, world]. Returns the gait time [s] and
-        the contact flags (nfeet,) now (every foot down)."""
+        midpoint of the contact points (the state stage's placements). Returns the gait time [s] and the
+        contact flags (nfeet,) now (every foot down)."""
         sh = self.config.start_shift
+        oMf = self.wbc.state.data.oMf
+        p_contact_now = np.array([oMf[f].translation for f in self.robot.contact_frame_ids])  # (nc, 3)
         self._shift_armed = False
         self._shift_t0, self._shift_end = t, t + sh.duration_s
         self._gait_t0 = self._shift_end
