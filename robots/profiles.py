@@ -342,9 +342,10 @@ G1_PROFILE = RobotProfile(
         # A weight shift before the first step (issue 15, session 12): both feet stand one gait period (0.7 s,
         # so the gait's phase at any later time is the one without it) while the base reference moves 0.3 of
         # the way to the first stance foot; the command starts after it. Without it the right foot lifted
-        # 0.07 s after the start with the CoM centred (--obs-noise 1, truth, seeds 1-6: falls at 1.3-1.5 s on
-        # 3/6 -> 1/6 at 9.3 s). Fractions 0.2 / 0.45 fell more on friction x0.5 (estimated, seeds 1-9, 0.4 s
-        # stand: 1 / 3 falls against 0 at 0.3).
+        # 0.07 s after the start with the CoM centred (--obs-noise 1, truth, seeds 1-6, box pyramids: falls at
+        # 1.3-1.5 s on 3/6 -> 1/6 at 9.3 s; with the diamond above and no shift: 4/6 falls at 1.4-7.7 s).
+        # Fractions 0.2 / 0.45 fell more on friction x0.5 (estimated, seeds 1-9, 0.4 s stand: 1 / 3 falls
+        # against 0 at 0.3).
         "start_shift": {"enabled": True, "duration_s": 0.7, "shift_fraction": 0.3, "release_s": 0.35},
         "contact_detection": True,
         "max_command_accel": (0.5, 0.5, 1.0),
