@@ -1,7 +1,7 @@
 """Session 12: the Go2 comparison's three rows, classical, hybrid and pure RL (no simulation).
 
     python docs/results/session12_three_rows.py [MERGED.json] [PURE_RL.json]
-    python docs/results/session12_three_rows.py --one RESULTS.json   # one run with the three rows (5 seeds)
+    python docs/results/session12_three_rows.py --one RESULTS.json   # one run, three rows (G1: external)
 
 MERGED.json (default ``docs/results/compare_go2_estimated_session9_merged.json``): the classical and
 hybrid rows (session 9; the code they run has not changed since for the comparison's scenarios, README
@@ -43,9 +43,11 @@ def main() -> int:
         if len(sys.argv) != 3:
             raise SystemExit("usage: session12_three_rows.py --one RESULTS.json")
         r = json.loads(Path(sys.argv[2]).read_text())
-        ctrls = [c for c in ("classical_untuned", "classical", "hybrid", "pure_rl") if c in r["meta"]["controllers"]]
-        if not {"classical", "hybrid", "pure_rl"} <= set(ctrls):
-            raise SystemExit(f"error: {sys.argv[2]} lacks one of the rows classical, hybrid, pure_rl")
+        # The G1's pure-RL row is unitree_rl_gym's policy, run as ``external``.
+        rows = ("classical_untuned", "classical", "hybrid", "pure_rl", "external")
+        ctrls = [c for c in rows if c in r["meta"]["controllers"]]
+        if not {"classical", "hybrid"} <= set(ctrls) or not {"pure_rl", "external"} & set(ctrls):
+            raise SystemExit(f"error: {sys.argv[2]} lacks one of the rows classical, hybrid, pure_rl (or external)")
     else:
         args = sys.argv[1:] + [None, None]
         merged_path = Path(args[0] or ROOT / "docs/results/compare_go2_estimated_session9_merged.json")
@@ -54,10 +56,11 @@ def main() -> int:
         ctrls = ["classical_untuned", "classical", "hybrid", "pure_rl"]
     print(f"state: {r['meta'].get('state')}, seeds {r['meta']['seeds']}\n")
     table(r, ctrls)
-    print("\nagainst classical (the tuned default): hybrid / pure_rl; pure_rl against hybrid:")
+    pure = ctrls[-1]
+    print(f"\nagainst classical (the tuned default): hybrid / {pure}; {pure} against hybrid:")
     for sc, by in r["aggregates"].items():
-        vs = [standing(by[c], by["classical"]) for c in ("hybrid", "pure_rl")]
-        print(f"- {sc}: {vs[0]} / {vs[1]}; {standing(by['pure_rl'], by['hybrid'])}")
+        vs = [standing(by[c], by["classical"]) for c in ("hybrid", pure)]
+        print(f"- {sc}: {vs[0]} / {vs[1]}; {standing(by[pure], by['hybrid'])}")
     return 0
 
 
