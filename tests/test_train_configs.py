@@ -35,3 +35,32 @@ def test_retrain_config_is_the_shipped_one_on_the_robots_sensors_with_plant_real
     unchanged = replace(retrain, state=shipped.state, sensors=shipped.sensors, domain_rand=replace(dr, **plant))
     assert unchanged == shipped  # nothing else moved: the task, rewards, commands (turning) and gains
     assert retrain.commands.yaw_rate[1] > 0.0
+
+
+def test_long_run_script_resumes_an_exported_policy_in_chunks(tmp_path):
+    """``examples/train/long_run.sh`` (the chunked, resumable long run): the first chunk starts from RESUME (an
+    exported policy.onnx), the second resumes from the first chunk's checkpoint, numbered on from it."""
+    import os
+    import subprocess
+    import sys
+
+    root = tmp_path / "run"
+    env = {
+        **os.environ,
+        "PY": sys.executable,
+        "PYTHONPATH": str(ROOT),
+        "NUM_ENVS": "2",
+        "WORKERS": "0",
+        "ENV_CFG": str(ROOT / "examples" / "train" / "go2_pure_rl_stage2c.json"),
+        "TRAIN_CFG": str(ROOT / "examples" / "train" / "go2_pure_rl_ppo_stage1b.json"),
+        "RESUME": str(ROOT / "hwbc" / "policies" / "go2_pure_rl" / "policy.onnx"),
+        "EXTRA_ARGS": "--state estimated",
+    }
+    script = ROOT / "examples" / "train" / "long_run.sh"
+    out = subprocess.run(["bash", str(script), str(root), "2", "1"], env=env, capture_output=True, text=True, cwd=ROOT)
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-2000:]
+    assert f"chunk 0 -> {root}/c000, resume: {env['RESUME']}" in out.stdout
+    first = sorted(p.name for p in (root / "c000").glob("model_*.pt"))
+    assert first, out.stdout[-2000:]
+    assert f"chunk 1 -> {root}/c001, resume: {root}/c000/{first[-1]}" in out.stdout
+    assert sorted(p.name for p in (root / "c001").glob("model_*.pt"))
