@@ -3,7 +3,7 @@
 #
 # Usage (from the repository root; docs/results/go2_pure_rl_training.md):
 #   nohup nice -n 19 examples/train/long_run.sh runs/NAME >> runs/NAME.log 2>&1 &
-#   ROBOT=g1 MODE=hybrid NUM_ENVS=16 ENV_CFG=examples/train/g1_hybrid_retrain.json TRAIN_CFG=... \
+#   ROBOT=g1 MODE=hybrid NUM_ENVS=16 ENV_CFG=examples/train/g1_hybrid_retrain.json TRAIN_CFG= \
 #     RESUME=hwbc/policies/g1_hybrid/policy.onnx nohup nice -n 19 examples/train/long_run.sh runs/g1_retrain ...
 # (examples/train/go2_pure_rl_long.sh is this script with the Go2 pure-RL defaults.)
 #
@@ -27,9 +27,11 @@ ROBOT=${ROBOT:-go2}
 MODE=${MODE:-pure_rl}
 RESUME=${RESUME:-}       # the first chunk's starting point when RUN_ROOT has no checkpoint yet
 ENV_CFG=${ENV_CFG:-examples/train/go2_pure_rl_stage1.json}
-TRAIN_CFG=${TRAIN_CFG:-examples/train/go2_pure_rl_ppo.json}
+TRAIN_CFG=${TRAIN_CFG-examples/train/go2_pure_rl_ppo.json}   # set to "" for the robot's defaults (TrainCfg)
 # The checkout's virtual environment if it has one, else the python on PATH (a worktree: PY=<main>/.venv/bin/python).
 PY=${PY:-$([ -x .venv/bin/python ] && echo .venv/bin/python || echo python)}
+train_cfg=()
+[ -n "$TRAIN_CFG" ] && train_cfg=(--train-cfg "$TRAIN_CFG")
 read -r -a extra <<< "${EXTRA_ARGS:-}"   # more `hwbc train` options, e.g. EXTRA_ARGS="--base classical"
 export OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MUJOCO_GL=${MUJOCO_GL:-egl} PYTHONUNBUFFERED=1
 export PYTHONPATH=${PYTHONPATH:-$PWD}
@@ -51,7 +53,7 @@ for ((i = 0; i < CHUNKS; i++)); do
   [ -n "$ckpt" ] && resume=(--resume "$ckpt")
   echo "=== $(date -u +%FT%TZ) chunk $i -> $out, resume: ${ckpt:-none}"
   "$PY" -m hwbc.cli train "$ROBOT" --mode "$MODE" --iterations "$ITERS" --num-envs "$NUM_ENVS" --workers "$WORKERS" \
-    --seed $((SEED0 + i)) --env-cfg "$ENV_CFG" --train-cfg "$TRAIN_CFG" --out "$out" "${resume[@]}" "${extra[@]}"
+    --seed $((SEED0 + i)) --env-cfg "$ENV_CFG" "${train_cfg[@]}" --out "$out" "${resume[@]}" "${extra[@]}"
   rc=$?
   echo "=== $(date -u +%FT%TZ) chunk $i exit $rc"
   if [ $rc -ne 0 ] && [ ! -d "$out" ]; then
