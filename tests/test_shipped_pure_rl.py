@@ -28,9 +28,12 @@ def test_shipped_configs_are_the_stage_files():
     meta = PolicyMeta.from_json((SHIPPED / "policy_meta.json").read_text())
     assert (meta.robot, meta.mode, meta.classical) == ("go2", "pure_rl", "none")
     assert (meta.pure_rl_kp, meta.pure_rl_kd, meta.action_scale, meta.policy_dt) == (40.0, 1.0, 0.25, 0.02)
-    # SUMMARY.md's commands: stage 1b from scratch, then stage 1c (the shipped env config), one PPO config.
-    assert _env(SHIPPED / "env_cfg.json") == _env(TRAIN / "go2_pure_rl_stage1c.json")
+    # SUMMARY.md's commands: stage 1b from scratch, then stage 1c, then stage 2c (the shipped env config:
+    # 1c with plant randomisation), one PPO config for all three.
+    assert _env(SHIPPED / "env_cfg.json") == _env(TRAIN / "go2_pure_rl_stage2c.json")
+    assert _env(SHIPPED / "stages" / "stage1c_env_cfg.json") == _env(TRAIN / "go2_pure_rl_stage1c.json")
     assert _env(SHIPPED / "stages" / "stage1b_env_cfg.json") == _env(TRAIN / "go2_pure_rl_stage1b.json")
+    assert _env(SHIPPED / "env_cfg.json").domain_rand != _env(TRAIN / "go2_pure_rl_stage1c.json").domain_rand
     ppo = TrainCfg.from_dict(json.loads((SHIPPED / "ppo_cfg.json").read_text()))
     assert ppo == TrainCfg.from_dict(json.loads((TRAIN / "go2_pure_rl_ppo_stage1b.json").read_text()))
     # The actor reads only what the robot measures: no base linear velocity, no privileged term.
@@ -53,9 +56,13 @@ def test_shipped_policy_walks_the_go2(vx):
     result = run_episode(spec, return_log=True)
     assert not result["fell"] and result["state"] == "estimated"
     m = result["metrics"]
-    # It starts from standing; the error includes the acceleration to the command.
-    assert m["vx_rmse"] < 0.2 * max(vx, 0.5), m["vx_rmse"]  # measured 0.070 (0.4), 0.027 (0.8)
+    # It starts from standing; the error includes the acceleration to the command. Stage 2c's policy
+    # walks faster than commanded on the nominal plant (trained on damped, frictional joints it does not
+    # see): measured vx RMSE 0.041 (0.4), 0.182 (0.8); mean speed over the last 3 s 0.442 / 0.946 m/s.
+    assert m["vx_rmse"] < 0.25 * max(vx, 0.5), m["vx_rmse"]
     log = result["_log"]
+    vx_late = float(np.mean(log.v_base_world[log.n // 2 : log.n, 0]))
+    assert abs(vx_late - vx) < 0.25 * vx, vx_late
     forward_m = log.p_base_world[log.n - 1, 0] - log.p_base_world[0, 0]  # it starts facing +x
     assert forward_m > 0.6 * vx * spec.duration_s, forward_m
     tau = np.asarray(log.tau[: log.n])
