@@ -23,9 +23,9 @@ def _cfg(path: Path) -> EnvCfg:
 def test_retrain_config_is_the_shipped_one_on_the_robots_sensors_with_plant_realism(robot):
     shipped = _cfg(ROOT / "hwbc" / "policies" / f"{robot}_hybrid" / "env_cfg.json")
     retrain = _cfg(ROOT / "examples" / "train" / f"{robot}_hybrid_retrain.json")
-    # The shipped residuals were trained on the true state (their metadata); their env files predate the key.
+    # The shipped residuals were trained on the true state (their metadata and env files).
     meta = json.loads((ROOT / "hwbc" / "policies" / f"{robot}_hybrid" / "policy_meta.json").read_text())
-    assert (retrain.state, retrain.sensors) == ("estimated", "realistic") and meta["state"] == "truth"
+    assert (retrain.state, retrain.sensors) == ("estimated", "realistic") and meta["state"] == shipped.state == "truth"
     dr, base = retrain.domain_rand, shipped.domain_rand
     # The plant is not the controller's model: damping and friction up to the compare's joint_friction
     # scenario (2.0 N m s/rad, 0.3 N m) and beyond, armature, link masses, CoM and contact softness.
