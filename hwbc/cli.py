@@ -553,7 +553,11 @@ def _read_json(path: Path) -> dict:
 
 
 #: ``hwbc train --base`` choices -> names in :data:`rl_residual.core.CLASSICAL_BASES`.
-TRAIN_BASES = {"classical": "full_rate_classical_factory", "classical_100hz": "rl_classical_factory"}
+TRAIN_BASES = {
+    "classical": "full_rate_classical_factory",
+    "classical_tuned": "full_rate_tuned_classical_factory",
+    "classical_100hz": "rl_classical_factory",
+}
 #: ``hwbc train --algorithm`` choices: :data:`rl_residual.config.ALGORITHMS` (a copy, so that building the
 #: parser imports no RL code; a test keeps them equal).
 TRAIN_ALGORITHMS = ("ppo", "sac")
@@ -995,8 +999,9 @@ def build_parser() -> argparse.ArgumentParser:
         choices=tuple(TRAIN_BASES),
         default="classical",
         help="hybrid: the classical controller under the residual (classical = the profile's untuned config "
-        "at full rate, the shipped residuals' base, i.e. `classical_untuned`; classical_100hz = Go2 WBC at "
-        "100 Hz, faster to train)",
+        "at full rate, the shipped residuals' base, i.e. `classical_untuned`; classical_tuned = the shipped "
+        "tuned parameters, wbc/tuned/<robot>.json, at full rate; classical_100hz = Go2 WBC at 100 Hz, faster "
+        "to train)",
     )
     _add_backend_options(p, "environment workers (--workers of them)")
     _add_plant_mjcf(p)

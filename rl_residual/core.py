@@ -165,10 +165,32 @@ def residual_base_config(config: ClassicalConfig) -> ClassicalConfig:
     )
 
 
+def full_rate_tuned_classical_factory(robot: Robot) -> Controller:
+    """``wbc.ClassicalController`` at its default rates on the shipped tuned parameters
+    (``wbc/tuned/<robot>.json``, with its speed schedule): the comparison's ``classical_tuned`` row, the
+    Go2's ``classical`` default, as the residual's base, so that a zero residual is that row and the
+    policy learns only what tuning left. Over :func:`residual_base_config` like the other bases (bit for
+    bit ``classical_tuned`` for a robot without a start shift or diamond pyramids: the Go2).
+
+    Raises:
+        ValueError: no tuned parameters are shipped for the robot.
+    """
+    from wbc import ClassicalController, default_classical_config
+    from wbc.search_space import load_tuned, scheduled_config
+
+    tuned = load_tuned(robot.config.name)
+    if tuned is None:
+        raise ValueError(f"no tuned classical parameters shipped for {robot.config.name}: no tuned base")
+    base = residual_base_config(default_classical_config(robot))
+    config = scheduled_config(robot, base, tuned["params"], tuned.get("speed_schedule_mps"))
+    return ClassicalController(robot, config=config)
+
+
 #: Base controllers a residual can be trained on, by the name stored in the policy metadata.
 CLASSICAL_BASES: dict[str, ClassicalFactory] = {
     "rl_classical_factory": rl_classical_factory,
     "full_rate_classical_factory": full_rate_classical_factory,
+    "full_rate_tuned_classical_factory": full_rate_tuned_classical_factory,
 }
 
 

@@ -446,6 +446,22 @@ def test_classical_bases_by_name(go2):
         classical_base("mpc_only")
 
 
+def test_tuned_base_is_the_classical_tuned_row(go2):
+    """``hwbc train --base classical_tuned``: the residual sits on the comparison's ``classical_tuned``
+    controller (the Go2's default), so a zero residual is that row. The G1's keeps the residual bases'
+    box pyramids and no start shift."""
+    from rl_residual.core import classical_base, full_rate_tuned_classical_factory
+    from robots import load_robot
+    from wbc.search_space import classical_config
+
+    base = classical_base("full_rate_tuned_classical_factory")(go2)
+    assert base.config == classical_config(go2, "tuned") != classical_config(go2, "untuned")
+    assert base.config.speed_schedule  # the tuned file's speed schedule comes with it
+    g1 = full_rate_tuned_classical_factory(load_robot("g1")).config
+    assert not g1.start_shift.enabled and g1.mpc.pyramid == g1.wbc.pyramid == "box"
+    assert g1.control_dt == classical_config(load_robot("g1"), "tuned").control_dt
+
+
 def test_residual_joints_mask_the_action(go2):
     # Actions on joints outside residual_joints have no effect: same rollout as with them zeroed.
     cfg = replace(NOMINAL, residual_joints=r"calf")
