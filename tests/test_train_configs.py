@@ -33,6 +33,15 @@ def test_retrain_config_is_the_shipped_one_on_the_robots_sensors_with_plant_real
     assert all(getattr(dr, k) != getattr(base, k) for k in PLANT_KEYS) and dr.contact_timeconst_s is not None
     plant = {k: getattr(base, k) for k in (*PLANT_KEYS, "contact_timeconst_s")}
     unchanged = replace(retrain, state=shipped.state, sensors=shipped.sensors, domain_rand=replace(dr, **plant))
+    weights, shipped_weights = dict(retrain.rewards.weights), dict(shipped.rewards.weights)
+    if weights["termination"] != shipped_weights["termination"]:
+        # Go2 (session 13): on the sensors and the randomised plant the residual's per-step reward is about
+        # -0.14 (the velocity-error penalties), a discounted -14 to go on (gamma 0.99), against a fall's
+        # -200 x 0.02 s = -4: PPO learnt to fall (episodes shortened chunk after chunk). A fall must cost
+        # more than going on does.
+        assert -weights["termination"] * retrain.policy_dt >= 40.0
+        rewards = replace(retrain.rewards, weights=tuple((n, shipped_weights[n]) for n, _ in retrain.rewards.weights))
+        unchanged = replace(unchanged, rewards=rewards)
     assert unchanged == shipped  # nothing else moved: the task, rewards, commands (turning) and gains
     assert retrain.commands.yaw_rate[1] > 0.0
 
