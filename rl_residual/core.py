@@ -153,13 +153,15 @@ def full_rate_classical_factory(robot: Robot) -> Controller:
 def residual_base_config(config: ClassicalConfig) -> ClassicalConfig:
     """``config`` as the shipped residuals were trained on it: without the start-up weight shift
     (``ClassicalConfig.start_shift``) and with the box friction pyramids (``mpc.friction_pyramid_faces``), both
-    of the G1's profile since session 12. A residual learns its base's dynamics (a base changed under a
+    of the G1's profile since session 12, and without the slip-triggered friction (``ClassicalConfig.slip_friction``,
+    session 13). A residual learns its base's dynamics (a base changed under a
     trained policy is another environment), and an episode of the residual environment starts moving (a
     random initial velocity) and rewards tracking from its first step, where the shift stands with the
     command held at zero. Bit for bit the profile's config for a robot without them (the Go2)."""
     return replace(
         config,
         start_shift=replace(config.start_shift, enabled=False),
+        slip_friction=replace(config.slip_friction, enabled=False),
         mpc=replace(config.mpc, pyramid="box"),
         wbc=replace(config.wbc, pyramid="box"),
     )

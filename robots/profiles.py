@@ -282,6 +282,11 @@ G1_PROFILE = RobotProfile(
         # it walks, seeds 1-9 8/9; the cost: --obs-noise 1 on the true state, seeds 1-3, 2/3 -> 0/3; README
         # rows of session 12 in docs/results/g1_walk_acceptance_start_shift_session12.json).
         "contact_pyramid": "diamond",
+        # After a standing sole turns about the vertical (> 0.7 rad/s for 3 periods: it slips), both QPs'
+        # friction 0.4 -> 0.3 for 5 s (wbc.classical.SlipFrictionConfig; issue 15, session 13). A fixed 0.3
+        # walks on friction x0.5 (validation, estimated, seeds 0-2: 1/3 -> 3/3) but falls at 0.5 m/s on
+        # ordinary floors (val_nominal 3/3 -> 1/3); latched by a slip, 3/3 on both (docs/results/g1_rob13/).
+        "slip_friction": {"enabled": True, "mu": 0.3, "min_yaw_rate": 0.7, "min_samples": 3, "hold_s": 5.0},
         "mpc": {
             "f_max_per_weight": 1.0,
             # 20 outer ProxQP iterations: a successful G1 MPC solve needs at most 9, and one outer

@@ -292,6 +292,41 @@ class StartShiftConfig:
 
 
 @dataclass(frozen=True)
+class SlipFrictionConfig:
+    """A lower friction coefficient in both QPs after a stance foot is seen slipping.
+
+    The MPC's and WBC's pyramids assume ``contact_mu`` (the G1: 0.4); on a floor whose friction is lower
+    (friction x0.4 of the scenes' 0.8: 0.32) the forces they plan at the pyramid's edge slide the feet,
+    and a foot that slides at touchdown topples the walk. A fixed lower coefficient walks there but costs
+    the faster walks on ordinary floors (the G1 at 0.3: falls at 0.5 m/s). With it on, a foot counts as
+    slipping when, having stood for ``min_stance_s`` [s] (planned and measured contact), it turns about
+    the vertical faster than ``min_yaw_rate`` [rad/s] for ``min_samples`` control periods in a row: a flat
+    sole that stands does not turn, and its angular velocity (gyro plus leg joints) does not depend on
+    the leg odometry, so the estimated state sees it as the true one does. From then on, for ``hold_s``
+    [s] after the last slip, both QPs' friction coefficients are scaled by ``mu / mpc.mu`` (the MPC's to
+    ``mu``; the WBC keeps its ratio to it). Off (the default) or never triggered, nothing changes, bit for
+    bit (a walk on a floor that holds it: the G1's stance soles turn at most 0.34 rad/s, 0.5 m/s, 14 s).
+    """
+
+    enabled: bool = False
+    mu: float = 0.3
+    min_yaw_rate: float = 0.7
+    min_samples: int = 3
+    min_stance_s: float = 0.05
+    hold_s: float = 5.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.mu) and self.mu > 0.0):
+            raise ValueError(f"slip_friction.mu must be a finite number > 0, got {self.mu}")
+        for name in ("min_yaw_rate", "min_stance_s", "hold_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"slip_friction.{name} must be a finite number >= 0, got {value}")
+        if self.min_samples < 1:
+            raise ValueError(f"slip_friction.min_samples must be >= 1, got {self.min_samples}")
+
+
+@dataclass(frozen=True)
 class ClassicalConfig:
     """Parameters of :class:`ClassicalController` (per robot: :func:`default_classical_config`).
 
@@ -344,6 +379,15 @@ class ClassicalConfig:
             29-DoF humanoid it topples the walk through the footholds), but also the CoM's motion
             relative to the pelvis (the lateral sway the capture-point footholds plan for). The WBC's
             own CoM task (if any) keeps the full velocity.
+        foothold_velocity_filter_hz: the footholds (Raibert and capture point) and ``push_recovery``'s gate
+            read a filtered horizontal CoM velocity [m/s, world]: predicted every period with the CoM
+            acceleration of the MPC's current contact forces (Newton: ``a = sum f / m - g``), then pulled
+            toward the measured one with this first-order cutoff [Hz]; ``None`` = the measured velocity.
+            Why: the capture-point step is the DCM predicted to touchdown, ``u + (xi - u) e^(w t)``, which
+            multiplies the velocity noise by ``e^(w t) / w`` (G1: up to 3.6 / 3.7 s), so joint-velocity
+            noise moves the swing foot's target by decimetres from one period to the next. The MPC's
+            state keeps the measured velocity: filtering it there costs pushes (see
+            ``com_joint_velocity_filter_hz``).
         orientation_filter_hz: the controller reads the base orientation from a complementary filter:
             propagated with the measured body angular velocity (gyro) every period, then pulled
             toward the measured orientation with this first-order cutoff [Hz] (on SO(3): ``R <- R
@@ -384,6 +428,8 @@ class ClassicalConfig:
             push (capture-point footholds; off by default).
         start_shift: :class:`StartShiftConfig`, a weight shift over the first stance foot before the first
             step of a gait started from a stand (off by default).
+        slip_friction: :class:`SlipFrictionConfig`, a lower friction coefficient in both QPs after a stance
+            foot slips (off by default).
         friction_compensation: joint friction added to the WBC torques as feed-forward (at the WBC's
             ``qd_des``); the default compensates nothing.
         friction_observer: online estimate of the joint friction (:mod:`wbc.friction`) fed forward in
@@ -428,6 +474,7 @@ class ClassicalConfig:
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
     com_joint_velocity_filter_hz: float | None = None
+    foothold_velocity_filter_hz: float | None = None
     orientation_filter_hz: float | None = None
     wbc_feedforward: bool = False
     stance_width_scale: float = 1.0
@@ -441,6 +488,7 @@ class ClassicalConfig:
     fast_walk: FastWalkConfig = field(default_factory=FastWalkConfig)
     push_recovery: PushRecoveryConfig = field(default_factory=PushRecoveryConfig)
     start_shift: StartShiftConfig = field(default_factory=StartShiftConfig)
+    slip_friction: SlipFrictionConfig = field(default_factory=SlipFrictionConfig)
     friction_compensation: JointFrictionModel = field(default_factory=JointFrictionModel)
     friction_observer: FrictionObserverConfig = field(default_factory=FrictionObserverConfig)
     mpc: MPCConfig = field(default_factory=MPCConfig)
@@ -469,7 +517,12 @@ class ClassicalConfig:
             raise ValueError(f"stance_width_scale must be in (0, 2], got {self.stance_width_scale}")
         if self.gait_period_s is not None and not self.gait_period_s > 0.0:
             raise ValueError(f"gait_period_s must be positive (or None), got {self.gait_period_s}")
-        for name in ("velocity_filter_hz", "base_velocity_filter_hz", "orientation_filter_hz"):
+        for name in (
+            "velocity_filter_hz",
+            "base_velocity_filter_hz",
+            "orientation_filter_hz",
+            "foothold_velocity_filter_hz",
+        ):
             hz = getattr(self, name)
             if hz is not None and not hz > 0.0:
                 raise ValueError(f"{name} must be positive (or None), got {hz}")
@@ -645,6 +698,7 @@ class ClassicalController:
         )
         self._level_speeds = np.array([v for v, _ in cfg.speed_schedule])
         self._level = 0
+        self._mu_scale = 1.0  # config.slip_friction's scale of both QPs' friction coefficients (1: off)
         self._use_gait(cfg.gait)
         pin.centerOfMass(robot.model, self._data, robot.q_nominal)
         self._com_offset_z = float(self._data.com[0][2] - robot.q_nominal[2])
@@ -668,6 +722,10 @@ class ClassicalController:
         if cfg.com_joint_velocity_filter_hz:
             hz = cfg.com_joint_velocity_filter_hz
             self._com_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
+        self._foot_v_alpha = 1.0  # the foothold CoM-velocity filter's gain per period (1: unfiltered)
+        if cfg.foothold_velocity_filter_hz is not None:
+            hz = cfg.foothold_velocity_filter_hz
+            self._foot_v_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
         self._R_alpha = 1.0  # the orientation filter's correction gain per period (1: unfiltered)
         if cfg.orientation_filter_hz is not None:
             self._R_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * cfg.orientation_filter_hz))
@@ -732,6 +790,7 @@ class ClassicalController:
         self._v_filtered: np.ndarray | None = None  # (nv,) filtered base twist (body) and joint velocities
         self._R_filtered: np.ndarray | None = None  # (3, 3) filtered base orientation (world <- base)
         self._v_com_joints: np.ndarray | None = None  # (3,) low-passed joints' share of the CoM velocity [m/s]
+        self._v_com_foot: np.ndarray | None = None  # (2,) the footholds' filtered CoM velocity [m/s, world]
         self._a_wbc = np.zeros(self.robot.model.nv)  # (nv,) WBC accelerations of the last period
         self._f_mpc = None
         self._a_ff, self._dw_ff = _ZERO3, _ZERO3  # the WBC's base acceleration references (wbc_feedforward)
@@ -739,6 +798,16 @@ class ClassicalController:
         # config.start_shift: armed until a gait starts from a stand; the ramp's start and end times [s], its
         # target offset of the base reference (2,) [m, world] and the offset now (None: no shift running).
         self._shift_armed = self.config.start_shift.enabled
+        # config.slip_friction: per foot, the time it has stood [s] and the periods in a row it turned; the
+        # time the lowered friction ends [s] (-inf: off) and the scale of both QPs' mu in use now.
+        n_feet = len(self.robot.config.feet)
+        self._stood_s = np.zeros(n_feet)
+        self._turning = np.zeros(n_feet, dtype=int)
+        self._slip_until = -np.inf
+        self.slip_events = 0  # times config.slip_friction switched the lower friction on
+        if self._mu_scale != 1.0:
+            self._mu_scale = 1.0
+            self._apply_friction()
         self._shift_t0 = self._shift_end = -np.inf
         self._shift_target = np.zeros(2)
         self._shift_offset: np.ndarray | None = None
@@ -773,6 +842,7 @@ class ClassicalController:
             "gait_period_s": self.gait.period_s,
             "gait_switches": self.gait_switches,
             "push_recoveries": self.push_recoveries,
+            "slip_events": self.slip_events,
             **({} if self._observer is None else self._observer.info()),
         }
 
@@ -856,13 +926,45 @@ class ClassicalController:
         cfg = self._level_configs[level]
         mode = self._modes[self._initial_gait]
         self._modes[self._initial_gait] = mode._replace(config=cfg)
-        mode.mpc.config = cfg.mpc  # read at each solve (it differs from level 0's in the weights only)
-        self.wbc.retune(cfg.wbc)
         self._level = level
+        self._apply_friction()
         if self.gait.name == self._initial_gait:
             self.config = cfg
             self._gain_cache = {}
             self._base_period = self._level_period()
+
+    def _apply_friction(self) -> None:
+        """The initial gait's MPC and the WBC on the current speed level's config, their friction coefficients
+        times ``config.slip_friction``'s scale now (1: the config's own, the objects it built unchanged)."""
+        cfg = self._level_configs[self._level]
+        mpc_cfg, wbc_cfg = cfg.mpc, cfg.wbc
+        if self._mu_scale != 1.0:
+            mpc_cfg = replace(mpc_cfg, mu=mpc_cfg.mu * self._mu_scale)
+            wbc_cfg = replace(wbc_cfg, mu=wbc_cfg.mu * self._mu_scale)
+        self._modes[self._initial_gait].mpc.config = mpc_cfg  # read at each solve
+        self.wbc.retune(wbc_cfg)
+
+    def _update_slip_friction(self, state: RobotState, contact: np.ndarray, t: float) -> None:
+        """``config.slip_friction``: count the standing feet that turn about the vertical (the WBC state's
+        foot-frame angular velocity, world z [rad/s]) and lower both QPs' friction while one slips."""
+        sf = self.config.slip_friction
+        standing = contact & np.asarray(state.foot_contact, dtype=bool)
+        self._stood_s = np.where(standing, self._stood_s + self.control_dt, 0.0)
+        model, data = self.robot.model, self.wbc.state.data
+        for f, fid in enumerate(self.wbc.swing_frame_ids):
+            if self._stood_s[f] < sf.min_stance_s:
+                self._turning[f] = 0
+                continue
+            w_z = float(pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED).angular[2])
+            self._turning[f] = self._turning[f] + 1 if abs(w_z) > sf.min_yaw_rate else 0
+        if (self._turning >= sf.min_samples).any():
+            if t >= self._slip_until:
+                self.slip_events += 1
+            self._slip_until = t + sf.hold_s
+        scale = sf.mu / self._level_configs[0].mpc.mu if t < self._slip_until else 1.0
+        if scale != self._mu_scale:
+            self._mu_scale = scale
+            self._apply_friction()
 
     def _adapt_timing(self, speed: float, t: float) -> None:
         """The period of ``config.gait_period_scale_by_speed`` and the duty factor of
@@ -988,6 +1090,8 @@ class ClassicalController:
                 w_base = rec.w_base
             self.wbc.set_base_position_weight(w_base)
         tg, contact, late = self._stage_contacts(state, t, cmd)
+        if self.config.slip_friction.enabled:
+            self._update_slip_friction(state, contact, t)
         v_cmd_world = self._stage_reference(state, cmd)
         if self._shift_offset is not None:
             self._shift_offset = self._start_shift_offset(t)
@@ -1203,6 +1307,8 @@ class ClassicalController:
         cfg = self.config
         yaw = state.yaw
         p_com, v_com = x0[3:6], x0[9:12]
+        if cfg.foothold_velocity_filter_hz is not None:
+            v_com = self._foothold_com_velocity(v_com)
         t_td = self.scheduler.time_to_touchdown(tg)
         p_hip = hip_positions_world(state.p_base_world, yaw, self._p_foot_base)
         footholds = raibert_footholds(
@@ -1222,6 +1328,21 @@ class ClassicalController:
                 footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td, contact, p_contact_now, fraction
             )
         return footholds
+
+    def _foothold_com_velocity(self, v_com: np.ndarray) -> np.ndarray:
+        """(3,) CoM velocity for the footholds [m/s, world]: ``v_com`` (3,) with its horizontal part from
+        ``config.foothold_velocity_filter_hz``'s filter (predicted with the MPC forces' CoM acceleration)."""
+        v_xy = v_com[:2]
+        if self._v_com_foot is None:
+            self._v_com_foot = v_xy.copy()
+        else:
+            pred = self._v_com_foot
+            if self._f_mpc is not None:  # Newton: the contact forces are the only horizontal external force
+                pred = pred + self._f_mpc[:, :2].sum(axis=0) / self.srb.mass * self.control_dt
+            self._v_com_foot = pred + self._foot_v_alpha * (v_xy - pred)
+        out = v_com.copy()
+        out[:2] = self._v_com_foot
+        return out
 
     def _stage_swing(self, state, tg, contact, late, footholds, p_swing_now):
         """Swing references (p, v, a) (nfeet, 3) each [m, m/s, m/s^2, world]: a trajectory starts at
