@@ -379,6 +379,14 @@ class ClassicalConfig:
             29-DoF humanoid it topples the walk through the footholds), but also the CoM's motion
             relative to the pelvis (the lateral sway the capture-point footholds plan for). The WBC's
             own CoM task (if any) keeps the full velocity.
+        velocity_filter_noise_ref: noise-adaptive velocity filters: (base linear [m/s], base angular [rad/s],
+            joint [rad/s]) reference RMS of a filter's innovation (measured minus predicted velocity). Each
+            component's running mean-square innovation (first order, ``velocity_filter_noise_tau_s`` [s]) above
+            its reference shrinks that component's gain by reference / RMS (a steady-state Kalman gain goes as
+            1 / the measurement noise's sigma): noisy sensors get a lower cutoff, a clean walk keeps
+            ``velocity_filter_hz`` / ``base_velocity_filter_hz`` (bit for bit while every RMS stays below
+            its reference). ``None``: fixed gains.
+        velocity_filter_noise_tau_s: time constant of that running mean [s].
         foothold_velocity_filter_hz: the footholds (Raibert and capture point) and ``push_recovery``'s gate
             read a filtered horizontal CoM velocity [m/s, world]: predicted every period with the CoM
             acceleration of the MPC's current contact forces (Newton: ``a = sum f / m - g``), then pulled
@@ -475,6 +483,8 @@ class ClassicalConfig:
     velocity_filter_predict: bool = False
     com_joint_velocity_filter_hz: float | None = None
     foothold_velocity_filter_hz: float | None = None
+    velocity_filter_noise_ref: tuple[float, float, float] | None = None
+    velocity_filter_noise_tau_s: float = 0.2
     orientation_filter_hz: float | None = None
     wbc_feedforward: bool = False
     stance_width_scale: float = 1.0
@@ -526,6 +536,12 @@ class ClassicalConfig:
             hz = getattr(self, name)
             if hz is not None and not hz > 0.0:
                 raise ValueError(f"{name} must be positive (or None), got {hz}")
+        ref = self.velocity_filter_noise_ref
+        if ref is not None and not (len(ref) == 3 and all(math.isfinite(x) and x > 0.0 for x in ref)):
+            raise ValueError(f"velocity_filter_noise_ref must be 3 finite numbers > 0 (or None), got {ref!r}")
+        tau = self.velocity_filter_noise_tau_s
+        if not (math.isfinite(tau) and tau > 0.0):
+            raise ValueError(f"velocity_filter_noise_tau_s must be a finite number > 0 [s], got {tau!r}")
         hz = self.com_joint_velocity_filter_hz
         if hz is not None and not (math.isfinite(hz) and hz >= 0.0):
             raise ValueError(f"com_joint_velocity_filter_hz must be >= 0 (or None), got {hz}")
@@ -722,6 +738,12 @@ class ClassicalController:
         if cfg.com_joint_velocity_filter_hz:
             hz = cfg.com_joint_velocity_filter_hz
             self._com_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
+        # config.velocity_filter_noise_ref: (nv,) reference innovation RMS per component, the running mean's gain.
+        self._innov_ref = None
+        if cfg.velocity_filter_noise_ref is not None:
+            ref_lin, ref_ang, ref_joint = cfg.velocity_filter_noise_ref
+            self._innov_ref = np.concatenate([np.full(3, ref_lin), np.full(3, ref_ang), np.full(robot.nj, ref_joint)])
+            self._innov_beta = cfg.control_dt / (cfg.control_dt + cfg.velocity_filter_noise_tau_s)
         self._foot_v_alpha = 1.0  # the foothold CoM-velocity filter's gain per period (1: unfiltered)
         if cfg.foothold_velocity_filter_hz is not None:
             hz = cfg.foothold_velocity_filter_hz
@@ -788,6 +810,8 @@ class ClassicalController:
         self._late = np.zeros(n_feet, dtype=bool)
         self._cmd_filtered = np.zeros(3)
         self._v_filtered: np.ndarray | None = None  # (nv,) filtered base twist (body) and joint velocities
+        self._innov_ms = np.zeros(self.robot.model.nv)  # (nv,) the filters' running mean-square innovation
+        self.innovation_rms_max = np.zeros(self.robot.model.nv)  # (nv,) its largest RMS [m/s, rad/s]
         self._R_filtered: np.ndarray | None = None  # (3, 3) filtered base orientation (world <- base)
         self._v_com_joints: np.ndarray | None = None  # (3,) low-passed joints' share of the CoM velocity [m/s]
         self._v_com_foot: np.ndarray | None = None  # (2,) the footholds' filtered CoM velocity [m/s, world]
@@ -1027,7 +1051,17 @@ class ClassicalController:
         else:
             # Pinocchio's free-flyer a is the time derivative of the body-frame twist: v_dot = a.
             v_pred = self._v_filtered + self._a_wbc * dt if cfg.velocity_filter_predict else self._v_filtered
-            self._v_filtered = v_pred + self._v_alpha * (v_meas - v_pred)
+            innovation = v_meas - v_pred
+            alpha = self._v_alpha
+            if self._innov_ref is not None:
+                # config.velocity_filter_noise_ref: the innovations' running mean square per component.
+                self._innov_ms += self._innov_beta * (innovation * innovation - self._innov_ms)
+                rms = np.sqrt(self._innov_ms)
+                self.innovation_rms_max = np.maximum(self.innovation_rms_max, rms)
+                noisy = rms > self._innov_ref
+                if noisy.any():  # a noisier measurement: a smaller gain (the Kalman gain ~ 1 / sigma)
+                    alpha = np.where(noisy, alpha * self._innov_ref / np.maximum(rms, 1e-12), alpha)
+            self._v_filtered = v_pred + alpha * innovation
         v = self._v_filtered
         if cfg.base_velocity_filter_hz is None:
             return replace(state, qd_joints=v[6:].copy())

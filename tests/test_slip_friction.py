@@ -1,0 +1,100 @@
+"""``ClassicalConfig.slip_friction``: both QPs' friction coefficient lowered after a standing sole turns
+about the vertical (it slips), issue 15's G1 walk on a floor less slippery-proof than its model's mu."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+
+from mpc import friction_pyramid_faces
+from rl_residual.core import residual_base_config
+from robots import load_robot
+from robots.sim import Perturbations, Simulator, constant_command
+from wbc import ClassicalController, default_classical_config
+from wbc.classical import SlipFrictionConfig
+
+
+@pytest.fixture(scope="module")
+def g1():
+    return load_robot("g1")
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [{"mu": 0.0}, {"mu": float("nan")}, {"min_yaw_rate": -1.0}, {"hold_s": float("inf")}, {"min_samples": 0}],
+)
+def test_slip_friction_config_rejects_bad_values(bad):
+    with pytest.raises(ValueError, match="slip_friction"):
+        SlipFrictionConfig(**bad)
+
+
+def test_slip_friction_is_the_g1_profiles_only_and_not_the_residual_base(g1):
+    """On in the G1 profile (a lower mu than its 0.4), off for the Go2 and under the shipped residuals."""
+    cfg = default_classical_config(g1)
+    assert cfg.slip_friction.enabled and cfg.slip_friction.mu < cfg.mpc.mu
+    assert not residual_base_config(cfg).slip_friction.enabled
+    assert not default_classical_config(load_robot("go2")).slip_friction.enabled
+
+
+def _walk(robot, config, duration, friction_scale=1.0):
+    """A 0.3 m/s walk on the true state: the simulator, the log, the controller, and per control step the
+    WBC's forces (nc, 3) [N, world] with the WBC's friction coefficient in use and the stance points."""
+    ctrl = ClassicalController(robot, config=config)
+    sim = Simulator(
+        robot, ctrl, Perturbations(friction_scale=friction_scale), command=constant_command(0.3, 0.0, 0.0), seed=1
+    )
+    rec = {"t": [], "f": [], "mu": [], "stance": []}
+    compute, record = ctrl.compute, ctrl._wbc_record
+    now = [0.0]
+
+    def timed(state, t):
+        now[0] = t
+        return compute(state, t)
+
+    def wbc_record(sol):
+        record(sol)
+        rec["t"].append(now[0])
+        rec["f"].append(sol.f_world.copy())
+        rec["mu"].append(ctrl.wbc.config.mu)
+        rec["stance"].append(ctrl._contact_eff[ctrl._idx].copy())
+
+    ctrl.compute, ctrl._wbc_record = timed, wbc_record
+    log = sim.run(duration)
+    return sim, log, ctrl, {k: np.array(v) for k, v in rec.items()}
+
+
+def test_g1_slip_friction_changes_nothing_on_a_floor_that_holds(g1):
+    """Friction x1: no standing sole turns, the lower friction never switches on, and the walk is the one
+    without the option, bit for bit."""
+    cfg = default_classical_config(g1)
+    off = replace(cfg, slip_friction=replace(cfg.slip_friction, enabled=False))
+    _, log_on, ctrl_on, _ = _walk(g1, cfg, 2.0)
+    _, log_off, _, _ = _walk(g1, off, 2.0)
+    assert ctrl_on.slip_events == 0
+    np.testing.assert_array_equal(log_on.tau, log_off.tau)
+    np.testing.assert_array_equal(log_on.p_base_world, log_off.p_base_world)
+
+
+@pytest.mark.slow
+def test_g1_slip_friction_keeps_the_forces_inside_the_real_floors_cone(g1):
+    """Friction x0.4 (MuJoCo's pyramidal cone, mu = 0.8 x 0.4 = 0.32, below the controller's 0.4): a sole
+    slips, the controller lowers both QPs' mu to 0.3, and from then on every WBC force is inside the diamond
+    of 0.3, so inside the floor's real cone; the walk stays up (4 s, true state)."""
+    cfg = default_classical_config(g1)
+    sim, log, ctrl, rec = _walk(g1, cfg, 4.0, friction_scale=0.4)
+    assert not sim.fell
+    assert ctrl.slip_events >= 1
+    floor = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
+    # MuJoCo's contact friction is the larger of the two geoms': the feet's and the floor's are scaled alike.
+    mu_floor = float(sim.model.geom_friction[:, 0].max())
+    assert mu_floor == pytest.approx(0.32, abs=0.01), mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, floor)
+    low = rec["mu"] < cfg.wbc.mu
+    assert low.any() and np.all(rec["mu"][low] == pytest.approx(cfg.slip_friction.mu))
+    assert cfg.slip_friction.mu < mu_floor
+    faces = friction_pyramid_faces(cfg.slip_friction.mu, "diamond")
+    f = rec["f"][low].reshape(-1, 3)
+    assert np.all(f @ faces.T <= 1e-6 * (1.0 + f[:, 2:3])), np.max(f @ faces.T)
+    assert np.all(np.isfinite(log.tau)) and np.all(np.abs(log.tau) <= g1.limits.tau_max + 1e-9)
