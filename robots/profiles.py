@@ -286,7 +286,14 @@ G1_PROFILE = RobotProfile(
         # friction 0.4 -> 0.3 for 5 s (wbc.classical.SlipFrictionConfig; issue 15, session 13). A fixed 0.3
         # walks on friction x0.5 (validation, estimated, seeds 0-2: 1/3 -> 3/3) but falls at 0.5 m/s on
         # ordinary floors (val_nominal 3/3 -> 1/3); latched by a slip, 3/3 on both (docs/results/g1_rob13/).
-        "slip_friction": {"enabled": True, "mu": 0.3, "min_yaw_rate": 0.7, "min_samples": 3, "hold_s": 5.0},
+        "slip_friction": {
+            "enabled": True,
+            "mu": 0.3,
+            "min_yaw_rate": 1.0,
+            "min_samples": 3,
+            "min_stance_s": 0.1,
+            "hold_s": 5.0,
+        },
         "mpc": {
             "f_max_per_weight": 1.0,
             # 20 outer ProxQP iterations: a successful G1 MPC solve needs at most 9, and one outer

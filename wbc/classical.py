@@ -966,7 +966,10 @@ class ClassicalController:
             mpc_cfg = replace(mpc_cfg, mu=mpc_cfg.mu * self._mu_scale)
             wbc_cfg = replace(wbc_cfg, mu=wbc_cfg.mu * self._mu_scale)
         self._modes[self._initial_gait].mpc.config = mpc_cfg  # read at each solve
+        weight = self.wbc.position_task.weight  # config.fast_walk / push_recovery's, set this period
         self.wbc.retune(wbc_cfg)
+        if self.config.fast_walk.enabled or self.config.push_recovery.enabled:
+            self.wbc.set_base_position_weight(weight)
 
     def _update_slip_friction(self, state: RobotState, contact: np.ndarray, t: float) -> None:
         """``config.slip_friction``: count the standing feet that turn about the vertical (the WBC state's
