@@ -5,7 +5,6 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import mujoco
 import numpy as np
 import pytest
 
@@ -87,10 +86,10 @@ def test_g1_slip_friction_keeps_the_forces_inside_the_real_floors_cone(g1):
     sim, log, ctrl, rec = _walk(g1, cfg, 4.0, friction_scale=0.4)
     assert not sim.fell
     assert ctrl.slip_events >= 1
-    floor = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, "floor")
-    # MuJoCo's contact friction is the larger of the two geoms': the feet's and the floor's are scaled alike.
-    mu_floor = float(sim.model.geom_friction[:, 0].max())
-    assert mu_floor == pytest.approx(0.32, abs=0.01), mujoco.mj_id2name(sim.model, mujoco.mjtObj.mjOBJ_GEOM, floor)
+    pm = sim.plant.plant_model
+    # MuJoCo's contact friction is the larger of the two geoms' (the sole corners' and the floor's).
+    mu_floor = float(sim.model.geom_friction[[pm.floor_geom, *pm.contact_geom], 0].max())
+    assert mu_floor == pytest.approx(0.32, abs=0.01)
     low = rec["mu"] < cfg.wbc.mu
     assert low.any() and np.all(rec["mu"][low] == pytest.approx(cfg.slip_friction.mu))
     assert cfg.slip_friction.mu < mu_floor
