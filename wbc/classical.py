@@ -379,23 +379,6 @@ class ClassicalConfig:
             29-DoF humanoid it topples the walk through the footholds), but also the CoM's motion
             relative to the pelvis (the lateral sway the capture-point footholds plan for). The WBC's
             own CoM task (if any) keeps the full velocity.
-        velocity_filter_noise_ref: noise-adaptive velocity filters: (base linear [m/s], base angular [rad/s],
-            joint [rad/s]) reference RMS of a filter's innovation (measured minus predicted velocity). Each
-            component's running mean-square innovation (first order, ``velocity_filter_noise_tau_s`` [s]) above
-            its reference shrinks that component's gain by reference / RMS (a steady-state Kalman gain goes as
-            1 / the measurement noise's sigma): noisy sensors get a lower cutoff, a clean walk keeps
-            ``velocity_filter_hz`` / ``base_velocity_filter_hz`` (bit for bit while every RMS stays below
-            its reference). ``None``: fixed gains.
-        velocity_filter_noise_tau_s: time constant of that running mean [s].
-        foothold_velocity_filter_hz: the footholds (Raibert and capture point) and ``push_recovery``'s gate
-            read a filtered horizontal CoM velocity [m/s, world]: predicted every period with the CoM
-            acceleration of the MPC's current contact forces (Newton: ``a = sum f / m - g``), then pulled
-            toward the measured one with this first-order cutoff [Hz]; ``None`` = the measured velocity.
-            Why: the capture-point step is the DCM predicted to touchdown, ``u + (xi - u) e^(w t)``, which
-            multiplies the velocity noise by ``e^(w t) / w`` (G1: up to 3.6 / 3.7 s), so joint-velocity
-            noise moves the swing foot's target by decimetres from one period to the next. The MPC's
-            state keeps the measured velocity: filtering it there costs pushes (see
-            ``com_joint_velocity_filter_hz``).
         orientation_filter_hz: the controller reads the base orientation from a complementary filter:
             propagated with the measured body angular velocity (gyro) every period, then pulled
             toward the measured orientation with this first-order cutoff [Hz] (on SO(3): ``R <- R
@@ -482,9 +465,6 @@ class ClassicalConfig:
     base_velocity_filter_hz: float | None = None
     velocity_filter_predict: bool = False
     com_joint_velocity_filter_hz: float | None = None
-    foothold_velocity_filter_hz: float | None = None
-    velocity_filter_noise_ref: tuple[float, float, float] | None = None
-    velocity_filter_noise_tau_s: float = 0.2
     orientation_filter_hz: float | None = None
     wbc_feedforward: bool = False
     stance_width_scale: float = 1.0
@@ -527,21 +507,10 @@ class ClassicalConfig:
             raise ValueError(f"stance_width_scale must be in (0, 2], got {self.stance_width_scale}")
         if self.gait_period_s is not None and not self.gait_period_s > 0.0:
             raise ValueError(f"gait_period_s must be positive (or None), got {self.gait_period_s}")
-        for name in (
-            "velocity_filter_hz",
-            "base_velocity_filter_hz",
-            "orientation_filter_hz",
-            "foothold_velocity_filter_hz",
-        ):
+        for name in ("velocity_filter_hz", "base_velocity_filter_hz", "orientation_filter_hz"):
             hz = getattr(self, name)
             if hz is not None and not hz > 0.0:
                 raise ValueError(f"{name} must be positive (or None), got {hz}")
-        ref = self.velocity_filter_noise_ref
-        if ref is not None and not (len(ref) == 3 and all(math.isfinite(x) and x > 0.0 for x in ref)):
-            raise ValueError(f"velocity_filter_noise_ref must be 3 finite numbers > 0 (or None), got {ref!r}")
-        tau = self.velocity_filter_noise_tau_s
-        if not (math.isfinite(tau) and tau > 0.0):
-            raise ValueError(f"velocity_filter_noise_tau_s must be a finite number > 0 [s], got {tau!r}")
         hz = self.com_joint_velocity_filter_hz
         if hz is not None and not (math.isfinite(hz) and hz >= 0.0):
             raise ValueError(f"com_joint_velocity_filter_hz must be >= 0 (or None), got {hz}")
@@ -738,16 +707,6 @@ class ClassicalController:
         if cfg.com_joint_velocity_filter_hz:
             hz = cfg.com_joint_velocity_filter_hz
             self._com_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
-        # config.velocity_filter_noise_ref: (nv,) reference innovation RMS per component, the running mean's gain.
-        self._innov_ref = None
-        if cfg.velocity_filter_noise_ref is not None:
-            ref_lin, ref_ang, ref_joint = cfg.velocity_filter_noise_ref
-            self._innov_ref = np.concatenate([np.full(3, ref_lin), np.full(3, ref_ang), np.full(robot.nj, ref_joint)])
-            self._innov_beta = cfg.control_dt / (cfg.control_dt + cfg.velocity_filter_noise_tau_s)
-        self._foot_v_alpha = 1.0  # the foothold CoM-velocity filter's gain per period (1: unfiltered)
-        if cfg.foothold_velocity_filter_hz is not None:
-            hz = cfg.foothold_velocity_filter_hz
-            self._foot_v_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * hz))
         self._R_alpha = 1.0  # the orientation filter's correction gain per period (1: unfiltered)
         if cfg.orientation_filter_hz is not None:
             self._R_alpha = cfg.control_dt / (cfg.control_dt + 1.0 / (2.0 * np.pi * cfg.orientation_filter_hz))
@@ -810,11 +769,8 @@ class ClassicalController:
         self._late = np.zeros(n_feet, dtype=bool)
         self._cmd_filtered = np.zeros(3)
         self._v_filtered: np.ndarray | None = None  # (nv,) filtered base twist (body) and joint velocities
-        self._innov_ms = np.zeros(self.robot.model.nv)  # (nv,) the filters' running mean-square innovation
-        self.innovation_rms_max = np.zeros(self.robot.model.nv)  # (nv,) its largest RMS [m/s, rad/s]
         self._R_filtered: np.ndarray | None = None  # (3, 3) filtered base orientation (world <- base)
         self._v_com_joints: np.ndarray | None = None  # (3,) low-passed joints' share of the CoM velocity [m/s]
-        self._v_com_foot: np.ndarray | None = None  # (2,) the footholds' filtered CoM velocity [m/s, world]
         self._a_wbc = np.zeros(self.robot.model.nv)  # (nv,) WBC accelerations of the last period
         self._f_mpc = None
         self._a_ff, self._dw_ff = _ZERO3, _ZERO3  # the WBC's base acceleration references (wbc_feedforward)
@@ -1054,17 +1010,7 @@ class ClassicalController:
         else:
             # Pinocchio's free-flyer a is the time derivative of the body-frame twist: v_dot = a.
             v_pred = self._v_filtered + self._a_wbc * dt if cfg.velocity_filter_predict else self._v_filtered
-            innovation = v_meas - v_pred
-            alpha = self._v_alpha
-            if self._innov_ref is not None:
-                # config.velocity_filter_noise_ref: the innovations' running mean square per component.
-                self._innov_ms += self._innov_beta * (innovation * innovation - self._innov_ms)
-                rms = np.sqrt(self._innov_ms)
-                self.innovation_rms_max = np.maximum(self.innovation_rms_max, rms)
-                noisy = rms > self._innov_ref
-                if noisy.any():  # a noisier measurement: a smaller gain (the Kalman gain ~ 1 / sigma)
-                    alpha = np.where(noisy, alpha * self._innov_ref / np.maximum(rms, 1e-12), alpha)
-            self._v_filtered = v_pred + alpha * innovation
+            self._v_filtered = v_pred + self._v_alpha * (v_meas - v_pred)
         v = self._v_filtered
         if cfg.base_velocity_filter_hz is None:
             return replace(state, qd_joints=v[6:].copy())
@@ -1344,8 +1290,6 @@ class ClassicalController:
         cfg = self.config
         yaw = state.yaw
         p_com, v_com = x0[3:6], x0[9:12]
-        if cfg.foothold_velocity_filter_hz is not None:
-            v_com = self._foothold_com_velocity(v_com)
         t_td = self.scheduler.time_to_touchdown(tg)
         p_hip = hip_positions_world(state.p_base_world, yaw, self._p_foot_base)
         footholds = raibert_footholds(
@@ -1365,21 +1309,6 @@ class ClassicalController:
                 footholds, p_com, v_com, v_cmd_world, yaw, float(cmd[2]), t_td, contact, p_contact_now, fraction
             )
         return footholds
-
-    def _foothold_com_velocity(self, v_com: np.ndarray) -> np.ndarray:
-        """(3,) CoM velocity for the footholds [m/s, world]: ``v_com`` (3,) with its horizontal part from
-        ``config.foothold_velocity_filter_hz``'s filter (predicted with the MPC forces' CoM acceleration)."""
-        v_xy = v_com[:2]
-        if self._v_com_foot is None:
-            self._v_com_foot = v_xy.copy()
-        else:
-            pred = self._v_com_foot
-            if self._f_mpc is not None:  # Newton: the contact forces are the only horizontal external force
-                pred = pred + self._f_mpc[:, :2].sum(axis=0) / self.srb.mass * self.control_dt
-            self._v_com_foot = pred + self._foot_v_alpha * (v_xy - pred)
-        out = v_com.copy()
-        out[:2] = self._v_com_foot
-        return out
 
     def _stage_swing(self, state, tg, contact, late, footholds, p_swing_now):
         """Swing references (p, v, a) (nfeet, 3) each [m, m/s, m/s^2, world]: a trajectory starts at
