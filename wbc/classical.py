@@ -805,7 +805,8 @@ class ClassicalController:
         ``nonfinite_inputs``: calls whose state, command or time held NaN/inf (damped stand; also
         counted in ``wbc_failures``). ``gait``, ``gait_period_s``: the gait in use now and its period [s];
         ``gait_switches``: gait switches done (``request_gait``, the gait schedule). ``push_recoveries``:
-        times ``config.push_recovery`` switched on (a large DCM error). With the friction
+        times ``config.push_recovery`` switched on (a large DCM error). ``slip_events``: times
+        ``config.slip_friction`` lowered the friction (a standing sole slipped). With the friction
         observer: ``friction_damping_est_mean``,
         ``friction_coulomb_est_mean``, its current (D, F) averaged over the joints [N m s/rad, N m],
         and its gate's ``friction_gate_*`` (:meth:`wbc.friction.JointFrictionObserver.info`).
