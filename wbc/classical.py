@@ -302,7 +302,9 @@ class SlipFrictionConfig:
     slipping when, having stood for ``min_stance_s`` [s] (planned and measured contact), it turns about
     the vertical faster than ``min_yaw_rate`` [rad/s] for ``min_samples`` control periods in a row: a flat
     sole that stands does not turn, and its angular velocity (gyro plus leg joints) does not depend on
-    the leg odometry, so the estimated state sees it as the true one does. From then on, for ``hold_s``
+    the leg odometry, so the estimated state sees it as the true one does; not while ``push_recovery`` is on
+    (after a push a sole may turn on any floor: counted, the lower friction made the G1's -y 150 N push fall
+    on the estimated state, 2 of 3 seeds). From then on, for ``hold_s``
     [s] after the last slip, both QPs' friction coefficients are scaled by ``mu / mpc.mu`` (the MPC's to
     ``mu``; the WBC keeps its ratio to it). Off (the default) or never triggered, nothing changes, bit for
     bit (a walk on a floor that holds it: the G1's stance soles turn at most 0.34 rad/s, 0.5 m/s, 14 s).
@@ -936,7 +938,8 @@ class ClassicalController:
         self._stood_s = np.where(standing, self._stood_s + self.control_dt, 0.0)
         model, data = self.robot.model, self.wbc.state.data
         for f, fid in enumerate(self.wbc.swing_frame_ids):
-            if self._stood_s[f] < sf.min_stance_s:
+            # While config.push_recovery is on, a turning sole tells of the push, not of the floor.
+            if self._stood_s[f] < sf.min_stance_s or self._recovering:
                 self._turning[f] = 0
                 continue
             w_z = float(pin.getFrameVelocity(model, data, fid, pin.LOCAL_WORLD_ALIGNED).angular[2])
