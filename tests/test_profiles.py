@@ -106,6 +106,17 @@ def test_profile_defaults_are_bit_identical_to_mains_hand_written_ones(name):
                 "mpc": {**ref[key]["mpc"], "pyramid": pyramid},
                 "wbc": {**ref[key]["wbc"], "pyramid": pyramid},
             }
+            # Also on purpose (issue 15, session 13): the G1's friction 0.4 -> 0.3 after a standing sole slips;
+            # a walk in which none does is unchanged bit for bit (tests/test_slip_friction.py). Off under the
+            # residual bases (residual_base_config), as the shift.
+            ref[key]["slip_friction"] = {
+                "enabled": key == "classical",
+                "mu": 0.3,
+                "min_yaw_rate": 1.0,
+                "min_samples": 3,
+                "min_stance_s": 0.1,
+                "hold_s": 5.0,
+            }
     where = "tests/data/robot_defaults_main.json"
     assert default_classical_config(robot) == from_dict(ClassicalConfig, ref["classical"], where=where)
     assert rl_classical_factory(robot).config == from_dict(ClassicalConfig, ref["rl_base"], where=where)
