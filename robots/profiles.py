@@ -282,10 +282,12 @@ G1_PROFILE = RobotProfile(
         # it walks, seeds 1-9 8/9; the cost: --obs-noise 1 on the true state, seeds 1-3, 2/3 -> 0/3; README
         # rows of session 12 in docs/results/g1_walk_acceptance_start_shift_session12.json).
         "contact_pyramid": "diamond",
-        # After a standing sole turns about the vertical (> 0.7 rad/s for 3 periods: it slips), both QPs'
-        # friction 0.4 -> 0.3 for 5 s (wbc.classical.SlipFrictionConfig; issue 15, session 13). A fixed 0.3
-        # walks on friction x0.5 (validation, estimated, seeds 0-2: 1/3 -> 3/3) but falls at 0.5 m/s on
-        # ordinary floors (val_nominal 3/3 -> 1/3); latched by a slip, 3/3 on both (docs/results/g1_rob13/).
+        # After a standing sole (0.1 s down) turns about the vertical (> 1.0 rad/s for 3 periods: it slips; not
+        # during push recovery), both QPs' friction 0.4 -> 0.3 for 5 s (wbc.classical.SlipFrictionConfig; issue
+        # 15, session 13). On friction x0.4 (mu 0.32) the soles slid at the 0.4 pyramid's edge and the walk fell
+        # (compare low_friction, estimated, seeds 0-2: 0/3 -> 3/3). A fixed 0.3 (or 0.35) costs the faster walks
+        # on ordinary floors (val_nominal's segment at 1.25x its G1 speed, 0.5 m/s: falls on 2 of 3 seeds);
+        # latched by a slip, a walk in which no sole slips is unchanged bit for bit (docs/results/g1_rob13/).
         "slip_friction": {
             "enabled": True,
             "mu": 0.3,
