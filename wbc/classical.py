@@ -307,7 +307,8 @@ class SlipFrictionConfig:
     on the estimated state, 2 of 3 seeds). From then on, for ``hold_s``
     [s] after the last slip, both QPs' friction coefficients are scaled by ``mu / mpc.mu`` (the MPC's to
     ``mu``; the WBC keeps its ratio to it). Off (the default) or never triggered, nothing changes, bit for
-    bit (a walk on a floor that holds it: the G1's stance soles turn at most 0.34 rad/s, 0.5 m/s, 14 s).
+    bit (the G1's standing soles on an ordinary floor: at most 0.34 rad/s at 0.5 m/s, 0.73 rad/s at 0.8 m/s;
+    on friction x0.4 up to 1.5 rad/s).
     """
 
     enabled: bool = False
