@@ -14,6 +14,7 @@ starts facing +x], so a bias (walking faster or slower than commanded) shows apa
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -67,8 +68,10 @@ def main() -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", default=None)
     a = p.parse_args()
-    if a.duration <= 2.0:
-        p.error("--duration must exceed 2 s (the metrics skip the first 2 s)")
+    if not (math.isfinite(a.duration) and a.duration > 2.0):
+        p.error("--duration must be a finite number above 2 s (the metrics skip the first 2 s)")
+    if not all(math.isfinite(v) for v in a.speeds):
+        p.error("--speeds must be finite numbers [m/s]")
     if a.workers < 1:
         p.error("--workers must be >= 1")
     for f in a.policy or []:
@@ -76,6 +79,8 @@ def main() -> int:
             p.error(f"--policy: no such file: {f}")
     if a.json and Path(a.json).exists():
         p.error(f"--json: {a.json} exists (not overwritten)")
+    if a.json and not Path(a.json).resolve().parent.is_dir():
+        p.error(f"--json: no folder {Path(a.json).parent}")
     jobs = [
         (a.robot, a.controller, pol, vx, a.duration, seed, a.state)
         for pol in (a.policy or [None])
@@ -98,7 +103,8 @@ def main() -> int:
     if a.json:
         from robots.io import atomic_write_json
 
-        atomic_write_json(a.json, rows)
+        run = {"robot": a.robot, "controller": a.controller, "state": a.state, "duration_s": a.duration}
+        atomic_write_json(a.json, [{**run, **r} for r in rows])
     return 0
 
 

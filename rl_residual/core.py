@@ -172,7 +172,9 @@ def full_rate_tuned_classical_factory(robot: Robot) -> Controller:
     (``wbc/tuned/<robot>.json``, with its speed schedule): the comparison's ``classical_tuned`` row, the
     Go2's ``classical`` default, as the residual's base, so that a zero residual is that row and the
     policy learns only what tuning left. Over :func:`residual_base_config` like the other bases (bit for
-    bit ``classical_tuned`` for a robot without a start shift or diamond pyramids: the Go2).
+    bit ``classical_tuned`` for a robot without a start shift, diamond pyramids or slip-triggered
+    friction: the Go2). The base is recorded by name, so a policy trained on it moves with
+    ``wbc/tuned/<robot>.json``: a retuned file means retraining the residual on it.
 
     Raises:
         ValueError: no tuned parameters are shipped for the robot.

@@ -457,9 +457,17 @@ def test_tuned_base_is_the_classical_tuned_row(go2):
     base = classical_base("full_rate_tuned_classical_factory")(go2)
     assert base.config == classical_config(go2, "tuned") != classical_config(go2, "untuned")
     assert base.config.speed_schedule  # the tuned file's speed schedule comes with it
-    g1 = full_rate_tuned_classical_factory(load_robot("g1")).config
+    g1_robot = load_robot("g1")
+    g1, tuned, untuned = (
+        full_rate_tuned_classical_factory(g1_robot).config,
+        classical_config(g1_robot, "tuned"),
+        classical_config(g1_robot, "untuned"),
+    )
     assert not g1.start_shift.enabled and g1.mpc.pyramid == g1.wbc.pyramid == "box"
-    assert g1.control_dt == classical_config(load_robot("g1"), "tuned").control_dt
+    assert not g1.slip_friction.enabled
+    # The tuned MPC weights (the G1 search tunes no WBC gain), not the profile's.
+    assert g1.mpc.state_weights == tuned.mpc.state_weights
+    assert g1.mpc.state_weights != untuned.mpc.state_weights
 
 
 def test_residual_joints_mask_the_action(go2):

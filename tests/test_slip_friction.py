@@ -23,11 +23,43 @@ def g1():
 
 @pytest.mark.parametrize(
     "bad",
-    [{"mu": 0.0}, {"mu": float("nan")}, {"min_yaw_rate": -1.0}, {"hold_s": float("inf")}, {"min_samples": 0}],
+    [
+        {"mu": 0.0},
+        {"mu": float("nan")},
+        {"min_yaw_rate": -1.0},
+        {"hold_s": float("inf")},
+        {"hold_s": 0.0},
+        {"min_stance_s": 0.0},  # a swinging foot has stood 0 s: its turning would count
+        {"min_samples": 0},
+    ],
 )
 def test_slip_friction_config_rejects_bad_values(bad):
     with pytest.raises(ValueError, match="slip_friction"):
         SlipFrictionConfig(**bad)
+
+
+def test_slip_friction_must_lower_the_friction_and_needs_soles(g1):
+    cfg = default_classical_config(g1)
+    with pytest.raises(ValueError, match="below the MPC's mu"):
+        replace(cfg, slip_friction=replace(cfg.slip_friction, mu=cfg.mpc.mu))
+    go2 = load_robot("go2")
+    go2_cfg = default_classical_config(go2)
+    with pytest.raises(ValueError, match="flat soles"):  # a point foot turns as it rolls
+        ClassicalController(go2, config=replace(go2_cfg, slip_friction=SlipFrictionConfig(enabled=True, mu=0.3)))
+
+
+def test_slip_friction_scales_both_qps_and_restores_the_configs_objects(g1):
+    """The scale reaches the MPC and the WBC (the friction is the initial gait's settings); back at 1 both
+    run on the config's own objects again (a run after the hold is the run without it)."""
+    cfg = default_classical_config(g1)
+    ctrl = ClassicalController(g1, config=cfg)
+    ctrl._mu_scale = cfg.slip_friction.mu / cfg.mpc.mu
+    ctrl._apply_friction()
+    assert ctrl.mpc.config.mu == pytest.approx(cfg.slip_friction.mu)
+    assert ctrl.wbc.config.mu == pytest.approx(cfg.wbc.mu * ctrl._mu_scale)
+    ctrl._mu_scale = 1.0
+    ctrl._apply_friction()
+    assert ctrl.mpc.config is cfg.mpc and ctrl.wbc.config == cfg.wbc
 
 
 def test_slip_friction_is_the_g1_profiles_only_and_not_the_residual_base(g1):
@@ -40,12 +72,12 @@ def test_slip_friction_is_the_g1_profiles_only_and_not_the_residual_base(g1):
 
 def _walk(robot, config, duration, friction_scale=1.0):
     """A 0.3 m/s walk on the true state: the simulator, the log, the controller, and per control step the
-    WBC's forces (nc, 3) [N, world] with the WBC's friction coefficient in use and the stance points."""
+    WBC's forces (nc, 3) [N, world] with the WBC's and the MPC's friction coefficients in use."""
     ctrl = ClassicalController(robot, config=config)
     sim = Simulator(
         robot, ctrl, Perturbations(friction_scale=friction_scale), command=constant_command(0.3, 0.0, 0.0), seed=1
     )
-    rec = {"t": [], "f": [], "mu": [], "stance": []}
+    rec = {"t": [], "f": [], "mu": [], "mpc_mu": []}
     compute, record = ctrl.compute, ctrl._wbc_record
     now = [0.0]
 
@@ -58,7 +90,7 @@ def _walk(robot, config, duration, friction_scale=1.0):
         rec["t"].append(now[0])
         rec["f"].append(sol.f_world.copy())
         rec["mu"].append(ctrl.wbc.config.mu)
-        rec["stance"].append(ctrl._contact_eff[ctrl._idx].copy())
+        rec["mpc_mu"].append(ctrl.mpc.config.mu)
 
     ctrl.compute, ctrl._wbc_record = timed, wbc_record
     log = sim.run(duration)
@@ -92,6 +124,7 @@ def test_g1_slip_friction_keeps_the_forces_inside_the_real_floors_cone(g1):
     assert mu_floor == pytest.approx(0.32, abs=0.01)
     low = rec["mu"] < cfg.wbc.mu
     assert low.any() and np.all(rec["mu"][low] == pytest.approx(cfg.slip_friction.mu))
+    np.testing.assert_array_equal(rec["mpc_mu"] < cfg.mpc.mu, low)  # both QPs, at the same steps
     assert cfg.slip_friction.mu < mu_floor
     faces = friction_pyramid_faces(cfg.slip_friction.mu, "diamond")
     f = rec["f"][low].reshape(-1, 3)

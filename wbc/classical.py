@@ -307,24 +307,28 @@ class SlipFrictionConfig:
     on the estimated state, 2 of 3 seeds). From then on, for ``hold_s``
     [s] after the last slip, both QPs' friction coefficients are scaled by ``mu / mpc.mu`` (the MPC's to
     ``mu``; the WBC keeps its ratio to it). Off (the default) or never triggered, nothing changes, bit for
-    bit (the G1's standing soles on an ordinary floor: at most 0.34 rad/s at 0.5 m/s, 0.73 rad/s at 0.8 m/s;
-    on friction x0.4 up to 1.5 rad/s).
+    bit. A trigger is not proof of a slip: gyro and joint noise, or a robot already toppling, turn a sole
+    that holds (README "Walk robustness", session 13). The friction settings are the initial gait's, like
+    the WBC's: every gait's MPC is scaled alike. Needs flat soles (a point foot turns as it rolls).
     """
 
     enabled: bool = False
     mu: float = 0.3
-    min_yaw_rate: float = 0.7
+    min_yaw_rate: float = 1.0
     min_samples: int = 3
-    min_stance_s: float = 0.05
+    min_stance_s: float = 0.1
     hold_s: float = 5.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.mu) and self.mu > 0.0):
             raise ValueError(f"slip_friction.mu must be a finite number > 0, got {self.mu}")
-        for name in ("min_yaw_rate", "min_stance_s", "hold_s"):
+        if not (math.isfinite(self.min_yaw_rate) and self.min_yaw_rate >= 0.0):
+            raise ValueError(f"slip_friction.min_yaw_rate must be a finite number >= 0, got {self.min_yaw_rate}")
+        # > 0: a swinging foot has stood 0 s, and its turning is the swing's, not a slip.
+        for name in ("min_stance_s", "hold_s"):
             value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"slip_friction.{name} must be a finite number >= 0, got {value}")
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"slip_friction.{name} must be a finite number > 0 [s], got {value}")
         if self.min_samples < 1:
             raise ValueError(f"slip_friction.min_samples must be >= 1, got {self.min_samples}")
 
@@ -492,6 +496,10 @@ class ClassicalConfig:
 
     def __post_init__(self) -> None:
         self._check_speed_schedule()
+        if self.slip_friction.enabled and not self.slip_friction.mu < self.mpc.mu:
+            raise ValueError(
+                f"slip_friction.mu ({self.slip_friction.mu}) must be below the MPC's mu ({self.mpc.mu}): it lowers it"
+            )
         if not self.control_dt > 0.0:
             raise ValueError(f"control_dt must be positive, got {self.control_dt}")
         if self.mpc_every < 1:
@@ -652,6 +660,9 @@ class ClassicalController:
         self.control_dt = cfg.control_dt
         self.srb = SRBModel.from_robot(robot)
         self.wbc = WholeBodyController(robot, cfg.wbc)
+        if cfg.slip_friction.enabled and not self.wbc.sole_feet.all():
+            # A point foot rolls as it stands: its frame turns without the contact slipping.
+            raise ValueError(f"slip_friction needs flat soles; {robot.config.name}'s feet touch at points")
         self._gait_configs = dict(gait_configs or {})
         self._gait_configs.setdefault(cfg.gait, cfg)
         self.gait_schedule = _check_gait_schedule(gait_schedule, len(robot.config.feet))
@@ -869,6 +880,8 @@ class ClassicalController:
             p_foot = self._p_foot_nominal.copy()
             p_foot[:, 1] = self._com_base_y + cfg.stance_width_scale * (p_foot[:, 1] - self._com_base_y)
             mpc = ConvexMPC(self.srb, cfg.mpc, len(self.robot.contact_names))
+            if self._mu_scale != 1.0:  # built while config.slip_friction lowers the friction
+                mpc.config = replace(cfg.mpc, mu=cfg.mpc.mu * self._mu_scale)
             mode = self._modes[name] = _GaitMode(cfg, gait, GaitScheduler(gait), mpc, p_foot)
         return mode
 
@@ -926,6 +939,10 @@ class ClassicalController:
             mpc_cfg = replace(mpc_cfg, mu=mpc_cfg.mu * self._mu_scale)
             wbc_cfg = replace(wbc_cfg, mu=wbc_cfg.mu * self._mu_scale)
         self._modes[self._initial_gait].mpc.config = mpc_cfg  # read at each solve
+        for name, mode in self._modes.items():  # another gait's MPC plans with its own config's mu
+            if name != self._initial_gait:
+                own = mode.config.mpc
+                mode.mpc.config = replace(own, mu=own.mu * self._mu_scale) if self._mu_scale != 1.0 else own
         weight = self.wbc.position_task.weight  # config.fast_walk / push_recovery's, set this period
         self.wbc.retune(wbc_cfg)
         if self.config.fast_walk.enabled or self.config.push_recovery.enabled:
@@ -934,7 +951,7 @@ class ClassicalController:
     def _update_slip_friction(self, state: RobotState, contact: np.ndarray, t: float) -> None:
         """``config.slip_friction``: count the standing feet that turn about the vertical (the WBC state's
         foot-frame angular velocity, world z [rad/s]) and lower both QPs' friction while one slips."""
-        sf = self.config.slip_friction
+        sf = self._level_configs[0].slip_friction  # the initial gait's, as the WBC's friction settings
         standing = contact & np.asarray(state.foot_contact, dtype=bool)
         self._stood_s = np.where(standing, self._stood_s + self.control_dt, 0.0)
         model, data = self.robot.model, self.wbc.state.data
@@ -1078,7 +1095,7 @@ class ClassicalController:
                 w_base = rec.w_base
             self.wbc.set_base_position_weight(w_base)
         tg, contact, late = self._stage_contacts(state, t, cmd)
-        if self.config.slip_friction.enabled:
+        if self._level_configs[0].slip_friction.enabled:
             self._update_slip_friction(state, contact, t)
         v_cmd_world = self._stage_reference(state, cmd)
         if self._shift_offset is not None:

@@ -489,6 +489,11 @@ class WholeBodyController:
         ]
 
     @property
+    def sole_feet(self) -> np.ndarray:
+        """(n_feet,) bool: the feet that touch with a surface (several contact points: a sole), not a point."""
+        return self._swing_is_surface.copy()
+
+    @property
     def layout_key(self) -> tuple:
         """What a cached QP layout depends on besides the stance: the current gains, weights and pyramid
         (the batched controller groups robots by it; equal keys = interchangeable layouts)."""

@@ -17,9 +17,9 @@ from pathlib import Path
 
 def replace_row(base: dict, new: dict, row: str) -> dict:
     """``base`` with ``row`` from ``new``; refuses files of another robot, seeds, state or scenarios."""
-    for key in ("robot", "seeds", "state"):
+    for key in ("robot", "seeds", "state", "sensors", "dt", "scenarios"):  # scenarios: their definitions
         if base["meta"].get(key) != new["meta"].get(key):
-            raise SystemExit(f"error: the files differ in {key}: {base['meta'].get(key)} vs {new['meta'].get(key)}")
+            raise SystemExit(f"error: the files differ in {key}")
     if set(base["aggregates"]) != set(new["aggregates"]):
         raise SystemExit("error: the files have different scenarios")
     if row not in new["meta"]["controllers"]:
@@ -40,8 +40,12 @@ def main() -> int:
     base_path, new_path, row, out = Path(sys.argv[1]), Path(sys.argv[2]), sys.argv[3], Path(sys.argv[4])
     if out.exists():
         raise SystemExit(f"error: {out} exists (not overwritten)")
-    merged = replace_row(json.loads(base_path.read_text()), json.loads(new_path.read_text()), row)
-    merged["meta"]["replaced"] = {"base": str(base_path), row: str(new_path)}
+    try:
+        base, new = (json.loads(f.read_text()) for f in (base_path, new_path))
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"error: {e}") from None
+    merged = replace_row(base, new, row)
+    merged["meta"]["replaced"] = {"base_file": str(base_path), "row": row, "row_file": str(new_path)}
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(merged, indent=1) + "\n")
     print(f"wrote {out}")

@@ -26,9 +26,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def merge(merged: dict, pure: dict) -> dict:
     """One results dict with the pure-RL row added; refuses files of different scenarios, seeds or state."""
-    for key in ("seeds", "state", "robot"):
+    for key in ("seeds", "state", "robot", "sensors", "dt", "scenarios"):
         if merged["meta"].get(key) != pure["meta"].get(key):
-            raise SystemExit(f"error: the files differ in {key}: {merged['meta'].get(key)} vs {pure['meta'].get(key)}")
+            raise SystemExit(f"error: the files differ in {key}")
     if set(merged["aggregates"]) != set(pure["aggregates"]):
         raise SystemExit("error: the files have different scenarios")
     out = {"meta": dict(merged["meta"]), "episodes": merged["episodes"] + pure["episodes"], "aggregates": {}}

@@ -25,10 +25,15 @@ METRICS = ("lin_vel_rmse", "yaw_rate_rmse")
 
 def score(candidate: dict, reference: dict) -> dict:
     """rule.md's eligibility, score and tie-break of one candidate's aggregates against the reference's."""
+    for key in ("robot", "seeds", "state", "sensors", "dt", "scenarios"):  # the rule's runs, both of them
+        if candidate["meta"].get(key) != reference["meta"].get(key):
+            raise SystemExit(f"error: the candidate's run differs from the reference's in {key}")
+    if "hybrid" not in candidate["meta"]["controllers"] or "classical" not in reference["meta"]["controllers"]:
+        raise SystemExit("error: the candidate needs a hybrid row and the reference a classical one")
     ca = candidate["aggregates"]
     ra = {sc: by["classical"] for sc, by in reference["aggregates"].items()}
-    if set(ca) != set(ra):
-        raise SystemExit(f"error: scenarios differ: {sorted(set(ca) ^ set(ra))}")
+    if set(ca) != set(ra) or "val_nominal" not in ca:
+        raise SystemExit(f"error: scenarios differ or lack val_nominal: {sorted(set(ca) ^ set(ra))}")
     hyb = {sc: by["hybrid"] for sc, by in ca.items()}
     nom, ref_nom = hyb["val_nominal"], ra["val_nominal"]
     ratios = [nom[m]["mean"] / ref_nom[m]["mean"] for m in METRICS]
