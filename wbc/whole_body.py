@@ -109,6 +109,13 @@ class WBCConfig:
             it answers every G1 soak failure (0 previous-torque answers per 1,000 steps against 17.8),
             but falls in 7 of 12 G1 100 N push runs against 6 and loses a Go2 `combined` seed (README
             "Failed QPs and non-finite input").
+        joint_limit_horizon_s: None (default): off. Else joint position limits as box bounds on the joint
+            accelerations: ``q + qd h + a h^2 / 2`` stays within the model's limits less ``joint_limit_margin``
+            [rad] over the horizon ``h`` [s] (a joint beyond them is driven back). The relaxed and fallback
+            QPs drop them (a QP made infeasible by them is answered as before). Single-robot WBC only
+            (issue 15: the G1's stance knees and waist ran into their limits, which the QP did not know, in
+            every push and latency fall; docs/results/g1_push13/notes.md).
+        joint_limit_margin: distance [rad] kept from each joint's limits by ``joint_limit_horizon_s``.
         lexicographic_fallback: when the relaxations above are not used, answer the failed QP by the
             feasibility-first two-stage QP of :mod:`wbc.fallback` (stage 1: the smallest held-contact
             acceleration error under the hard dynamics, friction pyramids and torque limits; stage 2:
@@ -154,6 +161,8 @@ class WBCConfig:
     relaxed_solver: str = "daqp"
     w_torque_slack: float | None = None
     lexicographic_fallback: bool = False
+    joint_limit_horizon_s: float | None = None
+    joint_limit_margin: float = 0.02
 
     def __post_init__(self) -> None:
         if not self.dt > 0.0:
@@ -195,6 +204,14 @@ class WBCConfig:
             raise ValueError(f"max_iter and max_iter_in must be >= 1, got {self.max_iter}, {self.max_iter_in}")
         if not 0.0 <= self.f_min <= self.f_max:
             raise ValueError(f"need 0 <= f_min <= f_max, got {self.f_min}, {self.f_max}")
+        if self.joint_limit_horizon_s is not None and not (
+            math.isfinite(self.joint_limit_horizon_s) and self.joint_limit_horizon_s > 0.0
+        ):
+            raise ValueError(
+                f"joint_limit_horizon_s must be a finite number > 0 or None, got {self.joint_limit_horizon_s}"
+            )
+        if not (math.isfinite(self.joint_limit_margin) and self.joint_limit_margin >= 0.0):
+            raise ValueError(f"joint_limit_margin must be a finite number >= 0, got {self.joint_limit_margin}")
 
 
 @dataclass
@@ -351,6 +368,13 @@ class WholeBodyController:
             solver = make_solver(solver, **limits)
         self.solver = solver
         self.tau_max = np.asarray(robot.limits.tau_max, dtype=float) * cfg.tau_limit_scale
+        # (nj,) joint position limits [rad] of the model (config.joint_limit_horizon_s)
+        self._q_lower = np.asarray(model.lowerPositionLimit[7:], dtype=float).copy()
+        self._q_upper = np.asarray(model.upperPositionLimit[7:], dtype=float).copy()
+        if cfg.joint_limit_horizon_s is not None and not np.all(
+            self._q_upper - self._q_lower > 2.0 * cfg.joint_limit_margin
+        ):
+            raise ValueError("joint_limit_margin leaves no room between some joint's limits")
         self._neg_tau_max = -self.tau_max
         self.base_frame_id = model.getFrameId(robot.config.base_link)
         self.swing_frame_ids = _swing_frame_ids(robot)
@@ -420,7 +444,10 @@ class WholeBodyController:
         gather_frame_terms(self.robot.model, self.state.data, self._slot_frame_ids, self._com_slot, layout, self.terms)
         assemble(layout, self.terms, self.targets)
         contacts.Jc = layout.Jc[0]
-        return QPProblem(*layout.problem_arrays()), contacts
+        problem = QPProblem(*layout.problem_arrays())
+        if self.config.joint_limit_horizon_s is not None:
+            problem = problem._replace(**self._joint_limit_box(q, v, problem.H.shape[0]))
+        return problem, contacts
 
     def build_reference(self, q: np.ndarray, v: np.ndarray, reference: WBCReference) -> tuple[QPProblem, ContactSet]:
         """The same QP from the task and constraint objects (:mod:`wbc.tasks`, :mod:`wbc.constraints`)
@@ -451,7 +478,31 @@ class WholeBodyController:
         self.posture_task.set_target(ref.q_joints)
         self.force_task.set_target(ref.f_world)
         tasks += [self.posture_task, self.force_task, *self.regularization]
-        return build_qp(tasks, self.constraints, state, contacts), contacts
+        problem = build_qp(tasks, self.constraints, state, contacts)
+        if self.config.joint_limit_horizon_s is not None:
+            problem = problem._replace(**self._joint_limit_box(q, v, problem.H.shape[0]))
+        return problem, contacts
+
+    def _joint_limit_box(self, q: np.ndarray, v: np.ndarray, nx: int) -> dict[str, np.ndarray]:
+        """``lb``, ``ub`` (nx,) of ``config.joint_limit_horizon_s``: joint accelerations [rad/s^2] that keep
+        ``q + qd h + a h^2 / 2`` within the limits less the margin; the base and the forces are free.
+
+        lb < ub always (the limits are more than twice the margin apart), so the box alone is feasible; a
+        joint already beyond a limit gets an acceleration bound that drives it back."""
+        cfg = self.config
+        h = cfg.joint_limit_horizon_s
+        qj, vj = q[7:], v[6:]
+        ahead = qj + vj * h
+        k = 2.0 / (h * h)
+        lb = np.full(nx, -np.inf)
+        ub = np.full(nx, np.inf)
+        nv = self.nv
+        lb[6:nv] = k * (self._q_lower + cfg.joint_limit_margin - ahead)
+        ub[6:nv] = k * (self._q_upper - cfg.joint_limit_margin - ahead)
+        # A joint without finite limits (continuous) stays free.
+        lb[6:nv][~np.isfinite(self._q_lower)] = -np.inf
+        ub[6:nv][~np.isfinite(self._q_upper)] = np.inf
+        return {"lb": lb, "ub": ub}
 
     #: WBCConfig fields :meth:`retune` may change: gains, weights and the friction pyramid. The others
     #: shape the problem or its solver (task kinds, solver, limits, fallbacks) and stay as built.
