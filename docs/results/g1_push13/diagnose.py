@@ -182,6 +182,7 @@ def main() -> None:
             {
                 "fell": res["fell"],
                 "fall_time_s": res["fall_time_s"],
+                "metrics": {k: res["metrics"].get(k) for k in ("lin_vel_rmse", "vx_rmse", "yaw_rate_rmse")},
                 "info": res["controller_info"],
                 "pushes": [(round(p["start_s"], 3), [round(x) for x in p["force"][:2]]) for p in pushes],
             }
