@@ -77,3 +77,15 @@ def test_reference_build_carries_the_same_bounds(g1) -> None:
 def test_config_is_validated(kwargs: dict) -> None:
     with pytest.raises(ValueError):
         WBCConfig(**kwargs)
+
+
+def test_batched_wbc_refuses_the_joint_limits(g1) -> None:
+    from dataclasses import replace
+
+    from wbc.batched import BatchedClassicalController
+    from wbc.classical import default_classical_config
+
+    cfg = default_classical_config(g1)
+    cfg = replace(cfg, wbc=replace(cfg.wbc, joint_limit_horizon_s=H))
+    with pytest.raises(ValueError, match="joint_limit_horizon_s"):
+        BatchedClassicalController(g1, n=1, config=cfg)

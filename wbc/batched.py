@@ -92,6 +92,9 @@ class BatchedClassicalController:
                 raise ValueError("every controller must drive the same robot model with the same config")
         if qp not in ("sequential", "pool"):
             raise ValueError(f"qp must be 'sequential' or 'pool', got {qp!r}")
+        if controllers[0].config.wbc.joint_limit_horizon_s is not None:
+            # The batched assembly builds no joint-limit box: refused rather than silently dropped.
+            raise ValueError("wbc.joint_limit_horizon_s is not supported by the batched WBC")
         self.robot = robot
         self.controllers = controllers
         self.n = len(controllers)
