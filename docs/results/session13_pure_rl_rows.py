@@ -19,6 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from replace_row import replace_row
 from session9_tables import standing, table
 from session12_three_rows import merge
 
@@ -40,14 +41,6 @@ def keep_seeds(results: dict, seeds: list[int]) -> dict:
     return {"meta": meta, "episodes": episodes, "aggregates": aggregate(episodes)}
 
 
-def without_row(results: dict, controller: str) -> dict:
-    """``results`` without ``controller``'s row."""
-    meta = {**results["meta"], "controllers": [c for c in results["meta"]["controllers"] if c != controller]}
-    episodes = [e for e in results["episodes"] if e["controller"] != controller]
-    aggregates = {sc: {c: a for c, a in by.items() if c != controller} for sc, by in results["aggregates"].items()}
-    return {"meta": meta, "episodes": episodes, "aggregates": aggregates}
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("pure", nargs="?", type=Path, default=PURE, help="the 5-seed pure-RL compare's results.json")
@@ -55,13 +48,11 @@ def main() -> int:
     args = parser.parse_args()
     pure = json.loads(args.pure.read_text())
     if args.seeds == 3:
-        rows = json.loads(THREE_SEEDS.read_text())
-        pure = keep_seeds(pure, [0, 1, 2])
+        r = merge(json.loads(THREE_SEEDS.read_text()), keep_seeds(pure, [0, 1, 2]))
         ctrls = ["classical_untuned", "classical", "hybrid", "pure_rl"]
     else:
-        rows = without_row(json.loads(FIVE_SEEDS.read_text()), "pure_rl")
+        r = replace_row(json.loads(FIVE_SEEDS.read_text()), pure, "pure_rl")
         ctrls = ["classical", "hybrid", "pure_rl"]
-    r = merge(rows, pure)
     print(f"state: {r['meta'].get('state')}, seeds {r['meta']['seeds']}\n")
     table(r, ctrls)
     print("\nagainst classical (the tuned default): hybrid / pure_rl; pure_rl against hybrid:")
